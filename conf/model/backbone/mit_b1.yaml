@@ -1,0 +1,7 @@
+# MiT-B1 (SegFormer's Mix Transformer) + SegFormer all-MLP head (256 wide) -> 64 channels at 1/4.
+_target_: t4m.models.encoder.build_encoder
+backbone: mit_b1
+pretrained: null      # a local weight file, e.g. mit_b1.pth; nothing is downloaded
+head_dim: 256
+out_channels: 64
+drop_path_rate: 0.1

@@ -1,0 +1,55 @@
+"""``t4m-data``: dataset commands. ``t4m-data synth`` builds the embedded synthetic world."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+
+def _parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="t4m-data", description="Build and inspect t4m datasets.")
+    commands = parser.add_subparsers(dest="command", required=True)
+    synth = commands.add_parser(
+        "synth", help="generate the procedural indoor world in the SMNet layout (deterministic for a seed)"
+    )
+    synth.add_argument("--preset", default="tiny", help="world preset: tiny (CPU) or paper (default: tiny)")
+    synth.add_argument("--root", type=Path, default=None, help="output folder (default: data/synthetic_PRESET)")
+    synth.add_argument("--train", type=int, default=None, help="training crops (default: the preset's)")
+    synth.add_argument("--val", type=int, default=None, help="validation crops (default: the preset's)")
+    synth.add_argument("--test", type=int, default=0, help="test crops (default: none)")
+    synth.add_argument("--seed", type=int, default=0, help="world seed (default: 0)")
+    synth.add_argument("--force", action="store_true", help="rebuild even if a complete dataset exists")
+    return parser
+
+
+def synth(args: argparse.Namespace) -> int:
+    from t4m.world import PRESETS, build_dataset, dataset_is_complete
+
+    if args.preset not in PRESETS:
+        print(f"t4m-data: unknown preset '{args.preset}'; choose one of {sorted(PRESETS)}.", file=sys.stderr)
+        return 2
+    preset = PRESETS[args.preset]
+    root = args.root or Path("data") / f"synthetic_{args.preset}"
+    sizes = {
+        "train": preset.num_train if args.train is None else args.train,
+        "val": preset.num_val if args.val is None else args.val,
+    }
+    if args.test:
+        sizes["test"] = args.test
+    if dataset_is_complete(root, args.preset) and not args.force:
+        print(f"{root} already holds a complete '{args.preset}' world; pass --force to rebuild it.")
+        return 0
+    build_dataset(root, args.preset, sizes=sizes, seed=args.seed, progress=True)
+    print(f"wrote {sum(sizes.values())} crops to {root}")
+    return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
+    return {"synth": synth}[args.command](args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

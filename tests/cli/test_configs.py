@@ -1,0 +1,81 @@
+"""Every option of every config group composes, and everything it names instantiates."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import hydra
+import lightning as L
+import pytest
+from hydra import compose, initialize_config_dir
+from omegaconf import DictConfig
+
+from t4m.cli.config import instantiate_group
+from tests.conftest import CONFIG_DIR
+
+
+def _options(group: str) -> list[str]:
+    return sorted(p.stem for p in (CONFIG_DIR / group).glob("*.yaml") if p.stem != "default")
+
+
+def _compose(overrides: list[str], tmp_path: Path, name: str = "train") -> DictConfig:
+    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
+        return compose(name, overrides=[*overrides, f"paths.output_dir={tmp_path}", f"paths.data_dir={tmp_path}"])
+
+
+@pytest.mark.parametrize("option", _options("data"))
+def test_data_options(option: str, tmp_path: Path) -> None:
+    cfg = _compose([f"data={option}"], tmp_path)
+    datamodule = hydra.utils.instantiate(cfg.data)
+    assert isinstance(datamodule, L.LightningDataModule)
+    assert tuple(cfg.model.projector.map_size) == tuple(cfg.data.map_size)
+
+
+@pytest.mark.parametrize("option", _options("model/backbone"))
+def test_backbone_options(option: str, tmp_path: Path) -> None:
+    cfg = _compose([f"model/backbone={option}"], tmp_path)
+    encoder = hydra.utils.instantiate(cfg.model.backbone)
+    assert encoder.head is not None and sum(p.numel() for p in encoder.parameters()) > 1e6
+
+
+@pytest.mark.parametrize("option", _options("model/memory"))
+def test_memory_options(option: str, tmp_path: Path) -> None:
+    cfg = _compose([f"model/memory={option}"], tmp_path)
+    task = hydra.utils.instantiate(cfg.model)
+    assert isinstance(task, L.LightningModule)
+    assert task.net.memory.out_channels == cfg.model.memory.hidden_size
+
+
+@pytest.mark.parametrize("option", _options("trainer"))
+def test_trainer_options(option: str, tmp_path: Path) -> None:
+    # GPU configs are instantiated on the CPU here; everything else they set is kept.
+    cfg = _compose([f"trainer={option}", "trainer.accelerator=cpu", "trainer.devices=1"], tmp_path)
+    if "precision" in cfg.trainer and "16" in str(cfg.trainer.precision):
+        cfg.trainer.precision = "bf16-mixed"
+    trainer = hydra.utils.instantiate(cfg.trainer)
+    assert isinstance(trainer, L.Trainer)
+
+
+@pytest.mark.parametrize("group", ["logger", "callbacks"])
+def test_logger_and_callback_options(group: str, tmp_path: Path) -> None:
+    for option in _options(group) + ["default"]:
+        cfg = _compose([f"{group}={option}"], tmp_path)
+        objects = instantiate_group(cfg.get(group))
+        assert (option == "none") == (not objects)
+
+
+@pytest.mark.parametrize("option", _options("experiment"))
+def test_experiment_options(option: str, tmp_path: Path) -> None:
+    cfg = _compose([f"experiment={option}"], tmp_path)
+    hydra.utils.instantiate(cfg.data)
+    assert cfg.task_name == option
+
+
+def test_eval_config_composes(tmp_path: Path) -> None:
+    cfg = _compose(["ckpt_path=x.ckpt"], tmp_path, name="eval")
+    assert cfg.split == "val"
+
+
+def test_unknown_option_lists_the_valid_ones(tmp_path: Path) -> None:
+    with pytest.raises(Exception, match="mit_b0"):
+        _compose(["model/backbone=mit_b9"], tmp_path)

@@ -1,0 +1,68 @@
+"""The Hydra entry points, run through Hydra's compose API on a tiny world."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+import torch
+from hydra import compose, initialize_config_dir
+from omegaconf import open_dict
+
+from t4m.cli.evaluate import evaluate
+from t4m.cli.train import train
+from tests.conftest import CONFIG_DIR, tiny_overrides
+
+
+def _compose(name: str, overrides: list[str]):
+    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
+        return compose(config_name=name, overrides=overrides, return_hydra_config=False)
+
+
+def test_fast_dev_run_writes_metrics_and_map(tiny_world: Path, tmp_path: Path) -> None:
+    cfg = _compose("train", tiny_overrides(tiny_world, tmp_path))
+    results = train(cfg)
+    assert set(results) >= {"acc", "miou", "mrecall", "mprecision", "iou"}
+    assert 0.0 <= float(results["acc"]) <= 1.0
+    metrics = json.loads((tmp_path / "metrics.json").read_text())
+    assert metrics["miou"] == pytest.approx(float(results["miou"]), nan_ok=True)
+    assert "baseline/miou" in metrics
+    assert (tmp_path / "maps" / "latest.png").stat().st_size > 1000
+
+
+def test_gru_memory_by_override(tiny_world: Path, tmp_path: Path) -> None:
+    cfg = _compose("train", [*tiny_overrides(tiny_world, tmp_path), "model/memory=gru"])
+    assert cfg.model.memory.name == "gru"
+    train(cfg)
+
+
+def test_train_then_eval_from_checkpoint(tiny_world: Path, tmp_path: Path) -> None:
+    overrides = [o for o in tiny_overrides(tiny_world, tmp_path) if "fast_dev_run" not in o]
+    overrides += ["trainer.max_epochs=1", "+trainer.limit_train_batches=1", "+trainer.limit_val_batches=1"]
+    train(_compose("train", overrides))
+    ckpt = tmp_path / "checkpoints" / "last.ckpt"
+    assert ckpt.exists()
+    eval_dir = tmp_path / "eval"
+    cfg = _compose(
+        "eval",
+        [f"ckpt_path={ckpt}", "split=val", f"data.root={tiny_world}", f"paths.output_dir={eval_dir}"],
+    )
+    results = evaluate(cfg)
+    assert (eval_dir / "metrics.md").read_text().count("|") > 10
+    stored = json.loads((eval_dir / "metrics.json").read_text())
+    assert stored["acc"] == pytest.approx(float(results["acc"]))
+
+
+def test_eval_missing_checkpoint_names_path(tmp_path: Path) -> None:
+    cfg = _compose("eval", [f"ckpt_path={tmp_path / 'nope.ckpt'}", f"paths.output_dir={tmp_path}"])
+    with pytest.raises(FileNotFoundError, match="nope.ckpt"):
+        evaluate(cfg)
+
+
+def test_eval_rejects_foreign_checkpoint(tmp_path: Path) -> None:
+    path = tmp_path / "foreign.pth"
+    torch.save({"model_state": {}}, path)
+    cfg = _compose("eval", [f"ckpt_path={path}", f"paths.output_dir={tmp_path}"])
+    with open_dict(cfg), pytest.raises(ValueError, match="not a t4m-train checkpoint"):
+        evaluate(cfg)

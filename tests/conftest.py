@@ -1,0 +1,39 @@
+"""Shared fixtures: a tiny synthetic world generated once per test session."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+import torch
+
+torch.set_num_threads(2)
+
+REPO = Path(__file__).resolve().parents[1]
+CONFIG_DIR = REPO / "conf"
+
+TINY_SIZES = {"train": 6, "val": 4, "test": 2}
+
+
+@pytest.fixture(scope="session")
+def tiny_world(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A few crops of the tiny preset (4 frames of 96x128, 100x100 cells of 5 cm) on disk."""
+    from t4m.world import build_dataset
+
+    root = tmp_path_factory.mktemp("world") / "synthetic_tiny"
+    build_dataset(root, "tiny", sizes=TINY_SIZES, seed=0, progress=False)
+    return root
+
+
+def tiny_overrides(root: Path, output_dir: Path) -> list[str]:
+    """Hydra overrides that train on ``root`` for one fast step on the CPU."""
+    return [
+        f"data.root={root}",
+        f"data.num_train={TINY_SIZES['train']}",
+        f"data.num_val={TINY_SIZES['val']}",
+        "data.batch_size=2",
+        f"paths.log_dir={output_dir}",
+        f"paths.output_dir={output_dir}",
+        "+trainer.fast_dev_run=true",
+        "callbacks.progress_bar=null",
+    ]

@@ -1,0 +1,237 @@
+"""Tests of t4m.models.memory: registry, feature sampling and the GRU / BAM recurrences against oracles."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from t4m.models.memory import MEMORIES, build_memory, list_memories, register_memory
+from t4m.models.memory.bam import BidirectionalMemory
+from t4m.models.memory.gru import GRUMemory
+from t4m.models.memory.sampling import gather_observed, pixel_to_grid, sample_pixels
+
+
+def random_indices(
+    batch: int, steps: int, map_size: tuple[int, int], image_size: tuple[int, int], p: float, seed: int
+) -> torch.Tensor:
+    """(B, T, Hm * Wm) random winning pixels (observed with probability p, else -1), edge pixels included."""
+    gen = torch.Generator().manual_seed(seed)
+    cells = map_size[0] * map_size[1]
+    pixels = torch.randint(0, image_size[0] * image_size[1], (batch, steps, cells), generator=gen)
+    pixels[..., 0] = image_size[0] * image_size[1] - 1  # bottom-right pixel
+    pixels[..., 1] = image_size[1] - 1  # top-right pixel
+    pixels[..., 2] = 0
+    observed = torch.rand(batch, steps, cells, generator=gen) < p
+    observed[..., :3] = True
+    return torch.where(observed, pixels, torch.full_like(pixels, -1))
+
+
+def upsampled_read(features: torch.Tensor, indices: torch.Tensor, image_size: tuple[int, int]):
+    """Oracle: upsample (B, T, C, h, w) to image size (align_corners=True), read at indices -> (B, T, M, C).
+
+    Unobserved entries (-1) read pixel 0; callers mask them.
+    """
+    batch, steps, channels = features.shape[:3]
+    full = F.interpolate(features.flatten(0, 1), size=image_size, mode="bilinear", align_corners=True)
+    full = full.view(batch, steps, channels, -1).transpose(2, 3)  # (B, T, H*W, C)
+    index = indices.clamp(min=0).unsqueeze(-1).expand(-1, -1, -1, channels)
+    return torch.gather(full, 2, index)
+
+
+def oracle_gru(cell: nn.GRUCell, reads: torch.Tensor, mask: torch.Tensor, order: list[int]) -> torch.Tensor:
+    """Oracle recurrence: per step, a GRU over all cells, kept only where observed. Returns (B, M, hidden)."""
+    batch, _, cells, channels = reads.shape
+    state = reads.new_zeros(batch * cells, cell.hidden_size)
+    for t in order:
+        updated = cell(reads[:, t].reshape(-1, channels), state)
+        state = torch.where(mask[:, t].reshape(-1, 1), updated, state)
+    return state.view(batch, cells, -1)
+
+
+def to_bchw(state: torch.Tensor, map_size: tuple[int, int]) -> torch.Tensor:
+    return state.transpose(1, 2).reshape(state.shape[0], -1, *map_size)
+
+
+def make_inputs(batch=2, steps=3, channels=5, feat=(9, 13), image=(34, 50), map_size=(6, 7), p=0.4, seed=0):
+    gen = torch.Generator().manual_seed(seed)
+    features = torch.randn(batch, steps, channels, *feat, generator=gen, dtype=torch.float64)
+    indices = random_indices(batch, steps, map_size, image, p, seed + 1)
+    indices[0, 1] = -1  # a frame that sees nothing
+    return features, indices, image, map_size
+
+
+# ----------------------------------------------------------------------------------------------- registry
+
+
+def test_registry_lists_gru_and_bam():
+    assert {"gru", "bam"} <= set(list_memories())
+    assert MEMORIES["gru"] is GRUMemory
+    assert MEMORIES["bam"] is BidirectionalMemory
+    assert isinstance(build_memory("bam", in_channels=8, hidden_size=16), BidirectionalMemory)
+
+
+def test_unknown_memory_lists_valid_names():
+    with pytest.raises(ValueError, match="nope") as info:
+        build_memory("nope")
+    assert "bam" in str(info.value) and "gru" in str(info.value)
+
+
+def test_duplicate_registration_raises():
+    with pytest.raises(ValueError, match="already registered"):
+        register_memory("gru")(GRUMemory)
+
+
+# ----------------------------------------------------------------------------------------------- sampling
+
+
+def test_pixel_to_grid_corners():
+    grid = pixel_to_grid(torch.tensor([0, 4, 15, 19]), (4, 5))
+    expected = torch.tensor([[-1.0, -1.0], [1.0, -1.0], [-1.0, 1.0], [1.0, 1.0]])
+    torch.testing.assert_close(grid, expected)
+
+
+@pytest.mark.parametrize(("feat", "image"), [((9, 13), (34, 50)), ((8, 12), (32, 48)), ((1, 5), (3, 17))])
+def test_gather_observed_matches_upsampling_oracle(feat, image):
+    features, indices, image_size, _ = make_inputs(feat=feat, image=image)
+    observed = gather_observed(features, indices, image_size)
+    reads = upsampled_read(features, indices, image_size)  # (B, T, M, C)
+    t, b, cell = torch.nonzero(indices.transpose(0, 1) >= 0, as_tuple=True)
+    expected = reads[b, t, cell]
+    rel = (observed.values - expected).norm() / expected.norm()
+    assert rel < 1e-6
+    assert observed.counts == (indices >= 0).sum(dim=(0, 2)).tolist()
+    torch.testing.assert_close(observed.cells, b * indices.shape[2] + cell)
+
+
+def test_sample_pixels_matches_grid_sample():
+    gen = torch.Generator().manual_seed(3)
+    features = torch.randn(4, 6, 7, 11, generator=gen, dtype=torch.float64)
+    frames = torch.randint(0, 4, (50,), generator=gen)
+    pixels = torch.randint(0, 30 * 41, (50,), generator=gen)
+    got = sample_pixels(features, frames, pixels, (30, 41))
+    grid = pixel_to_grid(pixels, (30, 41), torch.float64).view(50, 1, 1, 2)
+    expected = F.grid_sample(features[frames], grid, mode="bilinear", align_corners=True).view(50, 6)
+    torch.testing.assert_close(got, expected, rtol=1e-10, atol=1e-12)
+
+
+def test_sampling_gradients_match_oracle():
+    features, indices, image_size, _ = make_inputs(batch=1, steps=2, feat=(5, 6), image=(17, 21))
+    features.requires_grad_(True)
+    weights = torch.randn(int((indices >= 0).sum()), features.shape[2], dtype=torch.float64)
+    (gather_observed(features, indices, image_size).values * weights).sum().backward()
+    got = features.grad.clone()
+    features.grad = None
+    t, b, cell = torch.nonzero(indices.transpose(0, 1) >= 0, as_tuple=True)
+    (upsampled_read(features, indices, image_size)[b, t, cell] * weights).sum().backward()
+    torch.testing.assert_close(got, features.grad)
+
+
+def test_gather_observed_rejects_bad_inputs():
+    features, indices, image_size, _ = make_inputs()
+    with pytest.raises(ValueError, match="flat pixel indices"):
+        gather_observed(features, indices.clamp(max=0) + 34 * 50, image_size)
+    with pytest.raises(ValueError, match="must match features"):
+        gather_observed(features, indices[:, :2], image_size)
+    with pytest.raises(TypeError, match="int64"):
+        gather_observed(features, indices.double(), image_size)
+    with pytest.raises(ValueError, match=r"\(B, T, C, h, w\)"):
+        gather_observed(features[0], indices, image_size)
+
+
+# ----------------------------------------------------------------------------------------------- memories
+
+
+@pytest.mark.parametrize("name", ["gru", "bam"])
+def test_gru_cell_initialisation(name):
+    memory = build_memory(name, in_channels=64, hidden_size=256)
+    cells = [memory.rnn] + ([memory.rnn_r] if name == "bam" else [])
+    for cell in cells:
+        for param in (cell.weight_ih, cell.weight_hh, cell.bias_ih):
+            assert param.abs().max() <= 0.01 and param.abs().max() > 0.009
+        assert torch.count_nonzero(cell.bias_hh) == 0
+    assert memory.out_channels == 256
+
+
+def test_gru_memory_matches_oracle():
+    features, indices, image_size, map_size = make_inputs()
+    memory = GRUMemory(in_channels=5, hidden_size=8).double()
+    for param in memory.parameters():  # larger weights than the init, so that the test is sensitive
+        nn.init.normal_(param)
+    got = memory(features, indices, image_size, map_size)
+    reads = upsampled_read(features, indices, image_size)
+    expected = to_bchw(oracle_gru(memory.rnn, reads, indices >= 0, [0, 1, 2]), map_size)
+    assert got.shape == (2, 8, *map_size)
+    torch.testing.assert_close(got, expected, rtol=1e-10, atol=1e-12)
+    never = ~(indices >= 0).any(dim=1).view(2, *map_size)
+    assert never.any() and torch.all(got.permute(0, 2, 3, 1)[never] == 0)
+
+
+def test_bam_matches_oracle():
+    features, indices, image_size, map_size = make_inputs(seed=5)
+    memory = BidirectionalMemory(in_channels=5, hidden_size=8, out_channels=6).double()
+    for param in memory.parameters():
+        nn.init.normal_(param)
+    got = memory(features, indices, image_size, map_size)
+    reads = upsampled_read(features, indices, image_size)
+    mask = indices >= 0
+    forward = oracle_gru(memory.rnn, reads, mask, [0, 1, 2])
+    backward = oracle_gru(memory.rnn_r, reads, mask, [2, 1, 0])
+    both = to_bchw(torch.cat((forward, backward), dim=2), map_size)
+    expected = F.conv2d(both, memory.fuse.weight, memory.fuse.bias)
+    assert got.shape == (2, 6, *map_size)
+    torch.testing.assert_close(got, expected, rtol=1e-10, atol=1e-12)
+
+
+def test_bam_backward_direction_is_independent():
+    features, indices, image_size, map_size = make_inputs(seed=7)
+    memory = BidirectionalMemory(in_channels=5, hidden_size=8).double()
+    assert memory.rnn.weight_ih.data_ptr() != memory.rnn_r.weight_ih.data_ptr()
+    assert not torch.equal(memory.rnn.weight_ih, memory.rnn_r.weight_ih)
+    out = memory(features, indices, image_size, map_size)
+    out.square().sum().backward()
+    assert memory.rnn_r.weight_ih.grad.abs().sum() > 0
+    assert not torch.allclose(memory.rnn_r.weight_ih.grad, memory.rnn.weight_ih.grad)
+    with torch.no_grad():
+        memory.rnn_r.weight_ih.add_(0.05)
+    assert not torch.allclose(memory(features, indices, image_size, map_size), out)
+
+
+def test_bam_time_reversal_with_swapped_weights_mirrors_result():
+    features, indices, image_size, map_size = make_inputs(seed=11)
+    memory = BidirectionalMemory(in_channels=5, hidden_size=8, out_channels=4).double()
+    for param in memory.parameters():
+        nn.init.normal_(param)
+    mirrored = BidirectionalMemory(in_channels=5, hidden_size=8, out_channels=4).double()
+    with torch.no_grad():
+        mirrored.rnn.load_state_dict(memory.rnn_r.state_dict())
+        mirrored.rnn_r.load_state_dict(memory.rnn.state_dict())
+        weight = memory.fuse.weight
+        mirrored.fuse.weight.copy_(torch.cat((weight[:, 8:], weight[:, :8]), dim=1))
+        mirrored.fuse.bias.copy_(memory.fuse.bias)
+    expected = memory(features, indices, image_size, map_size)
+    got = mirrored(features.flip(1), indices.flip(1), image_size, map_size)
+    torch.testing.assert_close(got, expected, rtol=1e-10, atol=1e-12)
+    # without swapping, reversing time changes the result: the two directions differ
+    assert not torch.allclose(memory(features.flip(1), indices.flip(1), image_size, map_size), expected)
+
+
+@pytest.mark.parametrize("name", ["gru", "bam"])
+def test_memory_gradcheck(name):
+    features, indices, image_size, map_size = make_inputs(
+        batch=2, steps=2, channels=2, feat=(3, 4), image=(9, 13), map_size=(2, 3), p=0.6, seed=13
+    )
+    memory = build_memory(name, in_channels=2, hidden_size=3).double()
+    for param in memory.parameters():
+        nn.init.normal_(param)
+    features.requires_grad_(True)
+    assert torch.autograd.gradcheck(lambda f: memory(f, indices, image_size, map_size), (features,))
+
+
+@pytest.mark.parametrize("name", ["gru", "bam"])
+def test_memory_rejects_wrong_map_size(name):
+    features, indices, image_size, _ = make_inputs()
+    memory = build_memory(name, in_channels=5, hidden_size=8).double()
+    with pytest.raises(ValueError, match="map_size"):
+        memory(features, indices, image_size, (5, 5))

@@ -1,0 +1,46 @@
+"""trainer=ddp runs Lightning's DDP (gloo on two CPU processes) and metrics reduce over both."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+from tests.conftest import REPO, tiny_overrides
+
+
+def test_ddp_two_cpu_processes_reduce_metrics(tiny_world: Path, tmp_path: Path) -> None:
+    probe = tmp_path / "probe"
+    overrides = [
+        *tiny_overrides(tiny_world, tmp_path / "run"),
+        "trainer=ddp",
+        "trainer.accelerator=cpu",
+        "trainer.devices=2",
+        "data.batch_size=1",
+        "logger=none",
+        "callbacks.lr_monitor=null",
+        "+callbacks.probe._target_=tests.training.ddp_probe.ReductionProbe",
+        f"+callbacks.probe.dirpath={probe}",
+    ]
+    env = {**os.environ, "PYTHONPATH": str(REPO), "OMP_NUM_THREADS": "1"}
+    proc = subprocess.run(
+        [sys.executable, "-m", "t4m.cli.train", *overrides],
+        cwd=tmp_path,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert proc.returncode == 0, proc.stderr[-4000:]
+    records = [json.loads((probe / f"rank{r}.json").read_text()) for r in (0, 1)]
+    assert all(r["world_size"] == 2 for r in records)
+    assert records[0]["pid"] != records[1]["pid"]
+    total = records[0]["local_cells"] + records[1]["local_cells"]
+    for r in records:
+        # Every process reports the confusion matrix summed over both processes' batches...
+        assert r["reduced_cells"] == total
+        assert 0 < r["local_cells"] < total
+        # ...and logs the metric computed from it.
+        assert abs(r["logged_acc"] - r["reduced_acc"]) < 1e-6
