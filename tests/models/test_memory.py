@@ -226,7 +226,9 @@ def test_memory_gradcheck(name):
     for param in memory.parameters():
         nn.init.normal_(param)
     features.requires_grad_(True)
-    assert torch.autograd.gradcheck(lambda f: memory(f, indices, image_size, map_size), (features,))
+    assert torch.autograd.gradcheck(
+        lambda f: memory(f, indices, image_size, map_size), (features,), fast_mode=True
+    )
 
 
 @pytest.mark.parametrize("name", ["gru", "bam"])

@@ -73,7 +73,8 @@ def test_b0_forward_backward_strides(size: tuple[int, int]) -> None:
     feats = model(x)
     h, w = size
     assert [tuple(f.shape) for f in feats] == [
-        (2, c, math.ceil(h / r), math.ceil(w / r)) for c, r in zip((32, 64, 160, 256), (4, 8, 16, 32), strict=True)
+        (2, c, math.ceil(h / r), math.ceil(w / r))
+        for c, r in zip((32, 64, 160, 256), (4, 8, 16, 32), strict=True)
     ]
     sum(f.square().mean() for f in feats).backward()
     assert x.grad is not None and torch.isfinite(x.grad).all()

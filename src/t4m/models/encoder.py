@@ -159,5 +159,7 @@ def build_encoder(
                 drop_path_rate=drop_path_rate,
                 **kwargs,
             )
-    head = SegFormerHead(net.feature_info.channels(), embed_dim=head_dim, out_channels=out_channels, fuse=fuse)
+    head = SegFormerHead(
+        net.feature_info.channels(), embed_dim=head_dim, out_channels=out_channels, fuse=fuse
+    )
     return EgocentricEncoder(net, head)

@@ -26,7 +26,7 @@ FUSE_MODES: tuple[str, ...] = ("trans4map", "segformer")
 
 
 class LinearEmbed(nn.Module):
-    """Per-pixel linear projection ``proj``: (N, C_in, h, w) -> (N, C_out, h, w) (published ``linear_c{i}``)."""
+    """Per-pixel Linear ``proj``: (N, C_in, h, w) -> (N, C_out, h, w) (the published ``linear_c{i}``)."""
 
     def __init__(self, in_channels: int, embed_dim: int) -> None:
         super().__init__()
@@ -97,7 +97,7 @@ class SegFormerHead(nn.Module):
     def _check(self, features: Sequence[torch.Tensor]) -> None:
         if len(features) != len(self.in_channels):
             raise ValueError(
-                f"SegFormerHead was built for {len(self.in_channels)} levels, got {len(features)} feature maps"
+                f"SegFormerHead was built for {len(self.in_channels)} levels, got {len(features)} maps"
             )
         for i, (x, c) in enumerate(zip(features, self.in_channels, strict=True)):
             if x.ndim != 4 or x.shape[1] != c or x.shape[0] != features[0].shape[0]:

@@ -385,7 +385,7 @@ class MixTransformer(nn.Module):
 
 
 def _init_weights(m: nn.Module) -> None:
-    """SegFormer init: Linear trunc-normal(0.02) with zero bias, LayerNorm (1, 0), Conv He-normal (fan-out)."""
+    """SegFormer init: Linear trunc-normal(0.02), zero bias; LayerNorm (1, 0); Conv He-normal (fan-out)."""
     if isinstance(m, nn.Linear):
         trunc_normal_(m.weight, std=0.02)
         if m.bias is not None:
