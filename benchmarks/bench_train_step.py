@@ -48,7 +48,9 @@ def synthetic_inputs(args: argparse.Namespace, device: torch.device) -> dict[str
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     parser.add_argument("--backbone", default="mit_b2")
     parser.add_argument("--memory", default="bam")
     parser.add_argument("--batch", type=int, default=1)
@@ -69,7 +71,9 @@ def main() -> None:
         if device.type == "cuda":
             torch.cuda.synchronize()
         start = time.perf_counter()
-        out = model(inputs["rgb"], inputs["depth"], inputs["pose"], inputs["intrinsics"], inputs["world_shift"])
+        out = model(
+            inputs["rgb"], inputs["depth"], inputs["pose"], inputs["intrinsics"], inputs["world_shift"]
+        )
         loss = observed_cross_entropy(out.logits, inputs["semmap"], out.observed)
         optimizer.zero_grad(set_to_none=True)
         loss.backward()

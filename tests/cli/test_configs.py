@@ -20,7 +20,9 @@ def _options(group: str) -> list[str]:
 
 def _compose(overrides: list[str], tmp_path: Path, name: str = "train") -> DictConfig:
     with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
-        return compose(name, overrides=[*overrides, f"paths.output_dir={tmp_path}", f"paths.data_dir={tmp_path}"])
+        return compose(
+            name, overrides=[*overrides, f"paths.output_dir={tmp_path}", f"paths.data_dir={tmp_path}"]
+        )
 
 
 @pytest.mark.parametrize("option", _options("data"))
@@ -58,7 +60,7 @@ def test_trainer_options(option: str, tmp_path: Path) -> None:
 
 @pytest.mark.parametrize("group", ["logger", "callbacks"])
 def test_logger_and_callback_options(group: str, tmp_path: Path) -> None:
-    for option in _options(group) + ["default"]:
+    for option in [*_options(group), "default"]:
         cfg = _compose([f"{group}={option}"], tmp_path)
         objects = instantiate_group(cfg.get(group))
         assert (option == "none") == (not objects)

@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import pytest
+from omegaconf import OmegaConf
 
 from t4m.cli.tables import load_multirun, main, parse_overrides, render_table, sort_runs
 
@@ -140,3 +142,31 @@ def test_render_table_is_reusable():
         ["gru", "27.5", "31.23"],
         ["bam\\", "x", "—", "—"],  # the pipe is escaped in the Markdown source
     ]
+
+
+def test_paper_table_from_experiment_spec(tmp_path: Path, capsys) -> None:
+    spec = {
+        "title": "Table 5: BAM ablation",
+        "columns": [
+            {"header": "Method", "config": "model.memory.name", "labels": {"gru": "GRU (SMNet)"}},
+            {"header": "mIoU", "metric": "miou"},
+        ],
+    }
+    for job, (memory, miou) in enumerate([("gru", 0.3677), ("bam", 0.4044)]):
+        hydra_dir = tmp_path / str(job) / ".hydra"
+        hydra_dir.mkdir(parents=True)
+        (hydra_dir / "overrides.yaml").write_text(f"- model/memory={memory}\n")
+        (hydra_dir / "config.yaml").write_text(
+            OmegaConf.to_yaml({"model": {"memory": {"name": memory}}, "table": spec})
+        )
+        (tmp_path / str(job) / "metrics.json").write_text(json.dumps({"miou": miou}))
+    assert main([str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    assert "**Table 5: BAM ablation**" in out
+    lines = [line for line in out.splitlines() if line.startswith("|")]
+    assert "Method" in lines[0] and "mIoU" in lines[0]
+    assert "GRU (SMNet)" in lines[2] and "36.77" in lines[2]
+    assert "bam" in lines[3] and "40.44" in lines[3]
+    # --metrics bypasses the paper table
+    assert main([str(tmp_path), "--metrics", "miou"]) == 0
+    assert "Table 5" not in capsys.readouterr().out

@@ -56,7 +56,7 @@ def test_train_then_eval_from_checkpoint(tiny_world: Path, tmp_path: Path) -> No
 
 def test_eval_missing_checkpoint_names_path(tmp_path: Path) -> None:
     cfg = _compose("eval", [f"ckpt_path={tmp_path / 'nope.ckpt'}", f"paths.output_dir={tmp_path}"])
-    with pytest.raises(FileNotFoundError, match="nope.ckpt"):
+    with pytest.raises(FileNotFoundError, match=r"nope\.ckpt"):
         evaluate(cfg)
 
 

@@ -16,7 +16,9 @@ class ReductionProbe(L.Callback):
         self.dirpath = Path(dirpath)
         self.local_cells = 0
 
-    def on_validation_batch_end(self, trainer, pl_module, outputs, batch, batch_idx, dataloader_idx=0) -> None:
+    def on_validation_batch_end(
+        self, trainer, pl_module, outputs, batch, batch_idx, dataloader_idx=0
+    ) -> None:
         self.local_cells += int(batch["observed"].sum())
 
     def on_validation_end(self, trainer, pl_module) -> None:

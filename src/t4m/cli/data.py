@@ -15,7 +15,9 @@ def _parser() -> argparse.ArgumentParser:
         "synth", help="generate the procedural indoor world in the SMNet layout (deterministic for a seed)"
     )
     synth.add_argument("--preset", default="tiny", help="world preset: tiny (CPU) or paper (default: tiny)")
-    synth.add_argument("--root", type=Path, default=None, help="output folder (default: data/synthetic_PRESET)")
+    synth.add_argument(
+        "--root", type=Path, default=None, help="output folder (default: data/synthetic_PRESET)"
+    )
     synth.add_argument("--train", type=int, default=None, help="training crops (default: the preset's)")
     synth.add_argument("--val", type=int, default=None, help="validation crops (default: the preset's)")
     synth.add_argument("--test", type=int, default=0, help="test crops (default: none)")

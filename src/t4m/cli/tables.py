@@ -6,6 +6,18 @@ training finished, ``DIR/<job>/metrics.json`` (a flat JSON object of fractions i
 ``DIR/multirun.yaml`` may exist too.
 The table has a "run" column, one column per override key and the chosen metrics in percent (2 decimals);
 runs without metrics show "—" and are marked "(unfinished)".
+
+Experiments that reproduce a paper table (``conf/experiment/table*.yaml``) describe it in a ``table`` node,
+saved with every run in ``.hydra/config.yaml``; ``t4m-tables`` then renders that table instead::
+
+    table:
+      title: "Table 5: ablation of the BAM"
+      columns:
+        - {header: Method, config: model.memory.name, labels: {gru: "GRU (SMNet)", bam: "our BAM"}}
+        - {header: mIoU, metric: miou}
+
+A ``config`` column shows the run's value at that dotted key (through ``labels`` when given), a ``metric``
+column the value in ``metrics.json`` (in percent unless ``percent: false``).
 """
 
 from __future__ import annotations
@@ -18,7 +30,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from omegaconf import OmegaConf
+from omegaconf import DictConfig, OmegaConf
 
 from t4m.metrics.confusion import HEADERS, MISSING, format_percent, markdown_table
 
@@ -36,12 +48,14 @@ class Run:
         overrides: override key -> value, in the order of overrides.yaml.
         metrics: metric key -> fraction, empty when the run has no metrics.json.
         note: "(unfinished)" when metrics.json is missing, "(unreadable metrics.json)" when it is broken.
+        config: the run's composed config (``.hydra/config.yaml``, unresolved), when present.
     """
 
     name: str
     overrides: dict[str, str] = field(default_factory=dict)
     metrics: dict[str, float] = field(default_factory=dict)
     note: str = ""
+    config: DictConfig | None = None
 
     def row(self) -> dict[str, object]:
         """Cell values by column key: "run", the override keys and the metric keys."""
@@ -98,7 +112,9 @@ def load_multirun(directory: Path) -> list[Run]:
             loaded = OmegaConf.to_container(OmegaConf.load(overrides_file))
             overrides = parse_overrides(loaded if isinstance(loaded, list) else [])
         metrics, note = _read_metrics(metrics_file)
-        runs.append(Run(child.name, overrides, metrics, note))
+        config_file = child / ".hydra" / "config.yaml"
+        config = OmegaConf.load(config_file) if config_file.is_file() else None
+        runs.append(Run(child.name, overrides, metrics, note, config))
     return runs
 
 
@@ -182,6 +198,37 @@ def multirun_table(runs: Sequence[Run], metrics: Sequence[str] = DEFAULT_METRICS
     return render_table([run.row() for run in runs], [RUN_COLUMN, *override_keys, *metrics], percent=metrics)
 
 
+def table_spec(runs: Sequence[Run]) -> DictConfig | None:
+    """The ``table`` node of the first run whose config has one (see the module docstring)."""
+    for run in runs:
+        if run.config is not None and OmegaConf.select(run.config, "table") is not None:
+            return run.config.table
+    return None
+
+
+def _spec_cell(run: Run, column: DictConfig) -> object:
+    if "metric" in column:
+        return run.metrics.get(column.metric)
+    if "config" in column:
+        value = OmegaConf.select(run.config, column.config, throw_on_resolution_failure=False)
+        labels = column.get("labels") or {}
+        return labels.get(str(value), value) if value is not None else None
+    raise ValueError(f"table column {dict(column)} needs a 'metric' or a 'config' key")
+
+
+def paper_table(runs: Sequence[Run], spec: DictConfig) -> str:
+    """The table an experiment's ``table`` node describes: one row per run, in run order."""
+    columns = {str(i): column for i, column in enumerate(spec.columns)}
+    headers = {key: str(column.get("header", "")) for key, column in columns.items()}
+    percent = [key for key, c in columns.items() if "metric" in c and c.get("percent", True)]
+    rows = [{key: _spec_cell(run, column) for key, column in columns.items()} for run in runs]
+    table = render_table(rows, list(columns), headers=headers, percent=percent)
+    title = spec.get("title")
+    unfinished = [run.name for run in runs if not run.metrics]
+    note = f"\n\nUnfinished runs: {', '.join(unfinished)}." if unfinished else ""
+    return (f"**{title}**\n\n" if title else "") + table + note
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="t4m-tables",
@@ -191,9 +238,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("directory", metavar="DIR", type=Path, help="the multirun folder (holds 0/, 1/, ...)")
     parser.add_argument(
         "--metrics",
-        default=",".join(DEFAULT_METRICS),
+        default=None,
         help="comma-separated metric keys of metrics.json to show, e.g. acc,miou,iou/chair "
-        "(default: %(default)s)",
+        f"(default: {','.join(DEFAULT_METRICS)}); giving it also bypasses an experiment's paper table",
     )
     parser.add_argument(
         "--sort",
@@ -214,7 +261,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         parser.error(f"multirun directory {str(directory)!r} does not exist")
     if not directory.is_dir():
         parser.error(f"{str(directory)!r} is not a directory; give the multirun folder")
-    metrics = [key.strip() for key in args.metrics.split(",") if key.strip()]
+    metric_arg = args.metrics if args.metrics is not None else ",".join(DEFAULT_METRICS)
+    metrics = [key.strip() for key in metric_arg.split(",") if key.strip()]
     if not metrics:
         parser.error("--metrics needs at least one metric key, e.g. --metrics acc,miou")
     runs = load_multirun(directory)
@@ -236,7 +284,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     for key in metrics:
         if finished and not any(key in run.metrics for run in finished):
             print(f"t4m-tables: warning: no run has metric {key!r}", file=sys.stderr)
-    table = multirun_table(runs, metrics)
+    spec = table_spec(runs) if args.metrics is None else None
+    table = paper_table(runs, spec) if spec is not None else multirun_table(runs, metrics)
     print(table)
     if args.output is not None:
         args.output.parent.mkdir(parents=True, exist_ok=True)

@@ -23,23 +23,34 @@ METRICS_FILE = "metrics.json"
 def train(cfg: DictConfig) -> dict[str, Any]:
     """Fit (and optionally test) the model of ``cfg``; returns the final validation results.
 
-    Writes ``metrics.json`` (flat final val metrics, fractions) into the run folder for ``t4m-tables``.
+    Writes ``metrics.json`` (flat final val metrics as fractions, the most-frequent-label reference
+    ``baseline/miou`` and the parameter count ``params_m`` in millions)
+    into the run folder for ``t4m-tables``.
     """
     L.seed_everything(cfg.seed, workers=True)
     datamodule: L.LightningDataModule = hydra.utils.instantiate(cfg.data)
     task: L.LightningModule = hydra.utils.instantiate(cfg.model)
-    callbacks = [*instantiate_group(cfg.get("callbacks")), StoreConfig(OmegaConf.to_container(cfg, resolve=True))]
+    callbacks = [
+        *instantiate_group(cfg.get("callbacks")),
+        StoreConfig(OmegaConf.to_container(cfg, resolve=True)),
+    ]
     trainer = build_trainer(cfg, callbacks, instantiate_group(cfg.get("logger")))
     trainer.fit(task, datamodule=datamodule, ckpt_path=cfg.get("ckpt_path"))
     results = task.last_results.get("val", {})
     if cfg.get("test"):
         trainer.test(task, datamodule=datamodule, ckpt_path="best" if trainer.checkpoint_callback else None)
     if trainer.is_global_zero and results:
-        report(cfg, datamodule, results, Path(cfg.paths.output_dir))
+        report(cfg, task, datamodule, results, Path(cfg.paths.output_dir))
     return results
 
 
-def report(cfg: DictConfig, datamodule: L.LightningDataModule, results: dict, output_dir: Path) -> None:
+def report(
+    cfg: DictConfig,
+    task: L.LightningModule,
+    datamodule: L.LightningDataModule,
+    results: dict,
+    output_dir: Path,
+) -> None:
     """Print the metric table beside the most-frequent-label reference and save ``metrics.json``."""
     console = Console()
     console.print(format_metrics_rich(results, CLASS_NAMES))
@@ -51,6 +62,7 @@ def report(cfg: DictConfig, datamodule: L.LightningDataModule, results: dict, ou
     output_dir.mkdir(parents=True, exist_ok=True)
     flat = flatten_metrics(results)
     flat["baseline/miou"] = float(baseline["miou"])
+    flat["params_m"] = sum(p.numel() for p in task.parameters()) / 1e6
     (output_dir / METRICS_FILE).write_text(json.dumps(flat, indent=2))
     console.print(f"metrics: {output_dir / METRICS_FILE}")
 

@@ -46,7 +46,9 @@ class CropsDataModule(L.LightningDataModule):
     def split_names(self) -> dict[str, list[str]]:
         path = self.root / SPLITS_FILE
         if not path.exists():
-            raise FileNotFoundError(f"Split list not found: {path}. Each dataset folder needs a {SPLITS_FILE}.")
+            raise FileNotFoundError(
+                f"Split list not found: {path}. Each dataset folder needs a {SPLITS_FILE}."
+            )
         with path.open() as f:
             return json.load(f)
 

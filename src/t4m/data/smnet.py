@@ -112,7 +112,9 @@ class SMNetCrops(Dataset):
         except (OSError, KeyError) as err:
             raise DatasetFormatError(f"Cannot read {path}: {err}") from err
         if self.frames is not None and rgb.shape[0] < self.frames:
-            raise DatasetFormatError(f"{path} holds {rgb.shape[0]} frames, data.frames asks for {self.frames}.")
+            raise DatasetFormatError(
+                f"{path} holds {rgb.shape[0]} frames, data.frames asks for {self.frames}."
+            )
         if shift is None:
             raise DatasetFormatError(
                 f"{path} has no map_world_shift: training crops need the world position of their map."

@@ -16,7 +16,7 @@ from t4m.constants import HABITAT_MAX_DEPTH
 from t4m.world.materials import shade_texture
 from t4m.world.scene import Scene
 
-__all__ = ["Frames", "HitRecord", "camera_rays", "intersect_boxes", "render"]
+__all__ = ["Frames", "HitRecord", "camera_rays", "cast_frames", "intersect_boxes", "render"]
 
 _S_AXIS = torch.tensor([[2, 1, 2], [0, 0, 2], [0, 1, 0]])
 _T_AXIS = torch.tensor([[1, 2, 1], [2, 2, 0], [1, 0, 1]])
@@ -114,27 +114,115 @@ def intersect_boxes(
         raise ValueError(f"lo and hi must both have shape (N, 3), got {tuple(lo.shape)} and {tuple(hi.shape)}")
     count = origins.shape[0]
     lo, hi = lo.to(origins), hi.to(origins)
-    chunk = max(1, pairs_per_chunk // max(1, lo.shape[0]))
     t_out = torch.full((count,), float("inf"), device=origins.device, dtype=origins.dtype)
     box_out = torch.full((count,), -1, device=origins.device, dtype=torch.long)
-    axis_out = torch.zeros((count,), device=origins.device, dtype=torch.long)
+    if lo.shape[0] == 0 or count == 0:
+        return HitRecord(t=t_out, box=box_out, axis=torch.zeros_like(box_out))
+    safe = torch.where(directions.abs() < 1e-12, torch.full_like(directions, 1e-12), directions)
+    inv = 1.0 / safe
+    chunk = max(1, pairs_per_chunk // lo.shape[0])
     for start in range(0, count, chunk):
         o = origins[start : start + chunk, None, :]
-        d = directions[start : start + chunk, None, :]
-        safe = torch.where(d.abs() < 1e-12, torch.full_like(d, 1e-12), d)
-        inv = 1.0 / safe
-        t1, t2 = (lo - o) * inv, (hi - o) * inv
-        near = torch.minimum(t1, t2)  # (C, N, 3)
-        t_near, face = near.max(dim=-1)  # (C, N)
-        t_far = torch.maximum(t1, t2).min(dim=-1).values
+        i = inv[start : start + chunk, None, :]
+        t1, t2 = (lo - o) * i, (hi - o) * i
+        t_near = torch.minimum(t1, t2).amax(dim=-1)  # (C, N)
+        t_far = torch.maximum(t1, t2).amin(dim=-1)
         hit = (t_near <= t_far) & (t_near > eps)
-        t_near = torch.where(hit, t_near, torch.full_like(t_near, float("inf")))
-        best, box = t_near.min(dim=-1)
-        found = torch.isfinite(best)
+        best, box = torch.where(hit, t_near, float("inf")).min(dim=-1)
         t_out[start : start + chunk] = best
-        box_out[start : start + chunk] = torch.where(found, box, -1)
-        axis_out[start : start + chunk] = torch.gather(face, 1, box[:, None])[:, 0]
-    return HitRecord(t=t_out, box=box_out, axis=axis_out)
+        box_out[start : start + chunk] = torch.where(torch.isfinite(best), box, -1)
+    # The face hit is the slab entered last, found again for the winning box only.
+    b = box_out.clamp_min(0)
+    near = torch.minimum((lo[b] - origins) * inv, (hi[b] - origins) * inv)
+    return HitRecord(t=t_out, box=box_out, axis=near.argmax(dim=-1))
+
+
+def _tile_boxes(
+    lo: torch.Tensor, hi: torch.Tensor, pose: torch.Tensor, intrinsics: torch.Tensor, tiles: torch.Tensor
+) -> torch.Tensor:
+    """Which boxes can be seen through which image tiles of one camera (conservative culling).
+
+    Args:
+        lo: ``(N, 3)`` box minimum corners (world metres).
+        hi: ``(N, 3)`` box maximum corners.
+        pose: ``(4, 4)`` OpenCV camera-to-world matrix.
+        intrinsics: ``(3, 3)`` pixels.
+        tiles: ``(P, 4)`` tile pixel ranges ``(u0, v0, u1, v1)`` (end exclusive).
+
+    Returns:
+        ``(P, N)`` bool: the box's projection may overlap the tile. Boxes entirely behind the camera never
+        do; boxes crossing the camera plane always may.
+    """
+    select = torch.tensor([[i >> 2 & 1, i >> 1 & 1, i & 1] for i in range(8)], dtype=torch.bool, device=lo.device)
+    corners = torch.where(select[None], hi[:, None, :], lo[:, None, :])  # (N, 8, 3)
+    cam = (corners - pose[:3, 3]) @ pose[:3, :3]  # camera-frame corners
+    z = cam[..., 2]
+    near = 1e-3
+    ahead, behind = (z > near).all(dim=-1), (z <= near).all(dim=-1)
+    zc = z.clamp_min(near)
+    u = intrinsics[0, 0] * cam[..., 0] / zc + intrinsics[0, 2]
+    v = intrinsics[1, 1] * cam[..., 1] / zc + intrinsics[1, 2]
+    u0, u1, v0, v1 = u.amin(-1), u.amax(-1), v.amin(-1), v.amax(-1)  # (N,)
+    t = tiles.to(lo.dtype)[:, :, None]
+    overlap = (u1 >= t[:, 0] + 0.5) & (u0 <= t[:, 2] - 0.5) & (v1 >= t[:, 1] + 0.5) & (v0 <= t[:, 3] - 0.5)
+    return (overlap & ahead) | (~ahead & ~behind)
+
+
+def _tiles(height: int, width: int, tile: int) -> torch.Tensor:
+    """``(P, 4)`` long tile ranges ``(u0, v0, u1, v1)`` covering an image, row-major."""
+    return torch.tensor(
+        [(u, v, min(u + tile, width), min(v + tile, height)) for v in range(0, height, tile) for u in range(0, width, tile)]
+    )
+
+
+def cast_frames(
+    scene_lo: torch.Tensor,
+    scene_hi: torch.Tensor,
+    pose: torch.Tensor,
+    intrinsics: torch.Tensor,
+    height: int,
+    width: int,
+    tile: int = 32,
+    pairs_per_chunk: int = 1 << 21,
+) -> tuple[torch.Tensor, torch.Tensor, HitRecord]:
+    """Cast every pixel ray of T cameras, tile by tile, each tile against the boxes it can see.
+
+    Args:
+        scene_lo: ``(N, 3)`` box minimum corners (world metres).
+        scene_hi: ``(N, 3)`` box maximum corners.
+        pose: ``(T, 4, 4)`` OpenCV camera-to-world matrices.
+        intrinsics: ``(3, 3)`` pixels.
+        height: image height H.
+        width: image width W.
+        tile: tile side in pixels.
+        pairs_per_chunk: ray-box pairs per chunk of :func:`intersect_boxes`.
+
+    Returns:
+        origins ``(T*H*W, 3)``, directions ``(T*H*W, 3)`` (row-major over t, v, u), and the
+        :class:`HitRecord` of every ray, its box indices into the scene's boxes.
+    """
+    origins, directions = camera_rays(pose, intrinsics, height, width)
+    frames = origins.shape[0]
+    k = intrinsics.to(device=pose.device, dtype=torch.float32)
+    tiles = _tiles(height, width, tile)
+    t_all = torch.full((frames, height, width), float("inf"), device=pose.device)
+    box_all = torch.full((frames, height, width), -1, dtype=torch.long, device=pose.device)
+    axis_all = torch.zeros((frames, height, width), dtype=torch.long, device=pose.device)
+    for f in range(frames):
+        visible = _tile_boxes(scene_lo, scene_hi, pose[f].to(torch.float32), k, tiles)
+        for index, (u0, v0, u1, v1) in enumerate(tiles.tolist()):
+            boxes = visible[index].nonzero()[:, 0]
+            if boxes.numel() == 0:
+                continue
+            o = origins[f, v0:v1, u0:u1].reshape(-1, 3)
+            d = directions[f, v0:v1, u0:u1].reshape(-1, 3)
+            hit = intersect_boxes(o, d, scene_lo[boxes], scene_hi[boxes], pairs_per_chunk)
+            shape = (v1 - v0, u1 - u0)
+            t_all[f, v0:v1, u0:u1] = hit.t.reshape(shape)
+            box_all[f, v0:v1, u0:u1] = torch.where(hit.box >= 0, boxes[hit.box.clamp_min(0)], -1).reshape(shape)
+            axis_all[f, v0:v1, u0:u1] = hit.axis.reshape(shape)
+    record = HitRecord(t=t_all.reshape(-1), box=box_all.reshape(-1), axis=axis_all.reshape(-1))
+    return origins.reshape(-1, 3), directions.reshape(-1, 3), record
 
 
 def render(
@@ -146,6 +234,7 @@ def render(
     generator: torch.Generator | None = None,
     max_depth: float = HABITAT_MAX_DEPTH,
     noise_std: float = 0.012,
+    tile: int = 32,
     pairs_per_chunk: int = 1 << 21,
 ) -> Frames:
     """Render rgb, depth and labels of a scene seen by posed cameras.
@@ -162,6 +251,7 @@ def render(
         generator: randomness of the pixel noise (None: no noise).
         max_depth: depth clamp in metres (Habitat's 10 m).
         noise_std: standard deviation of the rgb noise in [0, 1] units.
+        tile: side in pixels of the image tiles whose rays are cast together against the boxes they can see.
         pairs_per_chunk: ray-box pairs per chunk of :func:`intersect_boxes`.
 
     Returns:
@@ -169,11 +259,10 @@ def render(
         ``(T, H, W)`` int64.
     """
     device = pose.device
-    origins, directions = camera_rays(pose, intrinsics, height, width)
-    frames = origins.shape[0]
-    origins, directions = origins.reshape(-1, 3), directions.reshape(-1, 3)
     lo = scene.lo.to(device)
-    hits = intersect_boxes(origins, directions, lo, scene.hi.to(device), pairs_per_chunk)
+    origins, directions, hits = cast_frames(lo, scene.hi.to(device), pose, intrinsics, height, width, tile,
+                                            pairs_per_chunk)
+    frames = pose.shape[0]
     found = hits.box >= 0
     box = hits.box.clamp_min(0)
     depth = torch.where(found, hits.t.clamp(max=max_depth), torch.zeros_like(hits.t))
