@@ -3,7 +3,7 @@ _target_: t4m.data.datamodule.SyntheticWorldDataModule
 root: ${paths.data_dir}/synthetic_paper
 preset: paper
 num_train: 800
-num_val: 100
+num_val: 160
 seed: 0
 frames: null
 batch_size: 4

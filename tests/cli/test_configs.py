@@ -45,7 +45,7 @@ def test_memory_options(option: str, tmp_path: Path) -> None:
     cfg = _compose([f"model/memory={option}"], tmp_path)
     task = hydra.utils.instantiate(cfg.model)
     assert isinstance(task, L.LightningModule)
-    assert task.net.memory.out_channels == cfg.model.memory.hidden_size
+    assert task.net.decoder.layer[0].in_channels == task.net.memory.out_channels
 
 
 @pytest.mark.parametrize("option", _options("trainer"))

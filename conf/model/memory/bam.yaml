@@ -1,5 +1,6 @@
-# Bidirectional Allocentric Memory: forward GRU + backward GRU (own weights), 1x1 conv fusion 512 -> 256.
+# Table 5 row 7 "BiGRU + Conv Fusion (our BAM)": forward + backward GRU (own weights), 1x1 conv 512 -> 256.
 _target_: t4m.models.memory.build_memory
 name: bam
 in_channels: 64
 hidden_size: 256
+checkpoint: false

@@ -1,5 +1,6 @@
-# SMNet's memory: one forward GRU over the frames.
+# Table 5, first row "GRU (SMNet)": one forward GRU over the frames (SMNet's memory).
 _target_: t4m.models.memory.build_memory
 name: gru
 in_channels: 64
 hidden_size: 256
+checkpoint: false

@@ -35,12 +35,12 @@ def synth(args: argparse.Namespace) -> int:
     preset = PRESETS[args.preset]
     root = args.root or Path("data") / f"synthetic_{args.preset}"
     sizes = {
-        "train": preset.num_train if args.train is None else args.train,
-        "val": preset.num_val if args.val is None else args.val,
+        "train": preset.sizes["train"] if args.train is None else args.train,
+        "val": preset.sizes["val"] if args.val is None else args.val,
     }
     if args.test:
         sizes["test"] = args.test
-    if dataset_is_complete(root, args.preset) and not args.force:
+    if dataset_is_complete(root, args.preset, sizes) and not args.force:
         print(f"{root} already holds a complete '{args.preset}' world; pass --force to rebuild it.")
         return 0
     build_dataset(root, args.preset, sizes=sizes, seed=args.seed, progress=True)

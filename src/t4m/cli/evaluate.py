@@ -13,28 +13,18 @@ from omegaconf import DictConfig, OmegaConf
 from rich.console import Console
 
 from t4m.cli.config import build_trainer, config_dir
+from t4m.compat.formats import read_t4m_checkpoint
 from t4m.constants import CLASS_NAMES
 from t4m.metrics import flatten_metrics, format_metrics_markdown, format_metrics_rich
 from t4m.training.callbacks import CONFIG_KEY
 
 
 def load_checkpoint(path: str | Path) -> dict[str, Any]:
-    """Read a t4m training checkpoint (written by ``t4m-train``) from a local file."""
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"Checkpoint not found: {path}. Pass ckpt_path=PATH to a .ckpt file.")
-    try:
-        # A Lightning checkpoint of the user's own run: it holds partial optimiser factories, so the
-        # restricted weights-only unpickler cannot read it.
-        checkpoint = torch.load(path, map_location="cpu", weights_only=False)
-    except Exception as err:  # torch raises several types for truncated or foreign files
-        raise ValueError(f"Cannot read checkpoint {path}: {err}") from err
-    if CONFIG_KEY not in checkpoint or "state_dict" not in checkpoint:
-        raise ValueError(
-            f"{path} is not a t4m-train checkpoint (no '{CONFIG_KEY}' / 'state_dict' entries); "
-            "published Trans4Map/SMNet checkpoints need converting first."
-        )
-    return checkpoint
+    """Read a t4m checkpoint (written by ``t4m-train`` or ``t4m-convert``) from a local file.
+
+    See :func:`t4m.compat.read_t4m_checkpoint` (FileNotFoundError / ValueError naming the path).
+    """
+    return read_t4m_checkpoint(path)
 
 
 def evaluate(cfg: DictConfig) -> dict[str, torch.Tensor]:

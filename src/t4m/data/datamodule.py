@@ -120,5 +120,5 @@ class SyntheticWorldDataModule(CropsDataModule):
     def prepare_data(self) -> None:
         from t4m.world import build_dataset, dataset_is_complete
 
-        if not dataset_is_complete(self.root, self.preset):
+        if not dataset_is_complete(self.root, self.preset, self.sizes):
             build_dataset(self.root, self.preset, sizes=self.sizes, seed=self.seed, progress=True)

@@ -65,7 +65,9 @@ class SegFormerHead(nn.Module):
 
     Forward:
         features: L maps, level i of shape (N, C_i, h_i, w_i), level 1 the largest.
-        returns: (N, out_channels, h_1, w_1). Levels 2..L are resized to (h_1, w_1) bilinearly
+        size: output (h, w); default (h_1, w_1). Single-scale backbones (FAN, all levels at 1/16) pass 1/4
+            of the image size here.
+        returns: (N, out_channels, h, w). Each level whose size differs from (h, w) is resized bilinearly
         (align_corners=False) after projection; the concatenation order is level L, ..., 1 as in SegFormer.
     """
 
@@ -106,13 +108,13 @@ class SegFormerHead(nn.Module):
                     f"got {tuple(x.shape)}"
                 )
 
-    def forward(self, features: Sequence[torch.Tensor]) -> torch.Tensor:
+    def forward(self, features: Sequence[torch.Tensor], size: Sequence[int] | None = None) -> torch.Tensor:
         self._check(features)
-        size = features[0].shape[-2:]
+        size = tuple(features[0].shape[-2:]) if size is None else (int(size[0]), int(size[1]))
         projected = []
         for i, x in enumerate(features):
             y = getattr(self, f"linear_c{i + 1}")(x)
-            if i > 0:
+            if tuple(y.shape[-2:]) != size:
                 y = F.interpolate(y, size=size, mode="bilinear", align_corners=False)
             projected.append(y)
         x = self.linear_fuse(torch.cat(projected[::-1], dim=1))

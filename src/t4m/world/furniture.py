@@ -119,8 +119,14 @@ def build_table(generator: torch.Generator, coffee: bool = False) -> Furniture:
         length, depth, height = _u(generator, 0.8, 1.2), _u(generator, 0.45, 0.7), _u(generator, 0.38, 0.5)
     else:
         length, depth, height = _u(generator, 1.0, 2.0), _u(generator, 0.75, 1.0), _u(generator, 0.72, 0.78)
-    wood = sample_material(generator, _pick(generator, ("wood_light", "wood_dark", "wood_light", "painted_white")))
-    legs = wood if _chance(generator, 0.6) else sample_material(generator, _pick(generator, ("metal", "painted_dark")))
+    wood = sample_material(
+        generator, _pick(generator, ("wood_light", "wood_dark", "wood_light", "painted_white"))
+    )
+    legs = (
+        wood
+        if _chance(generator, 0.6)
+        else sample_material(generator, _pick(generator, ("metal", "painted_dark")))
+    )
     top_t, leg, inset = _u(generator, 0.03, 0.05), _u(generator, 0.04, 0.07), _u(generator, 0.02, 0.07)
     label = _L["table"]
     parts = [_box(-length / 2, height - top_t, -depth / 2, length / 2, height, depth / 2, label, wood, 0)]
@@ -128,12 +134,34 @@ def build_table(generator: torch.Generator, coffee: bool = False) -> Furniture:
         for sz in (-1, 1):
             x0 = sx * (length / 2 - inset)
             z0 = sz * (depth / 2 - inset)
-            parts.append(_box(min(x0, x0 - sx * leg), 0, min(z0, z0 - sz * leg), max(x0, x0 - sx * leg),
-                              height - top_t, max(z0, z0 - sz * leg), label, legs, 1))
+            parts.append(
+                _box(
+                    min(x0, x0 - sx * leg),
+                    0,
+                    min(z0, z0 - sz * leg),
+                    max(x0, x0 - sx * leg),
+                    height - top_t,
+                    max(z0, z0 - sz * leg),
+                    label,
+                    legs,
+                    1,
+                )
+            )
     if coffee and _chance(generator, 0.4):
         shelf_y = _u(generator, 0.08, 0.15)
-        parts.append(_box(-length / 2 + inset + leg, shelf_y, -depth / 2 + inset + leg, length / 2 - inset - leg,
-                          shelf_y + 0.02, depth / 2 - inset - leg, label, wood, 0))
+        parts.append(
+            _box(
+                -length / 2 + inset + leg,
+                shelf_y,
+                -depth / 2 + inset + leg,
+                length / 2 - inset - leg,
+                shelf_y + 0.02,
+                depth / 2 - inset - leg,
+                label,
+                wood,
+                0,
+            )
+        )
     return Furniture(parts, length, depth)
 
 
@@ -160,18 +188,44 @@ def build_chair(generator: torch.Generator) -> Furniture:
     for sx in (-1, 1):
         for sz in (-1, 1):
             x0, z0 = sx * width / 2, sz * depth / 2
-            parts.append(_box(min(x0, x0 - sx * leg), 0, min(z0, z0 - sz * leg), max(x0, x0 - sx * leg),
-                              seat_h - seat_t, max(z0, z0 - sz * leg), label, frame, 1))
+            parts.append(
+                _box(
+                    min(x0, x0 - sx * leg),
+                    0,
+                    min(z0, z0 - sz * leg),
+                    max(x0, x0 - sx * leg),
+                    seat_h - seat_t,
+                    max(z0, z0 - sz * leg),
+                    label,
+                    frame,
+                    1,
+                )
+            )
     top = seat_h + back_h
     if _chance(generator, 0.5):
-        parts.append(_box(-width / 2, seat_h, -depth / 2, width / 2, top, -depth / 2 + back_t, label, seat, 0))
+        parts.append(
+            _box(-width / 2, seat_h, -depth / 2, width / 2, top, -depth / 2 + back_t, label, seat, 0)
+        )
     else:
         post = min(leg, back_t)
         for sx in (-1, 1):
             x0 = sx * width / 2
-            parts.append(_box(min(x0, x0 - sx * post), seat_h, -depth / 2, max(x0, x0 - sx * post),
-                              top - 0.08, -depth / 2 + back_t, label, frame, 1))
-        parts.append(_box(-width / 2, top - 0.08, -depth / 2, width / 2, top, -depth / 2 + back_t, label, frame, 0))
+            parts.append(
+                _box(
+                    min(x0, x0 - sx * post),
+                    seat_h,
+                    -depth / 2,
+                    max(x0, x0 - sx * post),
+                    top - 0.08,
+                    -depth / 2 + back_t,
+                    label,
+                    frame,
+                    1,
+                )
+            )
+        parts.append(
+            _box(-width / 2, top - 0.08, -depth / 2, width / 2, top, -depth / 2 + back_t, label, frame, 0)
+        )
     return Furniture(parts, width, depth)
 
 
@@ -180,7 +234,9 @@ def build_bed(generator: torch.Generator) -> Furniture:
     width = _u(generator, 0.9, 1.2) if _chance(generator, 0.35) else _u(generator, 1.4, 1.9)
     length, base_h = _u(generator, 1.95, 2.15), _u(generator, 0.22, 0.35)
     mattress_h, head_t, head_h = _u(generator, 0.18, 0.26), _u(generator, 0.05, 0.1), _u(generator, 0.9, 1.3)
-    frame = sample_material(generator, _pick(generator, ("wood_light", "wood_dark", "fabric_sofa", "painted_white")))
+    frame = sample_material(
+        generator, _pick(generator, ("wood_light", "wood_dark", "fabric_sofa", "painted_white"))
+    )
     sheet = sample_material(generator, "fabric_bed")
     blanket = sample_material(generator, _pick(generator, ("fabric_bed", "stripes_bed", "fabric_sofa")))
     label, half_w, back = _L["bed"], width / 2, -length / 2
@@ -221,8 +277,19 @@ def build_sofa(generator: torch.Generator) -> Furniture:
     for sx in (-1, 1):
         for sz in (-1, 1):
             x0, z0 = sx * (hw - 0.03), sz * (hd - 0.03)
-            parts.append(_box(min(x0, x0 - sx * 0.05), 0, min(z0, z0 - sz * 0.05), max(x0, x0 - sx * 0.05),
-                              leg_h, max(z0, z0 - sz * 0.05), label, feet, 1))
+            parts.append(
+                _box(
+                    min(x0, x0 - sx * 0.05),
+                    0,
+                    min(z0, z0 - sz * 0.05),
+                    max(x0, x0 - sx * 0.05),
+                    leg_h,
+                    max(z0, z0 - sz * 0.05),
+                    label,
+                    feet,
+                    1,
+                )
+            )
     count = int(torch.randint(1, 4, (), generator=generator))
     inner = width - 2 * arm
     slot = inner / count
@@ -231,8 +298,19 @@ def build_sofa(generator: torch.Generator) -> Furniture:
         size, thick = min(slot - 0.04, _u(generator, 0.35, 0.5)), _u(generator, 0.1, 0.16)
         cx = -hw + arm + slot * (index + 0.5) + _u(generator, -0.03, 0.03) * (slot - size)
         z0 = -hd + back_t
-        parts.append(_box(cx - size / 2, seat_h, z0, cx + size / 2, seat_h + size * 0.9, z0 + thick,
-                          _L["cushion"], cushion, 0))
+        parts.append(
+            _box(
+                cx - size / 2,
+                seat_h,
+                z0,
+                cx + size / 2,
+                seat_h + size * 0.9,
+                z0 + thick,
+                _L["cushion"],
+                cushion,
+                0,
+            )
+        )
     return Furniture(parts, width, depth)
 
 
@@ -240,7 +318,9 @@ def build_shelving(generator: torch.Generator) -> Furniture:
     """Shelving: tall open frame (sides, top, plinth, back) with several shelves holding rows of books."""
     width, depth, height = _u(generator, 0.6, 1.6), _u(generator, 0.28, 0.42), _u(generator, 0.9, 2.1)
     side, board = _u(generator, 0.02, 0.035), _u(generator, 0.02, 0.03)
-    wood = sample_material(generator, _pick(generator, ("wood_light", "wood_dark", "painted_white", "laminate")))
+    wood = sample_material(
+        generator, _pick(generator, ("wood_light", "wood_dark", "painted_white", "laminate"))
+    )
     label, hw, hd = _L["shelving"], width / 2, depth / 2
     parts = [
         _box(-hw, 0, -hd, -hw + side, height, hd, label, wood, 1),
@@ -260,13 +340,24 @@ def build_shelving(generator: torch.Generator) -> Furniture:
             fill = _u(generator, 0.4, 1.0) * (width - 2 * side - 0.02)
             x0 = -hw + side + 0.01 + _u(generator, 0.0, 1.0) * (width - 2 * side - 0.02 - fill)
             top = y0 + board + min(pitch - board - 0.03, _u(generator, 0.18, 0.3))
-            parts.append(_box(x0, y0 + board, -hd + 0.01, x0 + fill, top, -hd + 0.01 + depth * _u(generator, 0.6, 0.85),
-                              label, books, 0))
+            parts.append(
+                _box(
+                    x0,
+                    y0 + board,
+                    -hd + 0.01,
+                    x0 + fill,
+                    top,
+                    -hd + 0.01 + depth * _u(generator, 0.6, 0.85),
+                    label,
+                    books,
+                    0,
+                )
+            )
     return Furniture(parts, width, depth)
 
 
 def _fronts(generator, parts, label, x0, x1, y0, y1, z, rows, cols, front, handle) -> None:
-    """Append a grid of door / drawer front panels (with handles) on the plane ``z`` between x0..x1, y0..y1."""
+    """Append a grid of door / drawer fronts (with handles) on the plane ``z``, over x0..x1 by y0..y1."""
     gap = _u(generator, 0.006, 0.015)
     w, h = (x1 - x0) / cols, (y1 - y0) / rows
     for r in range(rows):
@@ -283,20 +374,38 @@ def _fronts(generator, parts, label, x0, x1, y0, y1, z, rows, cols, front, handl
 def build_chest_of_drawers(generator: torch.Generator) -> Furniture:
     """Chest of drawers: body on a plinth with 3-5 rows of drawer fronts (1-2 columns) and handles."""
     width, depth, height = _u(generator, 0.6, 1.4), _u(generator, 0.4, 0.55), _u(generator, 0.7, 1.3)
-    body = sample_material(generator, _pick(generator, ("wood_light", "wood_dark", "painted_white", "painted_colour")))
-    front = body if _chance(generator, 0.6) else sample_material(generator, _pick(generator, ("wood_light", "laminate")))
+    body = sample_material(
+        generator, _pick(generator, ("wood_light", "wood_dark", "painted_white", "painted_colour"))
+    )
+    front = (
+        body
+        if _chance(generator, 0.6)
+        else sample_material(generator, _pick(generator, ("wood_light", "laminate")))
+    )
     handle = sample_material(generator, _pick(generator, ("metal", "wood_dark")))
     label, hw, hd = _L["chest_of_drawers"], width / 2, depth / 2
     plinth, top_t = _u(generator, 0.05, 0.12), _u(generator, 0.02, 0.04)
     parts = [
         _box(-hw + 0.02, 0, -hd, hw - 0.02, plinth, hd - 0.07, label, body, 0),
         _box(-hw, plinth, -hd, hw, height - top_t, hd - 0.055, label, body, 0),
-        _box(-hw - 0.01, height - top_t, -hd, hw + 0.01, height, hd - 0.035, label, body, 0),
+        _box(-hw, height - top_t, -hd, hw, height, hd - 0.035, label, body, 0),
     ]
     rows = int(torch.randint(3, 6, (), generator=generator))
     cols = 2 if width > 1.0 and _chance(generator, 0.5) else 1
-    _fronts(generator, parts, label, -hw + 0.02, hw - 0.02, plinth + 0.01, height - top_t - 0.01, hd - 0.055,
-            rows, cols, front, handle)
+    _fronts(
+        generator,
+        parts,
+        label,
+        -hw + 0.02,
+        hw - 0.02,
+        plinth + 0.01,
+        height - top_t - 0.01,
+        hd - 0.055,
+        rows,
+        cols,
+        front,
+        handle,
+    )
     return Furniture(parts, width, depth)
 
 
@@ -304,8 +413,14 @@ def build_cabinet(generator: torch.Generator) -> Furniture:
     """Cabinet: closed body on a plinth with 1-2 doors (low sideboard or tall cupboard)."""
     width, depth = _u(generator, 0.5, 1.2), _u(generator, 0.4, 0.6)
     height = _u(generator, 0.75, 1.0) if _chance(generator, 0.55) else _u(generator, 1.6, 2.1)
-    body = sample_material(generator, _pick(generator, ("painted_white", "laminate", "wood_light", "painted_dark")))
-    door = body if _chance(generator, 0.5) else sample_material(generator, _pick(generator, ("wood_light", "laminate")))
+    body = sample_material(
+        generator, _pick(generator, ("painted_white", "laminate", "wood_light", "painted_dark"))
+    )
+    door = (
+        body
+        if _chance(generator, 0.5)
+        else sample_material(generator, _pick(generator, ("wood_light", "laminate")))
+    )
     handle = sample_material(generator, "metal")
     label, hw, hd = _L["cabinet"], width / 2, depth / 2
     plinth = _u(generator, 0.06, 0.12)
@@ -314,15 +429,29 @@ def build_cabinet(generator: torch.Generator) -> Furniture:
         _box(-hw, plinth, -hd, hw, height, hd - 0.035, label, body, 1),
     ]
     cols = 1 if width < 0.6 else 2
-    _fronts(generator, parts, label, -hw + 0.01, hw - 0.01, plinth + 0.01, height - 0.01, hd - 0.035, 1, cols,
-            door, handle)
+    _fronts(
+        generator,
+        parts,
+        label,
+        -hw + 0.01,
+        hw - 0.01,
+        plinth + 0.01,
+        height - 0.01,
+        hd - 0.035,
+        1,
+        cols,
+        door,
+        handle,
+    )
     return Furniture(parts, width, depth)
 
 
 def build_counter(generator: torch.Generator) -> Furniture:
     """Kitchen counter: base units with doors, a stone top and a sink (basin and faucet) on it."""
     length, depth, height = _u(generator, 1.2, 2.8), _u(generator, 0.58, 0.66), _u(generator, 0.88, 0.94)
-    body = sample_material(generator, _pick(generator, ("painted_white", "laminate", "wood_light", "painted_colour")))
+    body = sample_material(
+        generator, _pick(generator, ("painted_white", "laminate", "wood_light", "painted_colour"))
+    )
     top = sample_material(generator, "stone_top")
     handle = sample_material(generator, "metal")
     label, hl, hd = _L["counter"], length / 2, depth / 2
@@ -333,17 +462,33 @@ def build_counter(generator: torch.Generator) -> Furniture:
         _box(-hl, height - top_t, -hd, hl, height, hd, label, top, 0),
     ]
     units = max(2, round(length / 0.6))
-    _fronts(generator, parts, label, -hl + 0.01, hl - 0.01, kick + 0.01, height - top_t - 0.01, hd - 0.04, 1,
-            units, body, handle)
+    _fronts(
+        generator,
+        parts,
+        label,
+        -hl + 0.01,
+        hl - 0.01,
+        kick + 0.01,
+        height - top_t - 0.01,
+        hd - 0.04,
+        1,
+        units,
+        body,
+        handle,
+    )
     sink_mat = sample_material(generator, _pick(generator, ("metal", "ceramic_white")))
     sw, sd, sh = _u(generator, 0.45, 0.75), _u(generator, 0.38, 0.45), _u(generator, 0.1, 0.18)
     cx = _u(generator, -hl + sw / 2 + 0.05, hl - sw / 2 - 0.05)
     cz = -hd + 0.08 + sd / 2
     sink = _L["sink"]
-    parts.append(_box(cx - sw / 2, height, cz - sd / 2, cx + sw / 2, height + sh, cz + sd / 2, sink, sink_mat, 0))
+    parts.append(
+        _box(cx - sw / 2, height, cz - sd / 2, cx + sw / 2, height + sh, cz + sd / 2, sink, sink_mat, 0)
+    )
     tap = sample_material(generator, "metal")
     parts.append(_box(cx - 0.02, height, -hd + 0.02, cx + 0.02, height + sh + 0.22, -hd + 0.06, sink, tap, 1))
-    parts.append(_box(cx - 0.02, height + sh + 0.17, -hd + 0.06, cx + 0.02, height + sh + 0.21, cz, sink, tap, 2))
+    parts.append(
+        _box(cx - 0.02, height + sh + 0.17, -hd + 0.06, cx + 0.02, height + sh + 0.21, cz, sink, tap, 2)
+    )
     return Furniture(parts, length, depth)
 
 
@@ -382,8 +527,17 @@ def build_plant(generator: torch.Generator, small: bool = False) -> Furniture:
     label = _L["plant"]
     parts = [
         _box(-pot_w / 2, 0, -pot_w / 2, pot_w / 2, pot_h, pot_w / 2, label, pot, 1),
-        _box(-pot_w / 2 + 0.015, pot_h, -pot_w / 2 + 0.015, pot_w / 2 - 0.015, pot_h + 0.005, pot_w / 2 - 0.015,
-             label, sample_material(generator, "soil"), 0),
+        _box(
+            -pot_w / 2 + 0.015,
+            pot_h,
+            -pot_w / 2 + 0.015,
+            pot_w / 2 - 0.015,
+            pot_h + 0.005,
+            pot_w / 2 - 0.015,
+            label,
+            sample_material(generator, "soil"),
+            0,
+        ),
     ]
     crown = _u(generator, 0.5, 1.3) * scale
     stem_h = pot_h + crown * _u(generator, 0.2, 0.5)
@@ -395,8 +549,19 @@ def build_plant(generator: torch.Generator, small: bool = False) -> Furniture:
         cx, cz = _u(generator, -1, 1) * (radius - sx / 2), _u(generator, -1, 1) * (radius - sz / 2)
         cy = stem_h + _u(generator, -0.3, 0.6) * crown * 0.5
         y0 = max(pot_h + 0.01, cy - sy)
-        parts.append(_box(cx - sx / 2, y0, cz - sz / 2, cx + sx / 2, y0 + 2 * sy, cz + sz / 2, label, leaves,
-                          int(torch.randint(0, 3, (), generator=generator))))
+        parts.append(
+            _box(
+                cx - sx / 2,
+                y0,
+                cz - sz / 2,
+                cx + sx / 2,
+                y0 + 2 * sy,
+                cz + sz / 2,
+                label,
+                leaves,
+                int(torch.randint(0, 3, (), generator=generator)),
+            )
+        )
     extent = max(pot_w, 2 * radius)
     return Furniture(parts, extent, extent)
 

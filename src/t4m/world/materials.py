@@ -85,10 +85,26 @@ RECIPES: dict[str, _Recipe] = {
     "floor_tiles": _Recipe("tiles", (20, 50), (0.05, 0.3), (0.55, 0.9), (0.3, 0.6), darken=(0.5, 0.7)),
     "floor_planks": _Recipe("planks", (20, 38), (0.35, 0.65), (0.35, 0.75), (0.12, 0.2)),
     "carpet": _Recipe("carpet", (0, 360), (0.05, 0.35), (0.3, 0.6), (0.01, 0.02)),
-    "rug": _Recipe("stripes", (0, 360), (0.3, 0.7), (0.3, 0.7), (0.08, 0.3), hue_b=(0, 360), sat_b=(0.2, 0.6),
-                   val_b=(0.5, 0.9)),
-    "picture": _Recipe("stripes", (0, 360), (0.3, 0.8), (0.3, 0.9), (0.05, 0.2), hue_b=(0, 360),
-                       sat_b=(0.2, 0.8), val_b=(0.2, 0.9)),
+    "rug": _Recipe(
+        "stripes",
+        (0, 360),
+        (0.3, 0.7),
+        (0.3, 0.7),
+        (0.08, 0.3),
+        hue_b=(0, 360),
+        sat_b=(0.2, 0.6),
+        val_b=(0.5, 0.9),
+    ),
+    "picture": _Recipe(
+        "stripes",
+        (0, 360),
+        (0.3, 0.8),
+        (0.3, 0.9),
+        (0.05, 0.2),
+        hue_b=(0, 360),
+        sat_b=(0.2, 0.8),
+        val_b=(0.2, 0.9),
+    ),
     "window": _Recipe("plain", (195, 215), (0.1, 0.3), (0.9, 1.0), (1.0, 2.0)),
     "door": _Recipe("wood", (25, 40), (0.2, 0.5), (0.45, 0.85), (0.05, 0.1)),
     # Furniture.
@@ -101,13 +117,37 @@ RECIPES: dict[str, _Recipe] = {
     "fabric_sofa": _Recipe("fabric", (0, 360), (0.1, 0.5), (0.25, 0.7), (0.01, 0.03), darken=(0.8, 0.92)),
     "leather": _Recipe("plain", (10, 30), (0.5, 0.8), (0.12, 0.35), (0.3, 0.6)),
     "fabric_bed": _Recipe("fabric", (0, 360), (0.0, 0.25), (0.7, 0.97), (0.01, 0.03), darken=(0.85, 0.95)),
-    "stripes_bed": _Recipe("stripes", (180, 260), (0.2, 0.6), (0.4, 0.85), (0.05, 0.15), hue_b=(0, 60),
-                           sat_b=(0.0, 0.2), val_b=(0.8, 0.97)),
+    "stripes_bed": _Recipe(
+        "stripes",
+        (180, 260),
+        (0.2, 0.6),
+        (0.4, 0.85),
+        (0.05, 0.15),
+        hue_b=(0, 60),
+        sat_b=(0.0, 0.2),
+        val_b=(0.8, 0.97),
+    ),
     "fabric_cushion": _Recipe("fabric", (0, 360), (0.45, 0.9), (0.5, 0.95), (0.01, 0.02), darken=(0.8, 0.92)),
-    "stripes_cushion": _Recipe("stripes", (0, 360), (0.5, 0.9), (0.5, 0.95), (0.03, 0.07), hue_b=(0, 360),
-                               sat_b=(0.0, 0.3), val_b=(0.85, 1.0)),
-    "books": _Recipe("books", (0, 360), (0.4, 0.85), (0.25, 0.8), (0.02, 0.045), hue_b=(20, 40),
-                     sat_b=(0.2, 0.5), val_b=(0.05, 0.15)),
+    "stripes_cushion": _Recipe(
+        "stripes",
+        (0, 360),
+        (0.5, 0.9),
+        (0.5, 0.95),
+        (0.03, 0.07),
+        hue_b=(0, 360),
+        sat_b=(0.0, 0.3),
+        val_b=(0.85, 1.0),
+    ),
+    "books": _Recipe(
+        "books",
+        (0, 360),
+        (0.4, 0.85),
+        (0.25, 0.8),
+        (0.02, 0.045),
+        hue_b=(20, 40),
+        sat_b=(0.2, 0.5),
+        val_b=(0.05, 0.15),
+    ),
     "leaves": _Recipe("leaves", (85, 135), (0.45, 0.85), (0.35, 0.7), (0.03, 0.07), darken=(0.25, 0.45)),
     "stem": _Recipe("wood", (25, 45), (0.4, 0.7), (0.2, 0.4), (0.02, 0.04)),
     "pot_terracotta": _Recipe("plain", (12, 24), (0.55, 0.8), (0.5, 0.8), (0.3, 0.6)),
@@ -116,9 +156,19 @@ RECIPES: dict[str, _Recipe] = {
     "stone_top": _Recipe("stone", (0, 60), (0.0, 0.2), (0.15, 0.9), (0.01, 0.02), darken=(0.3, 0.6)),
     "metal": _Recipe("metal", (190, 220), (0.02, 0.1), (0.6, 0.85), (0.01, 0.03)),
     "ceramic_white": _Recipe("plain", (190, 220), (0.0, 0.05), (0.9, 1.0), (0.3, 0.6)),
-    "brick": _Recipe("brick", (5, 20), (0.5, 0.8), (0.35, 0.65), (0.2, 0.25), hue_b=(30, 45), sat_b=(0.05, 0.2),
-                     val_b=(0.6, 0.85)),
-    "stone_fireplace": _Recipe("tiles", (25, 45), (0.05, 0.25), (0.45, 0.75), (0.15, 0.3), darken=(0.55, 0.75)),
+    "brick": _Recipe(
+        "brick",
+        (5, 20),
+        (0.5, 0.8),
+        (0.35, 0.65),
+        (0.2, 0.25),
+        hue_b=(30, 45),
+        sat_b=(0.05, 0.2),
+        val_b=(0.6, 0.85),
+    ),
+    "stone_fireplace": _Recipe(
+        "tiles", (25, 45), (0.05, 0.25), (0.45, 0.75), (0.15, 0.3), darken=(0.55, 0.75)
+    ),
     "soot": _Recipe("plain", (10, 30), (0.1, 0.4), (0.03, 0.12), (0.3, 0.6)),
 }
 """Named material recipes; each samples its colours per object within the given ranges."""
@@ -163,14 +213,22 @@ def sample_material(generator: torch.Generator, recipe: str) -> Material:
     if recipe not in RECIPES:
         raise ValueError(f"unknown material recipe {recipe!r}; choose one of {sorted(RECIPES)}")
     spec = RECIPES[recipe]
-    hue, sat, val = _uniform(generator, spec.hue), _uniform(generator, spec.sat), _uniform(generator, spec.val)
+    hue, sat, val = (
+        _uniform(generator, spec.hue),
+        _uniform(generator, spec.sat),
+        _uniform(generator, spec.val),
+    )
     colour_a = _hsv(hue, sat, val)
     if spec.hue_b is not None and spec.sat_b is not None and spec.val_b is not None:
-        colour_b = _hsv(_uniform(generator, spec.hue_b), _uniform(generator, spec.sat_b),
-                        _uniform(generator, spec.val_b))
+        colour_b = _hsv(
+            _uniform(generator, spec.hue_b), _uniform(generator, spec.sat_b), _uniform(generator, spec.val_b)
+        )
     else:
-        colour_b = _hsv(hue + _uniform(generator, (-8.0, 8.0)), min(1.0, sat * 1.1),
-                        val * _uniform(generator, spec.darken))
+        colour_b = _hsv(
+            hue + _uniform(generator, (-8.0, 8.0)),
+            min(1.0, sat * 1.1),
+            val * _uniform(generator, spec.darken),
+        )
     scale = _uniform(generator, spec.scale)
     seed = int(torch.randint(0, 2**20, (), generator=generator))
     return Material(kind=_KIND[spec.texture], colour_a=colour_a, colour_b=colour_b, scale=scale, seed=seed)
@@ -318,7 +376,18 @@ def _carpet(s, t, a, b, scale, seed):
 
 
 _SHADERS = (
-    _plain, _wood, _fabric, _tiles, _planks, _brick, _stripes, _leaves, _stone, _books, _metal, _carpet
+    _plain,
+    _wood,
+    _fabric,
+    _tiles,
+    _planks,
+    _brick,
+    _stripes,
+    _leaves,
+    _stone,
+    _books,
+    _metal,
+    _carpet,
 )
 
 

@@ -26,6 +26,7 @@ class WorldPreset:
         resolution: metres per map cell.
         crops_per_scene: crops (walks) generated in each scene.
         sizes: default number of crops per split.
+        tile: side in pixels of the image tiles that are ray-cast together (per-tile box culling).
         pairs_per_chunk: ray-box pairs per ray-casting chunk (memory bound).
     """
 
@@ -38,6 +39,7 @@ class WorldPreset:
     resolution: float
     crops_per_scene: int = 4
     sizes: dict[str, int] = field(default_factory=dict)
+    tile: int = 32
     pairs_per_chunk: int = 1 << 21
 
     def intrinsics(self) -> torch.Tensor:
@@ -72,6 +74,7 @@ PRESETS: dict[str, WorldPreset] = {
         map_size=(250, 250),
         resolution=0.02,
         sizes={"train": 800, "val": 160},
+        tile=64,
     ),
 }
 """Built-in presets. ``paper`` matches SMNet's files (20 frames of 480x640, 250x250 cells of 2 cm)."""

@@ -52,7 +52,9 @@ class HitRecord(NamedTuple):
     axis: torch.Tensor
 
 
-def camera_rays(pose: torch.Tensor, intrinsics: torch.Tensor, height: int, width: int) -> tuple[torch.Tensor, torch.Tensor]:
+def camera_rays(
+    pose: torch.Tensor, intrinsics: torch.Tensor, height: int, width: int
+) -> tuple[torch.Tensor, torch.Tensor]:
     """World-frame rays of every pixel, scaled so that the ray parameter is z-depth.
 
     Args:
@@ -76,7 +78,9 @@ def camera_rays(pose: torch.Tensor, intrinsics: torch.Tensor, height: int, width
         torch.arange(width, device=pose.device, dtype=torch.float32),
         indexing="ij",
     )
-    cam = torch.stack([(u + 0.5 - k[0, 2]) / k[0, 0], (v + 0.5 - k[1, 2]) / k[1, 1], torch.ones_like(u)], dim=-1)
+    cam = torch.stack(
+        [(u + 0.5 - k[0, 2]) / k[0, 0], (v + 0.5 - k[1, 2]) / k[1, 1], torch.ones_like(u)], dim=-1
+    )
     directions = torch.einsum("tij,hwj->thwi", pose[:, :3, :3], cam)
     origins = pose[:, None, None, :3, 3].expand_as(directions)
     return origins, directions
@@ -111,7 +115,9 @@ def intersect_boxes(
             f"{tuple(directions.shape)}"
         )
     if lo.shape != hi.shape or lo.ndim != 2 or lo.shape[-1] != 3:
-        raise ValueError(f"lo and hi must both have shape (N, 3), got {tuple(lo.shape)} and {tuple(hi.shape)}")
+        raise ValueError(
+            f"lo and hi must both have shape (N, 3), got {tuple(lo.shape)} and {tuple(hi.shape)}"
+        )
     count = origins.shape[0]
     lo, hi = lo.to(origins), hi.to(origins)
     t_out = torch.full((count,), float("inf"), device=origins.device, dtype=origins.dtype)
@@ -153,7 +159,9 @@ def _tile_boxes(
         ``(P, N)`` bool: the box's projection may overlap the tile. Boxes entirely behind the camera never
         do; boxes crossing the camera plane always may.
     """
-    select = torch.tensor([[i >> 2 & 1, i >> 1 & 1, i & 1] for i in range(8)], dtype=torch.bool, device=lo.device)
+    select = torch.tensor(
+        [[i >> 2 & 1, i >> 1 & 1, i & 1] for i in range(8)], dtype=torch.bool, device=lo.device
+    )
     corners = torch.where(select[None], hi[:, None, :], lo[:, None, :])  # (N, 8, 3)
     cam = (corners - pose[:3, 3]) @ pose[:3, :3]  # camera-frame corners
     z = cam[..., 2]
@@ -163,15 +171,20 @@ def _tile_boxes(
     u = intrinsics[0, 0] * cam[..., 0] / zc + intrinsics[0, 2]
     v = intrinsics[1, 1] * cam[..., 1] / zc + intrinsics[1, 2]
     u0, u1, v0, v1 = u.amin(-1), u.amax(-1), v.amin(-1), v.amax(-1)  # (N,)
-    t = tiles.to(lo.dtype)[:, :, None]
-    overlap = (u1 >= t[:, 0] + 0.5) & (u0 <= t[:, 2] - 0.5) & (v1 >= t[:, 1] + 0.5) & (v0 <= t[:, 3] - 0.5)
+    t = tiles.to(device=lo.device, dtype=lo.dtype)[:, :, None]
+    first, last = t + 0.5 - 1e-3, t - 0.5 + 1e-3  # outermost pixel centres of each tile, with rounding slack
+    overlap = (u1 >= first[:, 0]) & (u0 <= last[:, 2]) & (v1 >= first[:, 1]) & (v0 <= last[:, 3])
     return (overlap & ahead) | (~ahead & ~behind)
 
 
 def _tiles(height: int, width: int, tile: int) -> torch.Tensor:
     """``(P, 4)`` long tile ranges ``(u0, v0, u1, v1)`` covering an image, row-major."""
     return torch.tensor(
-        [(u, v, min(u + tile, width), min(v + tile, height)) for v in range(0, height, tile) for u in range(0, width, tile)]
+        [
+            (u, v, min(u + tile, width), min(v + tile, height))
+            for v in range(0, height, tile)
+            for u in range(0, width, tile)
+        ]
     )
 
 
@@ -219,7 +232,9 @@ def cast_frames(
             hit = intersect_boxes(o, d, scene_lo[boxes], scene_hi[boxes], pairs_per_chunk)
             shape = (v1 - v0, u1 - u0)
             t_all[f, v0:v1, u0:u1] = hit.t.reshape(shape)
-            box_all[f, v0:v1, u0:u1] = torch.where(hit.box >= 0, boxes[hit.box.clamp_min(0)], -1).reshape(shape)
+            box_all[f, v0:v1, u0:u1] = torch.where(hit.box >= 0, boxes[hit.box.clamp_min(0)], -1).reshape(
+                shape
+            )
             axis_all[f, v0:v1, u0:u1] = hit.axis.reshape(shape)
     record = HitRecord(t=t_all.reshape(-1), box=box_all.reshape(-1), axis=axis_all.reshape(-1))
     return origins.reshape(-1, 3), directions.reshape(-1, 3), record
@@ -260,8 +275,9 @@ def render(
     """
     device = pose.device
     lo = scene.lo.to(device)
-    origins, directions, hits = cast_frames(lo, scene.hi.to(device), pose, intrinsics, height, width, tile,
-                                            pairs_per_chunk)
+    origins, directions, hits = cast_frames(
+        lo, scene.hi.to(device), pose, intrinsics, height, width, tile, pairs_per_chunk
+    )
     frames = pose.shape[0]
     found = hits.box >= 0
     box = hits.box.clamp_min(0)

@@ -28,7 +28,7 @@ from t4m.world.furniture import (
 )
 from t4m.world.materials import sample_material
 
-__all__ = ["AGENT_RADIUS", "GRID_RESOLUTION", "Scene", "SceneObject", "generate_scene"]
+__all__ = ["AGENT_RADIUS", "GRID_RESOLUTION", "Scene", "SceneObject", "generate_scene", "scene_from_boxes"]
 
 GRID_RESOLUTION: float = 0.05
 """Metres per cell of the placement / walkable grids."""
@@ -167,8 +167,12 @@ class _Layout:
         r1 = min(self.rows, math.ceil((z1 + margin) / GRID_RESOLUTION - 1e-6))
         return slice(r0, r1), slice(c0, c1)
 
-    def free(self, rect: tuple[float, float, float, float], room: tuple[float, float, float, float],
-             margin: float = 0.05) -> bool:
+    def free(
+        self,
+        rect: tuple[float, float, float, float],
+        room: tuple[float, float, float, float],
+        margin: float = 0.05,
+    ) -> bool:
         x0, z0, x1, z1 = rect
         if x0 < room[0] - 1e-6 or z0 < room[1] - 1e-6 or x1 > room[2] + 1e-6 or z1 > room[3] + 1e-6:
             return False
@@ -214,12 +218,17 @@ class _SceneBuilder:
     # ----------------------------------------------------------------------------------------- structure
     def build_rooms(self) -> None:
         g, w, d, h = self.generator, self.width, self.depth, self.height
-        floor = sample_material(g, ("floor_tiles", "floor_planks", "floor_planks", "carpet")[_randint(g, 0, 3)])
+        floor = sample_material(
+            g, ("floor_tiles", "floor_planks", "floor_planks", "carpet")[_randint(g, 0, 3)]
+        )
         wall = sample_material(g, "wall_paint" if _chance(g, 0.7) else "wall_cool")
         self.add_structure(Part((-_WALL, -0.1, -_WALL), (w + _WALL, 0.0, d + _WALL), _VOID, floor, 0))
         self.ceiling_index = len(self.parts)
-        self.add_structure(Part((-_WALL, h, -_WALL), (w + _WALL, h + 0.1, d + _WALL), _VOID,
-                                sample_material(g, "ceiling"), 0))
+        self.add_structure(
+            Part(
+                (-_WALL, h, -_WALL), (w + _WALL, h + 0.1, d + _WALL), _VOID, sample_material(g, "ceiling"), 0
+            )
+        )
         for lo, hi in (
             ((-_WALL, 0.0, -_WALL), (0.0, h, d + _WALL)),
             ((w, 0.0, -_WALL), (w + _WALL, h, d + _WALL)),
@@ -243,8 +252,15 @@ class _SceneBuilder:
         else:
             self.rooms = [(0.0, 0.0, w, d)]
 
-    def _wall_spot(self, room: tuple[float, float, float, float], side: int, along: float, width: float,
-                   depth: float, gap: float) -> tuple[float, float, int] | None:
+    def _wall_spot(
+        self,
+        room: tuple[float, float, float, float],
+        side: int,
+        along: float,
+        width: float,
+        depth: float,
+        gap: float,
+    ) -> tuple[float, float, int] | None:
         """Centre ``(x, z)`` and quarter turns of an object with its back on a room side, or None."""
         x0, z0, x1, z1 = room
         length = (x1 - x0) if side in (0, 1) else (z1 - z0)
@@ -265,7 +281,9 @@ class _SceneBuilder:
             room_index = _randint(g, 0, len(self.rooms) - 1)
             room = self.rooms[room_index]
             side = _randint(g, 0, 3)
-            spot = self._wall_spot(room, side, _u(g, 0.0, 1.0), furniture.width, furniture.depth, _u(g, 0.03, 0.08))
+            spot = self._wall_spot(
+                room, side, _u(g, 0.0, 1.0), furniture.width, furniture.depth, _u(g, 0.03, 0.08)
+            )
             if spot is None:
                 continue
             parts = rotate_parts(furniture.parts, spot[2], spot[0], spot[1])
@@ -273,8 +291,13 @@ class _SceneBuilder:
                 return self.add_object(parts, label, room_index)
         return None
 
-    def place_free(self, objects: list[tuple[Furniture, int, int, float, float]], room_index: int,
-                   centre: tuple[float, float], turns: int) -> bool:
+    def place_free(
+        self,
+        objects: list[tuple[Furniture, int, int, float, float]],
+        room_index: int,
+        centre: tuple[float, float],
+        turns: int,
+    ) -> bool:
         """Place a group of objects (furniture, label, local turns, local dx, dz) around ``centre``."""
         room = self.rooms[room_index]
         placed = []
@@ -290,7 +313,9 @@ class _SceneBuilder:
     def random_centre(self, room_index: int, margin: float) -> tuple[float, float]:
         x0, z0, x1, z1 = self.rooms[room_index]
         g = self.generator
-        return _u(g, x0 + margin, max(x0 + margin, x1 - margin)), _u(g, z0 + margin, max(z0 + margin, z1 - margin))
+        return _u(g, x0 + margin, max(x0 + margin, x1 - margin)), _u(
+            g, z0 + margin, max(z0 + margin, z1 - margin)
+        )
 
     # ----------------------------------------------------------------------------------------- furniture
     def table_set(self, tries: int = 30) -> None:
@@ -301,8 +326,11 @@ class _SceneBuilder:
         w, d = chair.width, chair.depth
         seats: list[tuple[int, float, float]] = []
         long_push = min(d - 0.08, table.depth / 2 - 0.03)
-        xs = [0.0] if clear_x < w + 0.03 else [-min(clear_x - w / 2 - 0.02, w / 2 + 0.12),
-                                                  min(clear_x - w / 2 - 0.02, w / 2 + 0.12)]
+        xs = (
+            [0.0]
+            if clear_x < w + 0.03
+            else [-min(clear_x - w / 2 - 0.02, w / 2 + 0.12), min(clear_x - w / 2 - 0.02, w / 2 + 0.12)]
+        )
         if clear_x >= w / 2 + 0.02:
             for turns, sign in ((2, 1.0), (0, -1.0)):
                 for x in xs:
@@ -334,7 +362,8 @@ class _SceneBuilder:
         """Put a small plant on the top of a table, chest of drawers or low cabinet."""
         g = self.generator
         candidates = [
-            (index, obj) for index, obj in enumerate(self.objects)
+            (index, obj)
+            for index, obj in enumerate(self.objects)
             if obj.label in (CLASS_NAMES.index(n) for n in ("table", "chest_of_drawers", "cabinet"))
         ]
         if not candidates:
@@ -350,13 +379,16 @@ class _SceneBuilder:
             return
         cx = _u(g, top.lo[0] + half + 0.05, top.hi[0] - half - 0.05)
         cz = _u(g, top.lo[2] + half + 0.05, top.hi[2] - half - 0.05)
-        lifted = [replace(p, lo=(p.lo[0], p.lo[1] + top.hi[1], p.lo[2]), hi=(p.hi[0], p.hi[1] + top.hi[1], p.hi[2]))
-                  for p in rotate_parts(plant.parts, 0, cx, cz)]
+        lifted = [
+            replace(p, lo=(p.lo[0], p.lo[1] + top.hi[1], p.lo[2]), hi=(p.hi[0], p.hi[1] + top.hi[1], p.hi[2]))
+            for p in rotate_parts(plant.parts, 0, cx, cz)
+        ]
         self.add_object(lifted, CLASS_NAMES.index("plant"), obj.room, occupy=False)
 
     # ----------------------------------------------------------------------------------------- clutter
-    def _on_wall(self, side: int, along: float, width: float, y0: float, y1: float, out: float,
-                 material_name: str) -> None:
+    def _on_wall(
+        self, side: int, along: float, width: float, y0: float, y1: float, out: float, material_name: str
+    ) -> None:
         """A thin void panel on an outer wall face, ``out`` metres proud of it."""
         g, w, d = self.generator, self.width, self.depth
         length = w if side in (0, 1) else d
@@ -390,19 +422,43 @@ class _SceneBuilder:
     def clutter(self) -> None:
         g = self.generator
         for _ in range(_randint(g, 0, 2)):
-            self._on_wall(_randint(g, 0, 3), _u(g, 0.1, 0.9), _u(g, 0.8, 1.6), _u(g, 0.8, 1.0), _u(g, 1.9, 2.3),
-                          0.008, "window")
+            self._on_wall(
+                _randint(g, 0, 3),
+                _u(g, 0.1, 0.9),
+                _u(g, 0.8, 1.6),
+                _u(g, 0.8, 1.0),
+                _u(g, 1.9, 2.3),
+                0.008,
+                "window",
+            )
         for _ in range(_randint(g, 0, 3)):
             y0 = _u(g, 1.2, 1.6)
-            self._on_wall(_randint(g, 0, 3), _u(g, 0.05, 0.95), _u(g, 0.3, 1.0), y0, y0 + _u(g, 0.3, 0.7), 0.015,
-                          "picture")
+            self._on_wall(
+                _randint(g, 0, 3),
+                _u(g, 0.05, 0.95),
+                _u(g, 0.3, 1.0),
+                y0,
+                y0 + _u(g, 0.3, 0.7),
+                0.015,
+                "picture",
+            )
         for room in self.rooms:
             if _chance(g, 0.5):
                 x0, z0, x1, z1 = room
                 rw, rd = min(_u(g, 1.2, 2.5), x1 - x0 - 0.4), min(_u(g, 1.0, 2.0), z1 - z0 - 0.4)
-                cx, cz = _u(g, x0 + 0.2 + rw / 2, x1 - 0.2 - rw / 2), _u(g, z0 + 0.2 + rd / 2, z1 - 0.2 - rd / 2)
-                self.add_structure(Part((cx - rw / 2, 0.0, cz - rd / 2), (cx + rw / 2, 0.006, cz + rd / 2), _VOID,
-                                        sample_material(g, "rug"), 0))
+                cx, cz = (
+                    _u(g, x0 + 0.2 + rw / 2, x1 - 0.2 - rw / 2),
+                    _u(g, z0 + 0.2 + rd / 2, z1 - 0.2 - rd / 2),
+                )
+                self.add_structure(
+                    Part(
+                        (cx - rw / 2, 0.0, cz - rd / 2),
+                        (cx + rw / 2, 0.006, cz + rd / 2),
+                        _VOID,
+                        sample_material(g, "rug"),
+                        0,
+                    )
+                )
 
     # ----------------------------------------------------------------------------------------- output
     def walkable(self) -> torch.Tensor:
@@ -418,14 +474,19 @@ def _furnish(builder: _SceneBuilder) -> None:
     if _chance(g, 0.7):
         builder.door()
     plan = [
-        ("bed", 0.75, 1), ("counter", 0.75, 1), ("sofa", 0.85, 1), ("fireplace", 0.65, 1),
-        ("shelving", 0.9, 2), ("cabinet", 0.9, 2), ("chest_of_drawers", 0.85, 2),
+        ("bed", 0.8, 1),
+        ("counter", 0.85, 1),
+        ("sofa", 0.9, 1),
+        ("fireplace", 0.8, 1),
+        ("shelving", 0.95, 2),
+        ("cabinet", 0.95, 2),
+        ("chest_of_drawers", 0.9, 2),
     ]
     for name, p, most in plan:
         if _chance(g, p):
             for _ in range(_randint(g, 1, most)):
                 builder.place_on_wall(BUILDERS[name](g), label(name))
-    if _chance(g, 0.9):
+    if _chance(g, 0.95):
         builder.table_set()
     if _chance(g, 0.5):
         builder.single(build_table(g, coffee=True), label("table"))
@@ -475,10 +536,19 @@ def generate_scene(generator: torch.Generator) -> Scene:
         objects = [replace(o, rect=(o.rect[1], o.rect[0], o.rect[3], o.rect[2])) for o in objects]
     shift = torch.tensor([offset[0], 0.0, offset[1]])
     rooms = [(r[0] + offset[0], r[1] + offset[1], r[2] + offset[0], r[3] + offset[1]) for r in rooms]
-    objects = [replace(o, rect=(o.rect[0] + offset[0], o.rect[1] + offset[1], o.rect[2] + offset[0],
-                                o.rect[3] + offset[1])) for o in objects]
+    objects = [
+        replace(
+            o,
+            rect=(o.rect[0] + offset[0], o.rect[1] + offset[1], o.rect[2] + offset[0], o.rect[3] + offset[1]),
+        )
+        for o in objects
+    ]
     elevation, azimuth = _u(g, 0.7, 1.3), _u(g, 0.0, 2 * math.pi)
-    light = (math.cos(elevation) * math.cos(azimuth), math.sin(elevation), math.cos(elevation) * math.sin(azimuth))
+    light = (
+        math.cos(elevation) * math.cos(azimuth),
+        math.sin(elevation),
+        math.cos(elevation) * math.sin(azimuth),
+    )
     warmth = _u(g, -0.08, 0.08)
     ceiling = torch.zeros(len(parts), dtype=torch.bool)
     ceiling[builder.ceiling_index] = True
@@ -503,4 +573,56 @@ def generate_scene(generator: torch.Generator) -> Scene:
         ambient=_u(g, 0.35, 0.55),
         tint=(1.0 + warmth, 1.0, 1.0 - warmth),
         height=height,
+    )
+
+
+def scene_from_boxes(
+    lo: torch.Tensor, hi: torch.Tensor, label: torch.Tensor, ceiling_index: int = -1
+) -> Scene:
+    """A plain scene of given boxes (flat grey material, no walkable space): for tests and examples.
+
+    Args:
+        lo: ``(N, 3)`` box minimum corners in metres.
+        hi: ``(N, 3)`` box maximum corners in metres, ``hi >= lo``.
+        label: ``(N,)`` integer labels.
+        ceiling_index: index of the box to treat as the ceiling, -1 for none.
+
+    Returns:
+        A :class:`Scene` with a single room spanning the boxes' footprint and no objects.
+    """
+    if lo.ndim != 2 or lo.shape[-1] != 3 or lo.shape != hi.shape:
+        raise ValueError(
+            f"lo and hi must both have shape (N, 3), got {tuple(lo.shape)} and {tuple(hi.shape)}"
+        )
+    if label.shape != lo.shape[:1]:
+        raise ValueError(f"label must have shape (N,) = ({lo.shape[0]},), got {tuple(label.shape)}")
+    if bool((hi < lo).any()):
+        raise ValueError("every box needs hi >= lo on all three axes")
+    count = lo.shape[0]
+    ceiling = torch.zeros(count, dtype=torch.bool)
+    if ceiling_index >= 0:
+        ceiling[ceiling_index] = True
+    x0, z0 = float(lo[:, 0].min()), float(lo[:, 2].min())
+    x1, z1 = float(hi[:, 0].max()), float(hi[:, 2].max())
+    return Scene(
+        lo=lo.to(torch.float32),
+        hi=hi.to(torch.float32),
+        label=label.to(torch.long),
+        kind=torch.zeros(count, dtype=torch.long),
+        colour_a=torch.full((count, 3), 0.6),
+        colour_b=torch.full((count, 3), 0.4),
+        scale=torch.ones(count),
+        seed=torch.arange(count, dtype=torch.long),
+        grain=torch.zeros(count, dtype=torch.long),
+        object_id=torch.full((count,), -1, dtype=torch.long),
+        ceiling=ceiling,
+        walkable=torch.zeros(1, 1, dtype=torch.bool),
+        grid_origin=(x0, z0),
+        grid_resolution=GRID_RESOLUTION,
+        rooms=((x0, z0, x1, z1),),
+        objects=(),
+        light_dir=(0.0, 1.0, 0.0),
+        ambient=0.5,
+        tint=(1.0, 1.0, 1.0),
+        height=float(hi[:, 1].max()),
     )

@@ -21,7 +21,11 @@ __all__ = ["crop_world_shift", "observed_mask", "projected_labels", "topdown_lab
 
 
 def topdown_labels(
-    scene: Scene, world_shift: torch.Tensor, map_size: Sequence[int], resolution: float, cells_per_chunk: int = 8192
+    scene: Scene,
+    world_shift: torch.Tensor,
+    map_size: Sequence[int],
+    resolution: float,
+    cells_per_chunk: int = 8192,
 ) -> torch.Tensor:
     """Label of the highest non-ceiling surface over every cell of a map crop (box-top rasterisation).
 
@@ -43,8 +47,14 @@ def topdown_labels(
     lo, hi = scene.lo[keep].to(torch.float64), scene.hi[keep].to(torch.float64)
     labels, top = scene.label[keep], hi[:, 1]
     # Cells a box's surface points fall into: the rounding rule of t4m.geometry.world_to_cells, per axis.
-    col_lo, col_hi = torch.round((lo[:, 0] - shift[0]) / resolution), torch.round((hi[:, 0] - shift[0]) / resolution)
-    row_lo, row_hi = torch.round((lo[:, 2] - shift[2]) / resolution), torch.round((hi[:, 2] - shift[2]) / resolution)
+    col_lo, col_hi = (
+        torch.round((lo[:, 0] - shift[0]) / resolution),
+        torch.round((hi[:, 0] - shift[0]) / resolution),
+    )
+    row_lo, row_hi = (
+        torch.round((lo[:, 2] - shift[2]) / resolution),
+        torch.round((hi[:, 2] - shift[2]) / resolution),
+    )
     row_grid, col_grid = torch.meshgrid(
         torch.arange(rows, dtype=torch.float64), torch.arange(cols, dtype=torch.float64), indexing="ij"
     )
@@ -119,7 +129,12 @@ def observed_mask(
         ``(Hm, Wm)`` bool.
     """
     projection = project_to_map(
-        depth[None], intrinsics, pose[None], world_shift[None].to(torch.float32), map_size, resolution,
+        depth[None],
+        intrinsics,
+        pose[None],
+        world_shift[None].to(torch.float32),
+        map_size,
+        resolution,
         ceiling_margin,
     )
     return projection.observed[0]
@@ -135,7 +150,7 @@ def projected_labels(
     resolution: float,
     ceiling_margin: float = CEILING_MARGIN,
 ) -> tuple[torch.Tensor, torch.Tensor]:
-    """"Seg GT -> Proj": per-pixel labels projected to the map, highest inlier point per cell over all frames.
+    """Seg GT -> Proj: per-pixel labels projected to the map (highest inlier point per cell, all frames).
 
     Args:
         label: ``(T, H, W)`` integer labels per pixel.
@@ -151,7 +166,9 @@ def projected_labels(
         labels ``(Hm, Wm)`` long (0 where unobserved) and observed ``(Hm, Wm)`` bool.
     """
     shift = world_shift[None].to(torch.float32)
-    projection = project_to_map(depth[None], intrinsics, pose[None], shift, map_size, resolution, ceiling_margin)
+    projection = project_to_map(
+        depth[None], intrinsics, pose[None], shift, map_size, resolution, ceiling_margin
+    )
     flat = top_down_labels(projection.points, projection.inlier, label[None], shift, map_size, resolution)
     rows, cols = int(map_size[0]), int(map_size[1])
     observed = flat[0] >= 0

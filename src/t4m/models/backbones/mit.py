@@ -307,6 +307,13 @@ class MixTransformer(nn.Module):
         tokens = getattr(self, f"norm{s + 1}")(tokens)
         return tokens.reshape(x.shape[0], h, w, -1).permute(0, 3, 1, 2).contiguous()
 
+    def forward_stage(self, x: torch.Tensor, level: int) -> torch.Tensor:
+        """Stage ``level`` (0-based) alone: images or the previous stage's (N, C, H', W') map -> stage map.
+
+        Used stage by stage by the RGB-D encoder, which adds the depth features between stages.
+        """
+        return self._stage(x, level)
+
     def forward_intermediates(
         self,
         x: torch.Tensor,

@@ -1,99 +1,123 @@
-"""SMNet's allocentric memory: one forward GRU cell per map cell, updated where the cell is observed."""
+"""Forward-only GRU memories: SMNet's GRU and Table 5 rows 1 (GRU + Conv) and 2 (GRU + 2 GRUCells)."""
 
 from __future__ import annotations
 
-from collections.abc import Iterable
-
-import torch
 from torch import Tensor, nn
 
 from t4m.constants import EGO_CHANNELS, HIDDEN_SIZE
+from t4m.models.memory.base import AllocentricMemory
+from t4m.models.memory.cells import GRUStack, make_gru_cell
 from t4m.models.memory.registry import register_memory
-from t4m.models.memory.sampling import ObservedFeatures, gather_observed
-
-GRU_INIT_RANGE: float = 0.01
-"""Half-width of the uniform initialisation of the GRU weights and input bias (SMNet, Trans4Map)."""
+from t4m.models.memory.scan import Direction
 
 
-def make_gru_cell(input_size: int, hidden_size: int) -> nn.GRUCell:
-    """A GRU cell initialised as in SMNet: weights and ``bias_ih`` ~ U(-0.01, 0.01), ``bias_hh`` = 0."""
-    cell = nn.GRUCell(input_size, hidden_size, bias=True)
-    with torch.no_grad():
-        for param in (cell.weight_ih, cell.weight_hh, cell.bias_ih):
-            param.uniform_(-GRU_INIT_RANGE, GRU_INIT_RANGE)
-        cell.bias_hh.zero_()
-    return cell
-
-
-def accumulate(cell: nn.GRUCell, observed: ObservedFeatures, num_rows: int, order: Iterable[int]) -> Tensor:
-    """Run a GRU cell over the frames in ``order``, updating only the map rows observed at each frame.
-
-    Args:
-        cell: GRU cell with ``input_size`` = C.
-        observed: features (K, C), rows (K,) and per-frame counts of the observed entries.
-        num_rows: rows of the flattened map state, B * Hm * Wm.
-        order: frame indices in the order they are fed (e.g. ``range(T)`` or ``reversed(range(T))``).
-
-    Returns:
-        (num_rows, hidden_size) final state; zero for rows never observed.
-    """
-    state = observed.values.new_zeros(num_rows, cell.hidden_size)
-    values = observed.values.split(observed.counts)
-    rows = observed.cells.split(observed.counts)
-    for t in order:
-        if observed.counts[t] == 0:
-            continue
-        updated = cell(values[t], state.index_select(0, rows[t]))
-        state = state.index_copy(0, rows[t], updated.to(state.dtype))
-    return state
-
-
-def check_map_size(indices: Tensor, map_size: tuple[int, int]) -> None:
-    """Raise ValueError unless ``indices`` (B, T, Hm * Wm) has Hm * Wm cells for ``map_size`` (Hm, Wm)."""
-    if indices.ndim != 3 or indices.shape[2] != map_size[0] * map_size[1]:
-        raise ValueError(
-            f"indices must be (B, T, Hm * Wm) = (B, T, {map_size[0] * map_size[1]}) for map_size "
-            f"{tuple(map_size)}, got shape {tuple(indices.shape)}"
-        )
-
-
-def to_map(state: Tensor, batch: int, map_size: tuple[int, int]) -> Tensor:
-    """Reshape a (B * Hm * Wm, C) state to a (B, C, Hm, Wm) map."""
-    return state.view(batch, map_size[0], map_size[1], state.shape[1]).permute(0, 3, 1, 2)
-
-
-@register_memory("gru")
-class GRUMemory(nn.Module):
-    """SMNet's memory: a single forward GRU over t = 0..T-1; the final state is the memory.
+class ForwardGRU(AllocentricMemory):
+    """A forward GRU over t = 0..T-1 (``rnn``, and ``rnn2`` when two cells are stacked), optionally a conv.
 
     Args:
         in_channels: channels C of the egocentric features.
-        hidden_size: channels of the memory (also ``out_channels``).
+        hidden_size: channels H of the state (and of the memory).
+        layers: GRU cells stacked per step (1 or 2); cell 2 reads cell 1's new state.
+        conv: apply a 1x1 convolution H -> H with bias (``fuse``) to the final state.
+        checkpoint: recompute the recurrence in segments during backward.
+        segment_steps: steps per checkpoint segment (default ceil(sqrt(T))).
     """
 
-    def __init__(self, in_channels: int = EGO_CHANNELS, hidden_size: int = HIDDEN_SIZE) -> None:
-        super().__init__()
-        self.in_channels = in_channels
-        self.hidden_size = hidden_size
+    def __init__(
+        self,
+        in_channels: int,
+        hidden_size: int,
+        layers: int,
+        conv: bool,
+        checkpoint: bool = False,
+        segment_steps: int | None = None,
+    ) -> None:
+        super().__init__(in_channels, hidden_size, checkpoint, segment_steps)
+        if layers not in (1, 2):
+            raise ValueError(f"layers must be 1 or 2, got {layers}")
         self.out_channels = hidden_size
         self.rnn = make_gru_cell(in_channels, hidden_size)
+        self.rnn2 = make_gru_cell(hidden_size, hidden_size) if layers == 2 else None
+        self.fuse = nn.Conv2d(hidden_size, hidden_size, kernel_size=1, bias=True) if conv else None
 
-    def forward(
-        self, features: Tensor, indices: Tensor, image_size: tuple[int, int], map_size: tuple[int, int]
-    ) -> Tensor:
-        """Accumulate egocentric features into the allocentric memory.
+    def directions(self) -> list[Direction]:
+        """One forward direction over the stacked cells."""
+        cells = [self.rnn] if self.rnn2 is None else [self.rnn, self.rnn2]
+        return [Direction(GRUStack(cells), reverse=False)]
 
-        Args:
-            features: (B, T, C, h, w) egocentric features.
-            indices: (B, T, Hm * Wm) long flat pixel index (v * W + u) of each cell's winning pixel, or -1.
-            image_size: (H, W) of the frames the indices refer to, in pixels.
-            map_size: (Hm, Wm) in cells.
+    def head(self, memory: Tensor) -> Tensor:
+        """``fuse`` (1x1 conv) when present, else identity: (B, H, Hm, Wm) -> (B, H, Hm, Wm)."""
+        return memory if self.fuse is None else self.fuse(memory)
 
-        Returns:
-            (B, hidden_size, Hm, Wm) memory; zero at never-observed cells.
-        """
-        check_map_size(indices, map_size)
-        observed = gather_observed(features, indices, image_size)
-        batch, steps = indices.shape[:2]
-        state = accumulate(self.rnn, observed, indices.shape[0] * indices.shape[2], range(steps))
-        return to_map(state, batch, map_size)
+
+@register_memory("gru")
+class GRUMemory(ForwardGRU):
+    """SMNet's memory (Table 5, first row "GRU (SMNet)"): one ``nn.GRUCell`` (``rnn``) over t = 0..T-1.
+
+    Structure: h_0 = 0; at step t every cell observed at t gets ``h = GRUCell(x_t, h)``; the memory is the
+    final h (B, H, Hm, Wm), zero at never-observed cells. ``out_channels`` = H.
+
+    Args:
+        in_channels: channels C of the egocentric features.
+        hidden_size: channels H of the memory.
+        checkpoint: recompute the recurrence in segments during backward.
+        segment_steps: steps per checkpoint segment.
+    """
+
+    def __init__(
+        self,
+        in_channels: int = EGO_CHANNELS,
+        hidden_size: int = HIDDEN_SIZE,
+        checkpoint: bool = False,
+        segment_steps: int | None = None,
+    ) -> None:
+        super().__init__(in_channels, hidden_size, 1, False, checkpoint, segment_steps)
+
+
+@register_memory("gru_conv")
+class GRUConvMemory(ForwardGRU):
+    """Table 5 row 1 "GRU + Conv": SMNet's forward GRU (``rnn``), then a 1x1 conv H -> H with bias (``fuse``).
+
+    The conv is BAM's fusion conv applied to the single direction's final state, so that the row isolates
+    the effect of the extra layer from that of the backward direction. ``out_channels`` = H.
+
+    Args:
+        in_channels: channels C of the egocentric features.
+        hidden_size: channels H of the memory.
+        checkpoint: recompute the recurrence in segments during backward.
+        segment_steps: steps per checkpoint segment.
+    """
+
+    def __init__(
+        self,
+        in_channels: int = EGO_CHANNELS,
+        hidden_size: int = HIDDEN_SIZE,
+        checkpoint: bool = False,
+        segment_steps: int | None = None,
+    ) -> None:
+        super().__init__(in_channels, hidden_size, 1, True, checkpoint, segment_steps)
+
+
+@register_memory("gru_2cells")
+class GRU2CellsMemory(ForwardGRU):
+    """Table 5 row 2 "GRU + 2 GRUCells": two stacked GRU cells per step, forward only.
+
+    At step t, for every cell observed at t: ``h1 = rnn(x_t, h1)``, then ``h2 = rnn2(h1, h2)`` (cell 2 reads
+    cell 1's new state; both states start at zero and update only where observed). The memory is the final
+    h2. ``out_channels`` = H.
+
+    Args:
+        in_channels: channels C of the egocentric features.
+        hidden_size: channels H of both cells and of the memory.
+        checkpoint: recompute the recurrence in segments during backward.
+        segment_steps: steps per checkpoint segment.
+    """
+
+    def __init__(
+        self,
+        in_channels: int = EGO_CHANNELS,
+        hidden_size: int = HIDDEN_SIZE,
+        checkpoint: bool = False,
+        segment_steps: int | None = None,
+    ) -> None:
+        super().__init__(in_channels, hidden_size, 2, False, checkpoint, segment_steps)

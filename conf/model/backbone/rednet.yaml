@@ -1,0 +1,8 @@
+# SMNet's RGB-D RedNet (two ResNet-50s fused by addition + transposed-conv decoder with skip "agant" layers):
+# 64-channel last-layer features at 1/2 resolution, no SegFormer head. Pair with model/memory=gru for SMNet.
+_target_: t4m.models.encoder.build_encoder
+backbone: rednet
+pretrained: null      # a local RedNet weight file; nothing is downloaded
+out_channels: 64
+drop_path_rate: 0.0
+modality: rgbd        # RedNet always takes depth

@@ -1,0 +1,8 @@
+# Swin-S + SegFormer all-MLP head (768 wide, as published) -> 64 channels at 1/4.
+_target_: t4m.models.encoder.build_encoder
+backbone: swin_small_patch4_window7_224
+pretrained: null      # a local weight file (timm / official format); nothing is downloaded
+head_dim: 768
+out_channels: 64
+drop_path_rate: 0.3
+modality: rgb         # rgbd: add a depth branch fused after every stage (model.backbone.modality=rgbd)

@@ -1,0 +1,6 @@
+# Table 5 row 6 "BiGRU + 2 GRUCells + Conv Fusion": two stacked cells per direction, 1x1 conv 512 -> 256.
+_target_: t4m.models.memory.build_memory
+name: bigru_2cells_conv
+in_channels: 64
+hidden_size: 256
+checkpoint: false

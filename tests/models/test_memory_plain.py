@@ -1,0 +1,276 @@
+"""Every registered memory's fast path against the plain formulation, and the published BAM layout.
+
+The plain formulation (also timed by ``benchmarks/bench_memory.py``): upsample every feature map to image
+size (``align_corners=True``), gather each frame's winning pixels, call the ``nn.GRUCell`` / ``nn.LSTMCell``
+/ ``nn.Linear`` modules once per step over the WHOLE map and keep the result only where the cell is
+observed (``torch.where``).
+"""
+
+from __future__ import annotations
+
+import pytest
+import torch
+import torch.nn.functional as F
+from torch import Tensor, nn
+
+from t4m.models.decoder import MapDecoder
+from t4m.models.memory import build_memory, list_memories
+from t4m.models.memory.base import AllocentricMemory
+from t4m.models.memory.cells import GRUStack, LSTMRule, ReplaceRule
+from t4m.models.memory.scan import Direction
+
+TABLE5 = ("gru", "gru_conv", "gru_2cells", "bigru_concat", "bigru_gmlp_concat", "bigru_gmlp_conv")
+ALL = (*TABLE5, "bigru_2cells_conv", "bam", "lstm", "replace")
+
+
+def plain_step(direction: Direction, x: Tensor, states: list[Tensor]) -> list[Tensor]:
+    """The published per-step module calls on (N, C) inputs and (N, H) states."""
+    rule = direction.rule
+    if isinstance(rule, GRUStack):
+        new, inputs = [], x
+        for cell, h in zip(rule.cells, states, strict=True):
+            inputs = cell(inputs, h)
+            new.append(inputs)
+        return new
+    if isinstance(rule, LSTMRule):
+        return list(rule.cell(x, (states[0], states[1])))
+    if isinstance(rule, ReplaceRule):
+        return [rule.linear(x)]
+    raise TypeError(f"no plain step for {type(rule).__name__}")
+
+
+def plain_memory(
+    memory: AllocentricMemory,
+    features: Tensor,
+    indices: Tensor,
+    image_size: tuple[int, int],
+    map_size: tuple[int, int],
+) -> Tensor:
+    """Plain formulation of ``memory(features, indices, image_size, map_size)`` -> (B, out, Hm, Wm)."""
+    batch, steps = features.shape[:2]
+    cells = indices.shape[2]
+    mask = indices >= 0
+    items = torch.arange(batch, device=indices.device).repeat_interleave(cells)
+    outputs = []
+    for direction in memory.directions():
+        states = [
+            features.new_zeros(batch * cells, direction.rule.hidden_size)
+            for _ in range(direction.rule.num_states)
+        ]
+        for t in reversed(range(steps)) if direction.reverse else range(steps):
+            full = F.interpolate(features[:, t], size=image_size, mode="bilinear", align_corners=True)
+            x = full.flatten(2).transpose(1, 2)[items, indices[:, t].clamp(min=0).flatten()]  # (B M, C)
+            keep = mask[:, t].reshape(-1, 1)
+            new = plain_step(direction, x, states)
+            states = [torch.where(keep, n, s) for n, s in zip(new, states, strict=True)]
+        outputs.append(direction.rule.output(tuple(states)))
+    both = torch.cat(outputs, dim=1).view(batch, *map_size, -1).permute(0, 3, 1, 2)
+    return memory.head(both)
+
+
+def make_inputs(batch=2, steps=5, channels=5, feat=(7, 9), image=(26, 34), map_size=(5, 6), p=0.4, seed=0):
+    """Random float64 features (B, T, C, h, w) and winners (B, T, Hm * Wm) with some empty frames."""
+    gen = torch.Generator().manual_seed(seed)
+    features = torch.randn(batch, steps, channels, *feat, generator=gen, dtype=torch.float64)
+    cells = map_size[0] * map_size[1]
+    pixels = torch.randint(0, image[0] * image[1], (batch, steps, cells), generator=gen)
+    pixels[..., 0] = image[0] * image[1] - 1
+    observed = torch.rand(batch, steps, cells, generator=gen) < p
+    indices = torch.where(observed, pixels, torch.full_like(pixels, -1))
+    indices[0, 1] = -1  # a frame that sees nothing
+    indices[:, :, 1] = -1  # a cell nobody sees
+    return features, indices, image, map_size
+
+
+def randomised(name: str, seed: int = 0, **cfg) -> AllocentricMemory:
+    """A float64 memory with parameters ~ N(0, 0.5^2) (larger than the init: a sensitive comparison)."""
+    torch.manual_seed(seed)
+    memory = build_memory(name, in_channels=5, hidden_size=6, **cfg).double()
+    with torch.no_grad():
+        for param in memory.parameters():
+            param.normal_(0.0, 0.5)
+    return memory
+
+
+def grads(output: Tensor, memory: nn.Module, features: Tensor, weights: Tensor) -> list[Tensor]:
+    params = [features, *memory.parameters()]
+    return list(torch.autograd.grad((output * weights).sum(), params))
+
+
+def rel(a: Tensor, b: Tensor) -> float:
+    return float(((a - b).norm() / b.norm().clamp(min=1e-300)).detach())
+
+
+def test_every_variant_is_registered():
+    assert set(ALL) <= set(list_memories())
+
+
+@pytest.mark.parametrize("name", ALL)
+def test_fast_path_matches_plain_formulation(name):
+    memory = randomised(name)
+    features, indices, image_size, map_size = make_inputs(seed=3)
+    features.requires_grad_(True)
+    fast = memory(features, indices, image_size, map_size)
+    plain = plain_memory(memory, features, indices, image_size, map_size)
+    assert fast.shape == (2, memory.out_channels, *map_size)
+    assert rel(fast, plain) < 1e-5
+    weights = torch.randn_like(plain)
+    for got, expected in zip(
+        grads(fast, memory, features, weights), grads(plain, memory, features, weights), strict=True
+    ):
+        assert rel(got, expected) < 1e-5
+
+
+@pytest.mark.parametrize("name", ["gru_2cells", "bam", "lstm", "bigru_gmlp_conv"])
+@pytest.mark.parametrize("segment_steps", [None, 2])
+def test_checkpoint_matches_fast_path(name, segment_steps):
+    memory = randomised(name, seed=1)
+    ckpt = randomised(name, seed=1, checkpoint=True, segment_steps=segment_steps)
+    features, indices, image_size, map_size = make_inputs(seed=4)
+    features.requires_grad_(True)
+    out = memory(features, indices, image_size, map_size)
+    out_ckpt = ckpt(features, indices, image_size, map_size)
+    torch.testing.assert_close(out_ckpt, out, rtol=1e-12, atol=1e-12)
+    weights = torch.randn_like(out)
+    for got, expected in zip(
+        grads(out_ckpt, ckpt, features, weights), grads(out, memory, features, weights), strict=True
+    ):
+        torch.testing.assert_close(got, expected, rtol=1e-10, atol=1e-12)
+
+
+@pytest.mark.parametrize(
+    ("name", "out_channels", "params"),
+    [
+        ("gru", 256, {"rnn"}),
+        ("gru_conv", 256, {"rnn", "fuse"}),
+        ("gru_2cells", 256, {"rnn", "rnn2"}),
+        ("bigru_concat", 512, {"rnn", "rnn_r"}),
+        ("bigru_gmlp_concat", 512, {"rnn", "rnn_r", "gmlp"}),
+        ("bigru_gmlp_conv", 256, {"rnn", "rnn_r", "gmlp", "fuse"}),
+        ("bigru_2cells_conv", 256, {"rnn", "rnn2", "rnn_r", "rnn_r2", "fuse"}),
+        ("bam", 256, {"rnn", "rnn_r", "fuse"}),
+        ("lstm", 256, {"rnn"}),
+        ("replace", 256, {"linlayer"}),
+    ],
+)
+def test_structure_and_published_initialisation(name, out_channels, params):
+    memory = build_memory(name, in_channels=64, hidden_size=256)
+    assert memory.out_channels == out_channels
+    assert {key.split(".")[0] for key in memory.state_dict()} == params
+    for module in memory.modules():
+        if isinstance(module, nn.RNNCellBase):
+            for param in (module.weight_ih, module.weight_hh, module.bias_ih):
+                assert 0.009 < param.abs().max() <= 0.01
+            assert torch.count_nonzero(module.bias_hh) == 0
+    decoder = MapDecoder(memory.out_channels)
+    features, indices, image_size, map_size = make_inputs(batch=1, steps=2, channels=64, seed=2)
+    out = decoder(memory(features.float(), indices, image_size, map_size))
+    assert out.shape == (1, 13, 5, 6)
+
+
+def test_gmlp_starts_as_identity_gate():
+    memory = build_memory("bigru_gmlp_concat", in_channels=5, hidden_size=6).double()
+    sgu = memory.gmlp.sgu
+    assert torch.count_nonzero(sgu.spatial_weight) == 0 and float(sgu.spatial_bias.detach()) == 1.0
+    z = torch.randn(1, 4, 3, 24, dtype=torch.float64)
+    torch.testing.assert_close(sgu(z), z[..., :12])
+
+
+def test_gmlp_mixes_tokens_locally_only():
+    memory = randomised("bigru_gmlp_conv")
+    block = memory.gmlp
+    x = torch.randn(1, 12, 20, 20, dtype=torch.float64, requires_grad=True)
+    y = block(x)
+    (grad,) = torch.autograd.grad(y[0, :, 10, 10].sum(), x)
+    reach = grad.abs().sum(dim=(0, 1)) > 0
+    rows, cols = torch.nonzero(reach, as_tuple=True)
+    assert reach.sum() > 1  # neighbours contribute
+    assert (rows - 10).abs().max() <= 3 and (cols - 10).abs().max() <= 3  # within the 7x7 window
+
+
+def test_replace_keeps_latest_observation():
+    memory = randomised("replace")
+    features, indices, image_size, map_size = make_inputs(seed=6)
+    out = memory(features, indices, image_size, map_size)  # (B, H, Hm, Wm)
+    b, cell = 1, int(torch.nonzero(indices[1, :, :].ge(0).sum(0) >= 2)[0])
+    last = int(torch.nonzero(indices[b, :, cell] >= 0)[-1])
+    full = F.interpolate(features[b, last][None], size=image_size, mode="bilinear", align_corners=True)
+    x = full.flatten(2)[0, :, indices[b, last, cell]]
+    expected = memory.linlayer(x)
+    torch.testing.assert_close(out[b].flatten(1)[:, cell], expected)
+    assert torch.all(out[:, :, 0, 1] == 0)  # cell 1 is never observed
+
+
+def test_unknown_memory_lists_every_valid_name():
+    with pytest.raises(ValueError, match="unknown memory 'gru3'") as info:
+        build_memory("gru3")
+    for name in ALL:
+        assert name in str(info.value)
+
+
+# ------------------------------------------------------------------------------ published layout (BAM)
+
+
+def published_bam(state: dict[str, Tensor], features, proj_indices, masks_inliers, hidden: int) -> Tensor:
+    """The published Trans4Map ``memory_update`` + ``Decoder`` (N = 1): per step nn.GRUCell on the observed
+    cells' features, indexed through the frame's inlier pixels, then fuse and decode."""
+    steps, channels = features.shape[1:3]
+    rnn, rnn_r = nn.GRUCell(channels, hidden).double(), nn.GRUCell(channels, hidden).double()
+    rnn.load_state_dict({k[4:]: v for k, v in state.items() if k.startswith("rnn.")})
+    rnn_r.load_state_dict({k[6:]: v for k, v in state.items() if k.startswith("rnn_r.")})
+    cells = proj_indices.shape[2]
+    memory_f = features.new_zeros(cells, hidden)
+    memory_r = features.new_zeros(cells, hidden)
+    for t in range(steps):
+        for cell, memory, frame in ((rnn, memory_f, t), (rnn_r, memory_r, steps - t - 1)):
+            proj_index = proj_indices[:, frame]
+            m = proj_index >= 0
+            if m.any():
+                feature = F.interpolate(
+                    features[:, frame], size=masks_inliers.shape[-2:], mode="bilinear", align_corners=True
+                ).permute(0, 2, 3, 1)
+                feature = feature[masks_inliers[:, frame], :]
+                tmp_memory = feature[proj_index[m], :]
+                tmp_mask = m.view(-1)
+                memory[tmp_mask, :] = cell(tmp_memory, memory[tmp_mask, :])
+    side = int(cells**0.5)
+    both = torch.cat((memory_f, memory_r), dim=-1).view(1, side, side, 2 * hidden).permute(0, 3, 1, 2)
+    fused = F.conv2d(both, state["fuse.weight"], state["fuse.bias"])
+    decoder = MapDecoder(hidden).double().eval()
+    decoder.load_state_dict({k[8:]: v for k, v in state.items() if k.startswith("decoder.")})
+    return decoder(fused)
+
+
+def test_published_state_dict_loads_into_bam_and_matches_published_formulation():
+    hidden, channels, image, side = 8, 5, (26, 34), 6
+    gen = torch.Generator().manual_seed(8)
+    reference = {
+        **build_memory("bam", in_channels=channels, hidden_size=hidden).state_dict(),
+        **{f"decoder.{k}": v for k, v in MapDecoder(hidden).state_dict().items()},
+    }
+    state = {}
+    for key, value in reference.items():
+        if key.endswith("num_batches_tracked"):
+            state[key] = value
+        elif key.endswith("running_var"):
+            state[key] = 0.5 + torch.rand(value.shape, generator=gen, dtype=torch.float64)
+        else:
+            state[key] = 0.5 * torch.randn(value.shape, generator=gen, dtype=torch.float64)
+    assert {k.split(".")[0] for k in state} == {"rnn", "rnn_r", "fuse", "decoder"}
+    features, indices, _, _ = make_inputs(
+        batch=1, steps=4, channels=channels, image=image, map_size=(side, side)
+    )
+    # the published files index into the frame's inlier pixels: build inlier masks holding every winner
+    inliers = torch.rand(1, 4, *image, generator=gen) < 0.5
+    inliers.view(1, 4, -1).scatter_(2, indices.clamp(min=0), True)
+    rank = inliers.view(1, 4, -1).long().cumsum(2) - 1
+    proj_indices = torch.where(indices >= 0, torch.gather(rank, 2, indices.clamp(min=0)), -1)
+
+    memory = build_memory("bam", in_channels=channels, hidden_size=hidden).double()
+    memory.load_state_dict({k: v for k, v in state.items() if not k.startswith("decoder.")})
+    decoder = MapDecoder(memory.out_channels).double().eval()
+    decoder.load_state_dict({k[8:]: v for k, v in state.items() if k.startswith("decoder.")})
+    with torch.no_grad():
+        got = decoder(memory(features, indices, image, (side, side)))
+        expected = published_bam(state, features, proj_indices, inliers, hidden)
+    assert rel(got, expected) < 1e-10
