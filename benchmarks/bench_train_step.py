@@ -60,6 +60,7 @@ def main() -> None:
     parser.add_argument("--map", type=int, default=250)
     parser.add_argument("--resolution", type=float, default=0.02)
     parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--bf16", action="store_true", help="bfloat16 autocast (Lightning's bf16-mixed)")
     args = parser.parse_args()
 
     device = torch.device("cuda" if torch.cuda.is_available() else "cpu")
@@ -100,6 +101,7 @@ def main() -> None:
         "frames": args.frames,
         "image": [args.height, args.width],
         "map": args.map,
+        "bf16": args.bf16,
         "params_m": round(params, 2),
         "step_s_median": round(statistics.median(times), 3),
         "peak_memory_mib": round(peak_mib, 1),

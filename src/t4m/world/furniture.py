@@ -76,8 +76,38 @@ def _pick(generator: torch.Generator, options: tuple[str, ...]) -> str:
     return options[int(torch.randint(0, len(options), (), generator=generator))]
 
 
+def _sample(generator: torch.Generator, options: tuple[str, ...]) -> Material:
+    """A material of a recipe picked uniformly from ``options`` (repeats weight a recipe)."""
+    return sample_material(generator, _pick(generator, options))
+
+
 def _box(x0, y0, z0, x1, y1, z1, label: int, material: Material, grain: int = 0) -> Part:
     return Part((float(x0), float(y0), float(z0)), (float(x1), float(y1), float(z1)), label, material, grain)
+
+
+def _legs(
+    half_x: float, half_z: float, leg: float, height: float, label: int, material: Material
+) -> list[Part]:
+    """Four square legs of side ``leg`` from the floor to ``height``, each inside one of the corners
+    ``(+-half_x, +-half_z)``, grain vertical."""
+    parts = []
+    for sx in (-1, 1):
+        for sz in (-1, 1):
+            x0, z0 = sx * half_x, sz * half_z
+            parts.append(
+                _box(
+                    min(x0, x0 - sx * leg),
+                    0,
+                    min(z0, z0 - sz * leg),
+                    max(x0, x0 - sx * leg),
+                    height,
+                    max(z0, z0 - sz * leg),
+                    label,
+                    material,
+                    1,
+                )
+            )
+    return parts
 
 
 def rotate_parts(parts: list[Part], quarter_turns: int, dx: float = 0.0, dz: float = 0.0) -> list[Part]:
@@ -119,34 +149,12 @@ def build_table(generator: torch.Generator, coffee: bool = False) -> Furniture:
         length, depth, height = _u(generator, 0.8, 1.2), _u(generator, 0.45, 0.7), _u(generator, 0.38, 0.5)
     else:
         length, depth, height = _u(generator, 1.0, 2.0), _u(generator, 0.75, 1.0), _u(generator, 0.72, 0.78)
-    wood = sample_material(
-        generator, _pick(generator, ("wood_light", "wood_dark", "wood_light", "painted_white"))
-    )
-    legs = (
-        wood
-        if _chance(generator, 0.6)
-        else sample_material(generator, _pick(generator, ("metal", "painted_dark")))
-    )
+    wood = _sample(generator, ("wood_light", "wood_dark", "wood_light", "painted_white"))
+    legs = wood if _chance(generator, 0.6) else _sample(generator, ("metal", "painted_dark"))
     top_t, leg, inset = _u(generator, 0.03, 0.05), _u(generator, 0.04, 0.07), _u(generator, 0.02, 0.07)
     label = _L["table"]
     parts = [_box(-length / 2, height - top_t, -depth / 2, length / 2, height, depth / 2, label, wood, 0)]
-    for sx in (-1, 1):
-        for sz in (-1, 1):
-            x0 = sx * (length / 2 - inset)
-            z0 = sz * (depth / 2 - inset)
-            parts.append(
-                _box(
-                    min(x0, x0 - sx * leg),
-                    0,
-                    min(z0, z0 - sz * leg),
-                    max(x0, x0 - sx * leg),
-                    height - top_t,
-                    max(z0, z0 - sz * leg),
-                    label,
-                    legs,
-                    1,
-                )
-            )
+    parts += _legs(length / 2 - inset, depth / 2 - inset, leg, height - top_t, label, legs)
     if coffee and _chance(generator, 0.4):
         shelf_y = _u(generator, 0.08, 0.15)
         parts.append(
@@ -178,29 +186,14 @@ def build_chair(generator: torch.Generator) -> Furniture:
     width, depth = _u(generator, 0.42, 0.5), _u(generator, 0.42, 0.5)
     seat_h, seat_t = _u(generator, 0.42, 0.48), _u(generator, 0.04, 0.07)
     leg, back_t, back_h = _u(generator, 0.03, 0.045), _u(generator, 0.03, 0.06), _u(generator, 0.35, 0.5)
-    frame = sample_material(generator, _pick(generator, ("wood_light", "wood_dark", "painted_dark", "metal")))
+    frame = _sample(generator, ("wood_light", "wood_dark", "painted_dark", "metal"))
     if _chance(generator, 0.5):
-        seat = sample_material(generator, _pick(generator, ("fabric_sofa", "leather", "painted_colour")))
+        seat = _sample(generator, ("fabric_sofa", "leather", "painted_colour"))
     else:
         seat = frame
     label = _L["chair"]
     parts = [_box(-width / 2, seat_h - seat_t, -depth / 2, width / 2, seat_h, depth / 2, label, seat, 0)]
-    for sx in (-1, 1):
-        for sz in (-1, 1):
-            x0, z0 = sx * width / 2, sz * depth / 2
-            parts.append(
-                _box(
-                    min(x0, x0 - sx * leg),
-                    0,
-                    min(z0, z0 - sz * leg),
-                    max(x0, x0 - sx * leg),
-                    seat_h - seat_t,
-                    max(z0, z0 - sz * leg),
-                    label,
-                    frame,
-                    1,
-                )
-            )
+    parts += _legs(width / 2, depth / 2, leg, seat_h - seat_t, label, frame)
     top = seat_h + back_h
     if _chance(generator, 0.5):
         parts.append(
@@ -234,11 +227,9 @@ def build_bed(generator: torch.Generator) -> Furniture:
     width = _u(generator, 0.9, 1.2) if _chance(generator, 0.35) else _u(generator, 1.4, 1.9)
     length, base_h = _u(generator, 1.95, 2.15), _u(generator, 0.22, 0.35)
     mattress_h, head_t, head_h = _u(generator, 0.18, 0.26), _u(generator, 0.05, 0.1), _u(generator, 0.9, 1.3)
-    frame = sample_material(
-        generator, _pick(generator, ("wood_light", "wood_dark", "fabric_sofa", "painted_white"))
-    )
+    frame = _sample(generator, ("wood_light", "wood_dark", "fabric_sofa", "painted_white"))
     sheet = sample_material(generator, "fabric_bed")
-    blanket = sample_material(generator, _pick(generator, ("fabric_bed", "stripes_bed", "fabric_sofa")))
+    blanket = _sample(generator, ("fabric_bed", "stripes_bed", "fabric_sofa"))
     label, half_w, back = _L["bed"], width / 2, -length / 2
     top = base_h + mattress_h
     parts = [
@@ -249,7 +240,7 @@ def build_bed(generator: torch.Generator) -> Furniture:
     fold = back + head_t + _u(generator, 0.55, 0.8)
     parts.append(_box(-half_w, base_h + 0.05, fold, half_w, top + 0.03, length / 2, label, blanket, 0))
     pillows = 1 if width < 1.3 else 2
-    pillow = sample_material(generator, _pick(generator, ("fabric_bed", "fabric_cushion", "stripes_cushion")))
+    pillow = _sample(generator, ("fabric_bed", "fabric_cushion", "stripes_cushion"))
     slot = (width - 0.1) / pillows
     pw, pd, ph = min(slot - 0.06, _u(generator, 0.5, 0.7)), _u(generator, 0.3, 0.42), _u(generator, 0.1, 0.18)
     for index in range(pillows):
@@ -264,8 +255,8 @@ def build_sofa(generator: torch.Generator) -> Furniture:
     width, depth = _u(generator, 1.5, 2.4), _u(generator, 0.8, 1.0)
     seat_h, back_h, arm_h = _u(generator, 0.4, 0.46), _u(generator, 0.75, 0.92), _u(generator, 0.55, 0.68)
     arm, back_t, leg_h = _u(generator, 0.12, 0.22), _u(generator, 0.15, 0.25), _u(generator, 0.04, 0.1)
-    cover = sample_material(generator, _pick(generator, ("fabric_sofa", "fabric_sofa", "leather")))
-    feet = sample_material(generator, _pick(generator, ("wood_dark", "metal")))
+    cover = _sample(generator, ("fabric_sofa", "fabric_sofa", "leather"))
+    feet = _sample(generator, ("wood_dark", "metal"))
     label, hw, hd = _L["sofa"], width / 2, depth / 2
     parts = [
         _box(-hw, leg_h, -hd, hw, seat_h - 0.12, hd, label, cover, 0),
@@ -274,27 +265,12 @@ def build_sofa(generator: torch.Generator) -> Furniture:
         _box(-hw, seat_h - 0.12, -hd, -hw + arm, arm_h, hd, label, cover, 2),
         _box(hw - arm, seat_h - 0.12, -hd, hw, arm_h, hd, label, cover, 2),
     ]
-    for sx in (-1, 1):
-        for sz in (-1, 1):
-            x0, z0 = sx * (hw - 0.03), sz * (hd - 0.03)
-            parts.append(
-                _box(
-                    min(x0, x0 - sx * 0.05),
-                    0,
-                    min(z0, z0 - sz * 0.05),
-                    max(x0, x0 - sx * 0.05),
-                    leg_h,
-                    max(z0, z0 - sz * 0.05),
-                    label,
-                    feet,
-                    1,
-                )
-            )
+    parts += _legs(hw - 0.03, hd - 0.03, 0.05, leg_h, label, feet)
     count = int(torch.randint(1, 4, (), generator=generator))
     inner = width - 2 * arm
     slot = inner / count
     for index in range(count):
-        cushion = sample_material(generator, _pick(generator, ("fabric_cushion", "stripes_cushion")))
+        cushion = _sample(generator, ("fabric_cushion", "stripes_cushion"))
         size, thick = min(slot - 0.04, _u(generator, 0.35, 0.5)), _u(generator, 0.1, 0.16)
         cx = -hw + arm + slot * (index + 0.5) + _u(generator, -0.03, 0.03) * (slot - size)
         z0 = -hd + back_t
@@ -318,9 +294,7 @@ def build_shelving(generator: torch.Generator) -> Furniture:
     """Shelving: tall open frame (sides, top, plinth, back) with several shelves holding rows of books."""
     width, depth, height = _u(generator, 0.6, 1.6), _u(generator, 0.28, 0.42), _u(generator, 0.9, 2.1)
     side, board = _u(generator, 0.02, 0.035), _u(generator, 0.02, 0.03)
-    wood = sample_material(
-        generator, _pick(generator, ("wood_light", "wood_dark", "painted_white", "laminate"))
-    )
+    wood = _sample(generator, ("wood_light", "wood_dark", "painted_white", "laminate"))
     label, hw, hd = _L["shelving"], width / 2, depth / 2
     parts = [
         _box(-hw, 0, -hd, -hw + side, height, hd, label, wood, 1),
@@ -374,15 +348,9 @@ def _fronts(generator, parts, label, x0, x1, y0, y1, z, rows, cols, front, handl
 def build_chest_of_drawers(generator: torch.Generator) -> Furniture:
     """Chest of drawers: body on a plinth with 3-5 rows of drawer fronts (1-2 columns) and handles."""
     width, depth, height = _u(generator, 0.6, 1.4), _u(generator, 0.4, 0.55), _u(generator, 0.7, 1.3)
-    body = sample_material(
-        generator, _pick(generator, ("wood_light", "wood_dark", "painted_white", "painted_colour"))
-    )
-    front = (
-        body
-        if _chance(generator, 0.6)
-        else sample_material(generator, _pick(generator, ("wood_light", "laminate")))
-    )
-    handle = sample_material(generator, _pick(generator, ("metal", "wood_dark")))
+    body = _sample(generator, ("wood_light", "wood_dark", "painted_white", "painted_colour"))
+    front = body if _chance(generator, 0.6) else _sample(generator, ("wood_light", "laminate"))
+    handle = _sample(generator, ("metal", "wood_dark"))
     label, hw, hd = _L["chest_of_drawers"], width / 2, depth / 2
     plinth, top_t = _u(generator, 0.05, 0.12), _u(generator, 0.02, 0.04)
     parts = [
@@ -413,14 +381,8 @@ def build_cabinet(generator: torch.Generator) -> Furniture:
     """Cabinet: closed body on a plinth with 1-2 doors (low sideboard or tall cupboard)."""
     width, depth = _u(generator, 0.5, 1.2), _u(generator, 0.4, 0.6)
     height = _u(generator, 0.75, 1.0) if _chance(generator, 0.55) else _u(generator, 1.6, 2.1)
-    body = sample_material(
-        generator, _pick(generator, ("painted_white", "laminate", "wood_light", "painted_dark"))
-    )
-    door = (
-        body
-        if _chance(generator, 0.5)
-        else sample_material(generator, _pick(generator, ("wood_light", "laminate")))
-    )
+    body = _sample(generator, ("painted_white", "laminate", "wood_light", "painted_dark"))
+    door = body if _chance(generator, 0.5) else _sample(generator, ("wood_light", "laminate"))
     handle = sample_material(generator, "metal")
     label, hw, hd = _L["cabinet"], width / 2, depth / 2
     plinth = _u(generator, 0.06, 0.12)
@@ -449,9 +411,7 @@ def build_cabinet(generator: torch.Generator) -> Furniture:
 def build_counter(generator: torch.Generator) -> Furniture:
     """Kitchen counter: base units with doors, a stone top and a sink (basin and faucet) on it."""
     length, depth, height = _u(generator, 1.2, 2.8), _u(generator, 0.58, 0.66), _u(generator, 0.88, 0.94)
-    body = sample_material(
-        generator, _pick(generator, ("painted_white", "laminate", "wood_light", "painted_colour"))
-    )
+    body = _sample(generator, ("painted_white", "laminate", "wood_light", "painted_colour"))
     top = sample_material(generator, "stone_top")
     handle = sample_material(generator, "metal")
     label, hl, hd = _L["counter"], length / 2, depth / 2
@@ -476,7 +436,7 @@ def build_counter(generator: torch.Generator) -> Furniture:
         body,
         handle,
     )
-    sink_mat = sample_material(generator, _pick(generator, ("metal", "ceramic_white")))
+    sink_mat = _sample(generator, ("metal", "ceramic_white"))
     sw, sd, sh = _u(generator, 0.45, 0.75), _u(generator, 0.38, 0.45), _u(generator, 0.1, 0.18)
     cx = _u(generator, -hl + sw / 2 + 0.05, hl - sw / 2 - 0.05)
     cz = -hd + 0.08 + sd / 2
@@ -495,9 +455,9 @@ def build_counter(generator: torch.Generator) -> Furniture:
 def build_fireplace(generator: torch.Generator) -> Furniture:
     """Fireplace set into a wall (back at ``-z``): surround pillars, lintel, mantel, dark firebox, hearth."""
     width, depth, height = _u(generator, 1.2, 1.8), _u(generator, 0.3, 0.45), _u(generator, 1.0, 1.3)
-    surround = sample_material(generator, _pick(generator, ("brick", "stone_fireplace", "painted_white")))
-    mantel = sample_material(generator, _pick(generator, ("wood_dark", "wood_light", "painted_white")))
-    hearth_mat = sample_material(generator, _pick(generator, ("stone_top", "stone_fireplace")))
+    surround = _sample(generator, ("brick", "stone_fireplace", "painted_white"))
+    mantel = _sample(generator, ("wood_dark", "wood_light", "painted_white"))
+    hearth_mat = _sample(generator, ("stone_top", "stone_fireplace"))
     soot = sample_material(generator, "soot")
     label, hw, hd = _L["fireplace"], width / 2, depth / 2
     pillar, lintel, mantel_t = _u(generator, 0.2, 0.35), _u(generator, 0.15, 0.3), _u(generator, 0.05, 0.08)
@@ -523,7 +483,7 @@ def build_plant(generator: torch.Generator, small: bool = False) -> Furniture:
     """Plant: pot with soil, a stem and 3-6 overlapping foliage boxes (small plants sit on furniture)."""
     scale = 0.45 if small else 1.0
     pot_w, pot_h = _u(generator, 0.25, 0.45) * scale, _u(generator, 0.25, 0.5) * scale
-    pot = sample_material(generator, _pick(generator, ("pot_terracotta", "pot_ceramic")))
+    pot = _sample(generator, ("pot_terracotta", "pot_ceramic"))
     label = _L["plant"]
     parts = [
         _box(-pot_w / 2, 0, -pot_w / 2, pot_w / 2, pot_h, pot_w / 2, label, pot, 1),

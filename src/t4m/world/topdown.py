@@ -154,13 +154,8 @@ def projected_labels(
 
     Args:
         label: ``(T, H, W)`` integer labels per pixel.
-        depth: ``(T, H, W)`` z-depth in metres (0 = none).
-        pose: ``(T, 4, 4)`` camera-to-world matrices.
-        intrinsics: ``(3, 3)`` pixels.
-        world_shift: ``(3,)`` metres.
-        map_size: ``(Hm, Wm)`` cells.
-        resolution: metres per cell.
-        ceiling_margin: metres above the camera beyond which points are ceiling outliers.
+        depth, pose, intrinsics, world_shift, map_size, resolution, ceiling_margin: as in
+            :func:`observed_mask`.
 
     Returns:
         labels ``(Hm, Wm)`` long (0 where unobserved) and observed ``(Hm, Wm)`` bool.

@@ -32,11 +32,12 @@ from typing import Any
 
 import torch
 import torch.nn.functional as F
-from timm.data import IMAGENET_DEFAULT_MEAN, IMAGENET_DEFAULT_STD
 from timm.layers import DropPath, Mlp, trunc_normal_
-from timm.models import build_model_with_cfg, generate_default_cfgs, register_model
+from timm.models import generate_default_cfgs, register_model
 from timm.models.cait import ClassAttn
 from torch import nn
+
+from t4m.models.backbones._shared import ClassifierEnd, build_backbone, init_weights, local_weights_cfg
 
 __all__ = ["FAN", "FAN_ARCHS", "FAN_LEVEL_BLOCKS"]
 
@@ -259,7 +260,7 @@ class ClassAttentionBlock(nn.Module):
         return x + torch.cat((cls_token, x[:, 1:]), dim=1)
 
 
-class FAN(nn.Module):
+class FAN(ClassifierEnd, nn.Module):
     """FAN-ViT with timm's model interface.
 
     Args:
@@ -321,16 +322,13 @@ class FAN(nn.Module):
         self.feature_info = [dict(num_chs=embed_dim, reduction=16, module=m) for m in modules]
         self.num_levels = len(modules)
         trunc_normal_(self.cls_token, std=0.02)
-        self.apply(_init_weights)
+        self.apply(init_weights)
 
     # ----------------------------------------------------------------------------------------------
     # timm model interface
     @torch.jit.ignore
     def no_weight_decay(self) -> set[str]:
         return {"cls_token"}
-
-    def get_classifier(self) -> nn.Module:
-        return self.head
 
     def reset_classifier(self, num_classes: int, global_pool: str | None = None) -> None:
         """Replace ``head`` by Linear(embed_dim, num_classes) (Identity for 0); ``global_pool`` is ignored."""
@@ -427,59 +425,17 @@ class FAN(nn.Module):
             tokens = blk(tokens, h, w)
         return self.norm(self._class_attention(tokens))[:, 0]
 
-    def forward_head(self, x: torch.Tensor, pre_logits: bool = False) -> torch.Tensor:
-        x = self.head_drop(x)
-        return x if pre_logits else self.head(x)
-
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return self.forward_head(self.forward_features(x))
-
-
-def _init_weights(m: nn.Module) -> None:
-    """Official FAN init: Linear trunc-normal(0.02), zero bias; LayerNorm (1, 0); Conv He-normal (fan-out)."""
-    if isinstance(m, nn.Linear):
-        trunc_normal_(m.weight, std=0.02)
-        if m.bias is not None:
-            nn.init.zeros_(m.bias)
-    elif isinstance(m, nn.LayerNorm):
-        nn.init.ones_(m.weight)
-        nn.init.zeros_(m.bias)
-    elif isinstance(m, nn.Conv2d):
-        fan_out = m.kernel_size[0] * m.kernel_size[1] * m.out_channels // m.groups
-        nn.init.normal_(m.weight, 0.0, math.sqrt(2.0 / fan_out))
-        if m.bias is not None:
-            nn.init.zeros_(m.bias)
-
 
 def _create_fan(variant: str, pretrained: bool = False, **kwargs: Any) -> FAN:
-    out_indices = kwargs.pop("out_indices", (0, 1, 2, 3))
-    return build_model_with_cfg(
-        FAN,
-        variant,
-        pretrained,
-        feature_cfg=dict(out_indices=out_indices, feature_cls="getter"),
-        **{**FAN_ARCHS[variant], **kwargs},
-    )
+    return build_backbone(FAN, FAN_ARCHS, variant, pretrained, **kwargs)
 
 
-def _cfg(**kwargs: Any) -> dict[str, Any]:
-    # No url / hf_hub_id: weights only ever come from a local file (pretrained_cfg_overlay=dict(file=...)).
-    return {
-        "url": "",
-        "num_classes": 1000,
-        "input_size": (3, 224, 224),
-        "pool_size": None,
-        "crop_pct": 1.0,
-        "interpolation": "bicubic",
-        "mean": IMAGENET_DEFAULT_MEAN,
-        "std": IMAGENET_DEFAULT_STD,
-        "first_conv": "patch_embed.proj.0.0",
-        "classifier": "head",
-        **kwargs,
+default_cfgs = generate_default_cfgs(
+    {
+        name: local_weights_cfg(pool_size=None, crop_pct=1.0, first_conv="patch_embed.proj.0.0")
+        for name in FAN_ARCHS
     }
-
-
-default_cfgs = generate_default_cfgs({name: _cfg() for name in FAN_ARCHS})
+)
 
 
 @register_model

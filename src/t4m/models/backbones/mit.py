@@ -16,18 +16,18 @@ No pretrained weights are fetched from the network: ``pretrained=True`` needs a 
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 from functools import partial
 from typing import Any
 
 import torch
 import torch.nn.functional as F
-from timm.data import IMAGENET_DEFAULT_MEAN, IMAGENET_DEFAULT_STD
-from timm.layers import DropPath, calculate_drop_path_rates, trunc_normal_
-from timm.models import build_model_with_cfg, checkpoint, generate_default_cfgs, register_model
+from timm.layers import DropPath, calculate_drop_path_rates
+from timm.models import checkpoint, generate_default_cfgs, register_model
 from timm.models._features import feature_take_indices
 from torch import nn
+
+from t4m.models.backbones._shared import ClassifierEnd, build_backbone, init_weights, local_weights_cfg
 
 __all__ = ["MixTransformer"]
 
@@ -179,7 +179,7 @@ class Block(nn.Module):
         return x + self.drop_path(self.mlp(self.norm2(x), h, w))
 
 
-class MixTransformer(nn.Module):
+class MixTransformer(ClassifierEnd, nn.Module):
     """SegFormer's Mix Transformer with timm's model interface.
 
     Args:
@@ -256,7 +256,7 @@ class MixTransformer(nn.Module):
         self.num_features = self.head_hidden_size = embed_dims[-1]
         self.head_drop = nn.Dropout(drop_rate)
         self.head = nn.Linear(self.num_features, num_classes, **dd) if num_classes > 0 else nn.Identity()
-        self.apply(_init_weights)
+        self.apply(init_weights)
 
     # ----------------------------------------------------------------------------------------------
     # timm model interface
@@ -272,9 +272,6 @@ class MixTransformer(nn.Module):
     def set_grad_checkpointing(self, enable: bool = True) -> None:
         self.grad_checkpointing = enable
 
-    def get_classifier(self) -> nn.Module:
-        return self.head
-
     def reset_classifier(self, num_classes: int, global_pool: str | None = None) -> None:
         """Replace ``head`` by a fresh Linear(num_features, num_classes) (Identity for 0).
 
@@ -288,7 +285,7 @@ class MixTransformer(nn.Module):
             else nn.Identity()
         )
         if num_classes > 0:
-            _init_weights(self.head)
+            init_weights(self.head)
 
     def _check_input(self, x: torch.Tensor) -> None:
         if x.ndim != 4 or x.shape[1] != self.in_chans:
@@ -382,63 +379,27 @@ class MixTransformer(nn.Module):
             x = self._stage(x, s)
         return x
 
-    def forward_head(self, x: torch.Tensor, pre_logits: bool = False) -> torch.Tensor:
-        """Last stage (N, C, h, w) -> logits (N, num_classes), or pooled (N, C) when ``pre_logits``."""
-        x = self.head_drop(x.mean(dim=(-2, -1)))
-        return x if pre_logits else self.head(x)
-
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return self.forward_head(self.forward_features(x))
-
-
-def _init_weights(m: nn.Module) -> None:
-    """SegFormer init: Linear trunc-normal(0.02), zero bias; LayerNorm (1, 0); Conv He-normal (fan-out)."""
-    if isinstance(m, nn.Linear):
-        trunc_normal_(m.weight, std=0.02)
-        if m.bias is not None:
-            nn.init.zeros_(m.bias)
-    elif isinstance(m, nn.LayerNorm):
-        nn.init.ones_(m.weight)
-        nn.init.zeros_(m.bias)
-    elif isinstance(m, nn.Conv2d):
-        fan_out = m.kernel_size[0] * m.kernel_size[1] * m.out_channels // m.groups
-        nn.init.normal_(m.weight, 0.0, math.sqrt(2.0 / fan_out))
-        if m.bias is not None:
-            nn.init.zeros_(m.bias)
+    def pool(self, x: torch.Tensor) -> torch.Tensor:
+        """Last stage (N, C, h, w) -> global average (N, C), the input of ``head_drop`` and ``head``."""
+        return x.mean(dim=(-2, -1))
 
 
 def _create_mit(variant: str, pretrained: bool = False, **kwargs: Any) -> MixTransformer:
-    out_indices = kwargs.pop("out_indices", (0, 1, 2, 3))
-    model_args = {**MIT_ARCHS[variant], **kwargs}
-    return build_model_with_cfg(
-        MixTransformer,
-        variant,
-        pretrained,
-        feature_cfg=dict(out_indices=out_indices, feature_cls="getter"),
-        **model_args,
-    )
+    return build_backbone(MixTransformer, MIT_ARCHS, variant, pretrained, **kwargs)
 
 
-def _cfg(**kwargs: Any) -> dict[str, Any]:
-    # No url / hf_hub_id: pretrained weights only ever come from a local file (pretrained_cfg_overlay).
-    return {
-        "url": "",
-        "num_classes": 1000,
-        "input_size": (3, 224, 224),
-        "pool_size": (7, 7),
-        "crop_pct": 0.9,
-        "interpolation": "bicubic",
-        "mean": IMAGENET_DEFAULT_MEAN,
-        "std": IMAGENET_DEFAULT_STD,
-        "first_conv": "patch_embed1.proj",
-        "classifier": "head",
-        "fixed_input_size": False,
-        "license": "other",
-        **kwargs,
+default_cfgs = generate_default_cfgs(
+    {
+        name: local_weights_cfg(
+            pool_size=(7, 7),
+            crop_pct=0.9,
+            first_conv="patch_embed1.proj",
+            fixed_input_size=False,
+            license="other",
+        )
+        for name in MIT_ARCHS
     }
-
-
-default_cfgs = generate_default_cfgs({name: _cfg() for name in MIT_ARCHS})
+)
 
 
 @register_model

@@ -3,6 +3,8 @@ and 7 (BiGRU + Conv Fusion = Trans4Map's Bidirectional Allocentric Memory, BAM).
 
 from __future__ import annotations
 
+from typing import ClassVar
+
 from torch import Tensor, nn
 
 from t4m.constants import EGO_CHANNELS, HIDDEN_SIZE
@@ -16,33 +18,41 @@ class BiGRU(AllocentricMemory):
     """A forward GRU over t = 0..T-1 (``rnn``) and an independent one over t = T-1..0 (``rnn_r``).
 
     Each direction has its own weights and zero initial state and updates only the cells observed at each
-    step; the backward pass is a separate recurrence, not the forward one reversed. With ``layers=2`` each
-    direction stacks a second cell (``rnn2`` / ``rnn_r2``) reading the first's new state. The final
-    memories are concatenated, forward first: (B, 2H, Hm, Wm). Subclasses choose the head.
-
-    Args:
-        in_channels: channels C of the egocentric features.
-        hidden_size: channels H of each direction's state.
-        layers: GRU cells stacked per step in each direction (1 or 2).
-        checkpoint: recompute the recurrence in segments during backward.
-        segment_steps: steps per checkpoint segment (default ceil(sqrt(T))).
+    step; the backward pass is a separate recurrence, not the forward one reversed. With :attr:`layers` = 2
+    each direction stacks a second cell (``rnn2`` / ``rnn_r2``) reading the first's new state. The final
+    memories are concatenated, forward first: (B, 2H, Hm, Wm), then fused by ``fuse`` when :attr:`fused`.
+    The variants choose the class attributes (and :meth:`build_head`); the constructor is
+    :class:`~t4m.models.memory.base.AllocentricMemory`'s.
     """
 
-    def __init__(
-        self,
-        in_channels: int,
-        hidden_size: int,
-        layers: int = 1,
-        checkpoint: bool = False,
-        segment_steps: int | None = None,
-    ) -> None:
-        super().__init__(in_channels, hidden_size, checkpoint, segment_steps)
-        if layers not in (1, 2):
-            raise ValueError(f"layers must be 1 or 2, got {layers}")
-        self.rnn = make_gru_cell(in_channels, hidden_size)
-        self.rnn_r = make_gru_cell(in_channels, hidden_size)
-        self.rnn2 = make_gru_cell(hidden_size, hidden_size) if layers == 2 else None
-        self.rnn_r2 = make_gru_cell(hidden_size, hidden_size) if layers == 2 else None
+    layers: ClassVar[int] = 1
+    """GRU cells stacked per step in each direction (1 or 2)."""
+
+    fused: ClassVar[bool] = False
+    """Fuse the 2H concatenation by a 1x1 conv 2H -> ``fused_channels`` with bias (``fuse``)."""
+
+    fused_channels: int | None = None
+    """Channels of the fused memory (None: H)."""
+
+    def build(self) -> None:
+        """The cells of both directions, then :meth:`build_head`."""
+        if self.layers not in (1, 2):
+            raise ValueError(f"layers must be 1 or 2, got {self.layers}")
+        hidden = self.hidden_size
+        self.rnn = make_gru_cell(self.in_channels, hidden)
+        self.rnn_r = make_gru_cell(self.in_channels, hidden)
+        self.rnn2 = make_gru_cell(hidden, hidden) if self.layers == 2 else None
+        self.rnn_r2 = make_gru_cell(hidden, hidden) if self.layers == 2 else None
+        self.build_head()
+
+    def build_head(self) -> None:
+        """``fuse`` 2H -> ``fused_channels`` when :attr:`fused` (``out_channels`` its width), else 2H out."""
+        if not self.fused:
+            self.out_channels = 2 * self.hidden_size
+            self.fuse = None
+            return
+        self.out_channels = self.hidden_size if self.fused_channels is None else self.fused_channels
+        self.fuse = nn.Conv2d(2 * self.hidden_size, self.out_channels, kernel_size=1, bias=True)
 
     def directions(self) -> list[Direction]:
         """Forward then backward direction."""
@@ -50,29 +60,17 @@ class BiGRU(AllocentricMemory):
         backward = [self.rnn_r] if self.rnn_r2 is None else [self.rnn_r, self.rnn_r2]
         return [Direction(GRUStack(forward), reverse=False), Direction(GRUStack(backward), reverse=True)]
 
+    def head(self, memory: Tensor) -> Tensor:
+        """1x1 conv fusion (B, 2H, Hm, Wm) -> (B, out_channels, Hm, Wm) when fused, else identity."""
+        return memory if self.fuse is None else self.fuse(memory)
+
 
 @register_memory("bigru_concat")
 class BiGRUConcatMemory(BiGRU):
     """Table 5 row 3 "BiGRU + Concatenate": forward and backward GRU, memories concatenated, no fusion.
 
     The decoder receives the 2H = 512 channels [forward, backward]; ``out_channels`` = 2H.
-
-    Args:
-        in_channels: channels C of the egocentric features.
-        hidden_size: channels H of each direction.
-        checkpoint: recompute the recurrence in segments during backward.
-        segment_steps: steps per checkpoint segment.
     """
-
-    def __init__(
-        self,
-        in_channels: int = EGO_CHANNELS,
-        hidden_size: int = HIDDEN_SIZE,
-        checkpoint: bool = False,
-        segment_steps: int | None = None,
-    ) -> None:
-        super().__init__(in_channels, hidden_size, 1, checkpoint, segment_steps)
-        self.out_channels = 2 * hidden_size
 
 
 @register_memory("bigru_2cells_conv")
@@ -82,28 +80,10 @@ class BiGRU2CellsConvMemory(BiGRU):
     Each direction stacks two GRU cells per step (``rnn``, ``rnn2`` forward; ``rnn_r``, ``rnn_r2`` backward;
     cell 2 reads cell 1's new state); the two directions' final second-cell states are concatenated (2H)
     and fused by a 1x1 conv 2H -> H with bias (``fuse``). ``out_channels`` = H.
-
-    Args:
-        in_channels: channels C of the egocentric features.
-        hidden_size: channels H of every cell and of the fused memory.
-        checkpoint: recompute the recurrence in segments during backward.
-        segment_steps: steps per checkpoint segment.
     """
 
-    def __init__(
-        self,
-        in_channels: int = EGO_CHANNELS,
-        hidden_size: int = HIDDEN_SIZE,
-        checkpoint: bool = False,
-        segment_steps: int | None = None,
-    ) -> None:
-        super().__init__(in_channels, hidden_size, 2, checkpoint, segment_steps)
-        self.out_channels = hidden_size
-        self.fuse = nn.Conv2d(2 * hidden_size, hidden_size, kernel_size=1, bias=True)
-
-    def head(self, memory: Tensor) -> Tensor:
-        """1x1 conv fusion (B, 2H, Hm, Wm) -> (B, H, Hm, Wm)."""
-        return self.fuse(memory)
+    layers = 2
+    fused = True
 
 
 @register_memory("bam")
@@ -116,12 +96,11 @@ class BidirectionalMemory(BiGRU):
     ``rnn_r.*``, ``fuse.*``).
 
     Args:
-        in_channels: channels C of the egocentric features.
-        hidden_size: channels H of each direction's state.
-        out_channels: channels of the fused memory (default H).
-        checkpoint: recompute the recurrence in segments during backward.
-        segment_steps: steps per checkpoint segment.
+        out_channels: channels of the fused memory (default H); the other arguments are
+            :class:`~t4m.models.memory.base.AllocentricMemory`'s.
     """
+
+    fused = True
 
     def __init__(
         self,
@@ -131,10 +110,5 @@ class BidirectionalMemory(BiGRU):
         checkpoint: bool = False,
         segment_steps: int | None = None,
     ) -> None:
-        super().__init__(in_channels, hidden_size, 1, checkpoint, segment_steps)
-        self.out_channels = hidden_size if out_channels is None else out_channels
-        self.fuse = nn.Conv2d(2 * hidden_size, self.out_channels, kernel_size=1, bias=True)
-
-    def head(self, memory: Tensor) -> Tensor:
-        """1x1 conv fusion (B, 2H, Hm, Wm) -> (B, out_channels, Hm, Wm)."""
-        return self.fuse(memory)
+        self.fused_channels = out_channels  # read by build_head() while the base constructor builds
+        super().__init__(in_channels, hidden_size, checkpoint, segment_steps)

@@ -7,6 +7,7 @@ import abc
 import torch
 from torch import Tensor, nn
 
+from t4m.constants import EGO_CHANNELS, HIDDEN_SIZE
 from t4m.models.memory.cells import States
 from t4m.models.memory.sampling import gather_observed
 from t4m.models.memory.scan import Direction, scan
@@ -34,7 +35,9 @@ class AllocentricMemory(nn.Module, abc.ABC):
     scan (:func:`~t4m.models.memory.scan.scan`: zero initial state, only the cells observed at step t
     update at step t), concatenates the directions' final memories (forward first) into
     (B, D * hidden_size, Hm, Wm) and applies the head. Subclasses create the parameters (with the
-    published names), set ``out_channels`` and define :meth:`directions` and :meth:`head`.
+    published names) and set ``out_channels`` in :meth:`build`, and define :meth:`directions` and
+    :meth:`head`; the registered memories take this constructor (the variants of a family differ by class
+    attributes), unless they add options of their own.
 
     Args:
         in_channels: channels C of the egocentric features.
@@ -46,7 +49,11 @@ class AllocentricMemory(nn.Module, abc.ABC):
     out_channels: int
 
     def __init__(
-        self, in_channels: int, hidden_size: int, checkpoint: bool = False, segment_steps: int | None = None
+        self,
+        in_channels: int = EGO_CHANNELS,
+        hidden_size: int = HIDDEN_SIZE,
+        checkpoint: bool = False,
+        segment_steps: int | None = None,
     ) -> None:
         super().__init__()
         if in_channels < 1 or hidden_size < 1:
@@ -57,6 +64,11 @@ class AllocentricMemory(nn.Module, abc.ABC):
         self.hidden_size = hidden_size
         self.checkpoint = checkpoint
         self.segment_steps = segment_steps
+        self.build()
+
+    @abc.abstractmethod
+    def build(self) -> None:
+        """Create the parameters (published names) from in_channels and hidden_size; set ``out_channels``."""
 
     @abc.abstractmethod
     def directions(self) -> list[Direction]:

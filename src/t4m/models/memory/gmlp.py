@@ -88,35 +88,37 @@ class GMLPBlock(nn.Module):
 class BiGRUGMLP(BiGRU):
     """BiGRU (``rnn`` forward, ``rnn_r`` backward), concatenation (2H), a gMLP block (``gmlp``) over it.
 
+    The variants choose :attr:`~t4m.models.memory.bam.BiGRU.fused`: follow the gMLP by BAM's 1x1 conv
+    fusion 2H -> H (``fuse``, ``out_channels`` = H) or not (``out_channels`` = 2H).
+
     Args:
-        in_channels: channels C of the egocentric features.
-        hidden_size: channels H of each direction.
-        conv_fusion: follow the gMLP by BAM's 1x1 conv fusion 2H -> H (``fuse``).
         ffn_channels: gMLP width F (default 4H = 2 x the 2H concatenation).
         window: side k of the gMLP token-mixing window, in cells.
-        checkpoint: recompute the recurrence in segments during backward.
-        segment_steps: steps per checkpoint segment.
+        in_channels, hidden_size, checkpoint, segment_steps: as in
+            :class:`~t4m.models.memory.base.AllocentricMemory`.
     """
 
     def __init__(
         self,
-        in_channels: int,
-        hidden_size: int,
-        conv_fusion: bool,
+        in_channels: int = EGO_CHANNELS,
+        hidden_size: int = HIDDEN_SIZE,
         ffn_channels: int | None = None,
         window: int = GMLP_WINDOW,
         checkpoint: bool = False,
         segment_steps: int | None = None,
     ) -> None:
-        super().__init__(in_channels, hidden_size, 1, checkpoint, segment_steps)
-        self.gmlp = GMLPBlock(2 * hidden_size, ffn_channels, window)
-        self.fuse = nn.Conv2d(2 * hidden_size, hidden_size, kernel_size=1, bias=True) if conv_fusion else None
-        self.out_channels = hidden_size if conv_fusion else 2 * hidden_size
+        self.ffn_channels = ffn_channels  # read by build_head() while the base constructor builds
+        self.window = window
+        super().__init__(in_channels, hidden_size, checkpoint, segment_steps)
+
+    def build_head(self) -> None:
+        """``gmlp`` on the 2H concatenation, then the fusion of :class:`~t4m.models.memory.bam.BiGRU`."""
+        self.gmlp = GMLPBlock(2 * self.hidden_size, self.ffn_channels, self.window)
+        super().build_head()
 
     def head(self, memory: Tensor) -> Tensor:
         """gMLP block on (B, 2H, Hm, Wm), then ``fuse`` to (B, H, Hm, Wm) when present."""
-        mixed = self.gmlp(memory)
-        return mixed if self.fuse is None else self.fuse(mixed)
+        return super().head(self.gmlp(memory))
 
 
 @register_memory("bigru_gmlp_concat")
@@ -125,26 +127,7 @@ class BiGRUGMLPConcatMemory(BiGRUGMLP):
 
     The decoder receives the gMLP output's 2H = 512 channels; ``out_channels`` = 2H. See the module
     docstring for the gMLP block and its local token mixing.
-
-    Args:
-        in_channels: channels C of the egocentric features.
-        hidden_size: channels H of each direction.
-        ffn_channels: gMLP width F (default 4H).
-        window: side k of the gMLP token-mixing window.
-        checkpoint: recompute the recurrence in segments during backward.
-        segment_steps: steps per checkpoint segment.
     """
-
-    def __init__(
-        self,
-        in_channels: int = EGO_CHANNELS,
-        hidden_size: int = HIDDEN_SIZE,
-        ffn_channels: int | None = None,
-        window: int = GMLP_WINDOW,
-        checkpoint: bool = False,
-        segment_steps: int | None = None,
-    ) -> None:
-        super().__init__(in_channels, hidden_size, False, ffn_channels, window, checkpoint, segment_steps)
 
 
 @register_memory("bigru_gmlp_conv")
@@ -152,23 +135,6 @@ class BiGRUGMLPConvMemory(BiGRUGMLP):
     """Table 5 row 5 "BiGRU + gMLP + Conv Fusion": BiGRU, concatenation, one gMLP block, 1x1 conv 2H -> H.
 
     ``out_channels`` = H. See the module docstring for the gMLP block and its local token mixing.
-
-    Args:
-        in_channels: channels C of the egocentric features.
-        hidden_size: channels H of each direction and of the fused memory.
-        ffn_channels: gMLP width F (default 4H).
-        window: side k of the gMLP token-mixing window.
-        checkpoint: recompute the recurrence in segments during backward.
-        segment_steps: steps per checkpoint segment.
     """
 
-    def __init__(
-        self,
-        in_channels: int = EGO_CHANNELS,
-        hidden_size: int = HIDDEN_SIZE,
-        ffn_channels: int | None = None,
-        window: int = GMLP_WINDOW,
-        checkpoint: bool = False,
-        segment_steps: int | None = None,
-    ) -> None:
-        super().__init__(in_channels, hidden_size, True, ffn_channels, window, checkpoint, segment_steps)
+    fused = True

@@ -2,9 +2,10 @@
 
 from __future__ import annotations
 
+from typing import ClassVar
+
 from torch import Tensor, nn
 
-from t4m.constants import EGO_CHANNELS, HIDDEN_SIZE
 from t4m.models.memory.base import AllocentricMemory
 from t4m.models.memory.cells import GRUStack, make_gru_cell
 from t4m.models.memory.registry import register_memory
@@ -14,31 +15,24 @@ from t4m.models.memory.scan import Direction
 class ForwardGRU(AllocentricMemory):
     """A forward GRU over t = 0..T-1 (``rnn``, and ``rnn2`` when two cells are stacked), optionally a conv.
 
-    Args:
-        in_channels: channels C of the egocentric features.
-        hidden_size: channels H of the state (and of the memory).
-        layers: GRU cells stacked per step (1 or 2); cell 2 reads cell 1's new state.
-        conv: apply a 1x1 convolution H -> H with bias (``fuse``) to the final state.
-        checkpoint: recompute the recurrence in segments during backward.
-        segment_steps: steps per checkpoint segment (default ceil(sqrt(T))).
+    The variants choose :attr:`layers` and :attr:`fused`; the constructor is
+    :class:`~t4m.models.memory.base.AllocentricMemory`'s. ``out_channels`` = H.
     """
 
-    def __init__(
-        self,
-        in_channels: int,
-        hidden_size: int,
-        layers: int,
-        conv: bool,
-        checkpoint: bool = False,
-        segment_steps: int | None = None,
-    ) -> None:
-        super().__init__(in_channels, hidden_size, checkpoint, segment_steps)
-        if layers not in (1, 2):
-            raise ValueError(f"layers must be 1 or 2, got {layers}")
-        self.out_channels = hidden_size
-        self.rnn = make_gru_cell(in_channels, hidden_size)
-        self.rnn2 = make_gru_cell(hidden_size, hidden_size) if layers == 2 else None
-        self.fuse = nn.Conv2d(hidden_size, hidden_size, kernel_size=1, bias=True) if conv else None
+    layers: ClassVar[int] = 1
+    """GRU cells stacked per step (1 or 2); cell 2 reads cell 1's new state."""
+
+    fused: ClassVar[bool] = False
+    """Apply a 1x1 convolution H -> H with bias (``fuse``) to the final state."""
+
+    def build(self) -> None:
+        """``rnn`` (C -> H), ``rnn2`` (H -> H) when two cells are stacked, ``fuse`` when :attr:`fused`."""
+        if self.layers not in (1, 2):
+            raise ValueError(f"layers must be 1 or 2, got {self.layers}")
+        hidden = self.out_channels = self.hidden_size
+        self.rnn = make_gru_cell(self.in_channels, hidden)
+        self.rnn2 = make_gru_cell(hidden, hidden) if self.layers == 2 else None
+        self.fuse = nn.Conv2d(hidden, hidden, kernel_size=1, bias=True) if self.fused else None
 
     def directions(self) -> list[Direction]:
         """One forward direction over the stacked cells."""
@@ -56,22 +50,7 @@ class GRUMemory(ForwardGRU):
 
     Structure: h_0 = 0; at step t every cell observed at t gets ``h = GRUCell(x_t, h)``; the memory is the
     final h (B, H, Hm, Wm), zero at never-observed cells. ``out_channels`` = H.
-
-    Args:
-        in_channels: channels C of the egocentric features.
-        hidden_size: channels H of the memory.
-        checkpoint: recompute the recurrence in segments during backward.
-        segment_steps: steps per checkpoint segment.
     """
-
-    def __init__(
-        self,
-        in_channels: int = EGO_CHANNELS,
-        hidden_size: int = HIDDEN_SIZE,
-        checkpoint: bool = False,
-        segment_steps: int | None = None,
-    ) -> None:
-        super().__init__(in_channels, hidden_size, 1, False, checkpoint, segment_steps)
 
 
 @register_memory("gru_conv")
@@ -80,22 +59,9 @@ class GRUConvMemory(ForwardGRU):
 
     The conv is BAM's fusion conv applied to the single direction's final state, so that the row isolates
     the effect of the extra layer from that of the backward direction. ``out_channels`` = H.
-
-    Args:
-        in_channels: channels C of the egocentric features.
-        hidden_size: channels H of the memory.
-        checkpoint: recompute the recurrence in segments during backward.
-        segment_steps: steps per checkpoint segment.
     """
 
-    def __init__(
-        self,
-        in_channels: int = EGO_CHANNELS,
-        hidden_size: int = HIDDEN_SIZE,
-        checkpoint: bool = False,
-        segment_steps: int | None = None,
-    ) -> None:
-        super().__init__(in_channels, hidden_size, 1, True, checkpoint, segment_steps)
+    fused = True
 
 
 @register_memory("gru_2cells")
@@ -105,19 +71,6 @@ class GRU2CellsMemory(ForwardGRU):
     At step t, for every cell observed at t: ``h1 = rnn(x_t, h1)``, then ``h2 = rnn2(h1, h2)`` (cell 2 reads
     cell 1's new state; both states start at zero and update only where observed). The memory is the final
     h2. ``out_channels`` = H.
-
-    Args:
-        in_channels: channels C of the egocentric features.
-        hidden_size: channels H of both cells and of the memory.
-        checkpoint: recompute the recurrence in segments during backward.
-        segment_steps: steps per checkpoint segment.
     """
 
-    def __init__(
-        self,
-        in_channels: int = EGO_CHANNELS,
-        hidden_size: int = HIDDEN_SIZE,
-        checkpoint: bool = False,
-        segment_steps: int | None = None,
-    ) -> None:
-        super().__init__(in_channels, hidden_size, 2, False, checkpoint, segment_steps)
+    layers = 2

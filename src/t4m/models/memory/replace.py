@@ -4,7 +4,6 @@ from __future__ import annotations
 
 from torch import nn
 
-from t4m.constants import EGO_CHANNELS, HIDDEN_SIZE
 from t4m.models.memory.base import AllocentricMemory
 from t4m.models.memory.cells import ReplaceRule
 from t4m.models.memory.registry import register_memory
@@ -19,25 +18,13 @@ class ReplaceMemory(AllocentricMemory):
     cell is ``linlayer(x_t*)`` where t* is the LAST frame that observes the cell and x_t* the feature read at
     its winning pixel in that frame; never-observed cells are zero. (Equivalently: state 0, and at each step
     t every cell observed at t is overwritten with ``linlayer(x_t)``.) Not a Table 5 row.
-    ``out_channels`` = H.
-
-    Args:
-        in_channels: channels C of the egocentric features.
-        hidden_size: channels H of the memory.
-        checkpoint: recompute the updates in segments during backward.
-        segment_steps: steps per checkpoint segment.
+    ``out_channels`` = H. With ``checkpoint``, the updates are recomputed in segments during backward.
     """
 
-    def __init__(
-        self,
-        in_channels: int = EGO_CHANNELS,
-        hidden_size: int = HIDDEN_SIZE,
-        checkpoint: bool = False,
-        segment_steps: int | None = None,
-    ) -> None:
-        super().__init__(in_channels, hidden_size, checkpoint, segment_steps)
-        self.out_channels = hidden_size
-        self.linlayer = nn.Linear(in_channels, hidden_size)
+    def build(self) -> None:
+        """``linlayer``: Linear C -> H."""
+        self.out_channels = self.hidden_size
+        self.linlayer = nn.Linear(self.in_channels, self.hidden_size)
 
     def directions(self) -> list[Direction]:
         """One forward direction of overwrites."""
