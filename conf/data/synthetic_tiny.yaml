@@ -6,7 +6,7 @@ num_train: 160
 num_val: 32
 seed: 0
 frames: null
-batch_size: 4
+batch_size: 2
 num_workers: 0
 map_size: [100, 100]
 resolution: 0.05

@@ -6,6 +6,7 @@ defaults:
   - override /model/backbone: mit_b2
   - override /model/memory: bam
   - override /trainer: gpu
+  - override /model/optim: paper
 
 task_name: synthetic_paper_b2
 data:

@@ -8,6 +8,7 @@ defaults:
   - override /model/backbone: mit_b2
   - override /model/memory: bam
   - override /trainer: gpu
+  - override /model/optim: paper
 
 task_name: table4_backbones
 data:

@@ -2,7 +2,10 @@
 # Table 5 of the paper (ablation of the BAM): the eight memory structures on MiT-B4 with 4 frames.
 #   t4m-train -m experiment=table5_bam      then      t4m-tables logs/table5_bam/multiruns/<date>
 defaults:
+  - override /data: synthetic_paper
   - override /model/backbone: mit_b4
+  - override /trainer: gpu
+  - override /model/optim: paper
 
 task_name: table5_bam
 data:

@@ -2,6 +2,9 @@
 defaults:
   - backbone: mit_b0
   - memory: bam
+  # quickstart: the from-scratch laptop default; paper: the published recipe, which every paper
+  # experiment (conf/experiment/table*.yaml) selects with `override /model/optim: paper`.
+  - optim: quickstart
   - _self_
 
 _target_: t4m.training.module.MapSegmentationTask
@@ -12,14 +15,3 @@ projector:
   map_size: ${data.map_size}
   resolution: ${data.resolution}
   ceiling_margin: 0.5
-optimizer:            # AdamW lr 6e-5, betas (0.9, 0.999), weight decay 1e-3 (published recipe)
-  _target_: torch.optim.AdamW
-  _partial_: true
-  lr: 6.0e-5
-  betas: [0.9, 0.999]
-  weight_decay: 1.0e-3
-scheduler:            # LambdaLR factor 0.8 ** (epoch // 30)
-  _target_: t4m.training.schedules.step_decay
-  _partial_: true
-  gamma: 0.8
-  step_epochs: 30

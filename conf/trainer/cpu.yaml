@@ -3,5 +3,5 @@ defaults:
   - default
 accelerator: cpu
 devices: 1
-max_epochs: 8
-max_time: "00:00:13:00"
+max_epochs: 6
+max_time: "00:00:13:30"

@@ -48,6 +48,17 @@ def test_memory_options(option: str, tmp_path: Path) -> None:
     assert task.net.decoder.layer[0].in_channels == task.net.memory.out_channels
 
 
+@pytest.mark.parametrize("option", _options("model/optim"))
+def test_optim_options(option: str, tmp_path: Path) -> None:
+    cfg = _compose([f"model/optim={option}"], tmp_path)
+    task = hydra.utils.instantiate(cfg.model)
+    optimizer = task.optimizer_factory(params=task.parameters())
+    scheduler = task.scheduler_factory(
+        optimizer=optimizer, **({"total_steps": 100} if task.scheduler_interval == "step" else {})
+    )
+    assert optimizer.param_groups[0]["lr"] > 0 and scheduler.get_last_lr()
+
+
 @pytest.mark.parametrize("option", _options("trainer"))
 def test_trainer_options(option: str, tmp_path: Path) -> None:
     # GPU configs are instantiated on the CPU here; everything else they set is kept.

@@ -66,3 +66,20 @@ def test_eval_rejects_foreign_checkpoint(tmp_path: Path) -> None:
     cfg = _compose("eval", [f"ckpt_path={path}", f"paths.output_dir={tmp_path}"])
     with open_dict(cfg), pytest.raises(ValueError, match="not a t4m-train checkpoint"):
         evaluate(cfg)
+
+
+def test_multirun_then_tables(tiny_world: Path, tmp_path: Path) -> None:
+    """``t4m-train -m model/memory=gru,bam`` then ``t4m-tables`` on the sweep folder."""
+    import subprocess
+    import sys
+
+    from t4m.cli.tables import main as tables
+
+    sweep = tmp_path / "sweep"
+    overrides = [o for o in tiny_overrides(tiny_world, tmp_path) if not o.startswith("paths.output_dir")]
+    cmd = [sys.executable, "-m", "t4m.cli.train", "-m", "model/memory=gru,bam", f"hydra.sweep.dir={sweep}"]
+    proc = subprocess.run([*cmd, *overrides, "logger=csv"], capture_output=True, text=True, timeout=900)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert sorted(p.name for p in sweep.iterdir() if p.is_dir()) == ["0", "1"]
+    assert all((sweep / job / "metrics.json").is_file() for job in ("0", "1"))
+    assert tables([str(sweep), "--metrics", "miou"]) == 0

@@ -17,7 +17,8 @@ saved with every run in ``.hydra/config.yaml``; ``t4m-tables`` then renders that
         - {header: mIoU, metric: miou}
 
 A ``config`` column shows the run's value at that dotted key (through ``labels`` when given), a ``metric``
-column the value in ``metrics.json`` (in percent unless ``percent: false``).
+column the value in ``metrics.json`` (in percent unless ``percent: false``, then with ``decimals``,
+default 1).
 """
 
 from __future__ import annotations
@@ -208,7 +209,10 @@ def table_spec(runs: Sequence[Run]) -> DictConfig | None:
 
 def _spec_cell(run: Run, column: DictConfig) -> object:
     if "metric" in column:
-        return run.metrics.get(column.metric)
+        value = run.metrics.get(column.metric)
+        if value is None or column.get("percent", True):
+            return value
+        return f"{value:.{column.get('decimals', 1)}f}"
     if "config" in column:
         value = OmegaConf.select(run.config, column.config, throw_on_resolution_failure=False)
         labels = column.get("labels") or {}

@@ -46,7 +46,9 @@ class MapSegmentationTask(L.LightningModule):
         memory: allocentric memory (see :mod:`t4m.models.memory`).
         projector: depth + pose -> map cells (see :class:`~t4m.geometry.MapProjector`).
         optimizer: partial optimiser taking the parameters.
-        scheduler: partial LR scheduler taking the optimiser (stepped once per epoch), or ``None``.
+        scheduler: partial LR scheduler taking the optimiser, or ``None``.
+        scheduler_interval: ``"epoch"`` or ``"step"``: when the scheduler steps. A per-step scheduler is
+            also given ``total_steps``, the run's number of optimiser steps.
         decoder: map decoder; defaults to the published one with ``num_classes`` outputs.
         num_classes: labels predicted.
         exclude_labels: labels left out of the metric means (Replica: fireplace).
@@ -59,6 +61,7 @@ class MapSegmentationTask(L.LightningModule):
         projector: MapProjector,
         optimizer: Callable[..., torch.optim.Optimizer],
         scheduler: Callable[..., torch.optim.lr_scheduler.LRScheduler] | None = None,
+        scheduler_interval: str = "epoch",
         decoder: nn.Module | None = None,
         num_classes: int = NUM_CLASSES,
         exclude_labels: Sequence[int] = (),
@@ -67,8 +70,11 @@ class MapSegmentationTask(L.LightningModule):
         self.save_hyperparameters(logger=False, ignore=["backbone", "memory", "projector", "decoder"])
         decoder = decoder if decoder is not None else MapDecoder(memory.out_channels, num_classes)
         self.net = Trans4Map(encoder=backbone, memory=memory, decoder=decoder, projector=projector)
+        if scheduler_interval not in ("epoch", "step"):
+            raise ValueError(f"scheduler_interval must be 'epoch' or 'step', got {scheduler_interval!r}.")
         self.optimizer_factory = optimizer
         self.scheduler_factory = scheduler
+        self.scheduler_interval = scheduler_interval
         self.val_metrics = MapMetrics(num_classes, exclude_labels=exclude_labels)
         self.test_metrics = MapMetrics(num_classes, exclude_labels=exclude_labels)
         self.last_results: dict[str, dict[str, torch.Tensor]] = {}
@@ -123,5 +129,11 @@ class MapSegmentationTask(L.LightningModule):
         optimizer = self.optimizer_factory(params=self.parameters())
         if self.scheduler_factory is None:
             return {"optimizer": optimizer}
-        scheduler = self.scheduler_factory(optimizer=optimizer)
-        return {"optimizer": optimizer, "lr_scheduler": {"scheduler": scheduler, "interval": "epoch"}}
+        kwargs = {}
+        if self.scheduler_interval == "step":
+            kwargs["total_steps"] = int(self.trainer.estimated_stepping_batches)
+        scheduler = self.scheduler_factory(optimizer=optimizer, **kwargs)
+        return {
+            "optimizer": optimizer,
+            "lr_scheduler": {"scheduler": scheduler, "interval": self.scheduler_interval},
+        }
