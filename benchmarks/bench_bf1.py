@@ -1,9 +1,9 @@
 """Boundary F1: the vectorised metric (:class:`t4m.metrics.BoundaryF1`) against the plain point-by-point
 oracle (:func:`t4m.metrics.boundary_f1_reference`).
 
-Maps are random blobs of side / 40 cells: one Gaussian-smoothed noise field per label, each cell labelled by
-the highest field; the prediction adds a weaker independent smoothed field per label, so its boundaries lie
-near the ground truth's (a realistic mix of hits and misses). About 70 % of the cells are observed.
+Maps are random blobs (smoothing sigma = side / 40 cells): one smoothed noise field per label, each cell
+gets the label of the highest field; the prediction adds a weaker independent smoothed field per label, so
+its boundaries lie near the ground truth's (a mix of hits and misses). About 70 % of the cells are observed.
 
     python benchmarks/bench_bf1.py                # 250 x 250 and 1000 x 1000 maps
     python benchmarks/bench_bf1.py --sizes 250    # only the small one
@@ -60,7 +60,9 @@ def time_fast(pred, target, observed, repeats: int) -> tuple[float, BoundaryF1]:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     parser.add_argument("--sizes", type=int, nargs="+", default=[250, 1000], help="map sides (cells)")
     parser.add_argument("--repeats", type=int, default=5, help="runs of the fast metric (the best counts)")
     parser.add_argument("--seed", type=int, default=0)

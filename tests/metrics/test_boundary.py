@@ -1,4 +1,4 @@
-"""Boundary F1 (mBF1): hand-made contours, the point-by-point oracle, accumulation over scenes, void, exclusions."""
+"""Boundary F1 (mBF1): hand-made contours, the point-by-point oracle, summing over scenes, void, exclusion."""
 
 from __future__ import annotations
 

@@ -1,4 +1,5 @@
-"""``t4m-data``: dataset commands. ``t4m-data synth`` builds the embedded synthetic world."""
+"""``t4m-data``: dataset commands. ``t4m-data synth`` builds the embedded synthetic world; ``t4m-data check
+PATH`` validates a dataset folder in the SMNet layout."""
 
 from __future__ import annotations
 
@@ -23,6 +24,11 @@ def _parser() -> argparse.ArgumentParser:
     synth.add_argument("--test", type=int, default=0, help="test crops (default: none)")
     synth.add_argument("--seed", type=int, default=0, help="world seed (default: 0)")
     synth.add_argument("--force", action="store_true", help="rebuild even if a complete dataset exists")
+    check = commands.add_parser(
+        "check",
+        help="validate a dataset folder in the SMNet layout: report every missing, corrupt or malformed file",
+    )
+    check.add_argument("path", type=Path, help="dataset folder (holding smnet_training_data/)")
     return parser
 
 
@@ -48,9 +54,27 @@ def synth(args: argparse.Namespace) -> int:
     return 0
 
 
+def check(args: argparse.Namespace) -> int:
+    from t4m.data.checks import check_dataset, summarise
+
+    problems = check_dataset(args.path)
+    for problem in problems:
+        print(problem)
+    if problems:
+        files = len({problem.file for problem in problems})
+        plural = "s" if len(problems) > 1 else ""
+        print(
+            f"{args.path}: {len(problems)} problem{plural} in {files} file{'s' * (files > 1)}",
+            file=sys.stderr,
+        )
+        return 1
+    print(summarise(args.path))
+    return 0
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     args = _parser().parse_args(argv)
-    return {"synth": synth}[args.command](args)
+    return {"synth": synth, "check": check}[args.command](args)
 
 
 if __name__ == "__main__":

@@ -181,6 +181,9 @@ class BoundaryF1(Metric):
             pred: (B, Hm, Wm) integer predicted labels.
             target: (B, Hm, Wm) integer ground-truth labels.
             observed: (B, Hm, Wm) bool; unobserved cells are set to void in both maps.
+
+        The contours are traced by OpenCV on the CPU (inputs on another device are copied); the states stay
+        on the metric's device.
         """
         for name, value in (("pred", pred), ("target", target), ("observed", observed)):
             if not isinstance(value, Tensor):
