@@ -40,7 +40,8 @@ def test_clean_fixture_has_no_problems(tiny_world: Path) -> None:
 
 
 def test_missing_crop_file(world: Path) -> None:
-    crop = _crops(world)[1]
+    name = json.loads((world / "splits.json").read_text())["train"][1]
+    crop = f"smnet_training_data/{name}.h5"
     (world / crop).unlink()
     problems = check_dataset(world)
     assert [p.file for p in problems] == [crop]

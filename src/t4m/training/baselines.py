@@ -24,7 +24,8 @@ def majority_label_results(
 ) -> dict[str, torch.Tensor]:
     """Metrics of predicting the most frequent training label on every cell of ``split``."""
     label = int(label_histogram(datamodule, "train").argmax())
-    metrics = MapMetrics(NUM_CLASSES, exclude_labels=exclude_labels)
+    # Computed by one process over the whole split: no reduction across DDP processes.
+    metrics = MapMetrics(NUM_CLASSES, exclude_labels=exclude_labels, sync_on_compute=False)
     for semmap, observed in datamodule.dataset(split).ground_truth():
         metrics.update(torch.full_like(semmap, label)[None], semmap[None], observed[None])
     results = metrics.compute()

@@ -111,13 +111,14 @@ class MapSegmentationTask(L.LightningModule):
         self._eval_step(batch, "test", self.test_metrics)
 
     def _log_epoch(self, stage: str, metrics: MapMetrics) -> None:
-        # compute() reduces the confusion matrix over all processes, so every rank logs the same value.
+        # compute() reduces the confusion matrix over all processes, so every rank holds the same values;
+        # sync_dist then averages identical numbers (and keeps Lightning from warning about DDP logging).
         results = metrics.compute()
         metrics.reset()
         self.last_results[stage] = {k: v.detach().cpu() for k, v in results.items()}
         scalars = {f"{stage}/{k}": v for k, v in flatten_metrics(results).items()}
-        self.log(f"{stage}/miou", scalars.pop(f"{stage}/miou"), prog_bar=True)
-        self.log_dict(scalars)
+        self.log(f"{stage}/miou", scalars.pop(f"{stage}/miou"), prog_bar=True, sync_dist=True)
+        self.log_dict(scalars, sync_dist=True)
 
     def on_validation_epoch_end(self) -> None:
         self._log_epoch("val", self.val_metrics)
