@@ -165,3 +165,16 @@ def test_no_network_connection(monkeypatch: pytest.MonkeyPatch) -> None:
 def test_configs_name_no_weight_file() -> None:
     for option in CONFIGS:
         assert OmegaConf.load(BACKBONE_DIR / f"{option}.yaml").pretrained is None, option
+
+
+@pytest.mark.parametrize(
+    ("name", "channels", "strides"),
+    [
+        ("mit_b2", [64, 128, 320, 512], [4, 8, 16, 32]),
+        ("fan_s", [384] * 4, [16] * 4),
+        ("fan_t", [192] * 4, [16] * 4),
+    ],
+)
+def test_short_names_in_timm_registry(name: str, channels: list[int], strides: list[int]) -> None:
+    model = timm.create_model(name, features_only=True)
+    assert model.feature_info.channels() == channels and model.feature_info.reduction() == strides

@@ -448,3 +448,15 @@ def fan_tiny_12_p16_224(pretrained: bool = False, **kwargs: Any) -> FAN:
 def fan_small_12_p16_224(pretrained: bool = False, **kwargs: Any) -> FAN:
     """FAN-S (ViT): embed 384, 12 blocks, 8 heads, patch 16."""
     return _create_fan("fan_small_12_p16_224", pretrained, **kwargs)
+
+
+@register_model
+def fan_t(pretrained: bool = False, **kwargs: Any) -> FAN:
+    """FAN-T under its short name (the paper's and t4m's config name), same as ``fan_tiny_12_p16_224``."""
+    return _create_fan("fan_tiny_12_p16_224", pretrained, **kwargs)
+
+
+@register_model
+def fan_s(pretrained: bool = False, **kwargs: Any) -> FAN:
+    """FAN-S under its short name (the paper's and t4m's config name), same as ``fan_small_12_p16_224``."""
+    return _create_fan("fan_small_12_p16_224", pretrained, **kwargs)
