@@ -21,9 +21,9 @@ from pathlib import Path
 
 import hydra
 import torch
-from omegaconf import OmegaConf
 
 import t4m  # noqa: F401  (registers t4m's backbones with timm)
+from t4m.cli.config import model_option
 
 CONF = Path(__file__).resolve().parents[1] / "conf" / "model" / "backbone"
 DEFAULT_BACKBONES = (
@@ -32,9 +32,8 @@ DEFAULT_BACKBONES = (
 
 
 def build(name: str, modality: str | None, device: torch.device) -> torch.nn.Module:
-    cfg = OmegaConf.to_container(OmegaConf.load(CONF / f"{name}.yaml"), resolve=True)
-    if modality is not None and name != "rednet":
-        cfg["modality"] = modality
+    default = "rgbd" if name == "rednet" else "rgb"
+    cfg = model_option("backbone", name, modality if modality and name != "rednet" else default)
     return hydra.utils.instantiate(cfg).to(device).eval()
 
 

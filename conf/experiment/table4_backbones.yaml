@@ -20,7 +20,10 @@ trainer:
 # its parameters, so the memory follows the backbone here; gru.yaml and bam.yaml differ only in `name`.)
 table4_memory:
   rednet: gru
+table4_modality:      # SMNet's RedNet is RGB-D; every Trans4Map row of Table 4 is RGB only
+  rednet: rgbd
 model:
+  modality: ${oc.select:table4_modality.${model.backbone.backbone},rgb}
   memory:
     name: ${oc.select:table4_memory.${model.backbone.backbone},bam}
 

@@ -8,6 +8,8 @@ defaults:
   - _self_
 
 _target_: t4m.training.module.MapSegmentationTask
+# rgb: RGB frames only (default); rgbd: a depth branch of the same backbone, added after every stage.
+modality: rgb
 num_classes: 13
 exclude_labels: []
 projector:

@@ -35,7 +35,8 @@ def test_data_options(option: str, tmp_path: Path) -> None:
 
 @pytest.mark.parametrize("option", _options("model/backbone"))
 def test_backbone_options(option: str, tmp_path: Path) -> None:
-    cfg = _compose([f"model/backbone={option}"], tmp_path)
+    modality = ["model.modality=rgbd"] if option == "rednet" else []
+    cfg = _compose([f"model/backbone={option}", *modality], tmp_path)
     encoder = hydra.utils.instantiate(cfg.model.backbone)
     assert encoder.head is not None and sum(p.numel() for p in encoder.parameters()) > 1e6
 
@@ -87,6 +88,16 @@ def test_experiment_options(option: str, tmp_path: Path) -> None:
 def test_eval_config_composes(tmp_path: Path) -> None:
     cfg = _compose(["ckpt_path=x.ckpt"], tmp_path, name="eval")
     assert cfg.split == "val"
+
+
+def test_modality_switch_builds_the_dual_modal_encoder(tmp_path: Path) -> None:
+    task = hydra.utils.instantiate(_compose(["model.modality=rgbd"], tmp_path).model)
+    assert task.net.encoder.modality == "rgbd"
+    with pytest.raises(Exception, match=r"model\.modality"):
+        hydra.utils.instantiate(_compose(["model/backbone=rednet"], tmp_path).model)
+    mismatch = _compose(["model.backbone.modality=rgbd"], tmp_path)
+    with pytest.raises(Exception, match=r"model\.modality is 'rgb'"):
+        hydra.utils.instantiate(mismatch.model)
 
 
 def test_unknown_option_lists_the_valid_ones(tmp_path: Path) -> None:

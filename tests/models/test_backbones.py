@@ -11,6 +11,7 @@ import timm
 import torch
 from omegaconf import OmegaConf
 
+from t4m.cli.config import model_option
 from t4m.models.backbones.fan import FAN_LEVEL_BLOCKS
 from t4m.models.backbones.rednet import RedNetEncoder
 from t4m.models.encoder import EgocentricEncoder, build_encoder
@@ -43,7 +44,7 @@ EXPECTED = {
 
 
 def build_config(option: str, **overrides) -> torch.nn.Module:
-    cfg = OmegaConf.to_container(OmegaConf.load(BACKBONE_DIR / f"{option}.yaml"), resolve=True)
+    cfg = model_option("backbone", option, "rgbd" if option == "rednet" else "rgb")
     return hydra.utils.instantiate({**cfg, **overrides})
 
 

@@ -5,4 +5,4 @@ pretrained: null      # a local weight file, e.g. mit_b3.pth; nothing is downloa
 head_dim: 256
 out_channels: 64
 drop_path_rate: 0.1
-modality: rgb         # rgbd: add a depth branch fused after every stage (model.backbone.modality=rgbd)
+modality: ${model.modality}  # set model.modality=rgbd for the dual-modal encoder (paper Sec. 3.2)

@@ -5,4 +5,4 @@ backbone: rednet
 pretrained: null      # a local RedNet weight file; nothing is downloaded
 out_channels: 64
 drop_path_rate: 0.0
-modality: rgbd        # RedNet always takes depth
+modality: ${model.modality}  # RedNet always takes depth: use it with model.modality=rgbd

@@ -8,7 +8,7 @@ from typing import Any
 
 import hydra
 import lightning as L
-from omegaconf import DictConfig
+from omegaconf import DictConfig, OmegaConf
 
 CONFIG_DIR_ENV = "T4M_CONFIG_DIR"
 
@@ -23,6 +23,20 @@ def config_dir() -> str:
             f"or point {CONFIG_DIR_ENV} at a folder holding train.yaml."
         )
     return str(path)
+
+
+def model_option(
+    group: str, option: str, modality: str = "rgb", conf: str | Path | None = None
+) -> dict[str, Any]:
+    """The resolved node of ``conf/model/<group>/<option>.yaml``, as composed with ``model.modality``.
+
+    For building one part (a backbone, a memory) outside a full Hydra composition: benchmarks, counts.
+    """
+    path = Path(conf or config_dir()) / "model" / group / f"{option}.yaml"
+    if not path.is_file():
+        raise FileNotFoundError(f"no config {path}: {group} options are the yaml files in {path.parent}")
+    tree = OmegaConf.create({"model": {"modality": modality, group: OmegaConf.load(path)}})
+    return OmegaConf.to_container(tree.model[group], resolve=True)
 
 
 def instantiate_group(cfg: DictConfig | None) -> list[Any]:

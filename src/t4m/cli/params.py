@@ -29,10 +29,9 @@ from pathlib import Path
 
 import hydra
 import torch
-from omegaconf import OmegaConf
 from torch import nn
 
-from t4m.cli.config import config_dir
+from t4m.cli.config import config_dir, model_option
 from t4m.constants import NUM_CLASSES
 from t4m.models.decoder import MapDecoder
 
@@ -82,18 +81,13 @@ def count_parameters(module: nn.Module) -> int:
     return sum(p.numel() for p in module.parameters())
 
 
-def _node(group: str, option: str, conf: Path) -> dict:
-    path = conf / "model" / group / f"{option}.yaml"
-    if not path.is_file():
-        raise FileNotFoundError(f"no config {path}: {group} options are the yaml files in {path.parent}")
-    return OmegaConf.to_container(OmegaConf.load(path), resolve=True)
-
-
 def row_parameters(row: Table4Row, conf: Path | None = None) -> int:
     """Whole-model parameter count of a Table 4 row, built from the configs on the meta device."""
     conf = Path(conf or config_dir())
-    encoder_cfg = {**_node("backbone", row.backbone, conf), **dict(row.overrides), "pretrained": None}
-    memory_cfg = _node("memory", row.memory, conf)
+    modality = "rgbd" if row.backbone == "rednet" else "rgb"  # the paper's RGB-D SMNet, RGB Trans4Map
+    encoder_cfg = {**model_option("backbone", row.backbone, modality, conf), **dict(row.overrides)}
+    encoder_cfg["pretrained"] = None
+    memory_cfg = model_option("memory", row.memory, conf=conf)
     with torch.device("meta"):
         encoder = hydra.utils.instantiate(encoder_cfg)
         memory = hydra.utils.instantiate(memory_cfg)

@@ -328,7 +328,9 @@ def build_encoder(
     pretrained = None if pretrained is None else Path(pretrained)
     if backbone == "rednet":
         if modality != "rgbd":
-            raise ValueError("rednet is SMNet's RGB-D encoder: it needs modality='rgbd'")
+            raise ValueError(
+                "rednet is SMNet's RGB-D encoder: it needs modality='rgbd' (in Hydra: model.modality=rgbd)"
+            )
         return _build_rednet(pretrained, out_channels, drop_path_rate, dict(backbone_kwargs))
     adapter = backbone_adapter(backbone)
     kwargs = {**dict(adapter.kwargs), **backbone_kwargs}

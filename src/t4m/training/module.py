@@ -49,6 +49,7 @@ class MapSegmentationTask(L.LightningModule):
         scheduler: partial LR scheduler taking the optimiser, or ``None``.
         scheduler_interval: ``"epoch"`` or ``"step"``: when the scheduler steps. A per-step scheduler is
             also given ``total_steps``, the run's number of optimiser steps.
+        modality: ``"rgb"`` or ``"rgbd"`` (``model.modality``); must be the backbone's modality.
         decoder: map decoder; defaults to the published one with ``num_classes`` outputs.
         num_classes: labels predicted.
         exclude_labels: labels left out of the metric means (Replica: fireplace).
@@ -62,12 +63,19 @@ class MapSegmentationTask(L.LightningModule):
         optimizer: Callable[..., torch.optim.Optimizer],
         scheduler: Callable[..., torch.optim.lr_scheduler.LRScheduler] | None = None,
         scheduler_interval: str = "epoch",
+        modality: str = "rgb",
         decoder: nn.Module | None = None,
         num_classes: int = NUM_CLASSES,
         exclude_labels: Sequence[int] = (),
     ) -> None:
         super().__init__()
         self.save_hyperparameters(logger=False, ignore=["backbone", "memory", "projector", "decoder"])
+        built = getattr(backbone, "modality", "rgb")
+        if built != modality:
+            raise ValueError(
+                f"model.modality is {modality!r} but the backbone was built as {built!r}: set "
+                f"model.modality={built} (or drop a separate model.backbone.modality override)."
+            )
         decoder = decoder if decoder is not None else MapDecoder(memory.out_channels, num_classes)
         self.net = Trans4Map(encoder=backbone, memory=memory, decoder=decoder, projector=projector)
         if scheduler_interval not in ("epoch", "step"):
