@@ -15,8 +15,10 @@ from __future__ import annotations
 
 import argparse
 import json
+import multiprocessing
 import resource
 import time
+from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import hydra
@@ -62,7 +64,7 @@ def bench(name: str, args: argparse.Namespace, device: torch.device) -> dict[str
         elapsed = (time.perf_counter() - start) / args.runs
     if device.type == "cuda":
         peak = torch.cuda.max_memory_allocated() / 2**20
-    else:
+    else:  # growth of this (fresh, one-backbone) process's high-water mark during the timed passes
         peak = peak_rss_mib() - rss_before
     return {
         "modality": encoder.modality,
@@ -105,7 +107,13 @@ def main(argv: list[str] | None = None) -> None:
     print("| backbone | modality | params (M) | forward (ms) | ms/frame | peak (MiB) | output |")
     print("|---|---|---:|---:|---:|---:|---|")
     for name in names:
-        r = results[name] = bench(name, args, device)
+        if cuda:
+            r = bench(name, args, device)
+        else:
+            # ru_maxrss only ever grows: each backbone runs in a fresh process so its peak is its own.
+            with ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context("spawn")) as pool:
+                r = pool.submit(bench, name, args, device).result()
+        results[name] = r
         print(
             f"| {name} | {r['modality']} | {r['params_m']:.2f} | {r['forward_ms']:.1f} "
             f"| {r['ms_per_frame']:.1f} | {r['peak_mib']:.0f} | {r['output']} |"
