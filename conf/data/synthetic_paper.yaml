@@ -10,3 +10,4 @@ batch_size: 4
 num_workers: 4
 map_size: [250, 250]
 resolution: 0.02
+skip_bad: false       # true: leave out (and count) crops whose files fail `t4m-data check`

@@ -10,3 +10,4 @@ batch_size: 2
 num_workers: 0
 map_size: [100, 100]
 resolution: 0.05
+skip_bad: false       # true: leave out (and count) crops whose files fail `t4m-data check`

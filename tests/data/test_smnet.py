@@ -57,3 +57,28 @@ def test_missing_pieces_raise_clear_errors(tiny_world: Path, tmp_path: Path) -> 
     (broken / "smnet_training_data" / f"{name}.h5").unlink()
     with pytest.raises(FileNotFoundError, match=name):
         CropsDataModule(broken, map_size=(100, 100)).dataset("train")[0]
+
+
+def test_skip_bad_leaves_out_and_counts_broken_crops(tiny_world: Path, tmp_path: Path) -> None:
+    import h5py
+
+    root = tmp_path / "world"
+    shutil.copytree(tiny_world, root)
+    names = json.loads((root / "splits.json").read_text())["train"]
+    with h5py.File(root / "smnet_training_data" / f"{names[0]}.h5", "r+") as f:
+        depth = f["depth"][...]
+        depth[0, 0, 0] = float("nan")
+        f["depth"][...] = depth
+    module = CropsDataModule(root, map_size=(100, 100), skip_bad=True)
+    with pytest.warns(UserWarning, match="skipping 1 of"):
+        crops = module.dataset("train")
+    assert len(crops) == len(names) - 1 and module.skipped["train"] == [names[0]]
+    assert len(CropsDataModule(root, map_size=(100, 100)).dataset("train")) == len(names)
+
+
+def test_skip_bad_cannot_skip_a_broken_ground_truth_file(tiny_world: Path, tmp_path: Path) -> None:
+    root = tmp_path / "world"
+    shutil.copytree(tiny_world, root)
+    (root / "smnet_training_data_semmap.h5").write_bytes(b"not an hdf5 file")
+    with pytest.raises(ValueError, match="no crop can be skipped"):
+        CropsDataModule(root, map_size=(100, 100), skip_bad=True).dataset("train")

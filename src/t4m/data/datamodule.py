@@ -3,12 +3,14 @@
 from __future__ import annotations
 
 import json
+import warnings
 from pathlib import Path
 
 import lightning as L
 from torch.utils.data import DataLoader
 
-from t4m.data.smnet import SMNetCrops
+from t4m.data.checks import check_dataset
+from t4m.data.smnet import CROPS_DIR, DatasetFormatError, SMNetCrops
 
 SPLITS_FILE = "splits.json"
 
@@ -23,6 +25,8 @@ class CropsDataModule(L.LightningDataModule):
         num_workers: DataLoader worker processes.
         map_size: (Hm, Wm) cells the model predicts; checked against the stored ground truth.
         resolution: metres per cell (documentation of the data; the model's projector uses the same value).
+        skip_bad: check the folder first (as ``t4m-data check``) and leave out, with a warning that counts
+            them, the crops whose files have problems; by default a bad crop raises when it is read.
     """
 
     def __init__(
@@ -33,6 +37,7 @@ class CropsDataModule(L.LightningDataModule):
         num_workers: int = 0,
         map_size: tuple[int, int] = (250, 250),
         resolution: float = 0.02,
+        skip_bad: bool = False,
     ) -> None:
         super().__init__()
         self.root = Path(root)
@@ -41,6 +46,8 @@ class CropsDataModule(L.LightningDataModule):
         self.num_workers = num_workers
         self.map_size = tuple(map_size)
         self.resolution = resolution
+        self.skip_bad = skip_bad
+        self.skipped: dict[str, list[str]] = {}
         self.datasets: dict[str, SMNetCrops] = {}
 
     def split_names(self) -> dict[str, list[str]]:
@@ -58,7 +65,8 @@ class CropsDataModule(L.LightningDataModule):
             splits = self.split_names()
             if split not in splits:
                 raise KeyError(f"Split '{split}' not in {self.root / SPLITS_FILE}; it has {sorted(splits)}.")
-            crops = SMNetCrops(self.root, splits[split], frames=self.frames)
+            names = self._usable(split, splits[split]) if self.skip_bad else splits[split]
+            crops = SMNetCrops(self.root, names, frames=self.frames)
             stored = tuple(crops[0]["semmap"].shape)
             if stored != self.map_size:
                 raise ValueError(
@@ -67,6 +75,27 @@ class CropsDataModule(L.LightningDataModule):
                 )
             self.datasets[split] = crops
         return self.datasets[split]
+
+    def _usable(self, split: str, names: list[str]) -> list[str]:
+        """``names`` without the crops that ``t4m-data check`` finds problems in (counted in ``skipped``)."""
+        problems = check_dataset(self.root)
+        bad = {Path(p.file).stem for p in problems if p.file.startswith(f"{CROPS_DIR}/")}
+        shared = [p for p in problems if not p.file.startswith(f"{CROPS_DIR}/")]
+        if shared:
+            raise DatasetFormatError(
+                f"{self.root} has problems no crop can be skipped for: "
+                + "; ".join(map(str, shared[:5]))
+                + " (run `t4m-data check` for the full list)"
+            )
+        self.skipped[split] = [n for n in names if n in bad]
+        if self.skipped[split]:
+            details = "; ".join(str(p) for p in problems if Path(p.file).stem in self.skipped[split][:3])
+            warnings.warn(
+                f"data.skip_bad: skipping {len(self.skipped[split])} of {len(names)} '{split}' crops with "
+                f"problems, e.g. {details}",
+                stacklevel=2,
+            )
+        return [n for n in names if n not in bad]
 
     def setup(self, stage: str | None = None) -> None:
         wanted = {"fit": ("train", "val"), "validate": ("val",), "test": ("test",), "predict": ("test",)}
