@@ -1,0 +1,51 @@
+"""Locating the Hydra config folder and building objects from a composed config."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Any
+
+import hydra
+import lightning as L
+from omegaconf import DictConfig, OmegaConf
+
+CONFIG_DIR_ENV = "T4M_CONFIG_DIR"
+
+
+def config_dir() -> str:
+    """The ``conf/`` folder: ``$T4M_CONFIG_DIR`` if set, else the one beside ``src/`` in this checkout."""
+    override = os.environ.get(CONFIG_DIR_ENV)
+    path = Path(override) if override else Path(__file__).resolve().parents[3] / "conf"
+    if not (path / "train.yaml").exists():
+        raise FileNotFoundError(
+            f"No t4m config folder at {path}. Install t4m from its checkout (pip install -e .) "
+            f"or point {CONFIG_DIR_ENV} at a folder holding train.yaml."
+        )
+    return str(path)
+
+
+def model_option(
+    group: str, option: str, modality: str = "rgb", conf: str | Path | None = None
+) -> dict[str, Any]:
+    """The resolved node of ``conf/model/<group>/<option>.yaml``, as composed with ``model.modality``.
+
+    For building one part (a backbone, a memory) outside a full Hydra composition: benchmarks, counts.
+    """
+    path = Path(conf or config_dir()) / "model" / group / f"{option}.yaml"
+    if not path.is_file():
+        raise FileNotFoundError(f"no config {path}: {group} options are the yaml files in {path.parent}")
+    tree = OmegaConf.create({"model": {"modality": modality, group: OmegaConf.load(path)}})
+    return OmegaConf.to_container(tree.model[group], resolve=True)
+
+
+def instantiate_group(cfg: DictConfig | None) -> list[Any]:
+    """Instantiate every entry with a ``_target_`` in a group such as ``callbacks`` or ``logger``."""
+    if not cfg:
+        return []
+    return [hydra.utils.instantiate(node) for node in cfg.values() if node and "_target_" in node]
+
+
+def build_trainer(cfg: DictConfig, callbacks: list[L.Callback], loggers: list[Any]) -> L.Trainer:
+    """The Lightning trainer of ``cfg.trainer`` with the given callbacks and loggers."""
+    return hydra.utils.instantiate(cfg.trainer, callbacks=callbacks, logger=loggers or False)

@@ -1,0 +1,153 @@
+"""LightningDataModules over crops stored in the SMNet layout."""
+
+from __future__ import annotations
+
+import json
+import warnings
+from pathlib import Path
+
+import lightning as L
+from torch.utils.data import DataLoader
+
+from t4m.data.checks import check_dataset
+from t4m.data.smnet import CROPS_DIR, DatasetFormatError, SMNetCrops
+
+SPLITS_FILE = "splits.json"
+
+
+class CropsDataModule(L.LightningDataModule):
+    """Train / val / test loaders over a folder in the SMNet layout with a ``splits.json`` list.
+
+    Args:
+        root: dataset folder.
+        frames: leading frames read per crop (``None``: all).
+        batch_size: crops per batch and process (DDP multiplies it by the number of processes).
+        num_workers: DataLoader worker processes.
+        map_size: (Hm, Wm) cells the model predicts; checked against the stored ground truth.
+        resolution: metres per cell (documentation of the data; the model's projector uses the same value).
+        skip_bad: check the folder first (as ``t4m-data check``) and leave out, with a warning that counts
+            them, the crops whose files have problems; by default a bad crop raises when it is read.
+    """
+
+    def __init__(
+        self,
+        root: str | Path,
+        frames: int | None = None,
+        batch_size: int = 4,
+        num_workers: int = 0,
+        map_size: tuple[int, int] = (250, 250),
+        resolution: float = 0.02,
+        skip_bad: bool = False,
+    ) -> None:
+        super().__init__()
+        self.root = Path(root)
+        self.frames = frames
+        self.batch_size = batch_size
+        self.num_workers = num_workers
+        self.map_size = tuple(map_size)
+        self.resolution = resolution
+        self.skip_bad = skip_bad
+        self.skipped: dict[str, list[str]] = {}
+        self.datasets: dict[str, SMNetCrops] = {}
+
+    def split_names(self) -> dict[str, list[str]]:
+        path = self.root / SPLITS_FILE
+        if not path.exists():
+            raise FileNotFoundError(
+                f"Split list not found: {path}. Each dataset folder needs a {SPLITS_FILE}."
+            )
+        with path.open() as f:
+            return json.load(f)
+
+    def dataset(self, split: str) -> SMNetCrops:
+        """The crops of one split (``train``, ``val`` or ``test``), opened once."""
+        if split not in self.datasets:
+            splits = self.split_names()
+            if split not in splits:
+                raise KeyError(f"Split '{split}' not in {self.root / SPLITS_FILE}; it has {sorted(splits)}.")
+            names = self._usable(split, splits[split]) if self.skip_bad else splits[split]
+            crops = SMNetCrops(self.root, names, frames=self.frames)
+            stored = tuple(crops[0]["semmap"].shape)
+            if stored != self.map_size:
+                raise ValueError(
+                    f"data.map_size is {self.map_size} but the crops in {self.root} hold {stored} maps; "
+                    "set data.map_size to the stored size."
+                )
+            self.datasets[split] = crops
+        return self.datasets[split]
+
+    def _usable(self, split: str, names: list[str]) -> list[str]:
+        """``names`` without the crops that ``t4m-data check`` finds problems in (counted in ``skipped``)."""
+        problems = check_dataset(self.root)
+        bad = {Path(p.file).stem for p in problems if p.file.startswith(f"{CROPS_DIR}/")}
+        shared = [p for p in problems if not p.file.startswith(f"{CROPS_DIR}/")]
+        if shared:
+            raise DatasetFormatError(
+                f"{self.root} has problems no crop can be skipped for: "
+                + "; ".join(map(str, shared[:5]))
+                + " (run `t4m-data check` for the full list)"
+            )
+        self.skipped[split] = [n for n in names if n in bad]
+        if self.skipped[split]:
+            details = "; ".join(str(p) for p in problems if Path(p.file).stem in self.skipped[split][:3])
+            warnings.warn(
+                f"data.skip_bad: skipping {len(self.skipped[split])} of {len(names)} '{split}' crops with "
+                f"problems, e.g. {details}",
+                stacklevel=2,
+            )
+        return [n for n in names if n not in bad]
+
+    def setup(self, stage: str | None = None) -> None:
+        wanted = {"fit": ("train", "val"), "validate": ("val",), "test": ("test",), "predict": ("test",)}
+        for split in wanted.get(stage, ("train", "val")):
+            self.dataset(split)
+
+    def loader(self, split: str, shuffle: bool = False) -> DataLoader:
+        """A DataLoader over one split."""
+        return DataLoader(
+            self.dataset(split),
+            batch_size=self.batch_size,
+            shuffle=shuffle,
+            num_workers=self.num_workers,
+            persistent_workers=self.num_workers > 0,
+        )
+
+    def train_dataloader(self) -> DataLoader:
+        return self.loader("train", shuffle=True)
+
+    def val_dataloader(self) -> DataLoader:
+        return self.loader("val", shuffle=False)
+
+    def test_dataloader(self) -> DataLoader:
+        return self.loader("test", shuffle=False)
+
+
+class SyntheticWorldDataModule(CropsDataModule):
+    """The embedded procedurally generated indoor world; built on first use, then read from disk.
+
+    Args:
+        preset: world preset name (``tiny`` or ``paper``, see :mod:`t4m.world.presets`).
+        num_train, num_val: crops generated per split.
+        seed: world seed; the same seed gives the same bytes.
+        Other arguments as :class:`CropsDataModule`.
+    """
+
+    def __init__(
+        self,
+        root: str | Path,
+        preset: str = "tiny",
+        num_train: int = 160,
+        num_val: int = 32,
+        seed: int = 0,
+        **kwargs,
+    ) -> None:
+        super().__init__(root, **kwargs)
+        self.preset = preset
+        self.sizes = {"train": num_train, "val": num_val}
+        self.seed = seed
+
+    def prepare_data(self) -> None:
+        from t4m.world import build_dataset, dataset_is_complete
+
+        if not dataset_is_complete(self.root, self.preset, self.sizes):
+            build_dataset(self.root, self.preset, sizes=self.sizes, seed=self.seed, progress=True)

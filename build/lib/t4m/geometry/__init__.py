@@ -1,0 +1,52 @@
+"""Geometry: intrinsics, Habitat poses, unprojection, map cells and max-height winners (kornia-based).
+
+Everything is batched over (B, T), device- and dtype-agnostic; conventions in CONVENTIONS.md and
+:mod:`t4m.geometry.projection`.
+"""
+
+from t4m.geometry.checks import (
+    check_depth,
+    check_dim_match,
+    check_intrinsics,
+    check_map_size,
+    check_number,
+    check_positive,
+    check_shape,
+    check_tensor,
+)
+from t4m.geometry.intrinsics import SMNET_VFOV, intrinsics_from_fov, smnet_intrinsics
+from t4m.geometry.poses import camera_to_world_to_habitat, habitat_to_camera_to_world
+from t4m.geometry.projection import (
+    MapProjection,
+    MapProjector,
+    camera_to_world,
+    depth_to_camera_points,
+    depth_to_world_points,
+    project_to_map,
+    top_down_labels,
+    world_to_cells,
+)
+
+__all__ = [
+    "SMNET_VFOV",
+    "MapProjection",
+    "MapProjector",
+    "camera_to_world",
+    "camera_to_world_to_habitat",
+    "check_depth",
+    "check_dim_match",
+    "check_intrinsics",
+    "check_map_size",
+    "check_number",
+    "check_positive",
+    "check_shape",
+    "check_tensor",
+    "depth_to_camera_points",
+    "depth_to_world_points",
+    "habitat_to_camera_to_world",
+    "intrinsics_from_fov",
+    "project_to_map",
+    "smnet_intrinsics",
+    "top_down_labels",
+    "world_to_cells",
+]

@@ -1,0 +1,279 @@
+"""Confusion-matrix metrics of a semantic map (the paper's Acc, mRecall, mPrecision, mIoU) and their reports.
+
+Protocol (CONVENTIONS.md, "Evaluation protocol"): one confusion matrix over the labels, accumulated over
+the observed cells only (rows = ground truth, columns = prediction). Acc = trace / total over all labels;
+per class IoU = TP / (TP + FP + FN), recall = TP / row sum, precision = TP / column sum, NaN where the
+denominator is 0; the means are NaN-ignoring means over every label (void included on Matterport3D) except
+``exclude_labels`` (Replica excludes label 5, fireplace).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+
+import torch
+from rich.table import Table
+from torch import Tensor
+from torchmetrics import Metric
+
+from t4m.constants import CLASS_NAMES, NUM_CLASSES
+
+SUMMARY_KEYS: tuple[str, ...] = ("acc", "mrecall", "mprecision", "miou")
+"""Scalar entries of :meth:`MapMetrics.compute`, in the paper's column order."""
+PER_CLASS_KEYS: tuple[str, ...] = ("iou", "recall", "precision")
+"""Per-class (num_classes,) entries of :meth:`MapMetrics.compute`."""
+HEADERS: dict[str, str] = {
+    "acc": "Acc",
+    "mrecall": "mRecall",
+    "mprecision": "mPrecision",
+    "miou": "mIoU",
+    "iou": "IoU",
+    "recall": "Recall",
+    "precision": "Precision",
+}
+"""Display names of the metric keys."""
+MISSING: str = "—"
+"""Cell text of a value that is NaN or absent."""
+
+
+class MapMetrics(Metric):
+    """Acc, mRecall, mPrecision and mIoU of predicted semantic maps over observed cells.
+
+    Args:
+        num_classes: number of labels (13: void and the 12 object categories).
+        exclude_labels: labels left out of the means (still counted in ``acc``), e.g. ``(FIREPLACE,)`` on
+            Replica.
+        class_names: one name per label, used by the reports.
+
+    State:
+        confusion: (num_classes, num_classes) int64 counts of observed cells, rows = ground truth,
+            columns = prediction; summed over processes (``dist_reduce_fx="sum"``).
+    """
+
+    is_differentiable = False
+    higher_is_better = True
+    full_state_update = False
+
+    confusion: Tensor
+
+    def __init__(
+        self,
+        num_classes: int = NUM_CLASSES,
+        exclude_labels: Sequence[int] = (),
+        class_names: Sequence[str] = CLASS_NAMES,
+        **kwargs,
+    ) -> None:
+        super().__init__(**kwargs)
+        if isinstance(num_classes, bool) or not isinstance(num_classes, int) or num_classes < 1:
+            raise ValueError(f"num_classes must be a positive int, got {num_classes!r}.")
+        bad = [label for label in exclude_labels if not 0 <= int(label) < num_classes]
+        if bad:
+            raise ValueError(f"exclude_labels {bad} are outside the label range [0, {num_classes - 1}].")
+        if len(class_names) != num_classes:
+            raise ValueError(
+                f"class_names has {len(class_names)} names but num_classes is {num_classes}; "
+                "give one name per label."
+            )
+        self.num_classes = num_classes
+        self.exclude_labels = tuple(sorted({int(label) for label in exclude_labels}))
+        self.class_names = tuple(class_names)
+        self.add_state(
+            "confusion", default=torch.zeros(num_classes, num_classes, dtype=torch.long), dist_reduce_fx="sum"
+        )
+
+    def update(self, pred: Tensor, target: Tensor, observed: Tensor) -> None:
+        """Add the observed cells of a batch of maps to the confusion matrix.
+
+        Args:
+            pred: (B, Hm, Wm) integer predicted labels (e.g. ``logits.argmax(1)``).
+            target: (B, Hm, Wm) integer ground-truth labels.
+            observed: (B, Hm, Wm) bool, True where some frame saw the cell; only those cells count, and only
+                their labels must lie in [0, num_classes).
+        """
+        self._check_inputs(pred, target, observed)
+        pred = pred[observed].long()
+        target = target[observed].long()
+        for name, labels in (("pred", pred), ("target", target)):
+            if labels.numel() and (labels.min() < 0 or labels.max() >= self.num_classes):
+                raise ValueError(
+                    f"{name} holds labels in [{int(labels.min())}, {int(labels.max())}] on observed cells; "
+                    f"they must lie in [0, {self.num_classes - 1}]."
+                )
+        n = self.num_classes
+        counts = torch.bincount(target * n + pred, minlength=n * n)
+        self.confusion += counts.reshape(n, n)
+
+    @staticmethod
+    def _check_inputs(pred: Tensor, target: Tensor, observed: Tensor) -> None:
+        for name, value in (("pred", pred), ("target", target), ("observed", observed)):
+            if not isinstance(value, Tensor):
+                raise TypeError(f"{name} must be a torch.Tensor, got {type(value).__name__}.")
+        for name, value in (("pred", pred), ("target", target)):
+            if value.dtype == torch.bool or value.is_floating_point() or value.is_complex():
+                raise ValueError(
+                    f"{name} must hold integer labels (torch.long), got dtype {value.dtype}; "
+                    "take logits.argmax(1) for predictions."
+                )
+        if observed.dtype != torch.bool:
+            raise ValueError(f"observed must be a bool mask, got dtype {observed.dtype}.")
+        if pred.ndim != 3:
+            raise ValueError(f"pred must have shape (B, Hm, Wm), got {tuple(pred.shape)}.")
+        if target.shape != pred.shape or observed.shape != pred.shape:
+            raise ValueError(
+                "pred, target and observed must share one (B, Hm, Wm) shape, got "
+                f"{tuple(pred.shape)}, {tuple(target.shape)} and {tuple(observed.shape)}."
+            )
+
+    def compute(self) -> dict[str, Tensor]:
+        """Metrics of everything seen so far.
+
+        Returns:
+            dict with float64 tensors ``acc``, ``mrecall``, ``mprecision``, ``miou`` (scalars, fractions),
+            ``iou``, ``recall``, ``precision`` (num_classes,) with NaN where undefined, and the int64
+            ``confusion`` (num_classes, num_classes).
+        """
+        confusion = self.confusion.double()
+        tp = confusion.diagonal()
+        gt_total = confusion.sum(dim=1)
+        pred_total = confusion.sum(dim=0)
+        total = confusion.sum()
+        nan = torch.tensor(math.nan, dtype=torch.float64, device=confusion.device)
+        acc = torch.where(total > 0, tp.sum() / total, nan)
+        recall = torch.where(gt_total > 0, tp / gt_total, nan)
+        precision = torch.where(pred_total > 0, tp / pred_total, nan)
+        union = gt_total + pred_total - tp
+        iou = torch.where(union > 0, tp / union, nan)
+        keep = torch.ones(self.num_classes, dtype=torch.bool, device=confusion.device)
+        keep[list(self.exclude_labels)] = False
+        return {
+            "acc": acc,
+            "mrecall": recall[keep].nanmean(),
+            "mprecision": precision[keep].nanmean(),
+            "miou": iou[keep].nanmean(),
+            "iou": iou,
+            "recall": recall,
+            "precision": precision,
+            "confusion": self.confusion.clone(),
+        }
+
+
+def flatten_metrics(
+    results: Mapping[str, Tensor], prefix: str = "", class_names: Sequence[str] = CLASS_NAMES
+) -> dict[str, float]:
+    """Scalar entries of :meth:`MapMetrics.compute` results for loggers and ``metrics.json``.
+
+    Returns ``{prefix+"acc", prefix+"mrecall", prefix+"mprecision", prefix+"miou"}`` plus
+    ``prefix+"iou/<class name>"``, ``prefix+"recall/<class name>"`` and ``prefix+"precision/<class name>"``
+    as Python floats (fractions, NaN kept); the confusion matrix is left out.
+    """
+    flat = {prefix + key: float(results[key]) for key in SUMMARY_KEYS if key in results}
+    for key in PER_CLASS_KEYS:
+        if key not in results:
+            continue
+        values = results[key].tolist()
+        if len(values) != len(class_names):
+            raise ValueError(
+                f"results[{key!r}] has {len(values)} classes but {len(class_names)} names were given."
+            )
+        pairs = zip(class_names, values, strict=True)
+        flat.update({f"{prefix}{key}/{name}": float(value) for name, value in pairs})
+    return flat
+
+
+def format_percent(value: float | Tensor | None) -> str:
+    """A fraction as a percentage with 2 decimals (0.1234 -> "12.34"); NaN or None -> :data:`MISSING`."""
+    if value is None:
+        return MISSING
+    value = float(value)
+    return MISSING if math.isnan(value) else f"{100.0 * value:.2f}"
+
+
+def markdown_table(headers: Sequence[str], rows: Sequence[Sequence[str]], align: Sequence[str] = ()) -> str:
+    """A Markdown (GitHub) table with padded columns.
+
+    Args:
+        headers: column titles.
+        rows: cell texts, one sequence per row, as long as ``headers``.
+        align: per column "l" or "r" (default "l"); numeric columns read best right-aligned.
+    """
+    align = list(align) + ["l"] * (len(headers) - len(align))
+    for i, row in enumerate(rows):
+        if len(row) != len(headers):
+            raise ValueError(f"row {i} has {len(row)} cells but there are {len(headers)} headers.")
+    cells = [[str(cell).replace("|", "\\|") for cell in row] for row in [headers, *rows]]
+    widths = [max(3, *(len(row[j]) for row in cells)) for j in range(len(headers))]
+
+    def line(row: Sequence[str]) -> str:
+        columns = zip(row, widths, align, strict=True)
+        padded = [cell.rjust(w) if a == "r" else cell.ljust(w) for cell, w, a in columns]
+        return "| " + " | ".join(padded) + " |"
+
+    rule = ["-" * (w - 1) + ":" if a == "r" else "-" * w for w, a in zip(widths, align, strict=True)]
+    return "\n".join([line(cells[0]), "| " + " | ".join(rule) + " |", *(line(row) for row in cells[1:])])
+
+
+def _per_class_rows(
+    results: Mapping[str, Tensor], class_names: Sequence[str], exclude_labels: Sequence[int]
+) -> list[list[str]]:
+    rows = []
+    for label, name in enumerate(class_names):
+        cells = [format_percent(results[key][label]) if key in results else MISSING for key in PER_CLASS_KEYS]
+        rows.append([str(label), name + (" *" if label in exclude_labels else ""), *cells])
+    return rows
+
+
+def format_metrics_markdown(
+    results: Mapping[str, Tensor],
+    class_names: Sequence[str] = CLASS_NAMES,
+    exclude_labels: Sequence[int] = (),
+) -> str:
+    """Markdown report of :meth:`MapMetrics.compute` results, values in percent with 2 decimals.
+
+    A summary table (Acc, mRecall, mPrecision, mIoU) then a per-class table (IoU, Recall, Precision);
+    labels in ``exclude_labels`` are marked with "*" (left out of the means).
+    """
+    summary = markdown_table(
+        [HEADERS[key] for key in SUMMARY_KEYS],
+        [[format_percent(results.get(key)) for key in SUMMARY_KEYS]],
+        align="r" * len(SUMMARY_KEYS),
+    )
+    per_class = markdown_table(
+        ["label", "class", *(HEADERS[key] for key in PER_CLASS_KEYS)],
+        _per_class_rows(results, class_names, exclude_labels),
+        align="rl" + "r" * len(PER_CLASS_KEYS),
+    )
+    text = summary + "\n\n" + per_class
+    if exclude_labels:
+        text += "\n\n\\* excluded from the means"
+    return text + "\n"
+
+
+def format_metrics_rich(
+    results: Mapping[str, Tensor],
+    class_names: Sequence[str] = CLASS_NAMES,
+    exclude_labels: Sequence[int] = (),
+) -> Table:
+    """Rich table of :meth:`MapMetrics.compute` results (percent, 2 decimals).
+
+    One row per class with IoU, Recall and Precision, a final "mean" row with mIoU, mRecall and mPrecision,
+    and Acc with the means in the caption; labels in ``exclude_labels`` are marked with "*".
+    """
+    caption = " · ".join(f"{HEADERS[key]} {format_percent(results.get(key))}" for key in SUMMARY_KEYS)
+    if exclude_labels:
+        caption += " (* excluded from the means)"
+    table = Table(title="Map metrics (%)", caption=caption)
+    table.add_column("label", justify="right")
+    table.add_column("class")
+    for key in PER_CLASS_KEYS:
+        table.add_column(HEADERS[key], justify="right")
+    for row in _per_class_rows(results, class_names, exclude_labels):
+        table.add_row(*row)
+    table.add_section()
+    table.add_row(
+        "",
+        "mean",
+        *(format_percent(results.get("m" + key)) for key in PER_CLASS_KEYS),
+        style="bold",
+    )
+    return table

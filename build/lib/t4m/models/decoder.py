@@ -1,0 +1,52 @@
+"""The map decoder: allocentric memory (B, 256, Hm, Wm) -> per-cell class logits (B, 13, Hm, Wm)."""
+
+from __future__ import annotations
+
+from torch import Tensor, nn
+
+from t4m.constants import HIDDEN_SIZE, NUM_CLASSES
+
+
+def conv_bn_relu(in_channels: int, out_channels: int, kernel_size: int) -> list[nn.Module]:
+    """Bias-free 'same'-padded convolution, BatchNorm and ReLU (three modules)."""
+    return [
+        nn.Conv2d(in_channels, out_channels, kernel_size, padding=kernel_size // 2, bias=False),
+        nn.BatchNorm2d(out_channels),
+        nn.ReLU(inplace=True),
+    ]
+
+
+class MapDecoder(nn.Module):
+    """SMNet/Trans4Map map decoder; keys ``layer.0..8`` and ``obj_layer.0..3`` as in published checkpoints.
+
+    ``layer``: conv7x7 in->128, BN, ReLU; conv3x3 128->64, BN, ReLU; conv3x3 64->48, BN, ReLU.
+    ``obj_layer``: conv3x3 48->48, BN, ReLU; conv1x1 48->num_classes with bias. Spatial size is preserved.
+
+    Args:
+        in_channels: channels of the memory.
+        num_classes: number of map labels.
+    """
+
+    def __init__(self, in_channels: int = HIDDEN_SIZE, num_classes: int = NUM_CLASSES) -> None:
+        super().__init__()
+        self.in_channels = in_channels
+        self.num_classes = num_classes
+        self.layer = nn.Sequential(
+            *conv_bn_relu(in_channels, 128, 7), *conv_bn_relu(128, 64, 3), *conv_bn_relu(64, 48, 3)
+        )
+        self.obj_layer = nn.Sequential(*conv_bn_relu(48, 48, 3), nn.Conv2d(48, num_classes, 1, bias=True))
+
+    def forward(self, memory: Tensor) -> Tensor:
+        """Decode the memory.
+
+        Args:
+            memory: (B, in_channels, Hm, Wm) allocentric memory.
+
+        Returns:
+            (B, num_classes, Hm, Wm) unnormalised class scores per cell.
+        """
+        if memory.ndim != 4 or memory.shape[1] != self.in_channels:
+            raise ValueError(
+                f"memory must be (B, {self.in_channels}, Hm, Wm), got shape {tuple(memory.shape)}"
+            )
+        return self.obj_layer(self.layer(memory))

@@ -1,0 +1,124 @@
+"""The common shape of every allocentric memory: masked recurrences over the observed cells, then a head."""
+
+from __future__ import annotations
+
+import abc
+
+import torch
+from torch import Tensor, nn
+
+from t4m.constants import EGO_CHANNELS, HIDDEN_SIZE
+from t4m.models.memory.cells import States
+from t4m.models.memory.sampling import gather_observed
+from t4m.models.memory.scan import Direction, scan
+
+
+def check_map_size(indices: Tensor, map_size: tuple[int, int]) -> None:
+    """Raise ValueError unless ``indices`` (B, T, Hm * Wm) has Hm * Wm cells for ``map_size`` (Hm, Wm)."""
+    if indices.ndim != 3 or indices.shape[2] != map_size[0] * map_size[1]:
+        raise ValueError(
+            f"indices must be (B, T, Hm * Wm) = (B, T, {map_size[0] * map_size[1]}) for map_size "
+            f"{tuple(map_size)}, got shape {tuple(indices.shape)}"
+        )
+
+
+def to_map(state: Tensor, batch: int, map_size: tuple[int, int]) -> Tensor:
+    """Reshape a (B * Hm * Wm, C) state to a (B, C, Hm, Wm) map (a channels-last view, no copy)."""
+    return state.view(batch, map_size[0], map_size[1], state.shape[1]).permute(0, 3, 1, 2)
+
+
+class AllocentricMemory(nn.Module, abc.ABC):
+    """Base class: D masked recurrences (:meth:`directions`) over the observed cells, then :meth:`head`.
+
+    ``forward`` reads the features of the observed (batch, frame, cell) entries straight from the 1/4
+    feature maps (:func:`~t4m.models.memory.sampling.gather_observed`), runs the recurrences with the fast
+    scan (:func:`~t4m.models.memory.scan.scan`: zero initial state, only the cells observed at step t
+    update at step t), concatenates the directions' final memories (forward first) into
+    (B, D * hidden_size, Hm, Wm) and applies the head. Subclasses create the parameters (with the
+    published names) and set ``out_channels`` in :meth:`build`, and define :meth:`directions` and
+    :meth:`head`; the registered memories take this constructor (the variants of a family differ by class
+    attributes), unless they add options of their own.
+
+    Args:
+        in_channels: channels C of the egocentric features.
+        hidden_size: channels H of each direction's state.
+        checkpoint: recompute the recurrence in segments during backward (bounded training memory).
+        segment_steps: steps per checkpoint segment (default ceil(sqrt(T))).
+    """
+
+    out_channels: int
+
+    def __init__(
+        self,
+        in_channels: int = EGO_CHANNELS,
+        hidden_size: int = HIDDEN_SIZE,
+        checkpoint: bool = False,
+        segment_steps: int | None = None,
+    ) -> None:
+        super().__init__()
+        if in_channels < 1 or hidden_size < 1:
+            raise ValueError(f"in_channels and hidden_size must be >= 1, got {in_channels}, {hidden_size}")
+        if segment_steps is not None and segment_steps < 1:
+            raise ValueError(f"segment_steps must be None or >= 1, got {segment_steps}")
+        self.in_channels = in_channels
+        self.hidden_size = hidden_size
+        self.checkpoint = checkpoint
+        self.segment_steps = segment_steps
+        self.build()
+
+    @abc.abstractmethod
+    def build(self) -> None:
+        """Create the parameters (published names) from in_channels and hidden_size; set ``out_channels``."""
+
+    @abc.abstractmethod
+    def directions(self) -> list[Direction]:
+        """The recurrences, in the order their memories are concatenated."""
+
+    def head(self, memory: Tensor) -> Tensor:
+        """(B, D * hidden_size, Hm, Wm) concatenated memories -> (B, out_channels, Hm, Wm); identity here."""
+        return memory
+
+    def forward(
+        self, features: Tensor, indices: Tensor, image_size: tuple[int, int], map_size: tuple[int, int]
+    ) -> Tensor:
+        """Accumulate egocentric features into the allocentric memory.
+
+        Args:
+            features: (B, T, C, h, w) egocentric features.
+            indices: (B, T, Hm * Wm) long flat pixel index (v * W + u) of each cell's winning pixel, or -1.
+            image_size: (H, W) of the frames the indices refer to, in pixels.
+            map_size: (Hm, Wm) in cells.
+
+        Returns:
+            (B, out_channels, Hm, Wm) memory; never-observed cells hold the head of the zero state.
+        """
+        check_map_size(indices, map_size)
+        if features.ndim == 5 and features.shape[2] != self.in_channels:
+            raise ValueError(
+                f"features must have in_channels = {self.in_channels} channels (B, T, C, h, w), got shape "
+                f"{tuple(features.shape)}"
+            )
+        observed = gather_observed(features, indices, image_size)
+        directions = self.directions()
+        states = scan(
+            directions,
+            observed,
+            indices.shape[0] * indices.shape[2],
+            checkpoint=self.checkpoint,
+            segment_steps=self.segment_steps,
+        )
+        return self.finish(directions, states, indices.shape[0], map_size)
+
+    def finish(
+        self, directions: list[Direction], states: list[States], batch: int, map_size: tuple[int, int]
+    ) -> Tensor:
+        """Concatenate the directions' memories (forward first) and apply the head -> (B, out, Hm, Wm)."""
+        outputs = [d.rule.output(s) for d, s in zip(directions, states, strict=True)]
+        both = outputs[0] if len(outputs) == 1 else torch.cat(outputs, dim=1)
+        return self.head(to_map(both, batch, map_size))
+
+    def extra_repr(self) -> str:
+        return (
+            f"in_channels={self.in_channels}, hidden_size={self.hidden_size}, "
+            f"out_channels={self.out_channels}, checkpoint={self.checkpoint}"
+        )

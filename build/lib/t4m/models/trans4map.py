@@ -1,0 +1,276 @@
+"""The one-stage model: egocentric frames -> encoder -> projection -> memory -> decoder -> map logits."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from typing import NamedTuple
+
+import torch
+from torch import Tensor, nn
+
+from t4m.constants import (
+    CEILING_MARGIN,
+    DEPTH_MEAN,
+    DEPTH_STD,
+    EGO_CHANNELS,
+    HABITAT_MAX_DEPTH,
+    HIDDEN_SIZE,
+    IMAGENET_MEAN,
+    IMAGENET_STD,
+    NUM_CLASSES,
+)
+from t4m.geometry import MapProjector, check_dim_match, check_shape, project_to_map
+from t4m.models.decoder import MapDecoder
+from t4m.models.encoder import build_encoder
+from t4m.models.memory import build_memory
+from t4m.models.memory.stream import MemoryChunk, stream_memory
+
+
+class Trans4MapOutput(NamedTuple):
+    """Output of :class:`Trans4Map`.
+
+    Attributes:
+        logits: (B, num_classes, Hm, Wm) unnormalised class scores per map cell.
+        observed: (B, Hm, Wm) bool, some frame sees the cell (losses and metrics use observed cells only).
+    """
+
+    logits: Tensor
+    observed: Tensor
+
+
+class Trans4Map(nn.Module):
+    """Trans4Map: encoder, online projection, allocentric memory and map decoder in one module.
+
+    Args:
+        encoder: images (N, 3, H, W) normalised -> egocentric features (N, C, h, w) (``EgocentricEncoder``).
+            An encoder whose ``modality`` attribute is ``"rgbd"`` is called as ``encoder(images, depth)`` with
+            depth (N, 1, H, W) normalised by :meth:`normalize_depth`.
+        memory: a registered memory (``t4m.models.memory``): features (B, T, C, h, w) + winning pixels ->
+            memory (B, M, Hm, Wm).
+        decoder: memory (B, M, Hm, Wm) -> logits (B, num_classes, Hm, Wm) (:class:`MapDecoder`).
+        projector: :class:`t4m.geometry.MapProjector` giving the map size, resolution and ceiling margin.
+    """
+
+    def __init__(
+        self, encoder: nn.Module, memory: nn.Module, decoder: nn.Module, projector: MapProjector
+    ) -> None:
+        super().__init__()
+        self.encoder = encoder
+        self.memory = memory
+        self.decoder = decoder
+        self.projector = projector
+        self.register_buffer("rgb_mean", torch.tensor(IMAGENET_MEAN).view(1, 3, 1, 1), persistent=False)
+        self.register_buffer("rgb_std", torch.tensor(IMAGENET_STD).view(1, 3, 1, 1), persistent=False)
+
+    @property
+    def map_size(self) -> tuple[int, int]:
+        """(Hm, Wm) of the predicted map, in cells."""
+        return tuple(self.projector.map_size)
+
+    def normalize(self, rgb: Tensor) -> Tensor:
+        """(N, 3, H, W) uint8 or float in [0, 255] -> float: /255 then ImageNet mean/std per channel."""
+        images = rgb if rgb.is_floating_point() else rgb.float()
+        mean = self.rgb_mean.to(images.dtype)
+        std = self.rgb_std.to(images.dtype)
+        return (images / 255.0 - mean) / std
+
+    @staticmethod
+    def normalize_depth(depth: Tensor) -> Tensor:
+        """(N, H, W) metres -> (N, 1, H, W): clamp(depth / 10 m, 0, 1), then mean 0.213, std 0.285."""
+        return ((depth / HABITAT_MAX_DEPTH).clamp(0.0, 1.0) - DEPTH_MEAN)[:, None] / DEPTH_STD
+
+    def forward(
+        self,
+        rgb: Tensor,
+        depth: Tensor,
+        pose: Tensor,
+        intrinsics: Tensor,
+        world_shift: Tensor,
+        indices: Tensor | None = None,
+    ) -> Trans4MapOutput:
+        """Predict the top-down semantic map of a sequence of frames.
+
+        Args:
+            rgb: (B, T, 3, H, W) uint8, or float in [0, 255].
+            depth: (B, T, H, W) z-depth in metres (0 = no depth).
+            pose: (B, T, 4, 4) OpenCV camera-to-world matrices (metres).
+            intrinsics: (3, 3) or (B, 3, 3) pinhole matrices in pixels.
+            world_shift: (B, 3) metres, world [x, y, z] of map cell (0, 0) (y ignored).
+            indices: optional precomputed (B, T, Hm * Wm) long winning pixel per cell (v * W + u, -1 none);
+                when given, depth/pose/intrinsics/world_shift are not projected again.
+
+        Returns:
+            :class:`Trans4MapOutput` with logits (B, num_classes, Hm, Wm) and observed (B, Hm, Wm) bool.
+
+        Raises:
+            ValueError: on malformed or mutually inconsistent shapes (the message names the tensors).
+        """
+        sizes = check_shape(rgb, ("B", "T", 3, "H", "W"), "rgb", hint="a sequence of T RGB frames per sample")
+        batch, steps, height, width = sizes["B"], sizes["T"], sizes["H"], sizes["W"]
+        check_shape(depth, ("B", "T", "H", "W"), "depth", hint="z-depth in metres, one map per frame")
+        check_shape(pose, ("B", "T", 4, 4), "pose", hint="one camera-to-world 4x4 matrix per frame")
+        check_shape(world_shift, ("B", 3), "world_shift", hint="world [x, y, z] of map cell (0, 0), metres")
+        for name, tensor in (("depth", depth), ("pose", pose), ("world_shift", world_shift)):
+            check_dim_match("B", name, tensor.shape[0], "rgb", batch)
+        for name, tensor in (("depth", depth), ("pose", pose)):
+            check_dim_match("T", name, tensor.shape[1], "rgb", steps)
+        if tuple(depth.shape[2:]) != (height, width):
+            raise ValueError(
+                f"image sizes disagree: rgb frames are (H, W) = {(height, width)} but depth maps are "
+                f"{tuple(depth.shape[2:])}; pass depth at the RGB resolution"
+            )
+        map_h, map_w = self.map_size
+        if indices is None:
+            with torch.no_grad():
+                projection = self.projector(depth, intrinsics, pose, world_shift)
+            indices, observed = projection.indices, projection.observed
+        else:
+            check_shape(
+                indices,
+                (batch, steps, map_h * map_w),
+                "indices",
+                hint=f"precomputed winners (B, T, Hm * Wm) for rgb (B, T) = {(batch, steps)} and map "
+                f"{(map_h, map_w)}",
+            )
+            observed = (indices >= 0).any(dim=1).view(batch, map_h, map_w)
+        images = self.normalize(rgb.flatten(0, 1))
+        if getattr(self.encoder, "modality", "rgb") == "rgbd":
+            features = self.encoder(images, self.normalize_depth(depth.flatten(0, 1).to(images.dtype)))
+        else:
+            features = self.encoder(images)
+        features = features.view(batch, steps, *features.shape[1:])
+        memory = self.memory(features, indices, (height, width), (map_h, map_w))
+        return Trans4MapOutput(logits=self.decoder(memory), observed=observed)
+
+    @torch.no_grad()
+    def infer_tour(
+        self,
+        chunks: Sequence[Mapping[str, Tensor]],
+        map_size: Sequence[int],
+        intrinsics: Tensor | None = None,
+        world_shift: Tensor | None = None,
+    ) -> Trans4MapOutput:
+        """Forward-only prediction of a whole tour streamed in chunks of frames (bounded memory).
+
+        Every chunk holds ``rgb`` (B, t, 3, H, W) and either ``depth`` (B, t, H, W) metres + ``pose``
+        (B, t, 4, 4) (projected here with this model's resolution and ceiling margin onto ``map_size``) or
+        precomputed ``indices`` (B, t, Hm * Wm). Only the memory's map states and one chunk are held at a
+        time: the chunks are encoded one by one in time order for the forward recurrence and, for
+        bidirectional memories, encoded again in reverse order for the backward one
+        (:func:`t4m.models.memory.stream.stream_memory`). The result equals ``forward`` on the concatenated
+        frames of a tour small enough for both.
+
+        Args:
+            chunks: the tour's chunks in time order (needs ``len`` and indexing; it is read twice for
+                bidirectional memories, e.g. a lazy loader of chunk k from disk).
+            map_size: (Hm, Wm) cells of the map (any size, e.g. a whole floor of 1100 x 600 cells).
+            intrinsics: (3, 3) or (B, 3, 3) pinhole matrices in pixels; needed for chunks with depth.
+            world_shift: (B, 3) metres, world [x, y, z] of map cell (0, 0); needed for chunks with depth.
+
+        Returns:
+            :class:`Trans4MapOutput`: logits (B, num_classes, Hm, Wm) and observed (B, Hm, Wm) bool.
+
+        Raises:
+            ValueError: if there are no chunks, a chunk lacks rgb or both indices and depth/pose, or
+                intrinsics/world_shift are missing for chunks with depth.
+        """
+        size = (int(map_size[0]), int(map_size[1]))
+        if len(chunks) == 0:
+            raise ValueError("infer_tour needs at least one chunk of frames")
+        height, width = chunks[0]["rgb"].shape[-2:]
+        encoded = _EncodedChunks(self, chunks, size, intrinsics, world_shift)
+        streamed = stream_memory(self.memory, encoded, (int(height), int(width)), size)
+        return Trans4MapOutput(logits=self.decoder(streamed.memory), observed=streamed.observed)
+
+
+class _EncodedChunks(Sequence[MemoryChunk]):
+    """Lazy view of a tour's chunks as :class:`MemoryChunk`: ``[k]`` encodes (and projects) chunk k."""
+
+    def __init__(
+        self,
+        model: Trans4Map,
+        chunks: Sequence[Mapping[str, Tensor]],
+        map_size: tuple[int, int],
+        intrinsics: Tensor | None,
+        world_shift: Tensor | None,
+    ) -> None:
+        self.model = model
+        self.chunks = chunks
+        self.map_size = map_size
+        self.intrinsics = intrinsics
+        self.world_shift = world_shift
+
+    def __len__(self) -> int:
+        return len(self.chunks)
+
+    def __getitem__(self, k: int) -> MemoryChunk:  # type: ignore[override]
+        chunk = self.chunks[k]
+        if "rgb" not in chunk:
+            raise ValueError(f"tour chunk {k} has no 'rgb' (B, t, 3, H, W); keys: {sorted(chunk)}")
+        rgb = chunk["rgb"]
+        check_shape(rgb, ("B", "T", 3, "H", "W"), f"chunk {k} rgb", hint="the chunk's RGB frames")
+        indices = chunk.get("indices")
+        if indices is None:
+            if "depth" not in chunk or "pose" not in chunk:
+                raise ValueError(f"tour chunk {k} needs 'indices' or both 'depth' and 'pose'")
+            if self.intrinsics is None or self.world_shift is None:
+                raise ValueError("infer_tour needs intrinsics and world_shift for chunks with depth and pose")
+            indices = project_to_map(
+                chunk["depth"],
+                self.intrinsics,
+                chunk["pose"],
+                self.world_shift,
+                self.map_size,
+                self.model.projector.resolution,
+                self.model.projector.ceiling_margin,
+            ).indices
+        batch, steps = rgb.shape[:2]
+        features = self.model.encoder(self.model.normalize(rgb.flatten(0, 1)))
+        return MemoryChunk(features.view(batch, steps, *features.shape[1:]), indices)
+
+
+def build_trans4map(
+    backbone: str = "mit_b0",
+    memory: str = "bam",
+    map_size: Sequence[int] = (100, 100),
+    resolution: float = 0.05,
+    num_classes: int = NUM_CLASSES,
+    pretrained: str | None = None,
+    memory_kwargs: Mapping[str, object] | None = None,
+    encoder_kwargs: Mapping[str, object] | None = None,
+    head_dim: int = 256,
+    ego_channels: int = EGO_CHANNELS,
+    hidden_size: int = HIDDEN_SIZE,
+    ceiling_margin: float = CEILING_MARGIN,
+    modality: str = "rgb",
+) -> Trans4Map:
+    """Build a Trans4Map from plain keyword arguments (the entry point of the Hydra model configs).
+
+    Args:
+        backbone: timm name of the backbone (e.g. ``"mit_b2"``).
+        memory: registered memory name (``"bam"``, ``"gru"``, ...).
+        map_size: (Hm, Wm) cells of the predicted map.
+        resolution: metres per cell.
+        num_classes: map labels.
+        pretrained: path of backbone weights, or None for random initialisation.
+        memory_kwargs: extra keyword arguments of the memory (beside in_channels and hidden_size).
+        encoder_kwargs: extra keyword arguments of :func:`t4m.models.encoder.build_encoder` (e.g.
+            ``drop_path_rate``, ``fuse``).
+        head_dim: SegFormer head width D (256 for MiT, 768 for ConvNeXt / Swin, 64 for FAN).
+        ego_channels: channels of the egocentric features.
+        hidden_size: channels of the memory state.
+        ceiling_margin: metres above the camera beyond which points are ceiling outliers.
+        modality: "rgb" or "rgbd" (a depth branch in the encoder, fed the normalised depth).
+    """
+    encoder = build_encoder(
+        backbone,
+        pretrained,
+        head_dim=head_dim,
+        out_channels=ego_channels,
+        modality=modality,
+        **dict(encoder_kwargs or {}),
+    )
+    mem = build_memory(memory, in_channels=ego_channels, hidden_size=hidden_size, **dict(memory_kwargs or {}))
+    decoder = MapDecoder(mem.out_channels, num_classes)
+    projector = MapProjector(tuple(int(s) for s in map_size), resolution, ceiling_margin)
+    return Trans4Map(encoder, mem, decoder, projector)
