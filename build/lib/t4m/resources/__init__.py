@@ -1,1 +1,0 @@
-"""Data files shipped with t4m (SMNet reference splits and whole-floor map geometry)."""
