@@ -2,6 +2,7 @@
 _target_: t4m.models.encoder.build_encoder
 backbone: convnext_tiny
 pretrained: null      # a local weight file (timm / official format); nothing is downloaded
+pretrained_strict: true   # false: load what fits and log the skipped keys
 head_dim: 768
 out_channels: 64
 drop_path_rate: 0.1

@@ -2,6 +2,7 @@
 _target_: t4m.models.encoder.build_encoder
 backbone: mit_b1
 pretrained: null      # a local weight file, e.g. mit_b1.pth; nothing is downloaded
+pretrained_strict: true   # false: load what fits and log the skipped keys
 head_dim: 256
 out_channels: 64
 drop_path_rate: 0.1

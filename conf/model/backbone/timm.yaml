@@ -4,6 +4,7 @@
 _target_: t4m.models.encoder.build_encoder
 name: resnet50
 pretrained: null      # a local weight file in timm's format; nothing is downloaded
+pretrained_strict: true   # false: load what fits and log the skipped keys
 head_dim: 256
 out_channels: 64
 drop_path_rate: 0.0

@@ -27,7 +27,10 @@ import torch
 from timm.models._features import FeatureGetterNet
 from torch import nn
 
+from t4m.compat.formats import read_state_dict
+from t4m.compat.keys import backbone_layout, split_prefix
 from t4m.compat.loading import LoadReport, backbone_state_from, load_state_dict
+from t4m.compat.timm_features import timm_state_to_features
 from t4m.models.backbones import FAN_BACKBONES, T4M_BACKBONES
 from t4m.models.backbones.pyramid import (
     BackboneAdapter,
@@ -208,20 +211,31 @@ def _create_backbone(name: str, drop_path_rate: float, kwargs: dict[str, Any]) -
     )
 
 
-def load_backbone_state_dict(backbone: nn.Module, path: str | Path, strict: bool = True) -> LoadReport:
+def load_backbone_state_dict(
+    backbone: nn.Module,
+    path: str | Path,
+    strict: bool = True,
+    name: str | None = None,
+    create_kwargs: dict[str, Any] | None = None,
+) -> LoadReport:
     """Load a local weight file into a feature backbone built by :func:`build_encoder`.
 
-    The format is recognised by :func:`t4m.compat.backbone_state_from`: a plain state dict or timm
-    checkpoint (``state_dict`` / ``model`` / ``state_dict_ema`` wrappers), an official MiT ImageNet file
+    The format is recognised from the keys: a plain state dict or timm checkpoint (``state_dict`` /
+    ``model`` / ``state_dict_ema`` wrappers, ``module.`` removed), an official MiT ImageNet file
     (``mit_b*.pth``; its classifier ``head.*`` is ignored), a SegFormer ADE20K file (``backbone.*``;
     ``decode_head.*`` ignored), a published Trans4Map checkpoint or a t4m one (their encoder's backbone).
-    The file is read with ``torch.load(weights_only=True)``.
+    t4m's MiT / FAN take it through :func:`t4m.compat.backbone_state_from`; timm's own feature models
+    (Swin, ConvNeXt, ResNet, ...) take classifier files, official Swin / ConvNeXt releases included, through
+    :func:`t4m.compat.timm_features.timm_state_to_features`. The file is read with
+    ``torch.load(weights_only=True)``.
 
     Args:
         backbone: the feature model (``EgocentricEncoder.backbone``).
         path: the weight file.
         strict: refuse missing, unexpected or mis-shaped keys (one error listing them); False loads what
             fits and reports the rest.
+        name: timm model name of ``backbone`` (needed for timm's feature models).
+        create_kwargs: the ``timm.create_model`` arguments ``backbone`` was built with.
 
     Returns:
         The :class:`t4m.compat.LoadReport`.
@@ -231,31 +245,18 @@ def load_backbone_state_dict(backbone: nn.Module, path: str | Path, strict: bool
         ValueError: the file is corrupt or holds no state dict.
         t4m.compat.CheckpointMismatchError: (a RuntimeError) keys or shapes do not match and ``strict``.
     """
-    state = backbone_state_from(path, backbone)
+    if isinstance(backbone, FeatureGetterNet):
+        state = backbone_state_from(path, backbone)
+    else:
+        state = read_state_dict(path)
+        state, _ = split_prefix(state, backbone_layout(state).prefix)
+        if name is not None and not set(state) <= set(backbone.state_dict()):
+            state = timm_state_to_features(state, backbone, name, create_kwargs or {})
     return load_state_dict(backbone, state, strict=strict, source=str(path))
 
 
-def _load_pretrained(
-    name: str, net: nn.Module, pretrained: Path, drop_path_rate: float, kwargs: dict
-) -> nn.Module:
-    """The feature model with local weights: getter models (MiT, FAN) through :mod:`t4m.compat`, others
-    through timm's loader (``pretrained_cfg_overlay=dict(file=...)``, its checkpoint filters, classifier
-    dropped)."""
-    if isinstance(net, FeatureGetterNet):
-        load_backbone_state_dict(net, pretrained)
-        return net
-    return timm.create_model(
-        name,
-        pretrained=True,
-        pretrained_cfg_overlay=dict(file=str(pretrained)),
-        features_only=True,
-        drop_path_rate=drop_path_rate,
-        **{**kwargs, "out_indices": net.feature_info.out_indices},
-    )
-
-
 def _build_rednet(
-    pretrained: Path | None, out_channels: int, drop_path_rate: float, kwargs: dict
+    pretrained: Path | None, strict: bool, out_channels: int, drop_path_rate: float, kwargs: dict
 ) -> RedNetEncoder:
     if out_channels != RedNetEncoder.out_channels:
         raise ValueError(
@@ -267,7 +268,7 @@ def _build_rednet(
         own = encoder.rednet.state_dict()
         classifier = ("final_deconv.", "out5_conv.", "out4_conv.", "out3_conv.", "out2_conv.")
         state = {k: v for k, v in state.items() if k in own or not k.startswith(classifier)}
-        load_state_dict(encoder.rednet, state, strict=True, source=str(pretrained))
+        load_state_dict(encoder.rednet, state, strict=strict, source=str(pretrained))
     return encoder
 
 
@@ -280,6 +281,7 @@ def build_encoder(
     fuse: Literal["trans4map", "segformer"] = "trans4map",
     modality: Literal["rgb", "rgbd"] = "rgb",
     name: str | None = None,
+    pretrained_strict: bool = True,
     **backbone_kwargs: Any,
 ) -> EgocentricEncoder | RedNetEncoder:
     """Build the egocentric encoder.
@@ -288,11 +290,10 @@ def build_encoder(
         backbone: t4m's ``mit_b0`` .. ``mit_b5``, ``fan_tiny_12_p16_224``, ``fan_small_12_p16_224``,
             ``rednet``, or any timm model with ``features_only`` support (its stride 4, 8, 16, 32 levels are
             used unless ``out_indices`` is given). Default ``mit_b0``.
-        pretrained: path of a local weight file for the backbone (never downloaded). Getter-style backbones
-            (MiT, FAN) and RedNet load it strictly through :mod:`t4m.compat` (plain / timm / official MiT /
-            SegFormer / Trans4Map files); other timm models through timm's own loader
-            (``pretrained_cfg_overlay=dict(file=...)``, checkpoint filters applied, classifier dropped).
-            With ``modality="rgbd"`` the depth branch is initialised from these RGB weights (stem averaged).
+        pretrained: path of a local weight file for the backbone (never downloaded), loaded through
+            :mod:`t4m.compat` (see :func:`load_backbone_state_dict`: plain / timm / official MiT, Swin and
+            ConvNeXt / SegFormer / Trans4Map / t4m files). With ``modality="rgbd"`` the depth branch is
+            initialised from these RGB weights (stem averaged).
         head_dim: per-level projection width D of the head (256 for MiT, 768 for ConvNeXt / Swin, 64 for
             FAN in Trans4Map); unused by ``rednet``.
         out_channels: encoder output channels (64 in Trans4Map).
@@ -301,6 +302,8 @@ def build_encoder(
         modality: "rgb" (images only) or "rgbd" (a depth branch, additive fusion after every stage);
             ``rednet`` is always "rgbd".
         name: alias of ``backbone`` (the field of the generic ``model/backbone=timm`` config); give one.
+        pretrained_strict: refuse weights with missing, unexpected or mis-shaped keys (one error listing
+            them); False loads what fits and logs what was skipped.
         **backbone_kwargs: passed to ``timm.create_model`` (for ``rednet``: :class:`RedNetEncoder`).
 
     Returns:
@@ -331,12 +334,14 @@ def build_encoder(
             raise ValueError(
                 "rednet is SMNet's RGB-D encoder: it needs modality='rgbd' (in Hydra: model.modality=rgbd)"
             )
-        return _build_rednet(pretrained, out_channels, drop_path_rate, dict(backbone_kwargs))
+        return _build_rednet(
+            pretrained, pretrained_strict, out_channels, drop_path_rate, dict(backbone_kwargs)
+        )
     adapter = backbone_adapter(backbone)
     kwargs = {**dict(adapter.kwargs), **backbone_kwargs}
     net = _create_backbone(backbone, drop_path_rate, kwargs)
     if pretrained is not None:
-        net = _load_pretrained(backbone, net, pretrained, drop_path_rate, kwargs)
+        load_backbone_state_dict(net, pretrained, pretrained_strict, backbone, kwargs)
     depth_net = None
     if modality == "rgbd":
         depth_kwargs = {**kwargs, "out_indices": net.feature_info.out_indices, "in_chans": 1}
