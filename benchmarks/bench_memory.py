@@ -21,6 +21,11 @@ this machine's matrix-multiply peak uses the best GFLOP/s of float32 ``torch.mm`
 
 The scaling table times the fast path for T = 4, 10, 20, 40 and maps of --map and 2 x --map cells a side.
 
+If the plain formulation does not fit in memory at the requested size (at paper size it needs about 24 GB
+on the CPU), it is measured at T = 4 and T / 2 and extrapolated linearly in T (time and memory are a
+constant plus a per-step part); the JSON then names the frame counts used
+(``plain_extrapolated_from_frames``).
+
 Prints tables and, last, one JSON line: speedup = plain_time / fast_time, peak_memory_ratio =
 fast_peak / plain_peak, checkpoint_peak_memory_ratio = checkpoint_peak / plain_peak,
 checkpoint_time_ratio = checkpoint_time / fast_time.
@@ -156,6 +161,29 @@ def measure(mode: str, frames: int, side: int, args: argparse.Namespace) -> dict
     return result
 
 
+def extrapolate_plain(args: argparse.Namespace) -> tuple[dict[int, dict[str, float]] | None, dict | None]:
+    """The plain formulation at T = 4 and T / 2 frames, extrapolated linearly to T (its time and memory are
+    a constant (decoder, setup) plus a per-step part), for when the full run does not fit in memory."""
+    small = sorted({4, max(5, args.frames // 2)})
+    points = {t: measure("plain", t, args.map, args) for t in small}
+    if any(r is None for r in points.values()):
+        return None, None
+    (t0, r0), (t1, r1) = points.items()
+
+    def line(key: str) -> float:
+        slope = (r1[key] - r0[key]) / (t1 - t0)
+        return r1[key] + slope * (args.frames - t1)
+
+    estimate = {key: line(key) for key in ("seconds", "peak_bytes", "flops")}
+    print(
+        f"  plain      T={args.frames:<3} map={args.map:<4} {estimate['seconds']:8.2f} s  "
+        f"{estimate['peak_bytes'] / 2**20:9.0f} MiB  (extrapolated from T = {t0} and {t1}: the full run does "
+        "not fit in this machine's memory)",
+        flush=True,
+    )
+    return points, estimate
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -187,6 +215,9 @@ def main() -> None:
     peak = gemm_peak_gflops(device)
     print(f"measured float32 GEMM peak: {peak:.1f} GFLOP/s", flush=True)
     results = {mode: measure(mode, args.frames, args.map, args) for mode in ("plain", "fast", "checkpoint")}
+    plain_points = None
+    if results["plain"] is None and args.frames > 4:
+        plain_points, results["plain"] = extrapolate_plain(args)
 
     print("\n| mode | median time (s) | peak memory (MiB) | GFLOP | GFLOP/s | % of GEMM peak |")
     print("|---|---|---|---|---|---|")
@@ -238,6 +269,7 @@ def main() -> None:
         "plain_gemm_peak_fraction": None
         if plain is None
         else round(plain["flops"] / plain["seconds"] / 1e9 / peak, 4),
+        "plain_extrapolated_from_frames": None if plain_points is None else sorted(plain_points),
         "speedup": ratio(plain, fast, "seconds"),
         "peak_memory_ratio": ratio(fast, plain, "peak_bytes"),
         "checkpoint_peak_memory_ratio": ratio(ckpt, plain, "peak_bytes"),

@@ -3,8 +3,8 @@
 For D directions (D = 1 for GRU, 2 for BiGRU), given the observed entries of T frames (sorted by frame,
 :class:`~t4m.models.memory.sampling.ObservedFeatures`):
 
-1. the input-side products ``gi = x W_ih^T + b_ih`` of all K entries and all directions come from one GEMM
-   (the directions' ``W_ih`` concatenated: (K, C) x (C, D * G));
+1. the input-side products ``gi = x W_ih^T + b_ih`` of all K entries and all directions come from one
+   batched GEMM ((D, K, C) x (D, C, G), the entries shared by the directions);
 2. step i of direction d reads frame ``t = i`` (forward) or ``t = T - 1 - i`` (backward), gathers the n_t
    observed rows of its state, applies its rule (:mod:`t4m.models.memory.cells`: only the hidden-side GEMM
    (n_t, H) x (H, G) and the gate arithmetic) and writes the rows back in place (``index_copy_``, whose
@@ -164,13 +164,22 @@ def _run_steps(
 def _input_products(
     directions: Sequence[Direction], values: Tensor, spans: Sequence[tuple[int, int]]
 ) -> list[Tensor]:
-    """``values[lo:hi] W_ih^T + b_ih`` per direction; one GEMM for all directions when their spans agree."""
-    if all(span == spans[0] for span in spans):
+    """``values[lo:hi] W_ih^T + b_ih`` per direction, (n, G) each.
+
+    When the directions read the same entries (whole-sequence runs), one batched GEMM ``baddbmm`` computes
+    all of them into a (D, n, G) tensor whose per-direction slices are contiguous, so the per-frame splits
+    and their backward (a concatenation along dim 0) stay cheap. (Concatenating the weights into one
+    (n, D * G) product instead would make the backward concatenate strided column blocks, which costs more
+    than the GEMM itself at map size.)
+    """
+    if len(directions) > 1 and all(span == spans[0] for span in spans):
         lo, hi = spans[0]
-        weight = torch.cat([d.rule.input_weight for d in directions], dim=0)
-        bias = torch.cat([d.rule.input_bias for d in directions], dim=0)
-        both = torch.addmm(bias, values[lo:hi], weight.t())
-        return list(both.split([d.rule.input_weight.shape[0] for d in directions], dim=1))
+        weight = torch.stack([d.rule.input_weight for d in directions])  # (D, G, C)
+        bias = torch.stack([d.rule.input_bias for d in directions]).unsqueeze(1)  # (D, 1, G)
+        x = values[lo:hi]
+        return list(
+            torch.baddbmm(bias, x.expand(len(directions), *x.shape), weight.transpose(1, 2)).unbind(0)
+        )
     return [
         torch.addmm(d.rule.input_bias, values[lo:hi], d.rule.input_weight.t())
         for d, (lo, hi) in zip(directions, spans, strict=True)
