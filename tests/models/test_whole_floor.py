@@ -58,11 +58,11 @@ def test_stream_memory_rejects_empty_tours_and_wrong_maps():
         stream_memory(memory, [MemoryChunk(features.float(), indices)], image, (5, 9))
 
 
-@pytest.mark.parametrize("memory", ["gru", "bam"])
-def test_infer_tour_equals_forward(memory):
+@pytest.mark.parametrize(("memory", "modality"), [("gru", "rgb"), ("bam", "rgb"), ("bam", "rgbd")])
+def test_infer_tour_equals_forward(memory, modality):
     torch.manual_seed(0)
     map_size = (30, 18)  # not the projector's training crop size: any map works
-    model = build_trans4map("mit_b0", memory, map_size=(20, 20), resolution=0.05).eval()
+    model = build_trans4map("mit_b0", memory, map_size=(20, 20), resolution=0.05, modality=modality).eval()
     frames = make_frames(1, 5, seed=3)
     sizes = [2, 2, 1]
     chunks = [
@@ -86,8 +86,13 @@ def test_infer_tour_equals_forward(memory):
     assert torch.equal(got.observed, projection.observed) and got.observed.any()
     # precomputed winners stream the same way
     with_indices = [
-        {"rgb": rgb, "indices": idx}
-        for rgb, idx in zip(split(frames["rgb"], sizes), split(projection.indices, sizes), strict=True)
+        {"rgb": rgb, "indices": idx, "depth": depth}  # depth: only RGB-D encoders read it
+        for rgb, idx, depth in zip(
+            split(frames["rgb"], sizes),
+            split(projection.indices, sizes),
+            split(frames["depth"], sizes),
+            strict=True,
+        )
     ]
     again = model.infer_tour(with_indices, map_size)
     torch.testing.assert_close(again.logits, got.logits, rtol=0, atol=0)
@@ -102,3 +107,7 @@ def test_infer_tour_explains_missing_inputs():
         model.infer_tour([{"rgb": frames["rgb"]}], (20, 20))
     with pytest.raises(ValueError, match="at least one chunk"):
         model.infer_tour([], (20, 20))
+    rgbd = build_trans4map("mit_b0", "gru", map_size=(20, 20), resolution=0.05, modality="rgbd").eval()
+    indices = torch.full((1, 2, 400), -1, dtype=torch.long)
+    with pytest.raises(ValueError, match="no 'depth'.*RGB-D"):
+        rgbd.infer_tour([{"rgb": frames["rgb"], "indices": indices}], (20, 20))

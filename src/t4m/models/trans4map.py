@@ -79,6 +79,33 @@ class Trans4Map(nn.Module):
         """(N, H, W) metres -> (N, 1, H, W): clamp(depth / 10 m, 0, 1), then mean 0.213, std 0.285."""
         return ((depth / HABITAT_MAX_DEPTH).clamp(0.0, 1.0) - DEPTH_MEAN)[:, None] / DEPTH_STD
 
+    @property
+    def uses_depth(self) -> bool:
+        """Whether the encoder takes depth too (an RGB-D encoder, ``modality == "rgbd"``)."""
+        return getattr(self.encoder, "modality", "rgb") == "rgbd"
+
+    def encode(self, rgb: Tensor, depth: Tensor | None = None) -> Tensor:
+        """Egocentric features of a batch of frame sequences.
+
+        Args:
+            rgb: (B, T, 3, H, W) uint8, or float in [0, 255].
+            depth: (B, T, H, W) metres; needed by RGB-D encoders, ignored by RGB ones.
+
+        Returns:
+            (B, T, C, h, w) features (h, w: the encoder's output size, 1/4 of the image for Trans4Map).
+        """
+        batch, steps = rgb.shape[:2]
+        images = self.normalize(rgb.flatten(0, 1))
+        if self.uses_depth:
+            if depth is None:
+                raise ValueError(
+                    "this model's encoder is RGB-D (modality='rgbd'): pass depth (B, T, H, W) too"
+                )
+            features = self.encoder(images, self.normalize_depth(depth.flatten(0, 1).to(images.dtype)))
+        else:
+            features = self.encoder(images)
+        return features.view(batch, steps, *features.shape[1:])
+
     def forward(
         self,
         rgb: Tensor,
@@ -133,12 +160,7 @@ class Trans4Map(nn.Module):
                 f"{(map_h, map_w)}",
             )
             observed = (indices >= 0).any(dim=1).view(batch, map_h, map_w)
-        images = self.normalize(rgb.flatten(0, 1))
-        if getattr(self.encoder, "modality", "rgb") == "rgbd":
-            features = self.encoder(images, self.normalize_depth(depth.flatten(0, 1).to(images.dtype)))
-        else:
-            features = self.encoder(images)
-        features = features.view(batch, steps, *features.shape[1:])
+        features = self.encode(rgb, depth)
         memory = self.memory(features, indices, (height, width), (map_h, map_w))
         return Trans4MapOutput(logits=self.decoder(memory), observed=observed)
 
@@ -224,9 +246,11 @@ class _EncodedChunks(Sequence[MemoryChunk]):
                 self.model.projector.resolution,
                 self.model.projector.ceiling_margin,
             ).indices
-        batch, steps = rgb.shape[:2]
-        features = self.model.encoder(self.model.normalize(rgb.flatten(0, 1)))
-        return MemoryChunk(features.view(batch, steps, *features.shape[1:]), indices)
+        if self.model.uses_depth and "depth" not in chunk:
+            raise ValueError(
+                f"tour chunk {k} has no 'depth' (B, t, H, W), which this RGB-D model's encoder needs"
+            )
+        return MemoryChunk(self.model.encode(rgb, chunk.get("depth")), indices)
 
 
 def build_trans4map(
