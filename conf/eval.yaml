@@ -13,3 +13,9 @@ split: val
 # Take the data config stored in the checkpoint (true) or the one composed here (false).
 data_from_checkpoint: false
 exclude_labels: null   # e.g. [5] for Replica (fireplace)
+# auto: whole-floor evaluation for split=test of a data module with whole-floor tours (data=mp3d,
+# data=replica): each scene's tour streamed onto its floor map, predictions in ${paths.output_dir}/semmap/;
+# crops otherwise. true / false force one mode.
+whole_floor: auto
+chunk_frames: 20      # whole floor: frames encoded at a time (bounds memory; the result does not depend on it)
+device: auto          # whole floor: auto (cuda if available) | cpu | cuda | cuda:1 (crops use trainer=...)

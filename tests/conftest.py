@@ -37,3 +37,25 @@ def tiny_overrides(root: Path, output_dir: Path) -> list[str]:
         "+trainer.fast_dev_run=true",
         "callbacks.progress_bar=null",
     ]
+
+
+MP3D_LIKE = {
+    "preset": "tiny",
+    "envs": {"train": 1, "val": 1, "test": 1},
+    "crops_per_env": 2,
+    "tour_frames": 12,
+    "seed": 0,
+    "crop_frames": 8,
+}
+"""What the ``mp3d_like`` fixture writes: the defaults of ``conf/data/mp3d_fixture.yaml``."""
+
+
+@pytest.fixture(scope="session")
+def mp3d_like(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A Matterport3D-like folder in SMNet's layout (t4m.world.mp3d_like): one train, val and test scene,
+    two 8-frame crops per train / val scene, a 12-frame tour per scene (tiny preset). Read-only: copy it
+    before changing files."""
+    from t4m.world.mp3d_like import write_mp3d_like
+
+    root = tmp_path_factory.mktemp("mp3d") / "mp3d_fixture"
+    return write_mp3d_like(root, **MP3D_LIKE)

@@ -109,5 +109,5 @@ def test_infer_tour_explains_missing_inputs():
         model.infer_tour([], (20, 20))
     rgbd = build_trans4map("mit_b0", "gru", map_size=(20, 20), resolution=0.05, modality="rgbd").eval()
     indices = torch.full((1, 2, 400), -1, dtype=torch.long)
-    with pytest.raises(ValueError, match="no 'depth'.*RGB-D"):
+    with pytest.raises(ValueError, match=r"no 'depth'.*RGB-D"):
         rgbd.infer_tour([{"rgb": frames["rgb"], "indices": indices}], (20, 20))

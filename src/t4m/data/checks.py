@@ -9,8 +9,11 @@ are not unit (so the pose is not a rigid motion), non-finite poses, and unreadab
 Large arrays are read one frame (or one map row) at a time, so a 20 x 480 x 640 crop never sits in memory
 whole. Optional parts are checked when present: t4m's extensions (``semantic``, ``intrinsics``,
 ``map_world_shift``), SMNet's ``projection_indices`` / ``masks_outliers``, the maxH-index folders
-``smnet_training_data_maxHIndices_{split}/``, whole-floor ``semmap/{env}.h5`` and ``observed_masks/{env}.h5``,
-and the json files of ``reference-data/``.
+``smnet_training_data_maxHIndices_{split}/``, whole-floor ``semmap/{env}.h5`` and ``observed_masks/{env}.h5``
+(their size against ``semmap_GT_info.json``), whole-floor tours ``tours/{env}.h5`` (the per-frame datasets
+of a crop), ``info_training_data_crops.json`` (each crop's place in its floor map: crops without a stored
+``map_world_shift`` need one), ``envs_splits.json`` and ``semmap_GT_info.json`` at the root, and the json
+files of ``reference-data/``.
 """
 
 from __future__ import annotations
@@ -24,6 +27,7 @@ import h5py
 import numpy as np
 
 from t4m.constants import NUM_CLASSES
+from t4m.data.reference import FLOOR_INFO_FILE, SPLITS_INFO_FILE, parse_floor_maps, parse_scene_splits
 
 __all__ = ["CROPS_DIR", "SEMMAP_FILE", "SEMMAP_INDEX_FILE", "Problem", "check_dataset"]
 
@@ -32,6 +36,8 @@ SEMMAP_FILE = "smnet_training_data_semmap.h5"
 SEMMAP_INDEX_FILE = "smnet_training_data_semmap.json"
 SPLITS_FILE = "splits.json"
 MAXH_PREFIX = "smnet_training_data_maxHIndices_"
+CROP_INFO_FILE = "info_training_data_crops.json"
+TOURS_DIR = "tours"
 QUATERNION_TOLERANCE = 1e-3
 """Largest accepted | |q| - 1 | of a stored rotation (float32 files are good to about 1e-7)."""
 MAX_LISTED = 5
@@ -376,7 +382,7 @@ def _check_maxh(checker: _Checker, path: Path, map_shape: tuple[int, int] | None
                 )
 
 
-def _check_floor(checker: _Checker, path: Path, key: str) -> None:
+def _check_floor(checker: _Checker, path: Path, key: str, expected: tuple[int, int] | None) -> None:
     f = _open(checker, path)
     if f is None:
         return
@@ -384,8 +390,97 @@ def _check_floor(checker: _Checker, path: Path, key: str) -> None:
         ds = checker.dataset(f, path, key)
         if ds is None or not checker.shape(path, ds, "(H, W)", ds.ndim == 2):
             return
+        if expected is not None and tuple(ds.shape) != expected:
+            checker.add(
+                path,
+                f"'{key}' has shape {tuple(ds.shape)} but {FLOOR_INFO_FILE} gives the scene a {expected} map "
+                "(dim = [W, _, H])",
+            )
         if key == "map_semantic" and checker.dtype(path, ds, "iu", "an integer type"):
             checker.report_scan(path, key, checker.scan(path, ds, _label_test(), "rows"), "rows")
+
+
+def _check_floor_info(checker: _Checker) -> dict[str, tuple[int, int]]:
+    """Check the root's ``semmap_GT_info.json`` (optional); return ``{env: (H, W)}``."""
+    path = checker.root / FLOOR_INFO_FILE
+    raw = checker.read_json(path, required=False)
+    if raw is None:
+        return {}
+    try:
+        floors = parse_floor_maps(raw, source=FLOOR_INFO_FILE)
+    except ValueError as err:
+        checker.add(path, str(err).removeprefix(f"{FLOOR_INFO_FILE} "))
+        return {}
+    bad = sorted(env for env, floor in floors.items() if floor.width < 1 or floor.height < 1)
+    if bad:
+        checker.add(path, f"gives {len(bad)} scenes an empty map (dim W or H < 1), e.g. {bad[:MAX_LISTED]}")
+    return {env: (floor.height, floor.width) for env, floor in floors.items()}
+
+
+def _check_scene_splits(checker: _Checker) -> None:
+    path = checker.root / SPLITS_INFO_FILE
+    raw = checker.read_json(path, required=False)
+    if raw is None:
+        return
+    try:
+        parse_scene_splits(raw, source=SPLITS_INFO_FILE)
+    except ValueError as err:
+        checker.add(path, str(err).removeprefix(f"{SPLITS_INFO_FILE} "))
+
+
+def _check_crop_info(
+    checker: _Checker, map_shape: tuple[int, int] | None, floors: dict[str, tuple[int, int]]
+) -> dict[str, tuple[int, ...]] | None:
+    """Check ``info_training_data_crops.json`` (optional); return ``{crop name: dim}`` of its good entries."""
+    path = checker.root / CROP_INFO_FILE
+    raw = checker.read_json(path, required=False)
+    if raw is None:
+        return None
+    if not isinstance(raw, dict):
+        checker.add(path, 'must map crop file names to {"dim": [min_y, max_y, min_x, max_x]}')
+        return None
+    dims: dict[str, tuple[int, ...]] = {}
+    malformed, wrong_size, outside = [], [], []
+    for file, entry in raw.items():
+        dim = entry.get("dim") if isinstance(entry, dict) else None
+        if not (isinstance(dim, list) and len(dim) == 4 and all(isinstance(v, int) for v in dim)):
+            malformed.append(file)
+            continue
+        name = Path(file).stem
+        dims[name] = tuple(dim)
+        min_y, max_y, min_x, max_x = dim
+        if map_shape is not None and (max_y - min_y + 1, max_x - min_x + 1) != map_shape:
+            wrong_size.append(file)
+        floor = floors.get("_".join(name.split("_")[:2]))
+        if floor is not None and not (0 <= min_y <= max_y < floor[0] and 0 <= min_x <= max_x < floor[1]):
+            outside.append(file)
+    if malformed:
+        checker.add(
+            path,
+            f'{len(malformed)} entries are not {{"dim": [min_y, max_y, min_x, max_x]}} (four ints), '
+            f"e.g. {malformed[:MAX_LISTED]}",
+        )
+    if wrong_size:
+        checker.add(
+            path,
+            f"{len(wrong_size)} crops span other than the maps' {map_shape} cells (max inclusive), "
+            f"e.g. {wrong_size[:MAX_LISTED]}",
+        )
+    if outside:
+        checker.add(
+            path,
+            f"{len(outside)} crops reach outside their floor map ({FLOOR_INFO_FILE} dim), "
+            f"e.g. {outside[:MAX_LISTED]}",
+        )
+    return dims
+
+
+def _has_world_shift(path: Path) -> bool:
+    try:
+        with h5py.File(path, "r") as f:
+            return "map_world_shift" in f
+    except Exception:  # an unreadable file is reported by its own check
+        return True
 
 
 def _h5_files(folder: Path) -> Iterable[Path]:
@@ -409,6 +504,9 @@ def check_dataset(root: str | Path) -> list[Problem]:
 
     names = _check_index(checker)
     map_shape = _check_semmap(checker, names)
+    floors = _check_floor_info(checker)
+    _check_scene_splits(checker)
+    placed = _check_crop_info(checker, map_shape, floors)
     index = {Path(n).stem: row for row, n in enumerate(names)} if names is not None else None
     listed = _check_splits(checker, set(index) if index is not None else None)
 
@@ -428,13 +526,21 @@ def check_dataset(root: str | Path) -> list[Problem]:
         if index is not None and name not in index:
             checker.add(path, f"has no ground-truth row in {SEMMAP_INDEX_FILE}")
         _guarded(checker, path, _check_crop, map_shape)
+        if (placed is None or name not in placed) and not _has_world_shift(path):
+            checker.add(
+                path,
+                f"has no map_world_shift and no entry in {CROP_INFO_FILE}: its map cannot be placed in the "
+                f"world (add its 'dim' to {CROP_INFO_FILE}, with its floor in {FLOOR_INFO_FILE})",
+            )
 
     for folder in sorted(root.glob(f"{MAXH_PREFIX}*")):
         for path in _h5_files(folder):
             _guarded(checker, path, _check_maxh, map_shape)
+    for path in _h5_files(root / TOURS_DIR):
+        _guarded(checker, path, _check_crop, None)
     for folder, key in (("semmap", "map_semantic"), ("observed_masks", "observed_map")):
         for path in _h5_files(root / folder):
-            _guarded(checker, path, _check_floor, key)
+            _guarded(checker, path, _check_floor, key, floors.get(path.stem))
     for name in ("envs_splits.json", "semmap_GT_info.json"):
         checker.read_json(root / "reference-data" / name, required=False)
     return checker.problems
@@ -449,4 +555,6 @@ def summarise(root: str | Path) -> str:
             maps = str(f["semantic_maps"].shape[0])
     except (OSError, KeyError):
         maps = "?"
-    return f"{root}: OK, {crops} crop files and {maps} ground-truth maps checked, no problems found"
+    tours = len(list(_h5_files(root / TOURS_DIR)))
+    floors = f", {tours} whole-floor tours" if tours else ""
+    return f"{root}: OK, {crops} crop files{floors} and {maps} ground-truth maps checked, no problems found"

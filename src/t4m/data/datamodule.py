@@ -9,10 +9,11 @@ from pathlib import Path
 import lightning as L
 from torch.utils.data import DataLoader
 
-from t4m.data.checks import check_dataset
+from t4m.data.checks import MAXH_PREFIX, TOURS_DIR, check_dataset
 from t4m.data.smnet import CROPS_DIR, DatasetFormatError, SMNetCrops
 
 SPLITS_FILE = "splits.json"
+WHOLE_FLOOR_DIRS = (f"{TOURS_DIR}/", "semmap/", "observed_masks/")
 
 
 class CropsDataModule(L.LightningDataModule):
@@ -59,14 +60,24 @@ class CropsDataModule(L.LightningDataModule):
         with path.open() as f:
             return json.load(f)
 
+    def crop_names(self, split: str) -> list[str]:
+        """Names of the crops of ``split``, from ``splits.json`` (subclasses find them otherwise)."""
+        splits = self.split_names()
+        if split not in splits:
+            raise KeyError(f"Split '{split}' not in {self.root / SPLITS_FILE}; it has {sorted(splits)}.")
+        return list(splits[split])
+
+    def make_dataset(self, split: str, names: list[str]) -> SMNetCrops:
+        """The dataset serving ``names`` of ``split`` (subclasses return their own reader)."""
+        return SMNetCrops(self.root, names, frames=self.frames)
+
     def dataset(self, split: str) -> SMNetCrops:
         """The crops of one split (``train``, ``val`` or ``test``), opened once."""
         if split not in self.datasets:
-            splits = self.split_names()
-            if split not in splits:
-                raise KeyError(f"Split '{split}' not in {self.root / SPLITS_FILE}; it has {sorted(splits)}.")
-            names = self._usable(split, splits[split]) if self.skip_bad else splits[split]
-            crops = SMNetCrops(self.root, names, frames=self.frames)
+            names = self.crop_names(split)
+            if self.skip_bad:
+                names = self._usable(split, names)
+            crops = self.make_dataset(split, names)
             stored = tuple(crops[0]["semmap"].shape)
             if stored != self.map_size:
                 raise ValueError(
@@ -79,8 +90,13 @@ class CropsDataModule(L.LightningDataModule):
     def _usable(self, split: str, names: list[str]) -> list[str]:
         """``names`` without the crops that ``t4m-data check`` finds problems in (counted in ``skipped``)."""
         problems = check_dataset(self.root)
-        bad = {Path(p.file).stem for p in problems if p.file.startswith(f"{CROPS_DIR}/")}
-        shared = [p for p in problems if not p.file.startswith(f"{CROPS_DIR}/")]
+        crop_file = [p.file.startswith((f"{CROPS_DIR}/", MAXH_PREFIX)) for p in problems]
+        # whole-floor files (tours and floor ground truth) do not concern the crops
+        floor_file = [p.file.startswith(WHOLE_FLOOR_DIRS) for p in problems]
+        bad = {Path(p.file).stem for p, crop in zip(problems, crop_file, strict=True) if crop}
+        shared = [
+            p for p, crop, floor in zip(problems, crop_file, floor_file, strict=True) if not (crop or floor)
+        ]
         if shared:
             raise DatasetFormatError(
                 f"{self.root} has problems no crop can be skipped for: "

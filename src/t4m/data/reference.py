@@ -3,11 +3,14 @@
 from __future__ import annotations
 
 import json
+from collections.abc import Mapping
 from dataclasses import dataclass
 from functools import cache
 from importlib.resources import files
+from pathlib import Path
 
 SPLITS = ("train", "val", "test")
+FLOOR_INFO_FILE = "semmap_GT_info.json"
 
 
 @dataclass(frozen=True)
@@ -38,15 +41,42 @@ def scene_splits() -> dict[str, tuple[str, ...]]:
     return {split: tuple(raw[f"{split}_envs"]) for split in SPLITS}
 
 
+def parse_floor_maps(raw: Mapping, source: str = FLOOR_INFO_FILE) -> dict[str, FloorMap]:
+    """``{env: FloorMap}`` of a parsed ``semmap_GT_info.json`` (``source`` names the file in errors)."""
+    try:
+        return {
+            env: FloorMap(
+                int(info["dim"][0]),
+                int(info["dim"][2]),
+                tuple(float(v) for v in info["map_world_shift"]),
+                float(info["y_min_value"]),
+            )
+            for env, info in raw.items()
+        }
+    except (AttributeError, KeyError, IndexError, TypeError, ValueError) as err:
+        raise ValueError(
+            f"{source} is not in the semmap_GT_info.json layout "
+            '({env: {"dim": [W, _, H], "map_world_shift": [x, y, z], "y_min_value": y}}): '
+            f"{type(err).__name__}: {err}"
+        ) from err
+
+
 @cache
 def floor_maps() -> dict[str, FloorMap]:
-    """Whole-floor map size and world shift of every scene with ground truth."""
-    return {
-        env: FloorMap(
-            int(info["dim"][0]), int(info["dim"][2]), tuple(info["map_world_shift"]), info["y_min_value"]
-        )
-        for env, info in _load("semmap_GT_info.json").items()
-    }
+    """Whole-floor map size and world shift of every scene with ground truth (the package copy)."""
+    return parse_floor_maps(_load(FLOOR_INFO_FILE), source=f"t4m.resources/{FLOOR_INFO_FILE}")
+
+
+def read_floor_maps(root: str | Path | None = None) -> dict[str, FloorMap]:
+    """The floor maps of ``{root}/semmap_GT_info.json`` when that file exists, else the package copy."""
+    path = Path(root) / FLOOR_INFO_FILE if root is not None else None
+    if path is None or not path.is_file():
+        return floor_maps()
+    try:
+        raw = json.loads(path.read_text())
+    except json.JSONDecodeError as err:
+        raise ValueError(f"{path} is not valid JSON: {err}") from err
+    return parse_floor_maps(raw, source=str(path))
 
 
 def floor_map(env: str) -> FloorMap:
@@ -57,3 +87,36 @@ def floor_map(env: str) -> FloorMap:
             f"no whole-floor map for scene {env!r}; {len(maps)} scenes have one, e.g. {sorted(maps)[:3]}"
         )
     return maps[env]
+
+
+SPLITS_INFO_FILE = "envs_splits.json"
+
+
+def parse_scene_splits(raw: Mapping, source: str = SPLITS_INFO_FILE) -> dict[str, tuple[str, ...]]:
+    """``{"train": (...), "val": (...), "test": (...)}`` of a parsed ``envs_splits.json`` (keys
+    ``{split}_envs``; ``source`` names the file in errors). A missing split key gives an empty tuple."""
+    if not isinstance(raw, Mapping):
+        raise ValueError(
+            f"{source} must be a JSON object with lists 'train_envs', 'val_envs' and 'test_envs', "
+            f"got {type(raw).__name__}"
+        )
+    splits = {}
+    for split in SPLITS:
+        envs = raw.get(f"{split}_envs", [])
+        if not isinstance(envs, list) or not all(isinstance(env, str) for env in envs):
+            raise ValueError(f"{source}: '{split}_envs' must be a list of scene names like 'house_level'")
+        splits[split] = tuple(envs)
+    return splits
+
+
+def read_scene_splits(root: str | Path | None = None) -> dict[str, tuple[str, ...]]:
+    """The scene split of ``{root}/envs_splits.json`` when that file exists, else the package copy
+    (:func:`scene_splits`)."""
+    path = Path(root) / SPLITS_INFO_FILE if root is not None else None
+    if path is None or not path.is_file():
+        return scene_splits()
+    try:
+        raw = json.loads(path.read_text())
+    except json.JSONDecodeError as err:
+        raise ValueError(f"{path} is not valid JSON: {err}") from err
+    return parse_scene_splits(raw, source=str(path))

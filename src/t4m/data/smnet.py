@@ -8,7 +8,7 @@ ground-truth crops, whose rows are named by ``smnet_training_data_semmap.json``.
 from __future__ import annotations
 
 import json
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 
 import h5py
@@ -44,6 +44,36 @@ def read_semmap_index(root: Path) -> dict[str, int]:
     return {Path(name).stem: row for row, name in enumerate(names)}
 
 
+def read_frames(file: h5py.File, frames: slice = slice(None)) -> dict[str, torch.Tensor]:
+    """Frames ``frames`` of an open crop or tour file (the SMNet per-frame datasets).
+
+    Returns:
+        ``rgb`` (t, 3, H, W) uint8, ``depth`` (t, H, W) float32 metres (the stored [0, 1] depth times
+        :data:`~t4m.constants.HABITAT_MAX_DEPTH`, 0 = no depth) and ``pose`` (t, 4, 4) float32 OpenCV
+        camera-to-world from ``sensor_positions`` / ``sensor_rotations`` (Habitat x, y, z, w quaternions).
+
+    Raises:
+        KeyError: a dataset is missing (callers turn it into a :class:`DatasetFormatError` naming the file).
+    """
+    rgb = np.asarray(file["rgb"][frames])
+    depth = np.asarray(file["depth"][frames], dtype=np.float32) * HABITAT_MAX_DEPTH
+    positions = np.asarray(file["sensor_positions"][frames], dtype=np.float64)
+    rotations = np.asarray(file["sensor_rotations"][frames], dtype=np.float64)
+    pose = habitat_to_camera_to_world(torch.from_numpy(positions), torch.from_numpy(rotations))
+    return {
+        "rgb": torch.from_numpy(rgb).permute(0, 3, 1, 2).contiguous(),
+        "depth": torch.from_numpy(depth),
+        "pose": pose.float(),
+    }
+
+
+def file_intrinsics(file: h5py.File, height: int, width: int) -> torch.Tensor:
+    """(3, 3) float32 pinhole matrix (pixels): the file's ``intrinsics``, else SMNet's preset for H x W."""
+    if "intrinsics" in file:
+        return torch.from_numpy(np.asarray(file["intrinsics"], dtype=np.float32))
+    return smnet_intrinsics(height, width)
+
+
 class SMNetCrops(Dataset):
     """Training crops: a sequence of frames and the ground-truth top-down map they observe.
 
@@ -52,6 +82,12 @@ class SMNetCrops(Dataset):
         names: crop names (``{env}_{k}``) to serve, in order.
         frames: number of leading frames to read per crop (the published training reads 4 or 20);
             ``None`` reads all of them.
+        world_shift: ``name -> (3,) float32`` metres, the world position of cell (0, 0) of a crop whose file
+            has no ``map_world_shift`` (real SMNet crops: their floor's shift plus the crop offset, see
+            :class:`t4m.data.mp3d.Matterport3DCrops`); a file's own ``map_world_shift`` always wins.
+
+    Subclasses add keys with :meth:`extend` and supply ``observed`` for ground-truth files without
+    ``observed_masks`` with :meth:`observed_without_mask`.
 
     A sample is a dict with ``rgb`` (T, 3, H, W) uint8, ``depth`` (T, H, W) float32 metres (0 = no depth),
     ``pose`` (T, 4, 4) float32 camera-to-world (OpenCV camera), ``intrinsics`` (3, 3) float32,
@@ -59,8 +95,15 @@ class SMNetCrops(Dataset):
     crops that store per-pixel labels (the synthetic world) add ``semantic`` (T, H, W) int64.
     """
 
-    def __init__(self, root: str | Path, names: Sequence[str], frames: int | None = None) -> None:
+    def __init__(
+        self,
+        root: str | Path,
+        names: Sequence[str],
+        frames: int | None = None,
+        world_shift: Callable[[str], torch.Tensor] | None = None,
+    ) -> None:
         self.root = Path(root)
+        self.world_shift_of = world_shift
         self.names = list(names)
         if not self.names:
             raise ValueError(f"No crops to read under {self.root}: the split list is empty.")
@@ -81,14 +124,18 @@ class SMNetCrops(Dataset):
         return len(self.names)
 
     def ground_truth(self) -> Iterator[tuple[torch.Tensor, torch.Tensor]]:
-        """Yield ``(semmap (Hm, Wm) int64, observed (Hm, Wm) bool)`` of every crop, without reading frames."""
+        """Yield ``(semmap (Hm, Wm) int64, observed (Hm, Wm) bool)`` of every crop; frames are read only when
+        the ground-truth file has no ``observed_masks``."""
         with h5py.File(self.root / SEMMAP_FILE, "r") as f:
-            maps, masks = f["semantic_maps"], f["observed_masks"]
-            for row in self.rows:
-                yield (
-                    torch.from_numpy(np.asarray(maps[row], dtype=np.int64)),
-                    torch.from_numpy(np.asarray(masks[row], dtype=bool)),
+            maps = f["semantic_maps"]
+            masks = f.get("observed_masks")
+            for i, row in enumerate(self.rows):
+                observed = (
+                    torch.from_numpy(np.asarray(masks[row], dtype=bool))
+                    if masks is not None
+                    else self[i]["observed"]  # no stored mask: the frames say what is observed
                 )
+                yield torch.from_numpy(np.asarray(maps[row], dtype=np.int64)), observed
 
     def crop_path(self, name: str) -> Path:
         return self.root / CROPS_DIR / f"{name}.h5"
@@ -99,40 +146,52 @@ class SMNetCrops(Dataset):
         t = slice(0, self.frames)
         try:
             with h5py.File(path, "r") as f:
-                rgb = np.asarray(f["rgb"][t])
-                depth = np.asarray(f["depth"][t], dtype=np.float32) * HABITAT_MAX_DEPTH
-                positions = np.asarray(f["sensor_positions"][t], dtype=np.float64)
-                rotations = np.asarray(f["sensor_rotations"][t], dtype=np.float64)
-                intrinsics = np.asarray(f["intrinsics"], dtype=np.float32) if "intrinsics" in f else None
+                frames = read_frames(f, t)
+                intrinsics = file_intrinsics(f, *frames["depth"].shape[-2:])
                 shift = np.asarray(f["map_world_shift"], dtype=np.float32) if "map_world_shift" in f else None
                 semantic = np.asarray(f["semantic"][t], dtype=np.int64) if "semantic" in f else None
             with h5py.File(self.root / SEMMAP_FILE, "r") as f:
                 semmap = np.asarray(f["semantic_maps"][self.rows[i]], dtype=np.int64)
-                observed = np.asarray(f["observed_masks"][self.rows[i]], dtype=bool)
+                masks = f.get("observed_masks")
+                observed = np.asarray(masks[self.rows[i]], dtype=bool) if masks is not None else None
         except (OSError, KeyError) as err:
             raise DatasetFormatError(f"Cannot read {path}: {err}") from err
-        if self.frames is not None and rgb.shape[0] < self.frames:
+        if self.frames is not None and frames["rgb"].shape[0] < self.frames:
             raise DatasetFormatError(
-                f"{path} holds {rgb.shape[0]} frames, data.frames asks for {self.frames}."
+                f"{path} holds {frames['rgb'].shape[0]} frames, data.frames asks for {self.frames}."
             )
-        if shift is None:
+        if shift is not None:
+            world_shift = torch.from_numpy(shift)
+        elif self.world_shift_of is not None:
+            world_shift = self.world_shift_of(name)
+        else:
             raise DatasetFormatError(
-                f"{path} has no map_world_shift: training crops need the world position of their map."
+                f"{path} has no map_world_shift: training crops need the world position of their map. Real "
+                "SMNet crops take it from info_training_data_crops.json and semmap_GT_info.json: read them "
+                "with data=mp3d (t4m.data.mp3d.Matterport3DDataModule)."
             )
-        height, width = depth.shape[-2:]
-        pose = habitat_to_camera_to_world(torch.from_numpy(positions), torch.from_numpy(rotations))
-        sample = {
-            "rgb": torch.from_numpy(rgb).permute(0, 3, 1, 2).contiguous(),
-            "depth": torch.from_numpy(depth),
-            "pose": pose.float(),
-            "intrinsics": torch.from_numpy(intrinsics)
-            if intrinsics is not None
-            else smnet_intrinsics(height, width),
-            "world_shift": torch.from_numpy(shift),
+        sample: dict[str, torch.Tensor | str] = {
+            **frames,
+            "intrinsics": intrinsics,
+            "world_shift": world_shift,
             "semmap": torch.from_numpy(semmap),
-            "observed": torch.from_numpy(observed),
+            "observed": torch.from_numpy(observed if observed is not None else np.zeros(0, dtype=bool)),
             "name": name,
         }
         if semantic is not None:
             sample["semantic"] = torch.from_numpy(semantic)
+        sample = self.extend(sample, i)
+        if observed is None:
+            sample["observed"] = self.observed_without_mask(sample, path)
         return sample
+
+    def extend(self, sample: dict[str, torch.Tensor | str], i: int) -> dict[str, torch.Tensor | str]:
+        """Hook for subclasses: add keys to sample ``i`` (here: unchanged)."""
+        return sample
+
+    def observed_without_mask(self, sample: dict[str, torch.Tensor | str], path: Path) -> torch.Tensor:
+        """``observed`` (Hm, Wm) bool of a crop whose ground-truth row has no stored mask."""
+        raise DatasetFormatError(
+            f"{self.root / SEMMAP_FILE} has no 'observed_masks' (needed for crop {path.name}); write the "
+            "observed cells of each crop beside 'semantic_maps'."
+        )

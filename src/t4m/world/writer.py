@@ -34,6 +34,7 @@ __all__ = [
     "SEMMAP_FILE",
     "SEMMAP_INDEX",
     "Crop",
+    "encode_frames",
     "read_crop",
     "read_semmaps",
     "write_crop",
@@ -74,17 +75,37 @@ class Crop(NamedTuple):
     observed: torch.Tensor
 
 
+def encode_frames(depth: torch.Tensor, pose: torch.Tensor) -> dict[str, np.ndarray]:
+    """Depth and poses as SMNet's files store them (the inverse of :func:`t4m.data.smnet.read_frames`).
+
+    Args:
+        depth: ``(T, H, W)`` z-depth in metres (0 = none).
+        pose: ``(T, 4, 4)`` OpenCV camera-to-world matrices (metres).
+
+    Returns:
+        ``depth`` ``(T, H, W)`` float32 divided by Habitat's 10 m (clamped to [0, 1]),
+        ``sensor_positions`` ``(T, 3)`` float32 metres and ``sensor_rotations`` ``(T, 4)`` float32
+        quaternions ``(x, y, z, w)`` of Habitat's OpenGL-style camera.
+    """
+    positions, rotations = camera_to_world_to_habitat(pose.detach().cpu().to(torch.float64))
+    depth = (depth.detach().cpu().clamp(0.0, HABITAT_MAX_DEPTH) / HABITAT_MAX_DEPTH).numpy()
+    return {
+        "depth": depth.astype(np.float32),
+        "sensor_positions": positions.numpy().astype(np.float32),
+        "sensor_rotations": rotations.numpy().astype(np.float32),
+    }
+
+
 def write_crop(path: str | Path, crop: Crop, compression: str | None = "gzip") -> None:
     """Write one crop file (frames, Habitat sensor states and t4m extensions)."""
-    positions, rotations = camera_to_world_to_habitat(crop.pose.to(torch.float64))
+    stored = encode_frames(crop.depth, crop.pose)
     height, width = crop.depth.shape[-2:]
     options = {"compression": compression, "compression_opts": 1} if compression == "gzip" else {}
     with h5py.File(path, "w") as f:
         f.create_dataset("rgb", data=crop.rgb.numpy(), chunks=(1, height, width, 3), **options)
-        depth = (crop.depth.clamp(0.0, HABITAT_MAX_DEPTH) / HABITAT_MAX_DEPTH).numpy().astype(np.float32)
-        f.create_dataset("depth", data=depth, chunks=(1, height, width), **options)
-        f.create_dataset("sensor_positions", data=positions.numpy().astype(np.float32))
-        f.create_dataset("sensor_rotations", data=rotations.numpy().astype(np.float32))
+        f.create_dataset("depth", data=stored["depth"], chunks=(1, height, width), **options)
+        f.create_dataset("sensor_positions", data=stored["sensor_positions"])
+        f.create_dataset("sensor_rotations", data=stored["sensor_rotations"])
         f.create_dataset("map_world_shift", data=crop.world_shift.to(torch.float64).numpy())
         f.create_dataset(
             "semantic", data=crop.label.numpy().astype(np.uint8), chunks=(1, height, width), **options

@@ -1,9 +1,8 @@
 """Update rules of the allocentric memories: the fused per-cell step of a GRU stack, an LSTM and "replace".
 
-A rule turns the input-side products ``gi`` of the entries observed at one step (computed beforehand for
-all entries of all steps in one GEMM, see :mod:`t4m.models.memory.scan`) and the entries' previous states
-into their new states. The equations are PyTorch's (and the published code's, which calls
-``nn.GRUCell`` / ``nn.LSTMCell``):
+A rule turns the input-side products ``gi`` of the entries observed at one step (``x W_ih^T + b_ih``, see
+:mod:`t4m.models.memory.scan`) and the entries' previous states into their new states. The equations are
+PyTorch's (and the published code's, which calls ``nn.GRUCell`` / ``nn.LSTMCell``):
 
 GRU (gate order r, z, n in ``weight_ih`` / ``weight_hh``)::
 
@@ -92,6 +91,11 @@ class GRUStack:
         """(3H,) bias of the input-side products."""
         return self.cells[0].bias_ih
 
+    @property
+    def parameters(self) -> tuple[Tensor, ...]:
+        """Every tensor the rule's products read (all layers' weights and biases)."""
+        return tuple(p for cell in self.cells for p in cell.parameters())
+
     def step(self, gi: Tensor, states: States) -> States:
         """New states (L tensors (n, H)) of n entries from their ``gi`` (n, 3H) and previous states."""
         new = [gru_update(gi, states[0], self.cells[0].weight_hh, self.cells[0].bias_hh)]
@@ -126,6 +130,11 @@ class LSTMRule:
     def input_bias(self) -> Tensor:
         """(4H,) bias of the input-side products."""
         return self.cell.bias_ih
+
+    @property
+    def parameters(self) -> tuple[Tensor, ...]:
+        """Every tensor the rule's products read."""
+        return tuple(self.cell.parameters())
 
     def step(self, gi: Tensor, states: States) -> States:
         """New (h, c), each (n, H), from ``gi`` (n, 4H) and the previous (h, c)."""
@@ -164,6 +173,11 @@ class ReplaceRule:
         """(H,) bias of the projection."""
         return self.linear.bias
 
+    @property
+    def parameters(self) -> tuple[Tensor, ...]:
+        """Every tensor the rule's products read."""
+        return tuple(self.linear.parameters())
+
     def step(self, gi: Tensor, states: States) -> States:
         """The new state is the projected feature ``gi`` (n, H); the previous state is dropped."""
         del states
@@ -175,4 +189,5 @@ class ReplaceRule:
 
 
 Rule = GRUStack | LSTMRule | ReplaceRule
-"""Any update rule: ``input_weight``/``input_bias``, ``num_states``, ``hidden_size``, ``step``, ``output``."""
+"""Any update rule: ``input_weight`` / ``input_bias``, ``parameters``, ``num_states``, ``hidden_size``,
+``step``, ``output``."""

@@ -1,21 +1,25 @@
 """The fast masked recurrence: every step touches only the map cells observed at that step.
 
 For D directions (D = 1 for GRU, 2 for BiGRU), given the observed entries of T frames (sorted by frame,
-:class:`~t4m.models.memory.sampling.ObservedFeatures`):
+:class:`~t4m.models.memory.sampling.ObservedFeatures`), step i of direction d reads frame ``t = i``
+(forward) or ``t = T - 1 - i`` (backward), gathers the n_t observed rows of its state, computes their
+input-side products ``x W_ih^T + b_ih`` and applies its rule (:mod:`t4m.models.memory.cells`: the
+hidden-side GEMM (n_t, H) x (H, G) and the gate arithmetic), and writes the rows back in place. Every other
+cell keeps its state: the same result as running the cell over the whole map and selecting the observed
+cells with ``torch.where``, at ~n_t / (B Hm Wm) of the cost.
 
-1. the input-side products ``gi = x W_ih^T + b_ih`` of all K entries and all directions come from one
-   batched GEMM ((D, K, C) x (D, C, G), the entries shared by the directions);
-2. step i of direction d reads frame ``t = i`` (forward) or ``t = T - 1 - i`` (backward), gathers the n_t
-   observed rows of its state, applies its rule (:mod:`t4m.models.memory.cells`: only the hidden-side GEMM
-   (n_t, H) x (H, G) and the gate arithmetic) and writes the rows back in place (``index_copy_``, whose
-   backward keeps only the indices).
+The input-side products are computed per step rather than for all K entries at once: at paper size a
+(D, K, 3H) product tensor is 1.9 GB, and its per-frame split costs a copy of that size in backward, more
+than the GEMM itself (the two directions read different frames at every step, so they share no GEMM).
 
-Every other cell keeps its state: the same result as running the cell over the whole map and selecting the
-observed cells with ``torch.where``, at ~n_t / (B Hm Wm) of the cost and memory.
+Gradients come from :class:`_MaskedRecurrence`, a hand-written backward that keeps one full-map gradient
+buffer per state and otherwise only the n_t rows of each step (its previous states), recomputing each step
+on those rows with autograd. Memory: one (n_t, H) tensor per state and step instead of autograd's gate
+activations, and no map-size tensor per step.
 
 With ``checkpoint=True`` (and gradients enabled) the steps run in segments under
-``torch.utils.checkpoint``: autograd keeps only the full-map states at segment boundaries, the segment is
-recomputed during backward; peak memory is about (T / s) full-map states plus one segment of s steps.
+``torch.utils.checkpoint``: only the full-map states at segment boundaries are kept, each segment is run
+again during backward; peak memory is about (T / s) full-map states plus the rows of one segment of s steps.
 """
 
 from __future__ import annotations
@@ -26,6 +30,7 @@ from typing import NamedTuple
 
 import torch
 from torch import Tensor
+from torch.autograd.function import once_differentiable
 from torch.utils.checkpoint import checkpoint as torch_checkpoint
 
 from t4m.models.memory.cells import Rule, States
@@ -81,18 +86,11 @@ def scan(
     """
     states = list(initial) if initial is not None else zero_states(directions, num_rows, observed.values)
     steps = len(observed.counts)
-    starts = [0]
-    for count in observed.counts:
-        starts.append(starts[-1] + count)
     sizes = [d.rule.num_states for d in directions]
 
     def run(first: int, last: int, values: Tensor, cells: Tensor, *flat: Tensor) -> tuple[Tensor, ...]:
-        grouped, k = [], 0
-        for size in sizes:
-            grouped.append(flat[k : k + size])
-            k += size
-        new = _run_steps(directions, grouped, values, cells, starts, steps, first, last)
-        return tuple(s for group in new for s in group)
+        new = _run_steps(directions, _regroup(flat, sizes), values, cells, observed.counts, first, last)
+        return _flatten(new)
 
     if not (checkpoint and torch.is_grad_enabled()):
         return _regroup(run(0, steps, observed.values, observed.cells, *_flatten(states)), sizes)
@@ -123,64 +121,142 @@ def _frame_range(direction: Direction, steps: int, first: int, last: int) -> tup
     return first, last
 
 
+class _Plan(NamedTuple):
+    """What steps first..last-1 of every direction read: per frame, the entries' map rows and features."""
+
+    directions: Sequence[Direction]
+    cells: tuple[Tensor, ...]
+    steps: int
+    first: int
+    last: int
+    sizes: tuple[int, ...]
+
+    def order(self) -> list[tuple[int, int]]:
+        """(direction, frame) of every non-empty step, in execution order."""
+        out = []
+        for i in range(self.first, self.last):
+            for d, direction in enumerate(self.directions):
+                t = self.steps - 1 - i if direction.reverse else i
+                if self.cells[t].numel():
+                    out.append((d, t))
+        return out
+
+
+def _step(direction: Direction, features: Tensor, previous: States) -> States:
+    """New states of n entries: the input-side products ``features W_ih^T + b_ih`` then the rule."""
+    rule = direction.rule
+    return rule.step(torch.addmm(rule.input_bias, features, rule.input_weight.t()), previous)
+
+
+def _advance(
+    plan: _Plan, values: Tensor, states: Sequence[States], kept: list[Tensor] | None
+) -> list[States]:
+    """Run the plan's steps on clones of ``states`` (no autograd); append each step's previous rows to
+    ``kept`` when given."""
+    states = [tuple(s.clone() for s in group) for group in states]
+    pieces = values.split([len(c) for c in plan.cells])
+    for d, t in plan.order():
+        rows = plan.cells[t]
+        previous = tuple(s.index_select(0, rows) for s in states[d])
+        if kept is not None:
+            kept.extend(previous)
+        for state, updated in zip(states[d], _step(plan.directions[d], pieces[t], previous), strict=True):
+            state.index_copy_(0, rows, updated)
+    return states
+
+
+class _MaskedRecurrence(torch.autograd.Function):
+    """Steps first..last-1 of every direction over full-map states, with a hand-written backward.
+
+    Forward runs without autograd and updates the (cloned) states in place; it keeps only each step's
+    previous rows (n_t, H) of the observed cells. Backward walks the steps in reverse with one full-map
+    gradient buffer per state, updated in place: the gradient reaching a step's new rows is taken out of
+    the buffer (those rows are zeroed, since the step overwrote them), the step is recomputed with autograd
+    on its n_t rows alone (the rule's own ``step``, so every rule gets its exact gradient), and the gradient
+    of the previous rows is added back. Nothing per step is of map size, unlike autograd through in-place
+    ``index_copy_`` (a full-map clone per step) and ``index_select`` (a full-map zero tensor per step).
+    """
+
+    @staticmethod
+    def forward(ctx, plan: _Plan, values: Tensor, *tensors: Tensor) -> tuple[Tensor, ...]:  # type: ignore[override]
+        num_flat = sum(plan.sizes)
+        kept: list[Tensor] = []
+        states = _advance(plan, values, _regroup(tensors[:num_flat], plan.sizes), kept)
+        ctx.plan = plan
+        ctx.num_params = len(tensors) - num_flat
+        ctx.save_for_backward(
+            values, *kept
+        )  # saved tensors, so that checkpointing can drop and recompute them
+        return _flatten(states)
+
+    @staticmethod
+    @once_differentiable
+    def backward(ctx, *grads: Tensor) -> tuple[Tensor | None, ...]:  # type: ignore[override]
+        plan: _Plan = ctx.plan
+        values, *kept = ctx.saved_tensors
+        buffers = _regroup([g.clone() for g in grads], plan.sizes)
+        pieces = values.split([len(c) for c in plan.cells])
+        grad_pieces: list[Tensor | None] = [None] * len(pieces)
+        params = [p for d in plan.directions for p in d.rule.parameters]
+        grad_params: dict[int, Tensor] = {}
+        order = plan.order()
+        offsets = [0]
+        for d, _ in order:
+            offsets.append(offsets[-1] + plan.sizes[d])
+        for k in reversed(range(len(order))):
+            d, t = order[k]
+            direction, rows = plan.directions[d], plan.cells[t]
+            grad_new = tuple(b.index_select(0, rows) for b in buffers[d])
+            for b in buffers[d]:
+                b.index_fill_(0, rows, 0.0)
+            rule_params = direction.rule.parameters
+            with torch.enable_grad():
+                previous = tuple(s.detach().requires_grad_() for s in kept[offsets[k] : offsets[k + 1]])
+                piece = pieces[t].detach().requires_grad_()
+                updated = _step(direction, piece, previous)
+                wanted = (piece, *previous, *rule_params)
+                found = torch.autograd.grad(updated, wanted, grad_new, allow_unused=True)
+            grad_piece, grad_previous, grad_rule = (
+                found[0],
+                found[1 : 1 + len(previous)],
+                found[1 + len(previous) :],
+            )
+            if grad_piece is not None:
+                grad_pieces[t] = grad_piece if grad_pieces[t] is None else grad_pieces[t] + grad_piece
+            for b, g in zip(buffers[d], grad_previous, strict=True):
+                if g is not None:
+                    b.index_add_(0, rows, g)
+            for p, g in zip(rule_params, grad_rule, strict=True):
+                if g is not None:
+                    grad_params[id(p)] = g if id(p) not in grad_params else grad_params[id(p)] + g
+        grad_values = None
+        if ctx.needs_input_grad[1]:
+            grad_values = torch.cat(
+                [
+                    g if g is not None else torch.zeros_like(x)
+                    for g, x in zip(grad_pieces, pieces, strict=True)
+                ]
+            )
+        flat = _flatten(buffers)
+        return (None, grad_values, *flat, *(grad_params.get(id(p)) for p in params[: ctx.num_params]))
+
+
 def _run_steps(
     directions: Sequence[Direction],
     states: Sequence[States],
     values: Tensor,
     cells: Tensor,
-    starts: Sequence[int],
-    steps: int,
+    counts: Sequence[int],
     first: int,
     last: int,
 ) -> list[States]:
     """Steps first..last-1 of every direction; returns new state tensors (the inputs are not modified)."""
-    # entry range [lo, hi) of the frames each direction reads in these steps (frames are contiguous)
-    spans = []
-    for d in directions:
-        lo, hi = _frame_range(d, steps, first, last)
-        spans.append((starts[lo], starts[hi]))
-    # per-frame pieces via split (its backward concatenates the pieces' gradients once; slicing each
-    # piece would materialise a full-size zero gradient per step)
-    counts = [starts[t + 1] - starts[t] for t in range(steps)]
-    pieces = []
-    for d, gi_all in enumerate(_input_products(directions, values, spans)):
-        lo, hi = _frame_range(directions[d], steps, first, last)
-        pieces.append(dict(zip(range(lo, hi), gi_all.split(counts[lo:hi]), strict=True)))
-    new_states = [tuple(s.clone() for s in group) for group in states]
-    for i in range(first, last):
-        for d, direction in enumerate(directions):
-            t = steps - 1 - i if direction.reverse else i
-            lo, hi = starts[t], starts[t + 1]
-            if hi == lo:
-                continue
-            rows = cells[lo:hi]
-            gi = pieces[d][t]
-            previous = tuple(s.index_select(0, rows) for s in new_states[d])
-            for state, updated in zip(new_states[d], direction.rule.step(gi, previous), strict=True):
-                state.index_copy_(0, rows, updated)
-    return new_states
-
-
-def _input_products(
-    directions: Sequence[Direction], values: Tensor, spans: Sequence[tuple[int, int]]
-) -> list[Tensor]:
-    """``values[lo:hi] W_ih^T + b_ih`` per direction, (n, G) each.
-
-    When the directions read the same entries (whole-sequence runs), one batched GEMM ``baddbmm`` computes
-    all of them into a (D, n, G) tensor whose per-direction slices are contiguous, so the per-frame splits
-    and their backward (a concatenation along dim 0) stay cheap. (Concatenating the weights into one
-    (n, D * G) product instead would make the backward concatenate strided column blocks, which costs more
-    than the GEMM itself at map size.)
-    """
-    if len(directions) > 1 and all(span == spans[0] for span in spans):
-        lo, hi = spans[0]
-        weight = torch.stack([d.rule.input_weight for d in directions])  # (D, G, C)
-        bias = torch.stack([d.rule.input_bias for d in directions]).unsqueeze(1)  # (D, 1, G)
-        x = values[lo:hi]
-        return list(
-            torch.baddbmm(bias, x.expand(len(directions), *x.shape), weight.transpose(1, 2)).unbind(0)
-        )
-    return [
-        torch.addmm(d.rule.input_bias, values[lo:hi], d.rule.input_weight.t())
-        for d, (lo, hi) in zip(directions, spans, strict=True)
-    ]
+    plan = _Plan(
+        directions, tuple(cells.split(list(counts))), len(counts), first, last, tuple(len(g) for g in states)
+    )
+    params = [p for d in directions for p in d.rule.parameters]
+    flat_states = _flatten(states)
+    if not torch.is_grad_enabled() or not any(x.requires_grad for x in (values, *flat_states, *params)):
+        with torch.no_grad():
+            return _advance(plan, values, states, kept=None)
+    return _regroup(_MaskedRecurrence.apply(plan, values, *flat_states, *params), plan.sizes)
