@@ -15,6 +15,7 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import torch
+import torch.nn.functional as F
 from torch import Tensor
 
 
@@ -83,11 +84,14 @@ def sample_pixels(features: Tensor, frames: Tensor, pixels: Tensor, image_size: 
     x1 = (x0 + 1).clamp(max=w - 1)
     y1 = (y0 + 1).clamp(max=h - 1)
     base = frames * (h * w)
-    rows = torch.stack((base + y0 * w + x0, base + y0 * w + x1, base + y1 * w + x0, base + y1 * w + x1))
-    weights = torch.stack(((1 - wy) * (1 - wx), (1 - wy) * wx, wy * (1 - wx), wy * wx)).unsqueeze(-1)
+    rows = torch.stack(
+        (base + y0 * w + x0, base + y0 * w + x1, base + y1 * w + x0, base + y1 * w + x1), dim=1
+    )
+    weights = torch.stack(((1 - wy) * (1 - wx), (1 - wy) * wx, wy * (1 - wx), wy * wx), dim=1)
     table = features.permute(0, 2, 3, 1).reshape(num_frames * h * w, channels)
-    corners = table.index_select(0, rows.reshape(-1)).view(4, -1, channels)
-    return (corners * weights).sum(dim=0)
+    # a weighted sum of 4 gathered rows per read: autograd keeps only the (K, 4) rows and weights, not the
+    # (4, K, C) corner features an index_select-then-multiply would
+    return F.embedding_bag(rows, table, per_sample_weights=weights, mode="sum")
 
 
 def gather_observed(features: Tensor, indices: Tensor, image_size: tuple[int, int]) -> ObservedFeatures:
