@@ -55,16 +55,24 @@ def test_hand_computed_confusion_and_metrics():
     assert_close(results["mprecision"], sum(EXPECTED_PRECISION) / 4)
 
 
-def test_excluded_label_leaves_means_but_not_acc():
+def test_excluded_label_is_removed_as_the_published_evaluation_does():
+    # The published evaluation zeroes the excluded label's row and column of the confusion matrix first:
+    #   [[3, 1, 0, 0],
+    #    [0, 2, 0, 0],
+    #    [0, 0, 0, 0],
+    #    [0, 0, 0, 2]]   total 8, trace 7; row sums 4, 2, 0, 2; column sums 3, 3, 0, 2.
     metric = MapMetrics(num_classes=4, exclude_labels=(2,), class_names=NAMES4)
     metric.update(*hand_example())
     results = metric.compute()
-    assert_close(results["acc"], EXPECTED_ACC)
-    assert_close(results["iou"], EXPECTED_IOU)  # per-class values are still reported
-    keep = [0, 1, 3]
-    assert_close(results["miou"], sum(EXPECTED_IOU[i] for i in keep) / 3)
-    assert_close(results["mrecall"], sum(EXPECTED_RECALL[i] for i in keep) / 3)
-    assert_close(results["mprecision"], sum(EXPECTED_PRECISION[i] for i in keep) / 3)
+    nan = math.nan
+    assert results["confusion"].tolist() == EXPECTED_CONFUSION  # the raw counts are still reported
+    assert_close(results["acc"], 7 / 8)
+    assert_close(results["recall"], [3 / 4, 2 / 2, nan, 2 / 2])
+    assert_close(results["precision"], [3 / 3, 2 / 3, nan, 2 / 2])
+    assert_close(results["iou"], [3 / 4, 2 / 3, nan, 2 / 2])
+    assert_close(results["miou"], (3 / 4 + 2 / 3 + 1) / 3)
+    assert_close(results["mrecall"], (3 / 4 + 1 + 1) / 3)
+    assert_close(results["mprecision"], (1 + 2 / 3 + 1) / 3)
 
 
 def test_absent_class_is_nan_and_ignored_in_means():

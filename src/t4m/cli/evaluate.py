@@ -86,7 +86,7 @@ def evaluate(cfg: DictConfig) -> dict[str, Any]:
 def evaluate_whole_floor(cfg: DictConfig, task: torch.nn.Module, datamodule: Any) -> dict[str, Any]:
     """Whole-floor mode of :func:`evaluate`: ``cfg.split`` scenes of ``datamodule`` on ``cfg.device``.
 
-    Labels left out of the means: ``cfg.exclude_labels`` when set, else the data module's
+    Labels removed from the metrics: ``cfg.exclude_labels`` when set, else the data module's
     ``exclude_labels`` (Replica: 5), else none.
     """
     exclude = cfg.get("exclude_labels")

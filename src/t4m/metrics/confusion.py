@@ -3,8 +3,9 @@
 Protocol (CONVENTIONS.md, "Evaluation protocol"): one confusion matrix over the labels, accumulated over
 the observed cells only (rows = ground truth, columns = prediction). Acc = trace / total over all labels;
 per class IoU = TP / (TP + FP + FN), recall = TP / row sum, precision = TP / column sum, NaN where the
-denominator is 0; the means are NaN-ignoring means over every label (void included on Matterport3D) except
-``exclude_labels`` (Replica excludes label 5, fireplace).
+denominator is 0; the means are NaN-ignoring means over every label (void included on Matterport3D).
+``exclude_labels`` (Replica: label 5, fireplace) are removed as the published evaluation removes them: their
+confusion-matrix rows and columns are zeroed before anything is computed.
 """
 
 from __future__ import annotations
@@ -42,8 +43,10 @@ class MapMetrics(Metric):
 
     Args:
         num_classes: number of labels (13: void and the 12 object categories).
-        exclude_labels: labels left out of the means (still counted in ``acc``), e.g. ``(FIREPLACE,)`` on
-            Replica.
+        exclude_labels: labels removed from every metric, e.g. ``(FIREPLACE,)`` on Replica: as in the
+            published evaluation, their rows and columns of the confusion matrix are zeroed first (cells of
+            that ground truth or that prediction count nowhere, ``acc`` included) and their per-class values
+            are NaN.
         class_names: one name per label, used by the reports.
 
     State:
@@ -134,6 +137,10 @@ class MapMetrics(Metric):
             ``confusion`` (num_classes, num_classes).
         """
         confusion = self.confusion.double()
+        excluded = list(self.exclude_labels)
+        if excluded:  # as the published evaluation: the label's ground truth and predictions are dropped
+            confusion[excluded, :] = 0
+            confusion[:, excluded] = 0
         tp = confusion.diagonal()
         gt_total = confusion.sum(dim=1)
         pred_total = confusion.sum(dim=0)
@@ -144,13 +151,13 @@ class MapMetrics(Metric):
         precision = torch.where(pred_total > 0, tp / pred_total, nan)
         union = gt_total + pred_total - tp
         iou = torch.where(union > 0, tp / union, nan)
-        keep = torch.ones(self.num_classes, dtype=torch.bool, device=confusion.device)
-        keep[list(self.exclude_labels)] = False
+        for values in (recall, precision, iou):
+            values[excluded] = nan
         return {
             "acc": acc,
-            "mrecall": recall[keep].nanmean(),
-            "mprecision": precision[keep].nanmean(),
-            "miou": iou[keep].nanmean(),
+            "mrecall": recall.nanmean(),
+            "mprecision": precision.nanmean(),
+            "miou": iou.nanmean(),
             "iou": iou,
             "recall": recall,
             "precision": precision,
@@ -231,7 +238,7 @@ def format_metrics_markdown(
     """Markdown report of :meth:`MapMetrics.compute` results, values in percent with 2 decimals.
 
     A summary table (Acc, mRecall, mPrecision, mIoU) then a per-class table (IoU, Recall, Precision);
-    labels in ``exclude_labels`` are marked with "*" (left out of the means).
+    labels in ``exclude_labels`` are marked with "*" (removed from every metric).
     """
     summary = markdown_table(
         [HEADERS[key] for key in SUMMARY_KEYS],
