@@ -11,6 +11,7 @@ from t4m.models.memory import MEMORIES, build_memory, list_memories, register_me
 from t4m.models.memory.bam import BidirectionalMemory
 from t4m.models.memory.gru import GRUMemory
 from t4m.models.memory.sampling import gather_observed, pixel_to_grid, sample_pixels
+from t4m.models.memory.scan import default_segment_steps
 
 
 def random_indices(
@@ -237,3 +238,10 @@ def test_memory_rejects_wrong_map_size(name):
     memory = build_memory(name, in_channels=5, hidden_size=8).double()
     with pytest.raises(ValueError, match="map_size"):
         memory(features, indices, image_size, (5, 5))
+
+
+def test_default_segment_steps_balance_boundaries_and_rows():
+    assert default_segment_steps([100] * 16, num_rows=100) == 4  # every cell observed: sqrt(T)
+    assert default_segment_steps([25] * 20, num_rows=100) == 9  # a quarter observed: sqrt(4 T)
+    assert default_segment_steps([1] * 5, num_rows=10_000) == 5  # at most T
+    assert default_segment_steps([0, 0], num_rows=10) == 2  # empty frames

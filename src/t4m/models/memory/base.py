@@ -43,7 +43,8 @@ class AllocentricMemory(nn.Module, abc.ABC):
         in_channels: channels C of the egocentric features.
         hidden_size: channels H of each direction's state.
         checkpoint: recompute the recurrence in segments during backward (bounded training memory).
-        segment_steps: steps per checkpoint segment (default ceil(sqrt(T))).
+        segment_steps: steps per checkpoint segment (default: the memory-optimal one for the coverage,
+            :func:`~t4m.models.memory.scan.default_segment_steps`).
     """
 
     out_channels: int

@@ -57,9 +57,16 @@ def zero_states(directions: Sequence[Direction], num_rows: int, like: Tensor) ->
     ]
 
 
-def default_segment_steps(steps: int) -> int:
-    """Steps per checkpoint segment when none is given: ceil(sqrt(T)) balances boundaries and one segment."""
-    return max(1, math.ceil(math.sqrt(steps)))
+def default_segment_steps(counts: Sequence[int], num_rows: int) -> int:
+    """Steps per checkpoint segment when none is given: the s that minimises the kept memory.
+
+    A segment boundary keeps the full-map states (``num_rows`` rows), a step inside the running segment its
+    n_t observed rows, so about ``T / s * num_rows + s * mean(n_t)`` rows are held:
+    ``s = sqrt(T * num_rows / mean(n_t))``, between 1 and T (about sqrt(T) when every cell is observed).
+    """
+    steps = len(counts)
+    mean_rows = max(sum(counts) / max(steps, 1), 1.0)
+    return max(1, min(steps, round(math.sqrt(steps * num_rows / mean_rows))))
 
 
 def scan(
@@ -78,7 +85,7 @@ def scan(
         num_rows: rows of the flattened map state, B * Hm * Wm.
         initial: each direction's states (``num_states`` tensors (num_rows, H)); zero when None. Not modified.
         checkpoint: recompute the recurrence in segments during backward (bounded memory).
-        segment_steps: steps per checkpoint segment (default ceil(sqrt(T))).
+        segment_steps: steps per checkpoint segment (default: :func:`default_segment_steps`).
 
     Returns:
         Each direction's final states, ``num_states`` tensors (num_rows, H); rows never observed keep their
@@ -94,7 +101,7 @@ def scan(
 
     if not (checkpoint and torch.is_grad_enabled()):
         return _regroup(run(0, steps, observed.values, observed.cells, *_flatten(states)), sizes)
-    segment = segment_steps or default_segment_steps(steps)
+    segment = segment_steps or default_segment_steps(observed.counts, num_rows)
     flat = _flatten(states)
     for first in range(0, steps, segment):
         last = min(first + segment, steps)
