@@ -10,3 +10,4 @@ num_workers: 0
 map_size: [250, 250]      # the model's crop size; whole floors take their size from semmap_GT_info.json
 resolution: 0.02
 exclude_labels: [5]
+exclude_envs: [room_2]    # left out of the published Replica evaluation

@@ -163,6 +163,9 @@ def test_replica_is_test_only(mp3d_like: Path) -> None:
     module = ReplicaDataModule(mp3d_like, map_size=MAP, resolution=RES)
     assert module.exclude_labels == (5,)
     assert module.split_envs("test") == ["synth0000_0", "synth8000_0", "synth9000_0"]
+    assert module.exclude_envs == ("room_2",)  # left out as in the published evaluation
+    fewer = ReplicaDataModule(mp3d_like, map_size=MAP, resolution=RES, exclude_envs=["synth8000_0"])
+    assert fewer.split_envs("test") == ["synth0000_0", "synth9000_0"]
     for split in ("train", "val"):
         with pytest.raises(ValueError, match="test-only"):
             module.dataset(split)

@@ -422,15 +422,24 @@ class Matterport3DFixtureDataModule(Matterport3DDataModule):
 class ReplicaDataModule(Matterport3DDataModule):
     """Replica: test-only whole-floor scenes (models are trained on Matterport3D and tested here).
 
-    The scenes are those with a tour in ``{root}/tours/``; ``semmap_GT_info.json`` at the root gives their
-    floor maps. Label 5 (fireplace) is left out of every metric mean (``exclude_labels``). Asking for the
-    train or val split raises.
+    The scenes are those with a tour in ``{root}/tours/`` except ``exclude_envs`` (the published evaluation
+    leaves out ``room_2``); ``semmap_GT_info.json`` at the root gives their floor maps. Label 5 (fireplace)
+    is removed from every metric (``exclude_labels``). Asking for the train or val split raises.
 
-    Args: as :class:`Matterport3DDataModule` (``exclude_labels`` defaults to ``[5]``).
+    Args:
+        exclude_envs: scenes left out of the test split (default ``("room_2",)``, as published).
+        Others as :class:`Matterport3DDataModule` (``exclude_labels`` defaults to ``[5]``).
     """
 
-    def __init__(self, root: str | Path, exclude_labels: Sequence[int] = (FIREPLACE,), **kwargs: Any) -> None:
+    def __init__(
+        self,
+        root: str | Path,
+        exclude_labels: Sequence[int] = (FIREPLACE,),
+        exclude_envs: Sequence[str] = ("room_2",),
+        **kwargs: Any,
+    ) -> None:
         super().__init__(root, exclude_labels=exclude_labels, **kwargs)
+        self.exclude_envs = tuple(exclude_envs)
 
     def _test_only(self, split: str) -> None:
         if split != "test":
@@ -440,10 +449,11 @@ class ReplicaDataModule(Matterport3DDataModule):
             )
 
     def split_envs(self, split: str) -> list[str]:
-        """All scenes with a tour in ``tours/`` (test only)."""
+        """The scenes with a tour in ``tours/``, without ``exclude_envs`` (test only)."""
         self._test_only(split)
         folder = self.root / TOURS_DIR
-        envs = sorted(p.stem for p in folder.glob("*.h5")) if folder.is_dir() else []
+        found = sorted(p.stem for p in folder.glob("*.h5")) if folder.is_dir() else []
+        envs = [env for env in found if env not in self.exclude_envs]
         if not envs:
             raise FileNotFoundError(
                 f"No Replica tours under {folder}: the test scenes are the tours/{{env}}.h5 files (with "
