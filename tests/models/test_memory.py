@@ -245,3 +245,18 @@ def test_default_segment_steps_balance_boundaries_and_rows():
     assert default_segment_steps([25] * 20, num_rows=100) == 9  # a quarter observed: sqrt(4 T)
     assert default_segment_steps([1] * 5, num_rows=10_000) == 5  # at most T
     assert default_segment_steps([0, 0], num_rows=10) == 2  # empty frames
+
+
+@pytest.mark.parametrize("name", ["bam", "lstm", "gru_2cells", "bigru_gmlp_conv"])
+def test_mixed_precision_keeps_full_precision_states(name):
+    torch.manual_seed(0)
+    memory = build_memory(name, in_channels=5, hidden_size=8)
+    features = torch.randn(2, 4, 5, 7, 9)
+    indices = torch.randint(-1, 26 * 34, (2, 4, 30))
+    reference = memory(features, indices, (26, 34), (5, 6))
+    low = features.to(torch.bfloat16).requires_grad_()
+    with torch.autocast("cpu", dtype=torch.bfloat16):
+        out = memory(low, indices, (26, 34), (5, 6))
+    out.float().square().sum().backward()
+    torch.testing.assert_close(out.float(), reference, rtol=0.05, atol=0.02)
+    assert low.grad is not None and torch.isfinite(low.grad).all()

@@ -89,9 +89,15 @@ def scan(
 
     Returns:
         Each direction's final states, ``num_states`` tensors (num_rows, H); rows never observed keep their
-        initial state.
+        initial state. The recurrence runs in float32 (float64 for float64 features) whatever the autocast
+        setting, so mixed-precision training keeps full-precision memory states.
     """
-    states = list(initial) if initial is not None else zero_states(directions, num_rows, observed.values)
+    dtype = torch.promote_types(observed.values.dtype, torch.float32)
+    observed = observed._replace(values=observed.values.to(dtype))
+    if initial is None:
+        states = zero_states(directions, num_rows, observed.values)
+    else:
+        states = [tuple(s.to(dtype) for s in group) for group in initial]
     steps = len(observed.counts)
     sizes = [d.rule.num_states for d in directions]
 
@@ -150,9 +156,11 @@ class _Plan(NamedTuple):
 
 
 def _step(direction: Direction, features: Tensor, previous: States) -> States:
-    """New states of n entries: the input-side products ``features W_ih^T + b_ih`` then the rule."""
+    """New states of n entries: the input-side products ``features W_ih^T + b_ih`` then the rule, in the
+    states' dtype (autocast off: a low-precision product would not match the full-precision states)."""
     rule = direction.rule
-    return rule.step(torch.addmm(rule.input_bias, features, rule.input_weight.t()), previous)
+    with torch.autocast(device_type=features.device.type, enabled=False):
+        return rule.step(torch.addmm(rule.input_bias, features, rule.input_weight.t()), previous)
 
 
 def _advance(
