@@ -67,16 +67,21 @@ def floor_maps() -> dict[str, FloorMap]:
     return parse_floor_maps(_load(FLOOR_INFO_FILE), source=f"t4m.resources/{FLOOR_INFO_FILE}")
 
 
-def read_floor_maps(root: str | Path | None = None) -> dict[str, FloorMap]:
-    """The floor maps of ``{root}/semmap_GT_info.json`` when that file exists, else the package copy."""
-    path = Path(root) / FLOOR_INFO_FILE if root is not None else None
+def _root_json(root: str | Path | None, name: str) -> tuple[object, str] | None:
+    """(parsed ``{root}/{name}``, its path) when that file exists, else None (use the package copy)."""
+    path = Path(root) / name if root is not None else None
     if path is None or not path.is_file():
-        return floor_maps()
+        return None
     try:
-        raw = json.loads(path.read_text())
+        return json.loads(path.read_text()), str(path)
     except json.JSONDecodeError as err:
         raise ValueError(f"{path} is not valid JSON: {err}") from err
-    return parse_floor_maps(raw, source=str(path))
+
+
+def read_floor_maps(root: str | Path | None = None) -> dict[str, FloorMap]:
+    """The floor maps of ``{root}/semmap_GT_info.json`` when that file exists, else the package copy."""
+    found = _root_json(root, FLOOR_INFO_FILE)
+    return floor_maps() if found is None else parse_floor_maps(found[0], source=found[1])
 
 
 def floor_map(env: str) -> FloorMap:
@@ -112,11 +117,5 @@ def parse_scene_splits(raw: Mapping, source: str = SPLITS_INFO_FILE) -> dict[str
 def read_scene_splits(root: str | Path | None = None) -> dict[str, tuple[str, ...]]:
     """The scene split of ``{root}/envs_splits.json`` when that file exists, else the package copy
     (:func:`scene_splits`)."""
-    path = Path(root) / SPLITS_INFO_FILE if root is not None else None
-    if path is None or not path.is_file():
-        return scene_splits()
-    try:
-        raw = json.loads(path.read_text())
-    except json.JSONDecodeError as err:
-        raise ValueError(f"{path} is not valid JSON: {err}") from err
-    return parse_scene_splits(raw, source=str(path))
+    found = _root_json(root, SPLITS_INFO_FILE)
+    return scene_splits() if found is None else parse_scene_splits(found[0], source=found[1])

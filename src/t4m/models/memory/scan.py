@@ -198,7 +198,6 @@ class _MaskedRecurrence(torch.autograd.Function):
         kept: list[Tensor] = []
         states = _advance(plan, values, _regroup(tensors[:num_flat], plan.sizes), kept)
         ctx.plan = plan
-        ctx.num_params = len(tensors) - num_flat
         ctx.save_for_backward(
             values, *kept
         )  # saved tensors, so that checkpointing can drop and recompute them
@@ -253,7 +252,7 @@ class _MaskedRecurrence(torch.autograd.Function):
                 ]
             )
         flat = _flatten(buffers)
-        return (None, grad_values, *flat, *(grad_params.get(id(p)) for p in params[: ctx.num_params]))
+        return (None, grad_values, *flat, *(grad_params.get(id(p)) for p in params))
 
 
 def _run_steps(
