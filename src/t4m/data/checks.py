@@ -27,17 +27,29 @@ import h5py
 import numpy as np
 
 from t4m.constants import NUM_CLASSES
-from t4m.data.reference import FLOOR_INFO_FILE, SPLITS_INFO_FILE, parse_floor_maps, parse_scene_splits
+from t4m.data.reference import parse_floor_maps, parse_scene_splits
+from t4m.layout import (
+    CROP_INFO_FILE,
+    CROPS_DIR,
+    FLOOR_INFO_FILE,
+    MAXH_PREFIX,
+    SEMMAP_FILE,
+    SEMMAP_INDEX_FILE,
+    SPLITS_INFO_FILE,
+    TOURS_DIR,
+)
 
-__all__ = ["CROPS_DIR", "SEMMAP_FILE", "SEMMAP_INDEX_FILE", "Problem", "check_dataset"]
+__all__ = [
+    "CROPS_DIR",
+    "MAXH_PREFIX",
+    "SEMMAP_FILE",
+    "SEMMAP_INDEX_FILE",
+    "TOURS_DIR",
+    "Problem",
+    "check_dataset",
+]
 
-CROPS_DIR = "smnet_training_data"
-SEMMAP_FILE = "smnet_training_data_semmap.h5"
-SEMMAP_INDEX_FILE = "smnet_training_data_semmap.json"
 SPLITS_FILE = "splits.json"
-MAXH_PREFIX = "smnet_training_data_maxHIndices_"
-CROP_INFO_FILE = "info_training_data_crops.json"
-TOURS_DIR = "tours"
 QUATERNION_TOLERANCE = 1e-3
 """Largest accepted | |q| - 1 | of a stored rotation (float32 files are good to about 1e-7)."""
 MAX_LISTED = 5

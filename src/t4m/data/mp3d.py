@@ -47,6 +47,7 @@ from t4m.data.reference import (
 )
 from t4m.data.smnet import CROPS_DIR, DatasetFormatError, SMNetCrops
 from t4m.geometry import project_to_map
+from t4m.layout import CROP_INFO_FILE, MAXH_PREFIX, TOURS_DIR, crop_env, floor_crop_shift, maxh_path
 
 __all__ = [
     "CROP_INFO_FILE",
@@ -64,37 +65,11 @@ __all__ = [
     "read_maxh_pixels",
 ]
 
-CROP_INFO_FILE = "info_training_data_crops.json"
-MAXH_PREFIX = "smnet_training_data_maxHIndices_"
-TOURS_DIR = "tours"
 PROJECTIONS = ("online", "precomputed")
 _SMNET_DATA = (
     "SMNet's Matterport3D training data (smnet_training_data/, the semmap files and "
     f"{CROP_INFO_FILE}); `t4m-data synth-mp3d ROOT` writes a small synthetic stand-in"
 )
-
-
-def crop_env(name: str) -> str:
-    """Scene ``{house}_{level}`` of a crop name or file name ``{house}_{level}_{k}[.h5]``."""
-    return "_".join(Path(name).stem.split("_")[:2])
-
-
-def floor_crop_shift(floor_shift: Sequence[float], min_y: int, min_x: int, resolution: float) -> torch.Tensor:
-    """World shift of a crop placed at cell ``(min_y, min_x)`` of its floor map.
-
-    Args:
-        floor_shift: the floor's ``map_world_shift`` ``[x, y, z]`` metres (world position of its cell (0, 0)).
-        min_y, min_x: the crop's first row (z) and column (x) in the floor map, cells.
-        resolution: metres per cell.
-
-    Returns:
-        ``(3,)`` float32 metres ``[x + min_x * res, y, z + min_y * res]`` (summed in float64, then rounded
-        once: the fixture writer and the loader both call this, so their shifts agree to the bit).
-    """
-    x, y, z = (float(v) for v in floor_shift)
-    return torch.tensor(
-        [x + int(min_x) * resolution, y, z + int(min_y) * resolution], dtype=torch.float64
-    ).float()
 
 
 def read_crop_info(root: str | Path) -> dict[str, tuple[int, int, int, int]]:
@@ -113,11 +88,6 @@ def read_crop_info(root: str | Path) -> dict[str, tuple[int, int, int, int]]:
             f"{path} is not in the layout {{'{{env}}_{{k}}.h5': {{'dim': [min_y, max_y, min_x, max_x]}}}}: "
             f"{type(err).__name__}: {err}"
         ) from err
-
-
-def maxh_path(root: str | Path, split: str, name: str) -> Path:
-    """``{root}/smnet_training_data_maxHIndices_{split}/{name}.h5``."""
-    return Path(root) / f"{MAXH_PREFIX}{split}" / f"{name}.h5"
 
 
 def read_maxh_pixels(path: str | Path, frames: int | None, map_size: Sequence[int]) -> torch.Tensor:

@@ -9,8 +9,7 @@ from functools import cache
 from importlib.resources import files
 from pathlib import Path
 
-SPLITS = ("train", "val", "test")
-FLOOR_INFO_FILE = "semmap_GT_info.json"
+from t4m.layout import FLOOR_INFO_FILE, SPLITS, SPLITS_INFO_FILE
 
 
 @dataclass(frozen=True)
@@ -92,9 +91,6 @@ def floor_map(env: str) -> FloorMap:
             f"no whole-floor map for scene {env!r}; {len(maps)} scenes have one, e.g. {sorted(maps)[:3]}"
         )
     return maps[env]
-
-
-SPLITS_INFO_FILE = "envs_splits.json"
 
 
 def parse_scene_splits(raw: Mapping, source: str = SPLITS_INFO_FILE) -> dict[str, tuple[str, ...]]:

@@ -16,12 +16,7 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset
 
-from t4m.constants import HABITAT_MAX_DEPTH
-from t4m.geometry import habitat_to_camera_to_world, smnet_intrinsics
-
-CROPS_DIR = "smnet_training_data"
-SEMMAP_FILE = "smnet_training_data_semmap.h5"
-SEMMAP_INDEX_FILE = "smnet_training_data_semmap.json"
+from t4m.layout import CROPS_DIR, SEMMAP_FILE, SEMMAP_INDEX_FILE, file_intrinsics, read_frames
 
 
 class DatasetFormatError(ValueError):
@@ -42,36 +37,6 @@ def read_semmap_index(root: Path) -> dict[str, int]:
     with index_path.open() as f:
         names = json.load(f)
     return {Path(name).stem: row for row, name in enumerate(names)}
-
-
-def read_frames(file: h5py.File, frames: slice = slice(None)) -> dict[str, torch.Tensor]:
-    """Frames ``frames`` of an open crop or tour file (the SMNet per-frame datasets).
-
-    Returns:
-        ``rgb`` (t, 3, H, W) uint8, ``depth`` (t, H, W) float32 metres (the stored [0, 1] depth times
-        :data:`~t4m.constants.HABITAT_MAX_DEPTH`, 0 = no depth) and ``pose`` (t, 4, 4) float32 OpenCV
-        camera-to-world from ``sensor_positions`` / ``sensor_rotations`` (Habitat x, y, z, w quaternions).
-
-    Raises:
-        KeyError: a dataset is missing (callers turn it into a :class:`DatasetFormatError` naming the file).
-    """
-    rgb = np.asarray(file["rgb"][frames])
-    depth = np.asarray(file["depth"][frames], dtype=np.float32) * HABITAT_MAX_DEPTH
-    positions = np.asarray(file["sensor_positions"][frames], dtype=np.float64)
-    rotations = np.asarray(file["sensor_rotations"][frames], dtype=np.float64)
-    pose = habitat_to_camera_to_world(torch.from_numpy(positions), torch.from_numpy(rotations))
-    return {
-        "rgb": torch.from_numpy(rgb).permute(0, 3, 1, 2).contiguous(),
-        "depth": torch.from_numpy(depth),
-        "pose": pose.float(),
-    }
-
-
-def file_intrinsics(file: h5py.File, height: int, width: int) -> torch.Tensor:
-    """(3, 3) float32 pinhole matrix (pixels): the file's ``intrinsics``, else SMNet's preset for H x W."""
-    if "intrinsics" in file:
-        return torch.from_numpy(np.asarray(file["intrinsics"], dtype=np.float32))
-    return smnet_intrinsics(height, width)
 
 
 class SMNetCrops(Dataset):

@@ -30,13 +30,11 @@ import torch
 from torch import Tensor
 
 from t4m.data.reference import FLOOR_INFO_FILE, FloorMap, read_floor_maps
-from t4m.data.smnet import DatasetFormatError, file_intrinsics, read_frames
+from t4m.data.smnet import DatasetFormatError
+from t4m.layout import FLOOR_SEMMAP_DIR, OBSERVED_DIR, TOURS_DIR, file_intrinsics, read_frames, scene_file
 
 __all__ = ["FloorTour", "TourChunks", "WholeFloorTours", "tour_files"]
 
-TOURS_DIR = "tours"
-FLOOR_SEMMAP_DIR = "semmap"
-OBSERVED_DIR = "observed_masks"
 DEFAULT_CHUNK_FRAMES = 20
 """Frames per chunk unless told otherwise (one crop's worth in the published data)."""
 
@@ -52,11 +50,10 @@ _PRODUCERS = {
 
 def tour_files(root: str | Path, env: str) -> dict[str, Path]:
     """Paths of scene ``env``'s files under ``root``: keys ``tour``, ``semmap`` and ``observed``."""
-    root = Path(root)
     return {
-        "tour": root / TOURS_DIR / f"{env}.h5",
-        "semmap": root / FLOOR_SEMMAP_DIR / f"{env}.h5",
-        "observed": root / OBSERVED_DIR / f"{env}.h5",
+        "tour": scene_file(root, TOURS_DIR, env),
+        "semmap": scene_file(root, FLOOR_SEMMAP_DIR, env),
+        "observed": scene_file(root, OBSERVED_DIR, env),
     }
 
 

@@ -7,6 +7,7 @@ top-down maps (:mod:`~t4m.world.topdown`), presets (:mod:`~t4m.world.presets`) a
 training-data layout (:mod:`~t4m.world.writer`), tied together by :func:`build_dataset`.
 """
 
+from t4m.layout import read_semmaps
 from t4m.world.build import (
     build_dataset,
     crop_names,
@@ -20,7 +21,7 @@ from t4m.world.raycast import Frames, render
 from t4m.world.scene import Scene, SceneObject, generate_scene, scene_from_boxes
 from t4m.world.topdown import crop_world_shift, observed_mask, projected_labels, topdown_labels
 from t4m.world.trajectory import Trajectory, pose_from_yaw, random_walk
-from t4m.world.writer import Crop, read_crop, read_semmaps
+from t4m.world.writer import Crop, read_crop
 
 __all__ = [
     "PRESETS",

@@ -28,21 +28,13 @@ from rich.progress import (
     TimeRemainingColumn,
 )
 
+from t4m.layout import CROPS_DIR, SEMMAP_FILE, SEMMAP_INDEX_FILE, read_semmaps, write_json, write_semmaps
 from t4m.world.presets import WorldPreset, get_preset
 from t4m.world.raycast import render
 from t4m.world.scene import Scene, generate_scene
 from t4m.world.topdown import crop_world_shift, observed_mask, topdown_labels
 from t4m.world.trajectory import random_walk
-from t4m.world.writer import (
-    CROP_DIR,
-    SEMMAP_FILE,
-    SEMMAP_INDEX,
-    Crop,
-    read_semmaps,
-    write_crop,
-    write_json,
-    write_semmaps,
-)
+from t4m.world.writer import Crop, write_crop
 
 __all__ = [
     "SPLIT_SCENE_OFFSETS",
@@ -196,14 +188,14 @@ def _commit_split(
 
     splits = _read_json(root / "splits.json", {})
     assert isinstance(splits, dict)
-    crop_dir = root / CROP_DIR
+    crop_dir = root / CROPS_DIR
     crop_dir.mkdir(exist_ok=True)
     for old in splits.pop(split, []):
         (crop_dir / f"{old}.h5").unlink(missing_ok=True)
     for name in names:
-        os.replace(staging / CROP_DIR / f"{name}.h5", crop_dir / f"{name}.h5")
+        os.replace(staging / CROPS_DIR / f"{name}.h5", crop_dir / f"{name}.h5")
 
-    index = _read_json(root / SEMMAP_INDEX, [])
+    index = _read_json(root / SEMMAP_INDEX_FILE, [])
     assert isinstance(index, list)
     others = {name for rows in splits.values() for name in rows} - set(names)
     keep = [i for i, file in enumerate(index) if file.removesuffix(".h5") in others]
@@ -212,10 +204,8 @@ def _commit_split(
         old_maps, old_masks = read_semmaps(root / SEMMAP_FILE, keep)
         new_maps, new_masks = np.concatenate([old_maps, new_maps]), np.concatenate([old_masks, new_masks])
     files = [index[i] for i in keep] + [f"{name}.h5" for name in names]
-    tmp = root / f".{SEMMAP_FILE}.{os.getpid()}.tmp"
-    write_semmaps(tmp, new_maps, new_masks)
-    os.replace(tmp, root / SEMMAP_FILE)
-    write_json(root / SEMMAP_INDEX, files)
+    write_semmaps(root / SEMMAP_FILE, new_maps, new_masks)  # atomic
+    write_json(root / SEMMAP_INDEX_FILE, files)
 
     splits[split] = names
     write_json(root / "splits.json", splits)
@@ -237,12 +227,12 @@ def _build_split(
         shutil.rmtree(stale, ignore_errors=True)
     staging = Path(tempfile.mkdtemp(prefix=f".staging-{split}-", dir=root))
     try:
-        (staging / CROP_DIR).mkdir()
+        (staging / CROPS_DIR).mkdir()
         maps = np.zeros((num_samples, *spec.map_size), dtype=np.int32)
         masks = np.zeros((num_samples, *spec.map_size), dtype=bool)
         task = progress.add_task(f"{spec.name}/{split}", total=num_samples) if progress is not None else None
         for i, crop in enumerate(generate_split(spec, split, num_samples, seed, device)):
-            write_crop(staging / CROP_DIR / f"{crop.name}.h5", crop)
+            write_crop(staging / CROPS_DIR / f"{crop.name}.h5", crop)
             maps[i], masks[i] = crop.semmap.numpy(), crop.observed.numpy()
             if progress is not None and task is not None:
                 progress.advance(task)
@@ -344,7 +334,7 @@ def dataset_is_complete(
     try:
         world = json.loads((root / "world.json").read_text())
         splits = json.loads((root / "splits.json").read_text())
-        index = set(json.loads((root / SEMMAP_INDEX).read_text()))
+        index = set(json.loads((root / SEMMAP_INDEX_FILE).read_text()))
     except (OSError, ValueError):
         return False
     if world.get("format") != WORLD_FORMAT or world.get("preset") != spec.to_dict():
@@ -357,6 +347,6 @@ def dataset_is_complete(
         names = splits.get(name, [])
         if len(names) != info.get("num_samples"):
             return False
-        if any(not (root / CROP_DIR / f"{n}.h5").is_file() or f"{n}.h5" not in index for n in names):
+        if any(not (root / CROPS_DIR / f"{n}.h5").is_file() or f"{n}.h5" not in index for n in names):
             return False
     return (root / SEMMAP_FILE).is_file()

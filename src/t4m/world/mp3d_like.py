@@ -20,10 +20,9 @@ release (README, "Matterport3D and Replica"), so that the Matterport3D loaders,
 - ``envs_splits.json`` with the synthetic scenes, and t4m's ``t4m_fixture.json`` (what was written, for
   :func:`mp3d_like_is_complete`).
 
-Exactness: every world point is computed from the STORED (float32, depth / 10) frames, read back with the
-same reader the loaders use (:func:`t4m.data.smnet.read_frames`), with :mod:`t4m.geometry`; the crop's
-world shift comes from :func:`t4m.data.mp3d.floor_crop_shift` like the loader's. The precomputed indices
-therefore equal the online projection of a loaded sample exactly.
+Every file is written through :mod:`t4m.layout`, the writer the mesh builders (:mod:`t4m.render`) use too;
+its crops' precomputed indices equal the online projection of a loaded sample exactly
+(:mod:`t4m.layout.crops`).
 """
 
 from __future__ import annotations
@@ -37,22 +36,34 @@ from collections.abc import Mapping, Sequence
 from dataclasses import replace
 from pathlib import Path
 
-import h5py
-import numpy as np
 import torch
 
-from t4m.constants import CEILING_MARGIN
-from t4m.data.mp3d import CROP_INFO_FILE, MAXH_PREFIX, TOURS_DIR, floor_crop_shift
-from t4m.data.reference import FLOOR_INFO_FILE, SPLITS, SPLITS_INFO_FILE
-from t4m.data.smnet import file_intrinsics, read_frames
-from t4m.geometry import depth_to_world_points, project_to_map, smnet_intrinsics, world_to_cells
+from t4m.layout import (
+    CROP_INFO_FILE,
+    CROPS_DIR,
+    FLOOR_INFO_FILE,
+    FLOOR_SEMMAP_DIR,
+    MAXH_PREFIX,
+    OBSERVED_DIR,
+    SEMMAP_FILE,
+    SEMMAP_INDEX_FILE,
+    SPLITS,
+    SPLITS_INFO_FILE,
+    TOURS_DIR,
+    CropRecord,
+    scene_file,
+    write_crop,
+    write_floor_semmap,
+    write_index,
+    write_json,
+    write_tour,
+)
 from t4m.world.build import SPLIT_SCENE_OFFSETS, generate_crop, scene_generator
 from t4m.world.presets import WorldPreset, get_preset
 from t4m.world.raycast import render
 from t4m.world.scene import Scene, generate_scene
 from t4m.world.topdown import topdown_labels
 from t4m.world.trajectory import random_walk
-from t4m.world.writer import CROP_DIR, SEMMAP_FILE, SEMMAP_INDEX, encode_frames, write_json, write_semmaps
 
 __all__ = [
     "FIXTURE_FILE",
@@ -60,8 +71,6 @@ __all__ = [
     "env_names",
     "floor_geometry",
     "mp3d_like_is_complete",
-    "place_crop",
-    "published_maxh",
     "write_mp3d_like",
 ]
 
@@ -79,6 +88,7 @@ at least 1.3 mm from any 5 mm multiple."""
 _SHIFT_GRID = 0.005
 _TOUR_STEP, _TOUR_TURN, _TOUR_TURN_PROB = 0.3, math.radians(30.0), 0.3
 """Tours stride further than crop walks so that a few frames see much of the floor."""
+_FLOOR_DIRS = (FLOOR_SEMMAP_DIR, OBSERVED_DIR, TOURS_DIR)
 
 
 def env_names(envs: Mapping[str, int]) -> dict[str, list[str]]:
@@ -126,116 +136,6 @@ def floor_geometry(
     return (shift[0], 0.0, shift[1]), (size[1], size[0])
 
 
-def place_crop(observed: torch.Tensor, crop_size: Sequence[int]) -> tuple[int, int, int, int]:
-    """Where a crop goes in its floor map: centred on the observed cells, clipped to the floor.
-
-    Args:
-        observed: ``(H, W)`` bool floor cells the crop's frames observe.
-        crop_size: ``(Hm, Wm)`` cells, at most ``(H, W)``.
-
-    Returns:
-        ``(min_y, max_y, min_x, max_x)`` cells, max inclusive (``info_training_data_crops.json``'s ``dim``).
-    """
-    height, width = observed.shape
-    rows, cols = int(crop_size[0]), int(crop_size[1])
-    if rows > height or cols > width:
-        raise ValueError(f"a {rows}x{cols} crop does not fit a {height}x{width} floor map")
-    ys, xs = torch.nonzero(observed, as_tuple=True)
-    centre_y = float(ys.double().mean()) if ys.numel() else (height - 1) / 2.0
-    centre_x = float(xs.double().mean()) if xs.numel() else (width - 1) / 2.0
-    min_y = min(max(math.floor(round(centre_y) - rows / 2.0 + 0.5), 0), height - rows)
-    min_x = min(max(math.floor(round(centre_x) - cols / 2.0 + 0.5), 0), width - cols)
-    return min_y, min_y + rows - 1, min_x, min_x + cols - 1
-
-
-def published_maxh(
-    points: torch.Tensor,
-    depth: torch.Tensor,
-    camera_y: torch.Tensor,
-    world_shift: torch.Tensor,
-    map_size: Sequence[int],
-    resolution: float,
-    ceiling_margin: float = CEILING_MARGIN,
-) -> tuple[torch.Tensor, torch.Tensor]:
-    """SMNet's maxH indices of a crop: per frame and cell, the rank of the highest inlier pixel.
-
-    The published rules: a pixel's cell is its floor cell minus the crop offset; it is an outlier when it
-    has no depth, falls outside the crop or lies above ``camera_y + ceiling_margin``; among a frame's inliers
-    in a cell
-    the greatest height ``Y`` wins (ties: the later pixel, as :func:`t4m.geometry.project_to_map`); the
-    stored index is the winner's rank among the frame's inlier pixels in row-major order. One
-    ``scatter_reduce`` for the heights and one for the ranks, over all frames at once.
-
-    The cell is evaluated as ``round((X - crop_shift_x) / res)`` with ``crop_shift`` = floor shift + offset *
-    res (:func:`t4m.data.mp3d.floor_crop_shift`), which equals ``round((X - floor_shift_x) / res) - min_x`` in
-    exact arithmetic and is what the online projection computes in float32. SMNet's float32 evaluation
-    relative to the floor lands about 2 pixels in a million in the neighbouring cell (measured on this
-    fixture), enough to break bit-exact agreement with the online projection, which the fixture guarantees.
-
-    Args:
-        points: ``(T, H, W, 3)`` world points in metres (a crop file's ``projection_indices``).
-        depth: ``(T, H, W)`` metres, 0 = no depth.
-        camera_y: ``(T,)`` camera heights in metres (``sensor_positions[:, 1]``).
-        world_shift: ``(3,)`` metres, world position of crop cell (0, 0).
-        map_size: ``(Hm, Wm)`` crop cells.
-        resolution: metres per cell.
-        ceiling_margin: metres above the camera beyond which points are outliers.
-
-    Returns:
-        ``indices`` ``(T, Hm * Wm)`` long (rank, -1 none) and ``masks_outliers`` ``(T, H, W)`` bool.
-    """
-    frames = points.shape[0]
-    map_h, map_w = int(map_size[0]), int(map_size[1])
-    rows, cols, inside = world_to_cells(points[None], world_shift[None], (map_h, map_w), resolution)
-    height = points[..., 1]
-    outliers = (depth == 0) | ~inside[0] | (height > camera_y.to(height)[:, None, None] + ceiling_margin)
-    inlier = ~outliers.flatten(1)  # (T, H*W)
-    rank = inlier.long().cumsum(dim=1) - 1
-    cells = map_h * map_w
-    dump = frames * cells  # one extra slot takes every outlier
-    offsets = torch.arange(frames)[:, None] * cells
-    target = torch.where(inlier, (rows[0] * map_w + cols[0]).flatten(1) + offsets, dump).flatten()
-    heights = height.flatten()
-    best = torch.full((dump + 1,), float("-inf"), dtype=heights.dtype)
-    best = best.scatter_reduce(0, target, heights, reduce="amax", include_self=True)
-    top = inlier.flatten() & (heights == best[target])
-    winner = torch.full((dump + 1,), -1, dtype=torch.long)
-    winner = winner.scatter_reduce(0, target, torch.where(top, rank.flatten(), -1), reduce="amax")
-    return winner[:dump].view(frames, cells), outliers
-
-
-# -- writing ---------------------------------------------------------------------------------------------
-
-
-def _gzip() -> dict:
-    return {"compression": "gzip", "compression_opts": 1}
-
-
-def _write_frames(
-    path: Path, rgb: torch.Tensor, depth: torch.Tensor, pose: torch.Tensor, intrinsics: torch.Tensor
-) -> dict[str, torch.Tensor]:
-    """Write the per-frame datasets of a crop or tour file; return them as the loaders read them back
-    (``rgb``, ``depth`` metres, ``pose``, ``intrinsics``)."""
-    stored = encode_frames(depth, pose)
-    height, width = depth.shape[-2:]
-    with h5py.File(path, "w") as f:
-        f.create_dataset("rgb", data=rgb.numpy(), chunks=(1, height, width, 3), **_gzip())
-        f.create_dataset("depth", data=stored["depth"], chunks=(1, height, width), **_gzip())
-        f.create_dataset("sensor_positions", data=stored["sensor_positions"])
-        f.create_dataset("sensor_rotations", data=stored["sensor_rotations"])
-        if not torch.equal(intrinsics.float(), smnet_intrinsics(height, width)):
-            f.create_dataset("intrinsics", data=intrinsics.numpy().astype(np.float32))
-    with h5py.File(path, "r") as f:
-        back = read_frames(f)
-        back["intrinsics"] = file_intrinsics(f, height, width)
-    return back
-
-
-def _write_map(path: Path, key: str, data: np.ndarray) -> None:
-    with h5py.File(path, "w") as f:
-        f.create_dataset(key, data=data, **_gzip())
-
-
 def _write_scene(
     staging: Path,
     split: str,
@@ -245,14 +145,13 @@ def _write_scene(
     spec: WorldPreset,
     crops_per_env: int,
     tour_frames: int,
-) -> tuple[dict, list[tuple[str, dict, np.ndarray, np.ndarray]]]:
-    """Write one scene's floor files (and crops for train / val); return its floor info and crop rows."""
+) -> tuple[dict, list[CropRecord]]:
+    """Write one scene's floor files (and crops for train / val); return its floor info and crop records."""
     res = spec.resolution
     intrinsics = spec.intrinsics()
     shift, floor_size = floor_geometry(scene, res, spec.map_size)
-    floor_shift = torch.tensor(shift, dtype=torch.float32)
     floor_semmap = topdown_labels(scene, torch.tensor(shift, dtype=torch.float64), floor_size, res)
-    _write_map(staging / "semmap" / f"{env}.h5", "map_semantic", floor_semmap.numpy().astype(np.int32))
+    write_floor_semmap(staging, env, floor_semmap)
 
     walk = random_walk(
         scene, tour_frames, generator, step=_TOUR_STEP, turn=_TOUR_TURN, turn_prob=_TOUR_TURN_PROB
@@ -261,11 +160,9 @@ def _write_scene(
         scene, walk.pose, intrinsics, spec.height, spec.width, generator,
         tile=spec.tile, pairs_per_chunk=spec.pairs_per_chunk,
     )  # fmt: skip
-    tour = _write_frames(staging / TOURS_DIR / f"{env}.h5", frames.rgb, frames.depth, walk.pose, intrinsics)
-    observed = project_to_map(
-        tour["depth"][None], tour["intrinsics"], tour["pose"][None], floor_shift[None], floor_size, res
-    ).observed[0]
-    _write_map(staging / "observed_masks" / f"{env}.h5", "observed_map", observed.numpy())
+    write_tour(
+        staging, env, [(frames.rgb, frames.depth, walk.pose, None)], intrinsics, shift, floor_size, res
+    )
     centre = [shift[0] + (floor_size[1] - 1) * res / 2.0, 0.0, shift[2] + (floor_size[0] - 1) * res / 2.0]
     info = {
         "dim": [floor_size[1], 1, floor_size[0]],
@@ -273,50 +170,26 @@ def _write_scene(
         "map_world_shift": list(shift),
         "y_min_value": 0.0,
     }
-
-    rows = []
+    records = []
     if split in ("train", "val"):
         for k in range(crops_per_env):
-            rows.append(
-                _write_crop(staging, split, f"{env}_{k}", scene, generator, spec, shift, floor_semmap)
+            walk = generate_crop(scene, spec, generator, f"{env}_{k}")  # a rendered walk seeing furniture
+            records.append(
+                write_crop(
+                    staging,
+                    split,
+                    walk.name,
+                    walk.rgb,
+                    walk.depth,
+                    walk.pose,
+                    walk.intrinsics,
+                    shift,
+                    floor_semmap,
+                    res,
+                    spec.map_size,
+                )
             )
-    return info, rows
-
-
-def _write_crop(
-    staging: Path,
-    split: str,
-    name: str,
-    scene: Scene,
-    generator: torch.Generator,
-    spec: WorldPreset,
-    shift: tuple[float, float, float],
-    floor_semmap: torch.Tensor,
-) -> tuple[str, dict, np.ndarray, np.ndarray]:
-    res, map_size = spec.resolution, spec.map_size
-    walk = generate_crop(scene, spec, generator, name)  # a rendered walk that sees some furniture
-    path = staging / CROP_DIR / f"{name}.h5"
-    crop = _write_frames(path, walk.rgb, walk.depth, walk.pose, walk.intrinsics)
-    depth, pose, intrinsics = crop["depth"], crop["pose"], crop["intrinsics"]
-
-    floor_shift = torch.tensor(shift, dtype=torch.float32)
-    on_floor = project_to_map(depth[None], intrinsics, pose[None], floor_shift[None], floor_semmap.shape, res)
-    dim = place_crop(on_floor.observed[0], map_size)
-    min_y, max_y, min_x, max_x = dim
-    points = depth_to_world_points(depth[None], intrinsics, pose[None])[0]
-    with h5py.File(path, "a") as f:
-        height, width = depth.shape[-2:]
-        f.create_dataset("projection_indices", data=points.numpy(), chunks=(1, height, width, 3), **_gzip())
-        f.create_dataset("masks_outliers", data=(depth == 0).numpy(), chunks=(1, height, width), **_gzip())
-
-    crop_shift = floor_crop_shift(shift, min_y, min_x, res)
-    indices, outliers = published_maxh(points, depth, pose[:, 1, 3], crop_shift, map_size, res)
-    with h5py.File(staging / f"{MAXH_PREFIX}{split}" / f"{name}.h5", "w") as f:
-        f.create_dataset("indices", data=indices.numpy().astype(np.int32), **_gzip())
-        f.create_dataset("masks_outliers", data=outliers.numpy(), chunks=(1, height, width), **_gzip())
-    semmap = floor_semmap[min_y : max_y + 1, min_x : max_x + 1].numpy().astype(np.int32)
-    observed = (indices >= 0).any(dim=0).view(map_size).numpy()
-    return name, {"dim": [min_y, max_y, min_x, max_x]}, semmap, observed
+    return info, records
 
 
 def _fixture_record(
@@ -387,32 +260,22 @@ def write_mp3d_like(
         torch.set_num_threads(num_threads)
     staging = Path(tempfile.mkdtemp(prefix=f".{root.name}.staging-", dir=root.parent))
     try:
-        for folder in ("semmap", "observed_masks", TOURS_DIR, CROP_DIR):
-            (staging / folder).mkdir()
-        for split in ("train", "val"):
-            if names.get(split):
-                (staging / f"{MAXH_PREFIX}{split}").mkdir()
         floors: dict[str, dict] = {}
-        rows: list[tuple[str, dict, np.ndarray, np.ndarray]] = []
+        records: list[CropRecord] = []
         for split, split_envs in names.items():
             first = SPLIT_SCENE_OFFSETS[split][0]
             for i, env in enumerate(split_envs):
                 generator = scene_generator(seed, first + i)
                 scene = generate_scene(generator)
-                floors[env], env_rows = _write_scene(
+                floors[env], env_records = _write_scene(
                     staging, split, env, scene, generator, spec, crops_per_env, tour_frames
                 )
-                rows.extend(env_rows)
-        rows.sort(key=lambda row: row[0])
-        map_size = spec.map_size
-        maps = np.stack([row[2] for row in rows]) if rows else np.zeros((0, *map_size), np.int32)
-        masks = np.stack([row[3] for row in rows]) if rows else np.zeros((0, *map_size), bool)
-        write_semmaps(staging / SEMMAP_FILE, maps, masks)
-        write_json(staging / SEMMAP_INDEX, [f"{row[0]}.h5" for row in rows])
-        write_json(staging / CROP_INFO_FILE, {f"{row[0]}.h5": row[1] for row in rows})
-        write_json(staging / FLOOR_INFO_FILE, floors)
-        splits = {"envs": sorted(floors), **{f"{s}_envs": names.get(s, []) for s in SPLITS}}
-        write_json(staging / SPLITS_INFO_FILE, splits)
+                records.extend(env_records)
+        for split in ("train", "val"):  # the published layout has the folders even when empty
+            if names.get(split):
+                (staging / f"{MAXH_PREFIX}{split}").mkdir(exist_ok=True)
+        (staging / CROPS_DIR).mkdir(exist_ok=True)
+        write_index(staging, records, floors, names, spec.map_size)
         record = _fixture_record(spec.name, envs, crops_per_env, tour_frames, seed, crop_frames)
         write_json(staging / FIXTURE_FILE, record)
         if root.exists():
@@ -437,16 +300,14 @@ def mp3d_like_is_complete(
     root = Path(root)
     try:
         record = json.loads((root / FIXTURE_FILE).read_text())
-        index = json.loads((root / SEMMAP_INDEX).read_text())
+        index = json.loads((root / SEMMAP_INDEX_FILE).read_text())
     except (OSError, ValueError):
         return False
     envs = dict(DEFAULT_ENVS if envs is None else envs)
     if record != _fixture_record(preset, envs, crops_per_env, tour_frames, seed, crop_frames):
         return False
     scenes = [env for split_envs in env_names(envs).values() for env in split_envs]
-    needed = [root / SEMMAP_FILE, root / FLOOR_INFO_FILE, root / SPLITS_INFO_FILE, root / CROP_INFO_FILE]
-    needed += [
-        root / folder / f"{env}.h5" for env in scenes for folder in ("semmap", "observed_masks", TOURS_DIR)
-    ]
-    needed += [root / CROP_DIR / file for file in index]
+    needed = [root / name for name in (SEMMAP_FILE, FLOOR_INFO_FILE, SPLITS_INFO_FILE, CROP_INFO_FILE)]
+    needed += [scene_file(root, folder, env) for env in scenes for folder in _FLOOR_DIRS]
+    needed += [root / CROPS_DIR / file for file in index]
     return all(path.is_file() for path in needed)

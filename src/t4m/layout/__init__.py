@@ -1,0 +1,83 @@
+"""SMNet's / Trans4Map's published data layout: its names, the frame codec, and one writer for everyone.
+
+The readers (:mod:`t4m.data`) take the names and the frame decoding from here; the writers of the
+procedural world (:mod:`t4m.world`) and of the mesh renders (:mod:`t4m.render`) write every file through
+it, so both produce exactly what the loaders read (CONVENTIONS.md, "SMNet / Trans4Map data layout"):
+
+- :mod:`~t4m.layout.names`: file and folder names, crop names, a crop's world shift;
+- :mod:`~t4m.layout.frames`: per-frame datasets, stored <-> loaded (depth / 10 m, Habitat sensor states);
+- :mod:`~t4m.layout.writer`: atomic HDF5 / JSON writers (temporary name, then rename);
+- :mod:`~t4m.layout.crops`: crop placement, maxH indices and the crop files (SMNet's ``build_crops``);
+- :mod:`~t4m.layout.floors`: whole-floor ground truth, tours, observed masks and the index files.
+
+It imports nothing of t4m but :mod:`t4m.constants` and :mod:`t4m.geometry`.
+"""
+
+from t4m.layout.crops import CropRecord, place_crop, published_maxh, write_crop
+from t4m.layout.floors import write_floor_semmap, write_index, write_tour
+from t4m.layout.frames import as_stored, decode_frames, encode_frames, file_intrinsics, read_frames
+from t4m.layout.names import (
+    CROP_INFO_FILE,
+    CROPS_DIR,
+    FLOOR_INFO_FILE,
+    FLOOR_SEMMAP_DIR,
+    MAXH_PREFIX,
+    OBSERVED_DIR,
+    SEMMAP_FILE,
+    SEMMAP_INDEX_FILE,
+    SPLITS,
+    SPLITS_INFO_FILE,
+    TOURS_DIR,
+    crop_env,
+    crop_path,
+    floor_crop_shift,
+    maxh_path,
+    scene_file,
+)
+from t4m.layout.writer import (
+    FramesWriter,
+    atomic_path,
+    read_semmaps,
+    write_frames,
+    write_h5,
+    write_json,
+    write_semmaps,
+)
+
+__all__ = [
+    "CROPS_DIR",
+    "CROP_INFO_FILE",
+    "FLOOR_INFO_FILE",
+    "FLOOR_SEMMAP_DIR",
+    "MAXH_PREFIX",
+    "OBSERVED_DIR",
+    "SEMMAP_FILE",
+    "SEMMAP_INDEX_FILE",
+    "SPLITS",
+    "SPLITS_INFO_FILE",
+    "TOURS_DIR",
+    "CropRecord",
+    "FramesWriter",
+    "as_stored",
+    "atomic_path",
+    "crop_env",
+    "crop_path",
+    "decode_frames",
+    "encode_frames",
+    "file_intrinsics",
+    "floor_crop_shift",
+    "maxh_path",
+    "place_crop",
+    "published_maxh",
+    "read_frames",
+    "read_semmaps",
+    "scene_file",
+    "write_crop",
+    "write_floor_semmap",
+    "write_frames",
+    "write_h5",
+    "write_index",
+    "write_json",
+    "write_semmaps",
+    "write_tour",
+]

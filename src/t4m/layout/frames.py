@@ -1,0 +1,102 @@
+"""The per-frame datasets of a crop or tour file, both ways: what is stored and what the loaders read.
+
+Stored (SMNet's layout): ``rgb`` (T, H, W, 3) uint8, ``depth`` (T, H, W) float32 z-depth divided by
+Habitat's 10 m, ``sensor_positions`` (T, 3) float32 metres and ``sensor_rotations`` (T, 4) float32
+quaternions ``(x, y, z, w)`` of Habitat's OpenGL-style camera; optional ``intrinsics`` (3, 3) pixels (default
+SMNet's preset for H x W). Read: rgb (T, 3, H, W), depth in metres, OpenCV camera-to-world poses.
+"""
+
+from __future__ import annotations
+
+import h5py
+import numpy as np
+import torch
+
+from t4m.constants import HABITAT_MAX_DEPTH
+from t4m.geometry import camera_to_world_to_habitat, habitat_to_camera_to_world, smnet_intrinsics
+
+__all__ = ["as_stored", "decode_frames", "encode_frames", "file_intrinsics", "read_frames"]
+
+
+def encode_frames(depth: torch.Tensor, pose: torch.Tensor) -> dict[str, np.ndarray]:
+    """Depth and poses as SMNet's files store them (the inverse of :func:`decode_frames`).
+
+    Args:
+        depth: ``(T, H, W)`` z-depth in metres (0 = none).
+        pose: ``(T, 4, 4)`` OpenCV camera-to-world matrices (metres).
+
+    Returns:
+        ``depth`` ``(T, H, W)`` float32 divided by Habitat's 10 m (clamped to [0, 1]),
+        ``sensor_positions`` ``(T, 3)`` float32 metres and ``sensor_rotations`` ``(T, 4)`` float32
+        quaternions ``(x, y, z, w)`` of Habitat's OpenGL-style camera.
+    """
+    positions, rotations = camera_to_world_to_habitat(pose.detach().cpu().to(torch.float64))
+    depth = (depth.detach().cpu().clamp(0.0, HABITAT_MAX_DEPTH) / HABITAT_MAX_DEPTH).numpy()
+    return {
+        "depth": depth.astype(np.float32),
+        "sensor_positions": positions.numpy().astype(np.float32),
+        "sensor_rotations": rotations.numpy().astype(np.float32),
+    }
+
+
+def decode_frames(
+    rgb: np.ndarray, depth: np.ndarray, positions: np.ndarray, rotations: np.ndarray
+) -> dict[str, torch.Tensor]:
+    """The loaders' view of stored per-frame arrays.
+
+    Args:
+        rgb: ``(T, H, W, 3)`` uint8.
+        depth: ``(T, H, W)`` stored depth in [0, 1].
+        positions: ``(T, 3)`` Habitat sensor positions, metres.
+        rotations: ``(T, 4)`` Habitat quaternions ``(x, y, z, w)``.
+
+    Returns:
+        ``rgb`` (T, 3, H, W) uint8, ``depth`` (T, H, W) float32 metres (the stored depth times
+        :data:`~t4m.constants.HABITAT_MAX_DEPTH`, 0 = no depth) and ``pose`` (T, 4, 4) float32 OpenCV
+        camera-to-world.
+    """
+    depth = np.asarray(depth, dtype=np.float32) * HABITAT_MAX_DEPTH
+    pose = habitat_to_camera_to_world(
+        torch.from_numpy(np.asarray(positions, dtype=np.float64)),
+        torch.from_numpy(np.asarray(rotations, dtype=np.float64)),
+    )
+    return {
+        "rgb": torch.from_numpy(np.asarray(rgb)).permute(0, 3, 1, 2).contiguous(),
+        "depth": torch.from_numpy(depth),
+        "pose": pose.float(),
+    }
+
+
+def as_stored(rgb: torch.Tensor, depth: torch.Tensor, pose: torch.Tensor) -> dict[str, torch.Tensor]:
+    """What the loaders will read of frames once written: :func:`decode_frames` of :func:`encode_frames`.
+
+    Args:
+        rgb: ``(T, H, W, 3)`` uint8.
+        depth: ``(T, H, W)`` metres.
+        pose: ``(T, 4, 4)`` OpenCV camera-to-world.
+    """
+    stored = encode_frames(depth, pose)
+    return decode_frames(
+        rgb.detach().cpu().numpy(), stored["depth"], stored["sensor_positions"], stored["sensor_rotations"]
+    )
+
+
+def read_frames(file: h5py.File, frames: slice = slice(None)) -> dict[str, torch.Tensor]:
+    """Frames ``frames`` of an open crop or tour file (:func:`decode_frames` of its stored datasets).
+
+    Raises:
+        KeyError: a dataset is missing (callers turn it into an error naming the file).
+    """
+    return decode_frames(
+        file["rgb"][frames],
+        file["depth"][frames],
+        file["sensor_positions"][frames],
+        file["sensor_rotations"][frames],
+    )
+
+
+def file_intrinsics(file: h5py.File, height: int, width: int) -> torch.Tensor:
+    """(3, 3) float32 pinhole matrix (pixels): the file's ``intrinsics``, else SMNet's preset for H x W."""
+    if "intrinsics" in file:
+        return torch.from_numpy(np.asarray(file["intrinsics"], dtype=np.float32))
+    return smnet_intrinsics(height, width)
