@@ -59,3 +59,22 @@ def mp3d_like(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
     root = tmp_path_factory.mktemp("mp3d") / "mp3d_fixture"
     return write_mp3d_like(root, **MP3D_LIKE)
+
+
+@pytest.fixture(scope="session")
+def mp3d_export(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, list]:
+    """One two-level train house in Matterport3D's format (t4m.world.export; tours of 6 waypoints):
+    ``(root, exported scenes)``. Read-only."""
+    from t4m.world.export import export_matterport
+
+    root = tmp_path_factory.mktemp("mp3d_meshes")
+    return root, export_matterport(root, {"train": 1}, levels=2, tour_frames=6)
+
+
+@pytest.fixture(scope="session")
+def replica_export(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, list]:
+    """One scene in Replica's format: ``(root, exported scenes)``. Read-only."""
+    from t4m.world.export import export_replica
+
+    root = tmp_path_factory.mktemp("replica_meshes")
+    return root, export_replica(root, scenes=1, tour_frames=4)

@@ -1,0 +1,188 @@
+"""Ground-truth top-down maps from a semantic mesh, by SMNet's point-sampling rule (DATA-GENERATION.md).
+
+- Points: every face of a whitelisted object (a t4m label > 0, on the scene's level), its three corners plus
+  samples every ``step`` metres along its two edges from the first corner (the grid ``v0 + i * step * e1 /
+  |e1| + j * step * e2 / |e2|`` inside the triangle).
+- Map geometry from ``houses_dim.json``: ``sizes`` + 2 m of padding, ``map_world_shift = center - sizes /
+  2`` with y set to 0, ``dim = [round(W / res), 0, round(H / res)]`` (:func:`floor_info`).
+- Cell of a point as CONVENTIONS.md; the highest point of a cell gives its label (``map_semantic``), object
+  id (``map_instance``, -1 none) and height (``map_heights``); ``mask`` = some point fell in the cell. Empty
+  cells are found with :meth:`torch.Tensor.scatter_reduce` (``amax``), which needs no "argmax of an empty
+  cell" convention (the trap of SMNet's issue #11).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from typing import NamedTuple
+
+import numpy as np
+import torch
+
+from t4m.render.mesh import MeshScene
+
+__all__ = ["FLOOR_PADDING", "FloorGT", "compare_maps", "floor_info", "gt_maps", "sample_faces"]
+
+FLOOR_PADDING = 2.0
+"""Metres added to a scene's ``sizes`` (``houses_dim.json``) for its floor map."""
+
+
+class FloorGT(NamedTuple):
+    """Ground-truth maps of one floor, ``(H, W)`` each.
+
+    Attributes:
+        semantic: int32 label of the highest point (0: none).
+        instance: int32 object id of the highest point (-1: none).
+        heights: float32 metres, height of the highest point (0 where none).
+        mask: bool, some point fell in the cell.
+    """
+
+    semantic: np.ndarray
+    instance: np.ndarray
+    heights: np.ndarray
+    mask: np.ndarray
+
+
+def floor_info(center: Sequence[float], sizes: Sequence[float], resolution: float = 0.02) -> dict[str, list]:
+    """``semmap_GT_info.json`` entry of a scene from its ``houses_dim.json`` ``center`` and ``sizes``.
+
+    Returns:
+        ``{"dim": [W, 0, H], "central_pos": [x, 0, z], "map_world_shift": [x, 0, z], "y_min_value": y}``
+        (cells, metres; ``y_min_value`` = the bottom of the scene's box).
+    """
+    cx, cy, cz = (float(v) for v in center)
+    sx, sy, sz = (float(v) + FLOOR_PADDING for v in sizes)
+    return {
+        "dim": [round(sx / resolution), 0, round(sz / resolution)],
+        "central_pos": [cx, 0.0, cz],
+        "map_world_shift": [cx - sx / 2.0, 0.0, cz - sz / 2.0],
+        "y_min_value": cy - (sy - FLOOR_PADDING) / 2.0,
+    }
+
+
+def sample_faces(
+    vertices: np.ndarray, faces: np.ndarray, step: float = 0.01
+) -> tuple[np.ndarray, np.ndarray]:
+    """SMNet's points of triangles: the corners, and a grid every ``step`` metres along the two edges from
+    corner 0.
+
+    Args:
+        vertices: ``(V, 3)`` metres.
+        faces: ``(F, 3)`` vertex indices.
+        step: metres between samples along each edge.
+
+    Returns:
+        points ``(P, 3)`` float32 and the face of each point ``(P,)`` int64.
+    """
+    corners = vertices[faces].astype(np.float64)  # (F, 3, 3)
+    e1, e2 = corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0]
+    l1, l2 = np.linalg.norm(e1, axis=1), np.linalg.norm(e2, axis=1)
+    n1, n2 = np.floor(l1 / step).astype(np.int64) + 1, np.floor(l2 / step).astype(np.int64) + 1
+    count = n1 * n2
+    face = np.repeat(np.arange(len(faces)), count)
+    local = np.arange(int(count.sum())) - np.repeat(np.cumsum(count) - count, count)
+    i, j = local // n2[face], local % n2[face]
+    s = i * step / np.maximum(l1[face], 1e-12)
+    t = j * step / np.maximum(l2[face], 1e-12)
+    keep = s + t <= 1.0 + 1e-9
+    face, s, t = face[keep], s[keep], t[keep]
+    grid = corners[face, 0] + s[:, None] * e1[face] + t[:, None] * e2[face]
+    points = np.concatenate([corners.reshape(-1, 3), grid]).astype(np.float32)
+    owners = np.concatenate([np.repeat(np.arange(len(faces)), 3), face])
+    return points, owners
+
+
+def _chunks(
+    vertices: np.ndarray, faces: np.ndarray, chosen: np.ndarray, step: float, points: int
+) -> list[np.ndarray]:
+    """``chosen`` faces split into runs of about ``points`` samples each."""
+    corners = vertices[faces[chosen]].astype(np.float64)
+    n1 = np.floor(np.linalg.norm(corners[:, 1] - corners[:, 0], axis=1) / step) + 1
+    n2 = np.floor(np.linalg.norm(corners[:, 2] - corners[:, 0], axis=1) / step) + 1
+    run = np.floor(np.cumsum(n1 * n2) / points).astype(np.int64)
+    return [chosen[run == k] for k in np.unique(run)]
+
+
+def gt_maps(
+    scene: MeshScene,
+    world_shift: Sequence[float],
+    map_size: Sequence[int],
+    resolution: float = 0.02,
+    step: float = 0.01,
+    points_per_chunk: int = 1 << 22,
+) -> FloorGT:
+    """SMNet's ground-truth maps of a scene's semantic mesh (module docstring).
+
+    Args:
+        scene: the scene (its ``object_label`` whitelists the level's labelled objects).
+        world_shift: ``map_world_shift`` ``(x, y, z)`` metres of the floor map.
+        map_size: ``(H, W)`` cells.
+        resolution: metres per cell.
+        step: metres between point samples along the triangle edges (1 cm in SMNet).
+        points_per_chunk: about how many points are sampled at once (bounds memory).
+
+    Returns:
+        :class:`FloorGT`.
+    """
+    height, width = int(map_size[0]), int(map_size[1])
+    mesh = scene.semantic
+    labels = np.concatenate([np.asarray(scene.object_label, np.int64), [0]])
+    objects = np.where((mesh.face_object >= 0) & (mesh.face_object < len(labels) - 1), mesh.face_object, -1)
+    face_label = labels[objects]
+    chosen = np.flatnonzero(face_label > 0)
+    cells = height * width
+    best = torch.full((cells,), float("-inf"), dtype=torch.float64)
+    best_label = torch.zeros(cells, dtype=torch.long)
+    best_object = torch.full((cells,), -1, dtype=torch.long)
+    shift = np.asarray(world_shift, dtype=np.float64)
+    for block in _chunks(mesh.vertices, mesh.faces, chosen, step, points_per_chunk):
+        points, owner = sample_faces(mesh.vertices, mesh.faces[block], step)
+        owner = block[owner]
+        col = np.round((points[:, 0] - shift[0]) / resolution).astype(np.int64)
+        row = np.round((points[:, 2] - shift[2]) / resolution).astype(np.int64)
+        inside = (col >= 0) & (col < width) & (row >= 0) & (row < height)
+        cell = torch.from_numpy(row[inside] * width + col[inside])
+        y = torch.from_numpy(points[inside, 1].astype(np.float64))
+        chunk_best = torch.full((cells,), float("-inf"), dtype=torch.float64).scatter_reduce(
+            0, cell, y, "amax"
+        )
+        top = y == chunk_best[cell]
+        winner = torch.full((cells,), -1, dtype=torch.long).scatter_reduce(
+            0, cell[top], torch.nonzero(top)[:, 0], "amax"
+        )
+        better = (winner >= 0) & (chunk_best > best)
+        pick = torch.from_numpy(owner[inside])[winner[better]]
+        best[better] = chunk_best[better]
+        best_label[better] = torch.from_numpy(face_label)[pick]
+        best_object[better] = torch.from_numpy(objects)[pick]
+    mask = torch.isfinite(best)
+    shape = (height, width)
+    return FloorGT(
+        semantic=best_label.view(shape).numpy().astype(np.int32),
+        instance=best_object.view(shape).numpy().astype(np.int32),
+        heights=torch.where(mask, best, 0.0).view(shape).numpy().astype(np.float32),
+        mask=mask.view(shape).numpy(),
+    )
+
+
+def compare_maps(ours: np.ndarray, theirs: np.ndarray, num_classes: int = 13) -> dict[str, object]:
+    """How two ``(H, W)`` label maps differ: cells that differ, and per class the cells each map gives it.
+
+    Returns:
+        ``{"cells": H * W, "differ": n, "share": n / cells, "classes": {label: {"ours": a, "theirs": b,
+        "both": c}}}`` (labels present in either map).
+    """
+    if ours.shape != theirs.shape:
+        raise ValueError(f"maps of different sizes: {ours.shape} and {theirs.shape}")
+    differ = int((ours != theirs).sum())
+    classes: dict[int, Mapping[str, int]] = {}
+    for label in range(num_classes):
+        a, b = ours == label, theirs == label
+        if a.any() or b.any():
+            classes[label] = {"ours": int(a.sum()), "theirs": int(b.sum()), "both": int((a & b).sum())}
+    return {
+        "cells": int(ours.size),
+        "differ": differ,
+        "share": differ / max(1, ours.size),
+        "classes": classes,
+    }
