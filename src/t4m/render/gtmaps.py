@@ -13,15 +13,31 @@
 
 from __future__ import annotations
 
+import json
 from collections.abc import Mapping, Sequence
+from pathlib import Path
 from typing import NamedTuple
 
+import h5py
 import numpy as np
 import torch
+from rich.console import Console
+from rich.table import Table
 
-from t4m.render.mesh import MeshScene
+from t4m.constants import CLASS_NAMES
+from t4m.layout import FLOOR_INFO_FILE, FLOOR_SEMMAP_DIR, scene_file, write_floor_semmap, write_json
+from t4m.render.mesh import MeshFileError, MeshScene
+from t4m.render.scenes import SceneLoader
 
-__all__ = ["FLOOR_PADDING", "FloorGT", "compare_maps", "floor_info", "gt_maps", "sample_faces"]
+__all__ = [
+    "FLOOR_PADDING",
+    "FloorGT",
+    "build_gt_maps",
+    "compare_maps",
+    "floor_info",
+    "gt_maps",
+    "sample_faces",
+]
 
 FLOOR_PADDING = 2.0
 """Metres added to a scene's ``sizes`` (``houses_dim.json``) for its floor map."""
@@ -186,3 +202,81 @@ def compare_maps(ours: np.ndarray, theirs: np.ndarray, num_classes: int = 13) ->
         "share": differ / max(1, ours.size),
         "classes": classes,
     }
+
+
+def _downloaded(folder: Path, env: str) -> np.ndarray:
+    """``map_semantic`` of a downloaded map: ``{folder}/semmap/{env}.h5`` or ``{folder}/{env}.h5``."""
+    for path in (scene_file(folder, FLOOR_SEMMAP_DIR, env), folder / f"{env}.h5"):
+        if path.is_file():
+            try:
+                with h5py.File(path, "r") as f:
+                    return np.asarray(f["map_semantic"], dtype=np.int64)
+            except (OSError, KeyError) as err:
+                raise ValueError(f"cannot read 'map_semantic' of {path}: {err}") from err
+    raise FileNotFoundError(f"no downloaded ground truth for {env} in {folder} (semmap/{env}.h5 or {env}.h5)")
+
+
+def _comparison_table(env: str, report: Mapping[str, object]) -> Table:
+    table = Table(
+        title=f"{env}: {report['differ']} of {report['cells']} cells differ ({report['share']:.2%})"
+    )
+    for column in ("label", "ours", "downloaded", "both"):
+        table.add_column(column, justify="left" if column == "label" else "right")
+    for label, counts in report["classes"].items():
+        table.add_row(CLASS_NAMES[label], str(counts["ours"]), str(counts["theirs"]), str(counts["both"]))
+    return table
+
+
+def build_gt_maps(
+    source: str | Path,
+    out: str | Path,
+    houses_dim: str | Path,
+    scenes: Sequence[str] | None = None,
+    replica: bool = False,
+    resolution: float = 0.02,
+    compare: str | Path | None = None,
+    console: Console | None = None,
+) -> dict[str, str]:
+    """``t4m-data gt-maps``: ground-truth floor maps of scenes, optionally diffed against downloaded ones.
+
+    Writes ``{out}/semmap/{env}.h5`` (``map_semantic``, ``map_instance``, ``map_heights``, ``mask``) and
+    ``{out}/semmap_GT_info.json`` (:func:`floor_info` of ``houses_dim.json``; entries already there for other
+    scenes are kept). With ``compare``, prints per scene the cells that differ and each class's cell counts.
+
+    Returns:
+        ``{env: error}`` of the scenes that failed (the others are written).
+    """
+    out, dims_path = Path(out), Path(houses_dim)
+    if not dims_path.is_file():
+        raise FileNotFoundError(f"houses_dim.json not found: {dims_path}")
+    dims = json.loads(dims_path.read_text())
+    envs = list(scenes) if scenes is not None else sorted(dims)
+    console = console or Console()
+    load = SceneLoader(source, "replica" if replica else "mp3d")
+    info_path = out / FLOOR_INFO_FILE
+    floors = json.loads(info_path.read_text()) if info_path.is_file() else {}
+    failed: dict[str, str] = {}
+    for env in envs:
+        try:
+            if env not in dims:
+                raise ValueError(f"scene {env} is not in {dims_path}")
+            info = floor_info(dims[env]["center"], dims[env]["sizes"], resolution)
+            width, _, height = info["dim"]
+            gt = gt_maps(load(env), info["map_world_shift"], (height, width), resolution)
+            write_floor_semmap(
+                out,
+                env,
+                torch.from_numpy(gt.semantic),
+                map_instance=gt.instance,
+                map_heights=gt.heights,
+                mask=gt.mask,
+            )
+            floors[env] = info
+            console.print(f"{env}: {height} x {width} cells, {int(gt.mask.sum())} with an object")
+            if compare is not None:
+                report = compare_maps(gt.semantic.astype(np.int64), _downloaded(Path(compare), env))
+                console.print(_comparison_table(env, report))
+        except (MeshFileError, FileNotFoundError, ValueError, KeyError) as err:
+            failed[env] = str(err)
+    write_json(info_path, floors)
+    return failed
