@@ -60,9 +60,11 @@ class AppearanceMesh:
         faces: ``(F, 3)`` int32 vertex indices.
         face_texture: ``(F,)`` int32 texture of each face, -1 for colour-only faces.
         face_uv: ``(F, 3, 2)`` float32 texture coordinates of the corners (origin bottom-left, as trimesh).
-        face_colour: ``(F, 3, 3)`` float32 corner colours in [0, 255] (vertex colours or the material's base
-            colour; multiplies nothing on textured faces).
-        texels: ``(N, 3)`` uint8 all textures' texels, row-major, one texture after the other.
+        face_colour: ``(F, 3, 3)`` uint8 corner colours (vertex colours or the material's base colour; unused
+            on textured faces).
+        face_flat: ``(F,)`` bool, the three corner colours are equal (no interpolation needed).
+        texels: ``(N,)`` uint32 all textures' texels, row-major, one texture after the other, each packed as
+            the bytes R, G, B, 0 (one gather per texel).
         texture_offset: ``(K,)`` int64 first texel of every texture.
         texture_size: ``(K, 2)`` int64 ``(height, width)`` of every texture.
         texture_factor: ``(K, 3)`` float32 base-colour factor in [0, 1] multiplying each texture.
@@ -73,6 +75,7 @@ class AppearanceMesh:
     face_texture: np.ndarray
     face_uv: np.ndarray
     face_colour: np.ndarray
+    face_flat: np.ndarray
     texels: np.ndarray
     texture_offset: np.ndarray
     texture_size: np.ndarray
@@ -192,26 +195,27 @@ def _pack_appearance(parts: Sequence[tuple[np.ndarray, trimesh.Trimesh]], rotate
         visual = mesh.visual
         image = _image_of(getattr(visual, "material", None)) if visual.kind == "texture" else None
         face_uv = np.zeros((count, 3, 2), np.float32)
-        face_colour = np.zeros((count, 3, 3), np.float32)
+        face_colour = np.zeros((count, 3, 3), np.uint8)
         face_texture = np.full(count, -1, np.int32)
         if image is not None and getattr(visual, "uv", None) is not None:
             key = id(image)
             if key not in images:
-                array = np.asarray(image.convert("RGB"), dtype=np.uint8)
+                array = np.asarray(image.convert("RGBA"), dtype=np.uint8).copy()
+                array[..., 3] = 0
                 images[key] = len(offsets)
                 offsets.append(total)
                 sizes.append(array.shape[:2])
-                texels.append(array.reshape(-1, 3))
+                texels.append(array.reshape(-1, 4).view(np.uint32)[:, 0])
                 factors.append(_base_colour(visual.material, textured=True) / 255.0)
                 total += array.shape[0] * array.shape[1]
             face_texture[:] = images[key]
             face_uv = np.asarray(visual.uv, dtype=np.float32)[tri]
         elif visual.kind == "vertex":
-            face_colour = np.asarray(visual.vertex_colors, dtype=np.float32)[tri][..., :3]
+            face_colour = np.asarray(visual.vertex_colors, dtype=np.uint8)[tri][..., :3]
         elif visual.kind == "face":
-            face_colour[:] = np.asarray(visual.face_colors, dtype=np.float32)[:, None, :3]
+            face_colour[:] = np.asarray(visual.face_colors, dtype=np.uint8)[:, None, :3]
         else:
-            face_colour[:] = _base_colour(getattr(visual, "material", None), textured=False)
+            face_colour[:] = np.rint(_base_colour(getattr(visual, "material", None), textured=False))
         vertices.append(points)
         faces.append(tri + start)
         texture.append(face_texture)
@@ -219,13 +223,15 @@ def _pack_appearance(parts: Sequence[tuple[np.ndarray, trimesh.Trimesh]], rotate
         colour.append(face_colour)
         start += len(points)
     points = np.concatenate(vertices)
+    colours = np.concatenate(colour)
     return AppearanceMesh(
         vertices=habitat_from_file(points) if rotate else points.astype(np.float32),
         faces=np.concatenate(faces).astype(np.int32),
         face_texture=np.concatenate(texture),
         face_uv=np.concatenate(uv),
-        face_colour=np.concatenate(colour),
-        texels=np.concatenate(texels) if texels else np.zeros((1, 3), np.uint8),
+        face_colour=colours,
+        face_flat=(colours == colours[:, :1]).all(axis=(1, 2)),
+        texels=np.concatenate(texels) if texels else np.zeros(1, np.uint32),
         texture_offset=np.asarray(offsets, dtype=np.int64),
         texture_size=np.asarray(sizes, dtype=np.int64).reshape(-1, 2),
         texture_factor=np.asarray(factors, dtype=np.float32).reshape(-1, 3),

@@ -69,21 +69,38 @@ def _embree(vertices: np.ndarray, faces: np.ndarray, robust: bool) -> rtcore_sce
     return scene
 
 
+def _texels(mesh: AppearanceMesh, index: np.ndarray) -> np.ndarray:
+    """``(n, 3)`` float32 texels at flat indices (one 4-byte gather each)."""
+    return mesh.texels.take(index).view(np.uint8).reshape(-1, 4)[:, :3].astype(np.float32)
+
+
 def _bilinear(mesh: AppearanceMesh, texture: np.ndarray, uv: np.ndarray) -> np.ndarray:
-    """``(n, 3)`` float32 colour in [0, 255] of textures ``texture`` ``(n,)`` at ``uv`` ``(n, 2)``."""
-    height, width = mesh.texture_size[texture, 0], mesh.texture_size[texture, 1]
-    x = uv[:, 0] * width - 0.5
-    y = (1.0 - uv[:, 1]) * height - 0.5
+    """``(n, 3)`` float32 colour in [0, 255] of textures ``texture`` ``(n,)`` at ``uv`` ``(n, 2)`` float32."""
+    height = mesh.texture_size[:, 0].take(texture)
+    width = mesh.texture_size[:, 1].take(texture)
+    x = uv[:, 0] * width.astype(np.float32) - np.float32(0.5)
+    y = (np.float32(1.0) - uv[:, 1]) * height.astype(np.float32) - np.float32(0.5)
     x0, y0 = np.floor(x), np.floor(y)
-    fx, fy = (x - x0).astype(np.float32)[:, None], (y - y0).astype(np.float32)[:, None]
-    x0, y0 = x0.astype(np.int64), y0.astype(np.int64)
-    base = mesh.texture_offset[texture]
-    cols = (np.mod(x0, width), np.mod(x0 + 1, width))
-    rows = (np.mod(y0, height), np.mod(y0 + 1, height))
-    texel = [[mesh.texels[base + r * width + c].astype(np.float32) for c in cols] for r in rows]
-    top = texel[0][0] + fx * (texel[0][1] - texel[0][0])
-    bottom = texel[1][0] + fx * (texel[1][1] - texel[1][0])
-    return (top + fy * (bottom - top)) * mesh.texture_factor[texture]
+    fx, fy = (x - x0)[:, None], (y - y0)[:, None]
+    c0 = np.remainder(x0.astype(np.int64), width)  # glTF's default sampler repeats
+    r0 = np.remainder(y0.astype(np.int64), height)
+    c1 = c0 + 1
+    c1[c1 == width] = 0
+    r1 = r0 + 1
+    r1[r1 == height] = 0
+    offset = mesh.texture_offset.take(texture)
+    top, bottom = offset + r0 * width, offset + r1 * width
+    t00, t01 = _texels(mesh, top + c0), _texels(mesh, top + c1)
+    t10, t11 = _texels(mesh, bottom + c0), _texels(mesh, bottom + c1)
+    upper = t00 + fx * (t01 - t00)
+    lower = t10 + fx * (t11 - t10)
+    return (upper + fy * (lower - upper)) * np.take(mesh.texture_factor, texture, axis=0)
+
+
+def _interpolate(corners: np.ndarray, b1: np.ndarray, b2: np.ndarray) -> np.ndarray:
+    """``(n, c)`` float32 barycentric interpolation of corner values ``(n, 3, c)``."""
+    weight = np.stack([1.0 - b1 - b2, b1, b2], axis=1).astype(np.float32)
+    return np.einsum("nkc,nk->nc", corners, weight)
 
 
 def shade(mesh: AppearanceMesh, face: np.ndarray, b1: np.ndarray, b2: np.ndarray) -> np.ndarray:
@@ -98,21 +115,19 @@ def shade(mesh: AppearanceMesh, face: np.ndarray, b1: np.ndarray, b2: np.ndarray
     Returns:
         ``(n, 3)`` uint8 rgb.
     """
-    w1, w2 = b1.astype(np.float32)[:, None], b2.astype(np.float32)[:, None]
-    w0 = 1.0 - w1 - w2
-    texture = mesh.face_texture[face]
-    textured = texture >= 0
-    colour = np.empty((len(face), 3), np.float32)
-    plain = np.flatnonzero(~textured)
-    if plain.size:
-        corners = mesh.face_colour[face[plain]]  # (p, 3, 3)
-        colour[plain] = corners[:, 0] * w0[plain] + corners[:, 1] * w1[plain] + corners[:, 2] * w2[plain]
-    textured = np.flatnonzero(textured)
+    corners = np.take(mesh.face_colour, face, axis=0)  # (n, 3, 3) uint8
+    out = np.ascontiguousarray(corners[:, 0])  # faces of one colour need no interpolation
+    texture = mesh.face_texture.take(face)
+    textured = np.flatnonzero(texture >= 0)
     if textured.size:
-        corners = mesh.face_uv[face[textured]]  # (t, 3, 2)
-        uv = corners[:, 0] * w0[textured] + corners[:, 1] * w1[textured] + corners[:, 2] * w2[textured]
-        colour[textured] = _bilinear(mesh, texture[textured], uv)
-    return np.clip(np.rint(colour), 0, 255).astype(np.uint8)
+        uv = _interpolate(np.take(mesh.face_uv, face[textured], axis=0), b1[textured], b2[textured])
+        colour = _bilinear(mesh, texture[textured], uv)
+        out[textured] = np.clip(np.rint(colour), 0, 255).astype(np.uint8)
+    blended = np.flatnonzero((texture < 0) & ~mesh.face_flat.take(face))
+    if blended.size:
+        colour = _interpolate(corners[blended].astype(np.float32), b1[blended], b2[blended])
+        out[blended] = np.clip(np.rint(colour), 0, 255).astype(np.uint8)
+    return out
 
 
 class MeshRenderer:

@@ -1,0 +1,128 @@
+"""Mesh rendering (:class:`t4m.render.MeshRenderer`, Embree) against the torch ray caster of the procedural
+world (:func:`t4m.world.render`), on the same scene.
+
+A large procedural house is exported in Matterport3D's format (``--levels`` stacked scenes, box faces split
+into triangles of at most ``--max-edge`` metres: over a million triangles by default), read back with the
+Matterport3D readers and rendered along level 0's tour: rgb + depth + labels at ``--height`` x ``--width``.
+
+- ``mesh``: frames per second of the renderer for each process count of ``--workers`` (the scaling);
+- ``two casts``: the same with the semantic mesh cast separately, as Habitat's real files need (their
+  ``_semantic.ply`` is not the ``.glb``'s triangles);
+- ``ray caster``: the torch ray caster on the same scene's boxes (all torch threads, the ``paper`` preset's
+  tiles), ``--raycast-frames`` frames.
+
+    python benchmarks/bench_render.py                      # 480 x 640, 3 levels, 5 cm triangles
+    python benchmarks/bench_render.py --workers 1 2 4      # the scaling with processes
+
+Prints a table and, last, one JSON line (``speedup`` = mesh fps at the most workers / ray-caster fps).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import tempfile
+import time
+
+import torch
+
+from t4m.render import MeshRenderer, load_house
+from t4m.render.build import render_intrinsics
+from t4m.render.renderer import available_cores
+from t4m.world import get_preset, render
+from t4m.world.export import export_matterport
+
+
+def _fps(renderer: MeshRenderer, pose: torch.Tensor, camera: torch.Tensor, size: tuple[int, int]) -> float:
+    renderer.render(pose[:1], camera, *size)  # warm-up (first touch of the BVH pages)
+    start = time.perf_counter()
+    renderer.render(pose, camera, *size)
+    return len(pose) / (time.perf_counter() - start)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument("--height", type=int, default=480, help="image height (default: 480)")
+    parser.add_argument("--width", type=int, default=640, help="image width (default: 640)")
+    parser.add_argument("--frames", type=int, default=20, help="frames rendered per timing (default: 20)")
+    parser.add_argument("--levels", type=int, default=3, help="levels of the exported house (default: 3)")
+    parser.add_argument("--max-edge", type=float, default=0.05, help="longest triangle edge, metres (0.05)")
+    parser.add_argument(
+        "--workers",
+        type=int,
+        nargs="+",
+        default=None,
+        help="process counts to time (default: 1 and all cores)",
+    )
+    parser.add_argument("--raycast-frames", type=int, default=2, help="frames of the ray caster (default: 2)")
+    parser.add_argument("--no-two-casts", action="store_true", help="skip the separate-semantic-mesh timing")
+    parser.add_argument("--seed", type=int, default=0, help="world seed (default: 0)")
+    args = parser.parse_args()
+    size = (args.height, args.width)
+    cores = available_cores()
+    workers = args.workers or sorted({1, cores})
+    camera = render_intrinsics(*size)
+
+    with tempfile.TemporaryDirectory() as folder:
+        exported = export_matterport(
+            folder,
+            {"train": 1},
+            levels=args.levels,
+            seed=args.seed,
+            tour_frames=args.frames,
+            max_edge=args.max_edge,
+        )
+        house = load_house(folder, exported[0].env.rpartition("_")[0])
+    scene, pose = house.scene(0), exported[0].tour
+    triangles = house.appearance.num_faces
+    rows = []
+    for count in workers:
+        rows.append(("mesh", count, _fps(MeshRenderer(scene, workers=count), pose, camera, size)))
+    if not args.no_two_casts:
+        separate = dataclasses.replace(scene, face_object=None)
+        rows.append(
+            (
+                "two casts",
+                max(workers),
+                _fps(MeshRenderer(separate, workers=max(workers)), pose, camera, size),
+            )
+        )
+    threads = torch.get_num_threads()
+    torch.set_num_threads(cores)
+    preset = get_preset("paper")
+    start = time.perf_counter()
+    render(
+        exported[0].scene,
+        pose[: args.raycast_frames],
+        camera,
+        *size,
+        tile=preset.tile,
+        pairs_per_chunk=preset.pairs_per_chunk,
+    )
+    raycast = args.raycast_frames / (time.perf_counter() - start)
+    torch.set_num_threads(threads)
+    rows.append(("ray caster", cores, raycast))
+
+    print(f"{triangles:,} triangles, {args.height} x {args.width}, rgb + depth + labels, {cores} cores")
+    print(f"{'renderer':<12} {'processes':>9} {'frames/s':>9} {'vs ray caster':>14}")
+    for name, count, fps in rows:
+        print(f"{name:<12} {count:>9} {fps:>9.2f} {fps / raycast:>13.1f}x")
+    best = rows[len(workers) - 1][2]
+    result = {
+        "triangles": triangles,
+        "height": args.height,
+        "width": args.width,
+        "cores": cores,
+        "mesh_fps": {str(count): round(fps, 3) for name, count, fps in rows if name == "mesh"},
+        "two_casts_fps": next((round(fps, 3) for name, _, fps in rows if name == "two casts"), None),
+        "raycast_fps": round(raycast, 4),
+        "speedup": round(best / raycast, 2),
+    }
+    print(json.dumps(result))
+
+
+if __name__ == "__main__":
+    main()
