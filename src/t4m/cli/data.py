@@ -91,6 +91,12 @@ def _mesh_parsers(commands: argparse._SubParsersAction) -> None:
             )
             build.add_argument("--frames", type=int, default=20, help="waypoints per crop (default: 20)")
             build.add_argument("--seed", type=int, default=0, help="seed of the crops' starts (default: 0)")
+            build.add_argument(
+                "--no-points",
+                action="store_true",
+                help="leave out the crops' projection_indices (world points; no t4m loader reads them, they "
+                "are about 80%% of the disk)",
+            )
             build.add_argument("--resolution", type=float, default=0.02, help="metres per cell (0.02)")
             build.add_argument(
                 "--map-size", type=int, nargs=2, default=[250, 250], help="crop cells (250 250)"
@@ -204,6 +210,8 @@ def build(args: argparse.Namespace) -> int:
 
     replica = args.command == "build-replica"
     crops = {} if replica else {"samples": args.samples, "frames": args.frames, "seed": args.seed}
+    if not replica:
+        crops["points"] = not args.no_points
     try:
         options = BuildOptions(
             dataset="replica" if replica else "mp3d",

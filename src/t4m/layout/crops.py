@@ -149,6 +149,7 @@ def write_crop(
     semantic: torch.Tensor | None = None,
     attrs: Mapping[str, object] | None = None,
     ceiling_margin: float = CEILING_MARGIN,
+    points: bool = True,
 ) -> CropRecord:
     """Write one training crop as SMNet's ``build_crops`` leaves it: frames, placement, maxH file.
 
@@ -171,6 +172,8 @@ def write_crop(
         semantic: ``(T, H, W)`` per-pixel labels to store (t4m's extension; the Seg-GT baselines read them).
         attrs: attributes of the crop file.
         ceiling_margin: metres above the camera beyond which points are outliers.
+        points: store ``projection_indices`` (SMNet's files have them; no t4m loader reads them, and they
+            are most of a crop file's size).
 
     Returns:
         The crop's :class:`CropRecord`.
@@ -192,12 +195,13 @@ def write_crop(
     )
     dim = place_crop(on_floor.observed[0], map_size)
     min_y, max_y, min_x, max_x = dim
-    points = depth_to_world_points(depth_m[None], intrinsics, pose_m[None])[0]
+    world = depth_to_world_points(depth_m[None], intrinsics, pose_m[None])[0]
     crop_shift = floor_crop_shift(floor_shift, min_y, min_x, resolution)
     indices, outliers = published_maxh(
-        points, depth_m, pose_m[:, 1, 3], crop_shift, map_size, resolution, ceiling_margin
+        world, depth_m, pose_m[:, 1, 3], crop_shift, map_size, resolution, ceiling_margin
     )
-    extra = {"projection_indices": points.numpy(), "masks_outliers": (depth_m == 0).numpy()}
+    extra = {"projection_indices": world.numpy()} if points else {}
+    extra["masks_outliers"] = (depth_m == 0).numpy()
     write_frames(
         crop_path(root, name), rgb, depth, pose, intrinsics=keep, semantic=semantic, extra=extra, attrs=attrs
     )

@@ -74,9 +74,10 @@ from t4m.layout import (
     write_tour,
 )
 from t4m.render.gtmaps import floor_info, gt_maps
-from t4m.render.matterport import read_house
-from t4m.render.mesh import MeshFileError
+from t4m.render.matterport import house_files, read_house
+from t4m.render.mesh import MeshFileError, load_semantic_ply
 from t4m.render.renderer import MeshRenderer, RenderedFrames, available_cores
+from t4m.render.replica import replica_files
 from t4m.render.scenes import SceneLoader, split_env
 
 __all__ = [
@@ -110,6 +111,7 @@ class BuildOptions:
         resolution: metres per map cell.
         map_size: crop cells (SMNet: 250 x 250).
         seed: seed of the crops' start waypoints.
+        points: store each crop's ``projection_indices`` (world points of every pixel), as SMNet's files.
     """
 
     dataset: str = "mp3d"
@@ -122,6 +124,7 @@ class BuildOptions:
     resolution: float = MAP_RESOLUTION
     map_size: tuple[int, int] = (250, 250)
     seed: int = 0
+    points: bool = True
 
     def __post_init__(self) -> None:
         if self.dataset not in ("mp3d", "replica"):
@@ -302,6 +305,7 @@ def _build_scene(job: _Job, progress: Callable[[str, int], None]) -> int:
                 options.map_size,
                 semantic=f.label,
                 attrs={**attrs, "t4m_start": start},
+                points=options.points,
             )
             names.append(name)
             records.append(record)
@@ -356,26 +360,29 @@ def _write_dataset_index(out: Path, envs: Mapping[str, str], options: BuildOptio
 def _floor_of(
     env: str, source: Path, dims: Mapping[str, Any] | None, dataset: str, resolution: float
 ) -> dict:
-    """The floor map of a scene: ``houses_dim.json`` (SMNet's rule), else the shipped ``semmap_GT_info.json``,
-    else the ``.house`` level box (Matterport3D)."""
+    """The floor map of a scene: ``houses_dim.json`` (SMNet's rule); else the shipped ``semmap_GT_info.json``
+    (Matterport3D at 2 cm) or the ``.house`` level box; Replica: else the semantic mesh's box."""
     if dims is not None and env in dims:
         return floor_info(dims[env]["center"], dims[env]["sizes"], resolution)
-    if dataset == "mp3d":
-        published = read_floor_maps(None)
-        if env in published and math.isclose(resolution, MAP_RESOLUTION):
-            floor = published[env]
-            return {
-                "dim": [floor.width, 0, floor.height],
-                "map_world_shift": list(floor.world_shift),
-                "y_min_value": floor.y_min,
-            }
-        house, level = split_env(env, dataset)
-        levels = read_house(source / house / f"{house}.house", env).levels
-        if level not in levels:
-            raise MeshFileError(f"scene {env}: {source / house / f'{house}.house'} has no level {level}")
-        lo, hi = levels[level].box
+    house, level = split_env(env, dataset)
+    if level is None:
+        vertices = load_semantic_ply(replica_files(source, house)["semantic"], env).vertices
+        lo, hi = vertices.min(axis=0), vertices.max(axis=0)
         return floor_info((lo + hi) / 2, hi - lo, resolution)
-    raise ValueError(f"scene {env} has no entry in houses_dim.json: pass --houses-dim for Replica scenes")
+    published = read_floor_maps(None)
+    if env in published and math.isclose(resolution, MAP_RESOLUTION):
+        floor = published[env]
+        return {
+            "dim": [floor.width, 0, floor.height],
+            "map_world_shift": list(floor.world_shift),
+            "y_min_value": floor.y_min,
+        }
+    path = house_files(source, house)["house"]
+    levels = read_house(path, env).levels
+    if level not in levels:
+        raise MeshFileError(f"scene {env}: {path} has no level {level}")
+    lo, hi = levels[level].box
+    return floor_info((lo + hi) / 2, hi - lo, resolution)
 
 
 def _stale_temporaries(out: Path) -> None:
@@ -423,7 +430,8 @@ def build_dataset(
         scenes: only these scenes (default: every scene of the splits with a tour).
         envs_splits: the split lists (default: ``envs_splits.json`` shipped with t4m; Replica: every scene of
             ``paths.json`` is a test scene).
-        houses_dim: SMNet's ``houses_dim.json`` (floor maps; default: see :func:`_floor_of`).
+        houses_dim: SMNet's ``houses_dim.json`` (floor maps; without it: SMNet's ``semmap_GT_info.json``
+            shipped with t4m, else the ``.house`` level box; Replica: the semantic mesh's box).
         workers: scenes built at once, one process each (their renderers share the cores).
         progress: show rich progress bars (one per scene being built and one overall).
 
