@@ -53,6 +53,7 @@ def built(meshes: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
     out = tmp_path_factory.mktemp("build") / "mp3d"
     report = _build(meshes, out)
     assert report.built == ENVS and not report.failed
+    assert not report.off_floor  # the tours stand on the rotated meshes' floors
     return out
 
 
@@ -209,3 +210,19 @@ def test_bad_mesh_files_fail_their_scene_only(meshes: Path, tmp_path: Path, caps
     assert (out / "smnet_training_data" / "synth0000_0_0.h5").is_file()
     assert json.loads((out / "envs_splits.json").read_text())["envs"] == ["synth0000_0"]
     assert check_dataset(out) == []
+
+
+def test_build_replica(replica_export, tmp_path: Path) -> None:
+    from t4m.data.mp3d import ReplicaDataModule
+
+    root, exported = replica_export
+    out = tmp_path / "replica"
+    argv = ["build-replica", str(root), str(out), "--paths", str(root / "paths.json")]
+    argv += ["--height", "32", "--width", "48", "--no-progress"]
+    assert main(argv) == 0
+    assert check_dataset(out) == []
+    assert ReplicaDataModule(out, exclude_envs=()).split_envs("test") == [exported[0].env]
+    with h5py.File(out / "tours" / f"{exported[0].env}.h5", "r") as f:
+        assert f["rgb"].shape == (4, 32, 48, 3) and (f["semantic"][()] > 0).any()
+    info = json.loads((out / "semmap_GT_info.json").read_text())  # from the semantic mesh's box
+    assert list(info) == [exported[0].env] and info[exported[0].env]["dim"][0] > 0

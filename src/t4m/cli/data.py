@@ -79,6 +79,10 @@ def _mesh_parsers(commands: argparse._SubParsersAction) -> None:
         )
         build.add_argument("--workers", type=int, default=1, help="scenes built at once, a process each (1)")
         build.add_argument("--no-progress", action="store_true", help="no progress bars")
+        build.add_argument("--resolution", type=float, default=0.02, help="metres per cell (0.02)")
+        build.add_argument(
+            "--map-size", type=int, nargs=2, default=[250, 250], help="model crop cells (250 250)"
+        )
         if name == "build-mp3d":
             build.add_argument(
                 "--envs-splits", type=Path, default=None, help="split lists (default: SMNet's, shipped)"
@@ -96,10 +100,6 @@ def _mesh_parsers(commands: argparse._SubParsersAction) -> None:
                 action="store_true",
                 help="leave out the crops' projection_indices (world points; no t4m loader reads them, they "
                 "are about 80%% of the disk)",
-            )
-            build.add_argument("--resolution", type=float, default=0.02, help="metres per cell (0.02)")
-            build.add_argument(
-                "--map-size", type=int, nargs=2, default=[250, 250], help="crop cells (250 250)"
             )
     gt = commands.add_parser(
         "gt-maps",
@@ -247,6 +247,11 @@ def build(args: argparse.Namespace) -> int:
     if report.without_tour:
         console.print(
             f"{len(report.without_tour)} scenes have no tour in {args.paths}: {report.without_tour[:5]}"
+        )
+    for env, drop in report.off_floor.items():
+        console.print(
+            f"[yellow]warning[/]: {env}: the tour's sensors are {drop:.2f} m above the mesh below them, not "
+            "1.25 m: check that the tour and the mesh's rotation fit (Replica: DATA-GENERATION.md)"
         )
     for env, error in report.failed.items():
         print(f"t4m-data: scene {env} failed: {error}", file=sys.stderr)

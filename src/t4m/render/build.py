@@ -94,6 +94,8 @@ BUILD_FORMAT = "t4m-mesh-build/1"
 BUILD_DIR = "t4m_build"
 """Per-scene records of a build (t4m's; the published layout has no such folder)."""
 INTRINSICS = ("smnet", "true")
+FLOOR_TOLERANCE = 0.1
+"""Metres the median drop from a tour's sensors to the mesh below may differ from the 1.25 m sensor height."""
 _TOUR_CHUNK = 20
 
 
@@ -189,7 +191,11 @@ def read_tours(path: str | Path) -> dict[str, torch.Tensor]:
 @dataclass
 class BuildReport:
     """What a build did: scenes ``built``, ``skipped`` (complete already), ``failed`` (``{env: error}``),
-    ``without_tour`` (scenes of the splits with no tour), ``frames`` rendered and ``seconds`` spent."""
+    ``without_tour`` (scenes of the splits with no tour), ``frames`` rendered, ``seconds`` spent, and
+    ``off_floor``: scenes whose tour does not stand on the mesh's floor (``{env: median metres from the
+    sensor down to the mesh}``, when that is not 1.25 m within :data:`FLOOR_TOLERANCE`: the mesh's rotation
+    or the tour does not fit).
+    """
 
     built: list[str] = field(default_factory=list)
     skipped: list[str] = field(default_factory=list)
@@ -197,6 +203,7 @@ class BuildReport:
     without_tour: list[str] = field(default_factory=list)
     frames: int = 0
     seconds: float = 0.0
+    off_floor: dict[str, float] = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -270,6 +277,8 @@ def _build_scene(job: _Job, progress: Callable[[str, int], None]) -> int:
         "t4m_renderer": "t4m.render (Embree), base colour, no lighting",
     }
     renderer = MeshRenderer(scene, workers=job.render_workers)
+    sensors = job.tour[:, :3, 3].numpy()
+    below = renderer.distance(sensors, np.tile(np.float32([0.0, -1.0, 0.0]), (len(sensors), 1)))
     rendered = 0
 
     def render(pose: torch.Tensor) -> RenderedFrames:
@@ -326,6 +335,7 @@ def _build_scene(job: _Job, progress: Callable[[str, int], None]) -> int:
             "options": options.record(),
             "floor": job.floor,
             "crops": names,
+            "sensor_above_floor": float(np.median(below)),
         },
     )
     return rendered
@@ -493,6 +503,10 @@ def build_dataset(
             bar.advance(overall)
             bar.remove_task(tasks.pop(env))
     complete = {env: split for env, split in wanted.items() if env in report.built or env in report.skipped}
+    for env in complete:
+        drop = json.loads(_record_path(out, env).read_text()).get("sensor_above_floor", CAMERA_HEIGHT)
+        if not abs(drop - CAMERA_HEIGHT) <= FLOOR_TOLERANCE:
+            report.off_floor[env] = drop
     _write_dataset_index(out, complete, options)
     for folder in [CROPS_DIR] + [f"{MAXH_PREFIX}{s}" for s in ("train", "val") if s in complete.values()]:
         (out / folder).mkdir(exist_ok=True)

@@ -163,6 +163,17 @@ class MeshRenderer:
         labels = np.asarray(scene.object_label, dtype=np.int64)
         self._label = np.concatenate([labels, [0]])  # index -1 (no object) and unknown ids -> void
 
+    def distance(self, origins: np.ndarray, directions: np.ndarray) -> np.ndarray:
+        """``(n,)`` float32 ray parameter of the nearest appearance-mesh hit (``inf`` where none), in-process.
+
+        Args:
+            origins: ``(n, 3)`` metres; directions: ``(n, 3)`` (unit length for metres).
+        """
+        hit = self._appearance.run(
+            np.ascontiguousarray(origins, np.float32), np.ascontiguousarray(directions, np.float32), output=1
+        )
+        return np.where(hit["primID"] >= 0, hit["tfar"], np.inf).astype(np.float32)
+
     def render(
         self,
         pose: torch.Tensor,
