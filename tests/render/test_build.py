@@ -19,7 +19,7 @@ from t4m.data.checks import check_dataset
 from t4m.data.smnet import read_frames
 from t4m.geometry import smnet_intrinsics
 from t4m.render import MeshRenderer
-from t4m.render.build import BuildOptions, build_dataset, render_intrinsics
+from t4m.render.build import BuildOptions, _clear_scene, build_dataset, render_intrinsics
 from t4m.training.callbacks import CONFIG_KEY
 from t4m.world.export import export_matterport
 from tests.conftest import CONFIG_DIR
@@ -95,7 +95,7 @@ def test_train_and_evaluate_on_the_build(built: Path, tmp_path: Path) -> None:
     from t4m.cli.evaluate import evaluate
     from t4m.cli.train import train
 
-    common = ["data=mp3d", f"data.root={built}", "data.num_workers=0", "data.batch_size=2"]
+    common = ["data=mp3d", f"data.root={built}", "data.num_workers=0", "data.batch_size=1"]
     with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
         train_cfg = compose(
             config_name="train",
@@ -226,3 +226,17 @@ def test_build_replica(replica_export, tmp_path: Path) -> None:
         assert f["rgb"].shape == (4, 32, 48, 3) and (f["semantic"][()] > 0).any()
     info = json.loads((out / "semmap_GT_info.json").read_text())  # from the semantic mesh's box
     assert list(info) == [exported[0].env] and info[exported[0].env]["dim"][0] > 0
+
+
+def test_a_rebuilt_scene_leaves_no_files_of_the_earlier_build(tmp_path: Path) -> None:
+    names = ["a_0_0.h5", "a_0_7.h5", "a_0_x.h5", "a_01_0.h5", "b_0_0.h5"]
+    for folder in ("smnet_training_data", "smnet_training_data_maxHIndices_val"):
+        (tmp_path / folder).mkdir()
+        for name in names:
+            (tmp_path / folder / name).write_bytes(b"")
+    (tmp_path / "t4m_build").mkdir()
+    (tmp_path / "t4m_build" / "a_0.json").write_text("{}")
+    _clear_scene(tmp_path, "a_0")
+    assert not (tmp_path / "t4m_build" / "a_0.json").exists()
+    for folder in ("smnet_training_data", "smnet_training_data_maxHIndices_val"):
+        assert sorted(p.name for p in (tmp_path / folder).iterdir()) == ["a_01_0.h5", "a_0_x.h5", "b_0_0.h5"]

@@ -13,8 +13,9 @@ For every scene of the chosen splits that has a tour in ``paths.json`` (DATA-GEN
 - test scenes: every waypoint of the tour, ``tours/{env}.h5`` and ``observed_masks/{env}.h5``
   (:func:`t4m.layout.write_tour`);
 - then the dataset's index files (:func:`t4m.layout.write_index`): ``smnet_training_data_semmap.h5`` /
-  ``.json``, ``info_training_data_crops.json``, ``semmap_GT_info.json`` and ``envs_splits.json`` of the
-  scenes built.
+  ``.json``, ``info_training_data_crops.json``, ``semmap_GT_info.json`` and ``envs_splits.json`` of every
+  complete scene in the folder (this run's and those of earlier runs with the same options, so scenes can
+  be added a few at a time with ``scenes``).
 
 Frames are rendered with Habitat's camera (``hfov`` 90 degrees: fx = fy = W / 2); ``intrinsics="smnet"``
 projects them (crop placement, maxH, observed masks) with SMNet's vfov-67.5 preset as SMNet's files were
@@ -31,6 +32,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 import time
 import zlib
 from collections.abc import Callable, Iterator, Mapping, Sequence
@@ -255,9 +257,21 @@ def _starts(env: str, count: int, frames: int, samples: int, seed: int) -> list[
     return rng.integers(0, count - frames, size=samples).tolist()
 
 
+def _clear_scene(out: Path, env: str) -> None:
+    """Remove what an earlier build left of a scene: its record first (the scene is incomplete from then on),
+    then its crop and maxH files (a build with fewer samples must not leave crops the index lacks)."""
+    _record_path(out, env).unlink(missing_ok=True)
+    crop = re.compile(rf"{re.escape(env)}_\d+\.h5")
+    for folder in [out / CROPS_DIR, *out.glob(f"{MAXH_PREFIX}*")]:
+        for path in folder.glob(f"{env}_*.h5"):
+            if crop.fullmatch(path.name):
+                path.unlink()
+
+
 def _build_scene(job: _Job, progress: Callable[[str, int], None]) -> int:
     """Build one scene's files; returns the frames rendered. ``progress(env, frames)`` after each render."""
     options, out = job.options, Path(job.out)
+    _clear_scene(out, job.env)
     scene = SceneLoader(job.source, options.dataset)(job.env)
     shift = [float(v) for v in job.floor["map_world_shift"]]
     size = (int(job.floor["dim"][2]), int(job.floor["dim"][0]))
@@ -352,6 +366,19 @@ def _scene_records(out: Path, env: str) -> list[CropRecord]:
         CropRecord(n, tuple(int(v) for v in d), m, o)
         for n, d, m, o in zip(names, dims, maps, masks, strict=True)
     ]
+
+
+def _complete_scenes(out: Path, options: BuildOptions) -> dict[str, str]:
+    """``{env: split}`` of every scene in ``out`` complete with ``options``."""
+    complete = {}
+    for path in sorted((out / BUILD_DIR).glob("*.json")):
+        try:
+            split = json.loads(path.read_text())["split"]
+        except (OSError, ValueError, KeyError):
+            continue
+        if scene_is_complete(out, path.stem, split, options):
+            complete[path.stem] = split
+    return complete
 
 
 def _write_dataset_index(out: Path, envs: Mapping[str, str], options: BuildOptions) -> None:
@@ -502,7 +529,7 @@ def build_dataset(
                 report.frames += result
             bar.advance(overall)
             bar.remove_task(tasks.pop(env))
-    complete = {env: split for env, split in wanted.items() if env in report.built or env in report.skipped}
+    complete = _complete_scenes(out, options)  # this run's scenes and those of earlier runs into ``out``
     for env in complete:
         drop = json.loads(_record_path(out, env).read_text()).get("sensor_above_floor", CAMERA_HEIGHT)
         if not abs(drop - CAMERA_HEIGHT) <= FLOOR_TOLERANCE:

@@ -92,17 +92,17 @@ def sample_faces(
     """
     corners = vertices[faces].astype(np.float64)  # (F, 3, 3)
     e1, e2 = corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0]
-    l1, l2 = np.linalg.norm(e1, axis=1), np.linalg.norm(e2, axis=1)
-    n1, n2 = np.floor(l1 / step).astype(np.int64) + 1, np.floor(l2 / step).astype(np.int64) + 1
-    count = n1 * n2
-    face = np.repeat(np.arange(len(faces)), count)
-    local = np.arange(int(count.sum())) - np.repeat(np.cumsum(count) - count, count)
-    i, j = local // n2[face], local % n2[face]
-    s = i * step / np.maximum(l1[face], 1e-12)
-    t = j * step / np.maximum(l2[face], 1e-12)
-    keep = s + t <= 1.0 + 1e-9
-    face, s, t = face[keep], s[keep], t[keep]
-    grid = corners[face, 0] + s[:, None] * e1[face] + t[:, None] * e2[face]
+    l1 = np.maximum(np.linalg.norm(e1, axis=1), 1e-12)
+    l2 = np.maximum(np.linalg.norm(e2, axis=1), 1e-12)
+    # rows i (s = i * step / |e1|) and, per row, the samples j with s + j * step / |e2| <= 1
+    rows = np.floor(l1 / step + 1e-9).astype(np.int64) + 1
+    row_face = np.repeat(np.arange(len(faces)), rows)
+    s = (np.arange(int(rows.sum())) - np.repeat(np.cumsum(rows) - rows, rows)) * step / l1[row_face]
+    count = np.floor(np.maximum(1.0 - s, 0.0) * l2[row_face] / step + 1e-9).astype(np.int64) + 1
+    row = np.repeat(np.arange(len(s)), count)
+    face = row_face[row]
+    t = (np.arange(int(count.sum())) - np.repeat(np.cumsum(count) - count, count)) * step / l2[face]
+    grid = corners[face, 0] + s[row, None] * e1[face] + t[:, None] * e2[face]
     points = np.concatenate([corners.reshape(-1, 3), grid]).astype(np.float32)
     owners = np.concatenate([np.repeat(np.arange(len(faces)), 3), face])
     return points, owners
@@ -115,7 +115,7 @@ def _chunks(
     corners = vertices[faces[chosen]].astype(np.float64)
     n1 = np.floor(np.linalg.norm(corners[:, 1] - corners[:, 0], axis=1) / step) + 1
     n2 = np.floor(np.linalg.norm(corners[:, 2] - corners[:, 0], axis=1) / step) + 1
-    run = np.floor(np.cumsum(n1 * n2) / points).astype(np.int64)
+    run = np.floor(np.cumsum(n1 * n2 / 2) / points).astype(np.int64)
     return [chosen[run == k] for k in np.unique(run)]
 
 
