@@ -14,7 +14,9 @@ Matterport3D readers and rendered along level 0's tour: rgb + depth + labels at 
     python benchmarks/bench_render.py                      # 480 x 640, 3 levels, 5 cm triangles
     python benchmarks/bench_render.py --workers 1 2 4      # the scaling with processes
 
-Prints a table and, last, one JSON line (``speedup`` = mesh fps at the most workers / ray-caster fps).
+Prints a table and, last, one JSON line (``speedup`` = mesh fps at the most workers / ray-caster fps). Beside
+the wall-clock rate, the CPU seconds per frame (all processes): on a busy machine the wall clock measures the
+share of the cores the benchmark got, ``cores / cpu_s_per_frame`` what the cores give when idle.
 """
 
 from __future__ import annotations
@@ -22,6 +24,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import os
 import tempfile
 import time
 
@@ -34,11 +37,20 @@ from t4m.world import get_preset, render
 from t4m.world.export import export_matterport
 
 
-def _fps(renderer: MeshRenderer, pose: torch.Tensor, camera: torch.Tensor, size: tuple[int, int]) -> float:
+def _cpu() -> float:
+    """CPU seconds of this process and of its finished children (the forked render workers)."""
+    t = os.times()
+    return t.user + t.system + t.children_user + t.children_system
+
+
+def _fps(
+    renderer: MeshRenderer, pose: torch.Tensor, camera: torch.Tensor, size: tuple[int, int]
+) -> tuple[float, float]:
+    """Wall-clock frames per second and CPU seconds per frame of rendering ``pose``."""
     renderer.render(pose[:1], camera, *size)  # warm-up (first touch of the BVH pages)
-    start = time.perf_counter()
+    start, cpu = time.perf_counter(), _cpu()
     renderer.render(pose, camera, *size)
-    return len(pose) / (time.perf_counter() - start)
+    return len(pose) / (time.perf_counter() - start), (_cpu() - cpu) / len(pose)
 
 
 def main() -> None:
@@ -80,46 +92,38 @@ def main() -> None:
     triangles = house.appearance.num_faces
     rows = []
     for count in workers:
-        rows.append(("mesh", count, _fps(MeshRenderer(scene, workers=count), pose, camera, size)))
+        rows.append(("mesh", count, *_fps(MeshRenderer(scene, workers=count), pose, camera, size)))
     if not args.no_two_casts:
         separate = dataclasses.replace(scene, face_object=None)
-        rows.append(
-            (
-                "two casts",
-                max(workers),
-                _fps(MeshRenderer(separate, workers=max(workers)), pose, camera, size),
-            )
-        )
+        timing = _fps(MeshRenderer(separate, workers=max(workers)), pose, camera, size)
+        rows.append(("two casts", max(workers), *timing))
     threads = torch.get_num_threads()
     torch.set_num_threads(cores)
     preset = get_preset("paper")
-    start = time.perf_counter()
-    render(
-        exported[0].scene,
-        pose[: args.raycast_frames],
-        camera,
-        *size,
-        tile=preset.tile,
-        pairs_per_chunk=preset.pairs_per_chunk,
-    )
-    raycast = args.raycast_frames / (time.perf_counter() - start)
+    frames = pose[: args.raycast_frames]
+    start, cpu = time.perf_counter(), _cpu()
+    render(exported[0].scene, frames, camera, *size, tile=preset.tile, pairs_per_chunk=preset.pairs_per_chunk)
+    raycast = len(frames) / (time.perf_counter() - start)
+    rows.append(("ray caster", cores, raycast, (_cpu() - cpu) / len(frames)))
     torch.set_num_threads(threads)
-    rows.append(("ray caster", cores, raycast))
 
     print(f"{triangles:,} triangles, {args.height} x {args.width}, rgb + depth + labels, {cores} cores")
-    print(f"{'renderer':<12} {'processes':>9} {'frames/s':>9} {'vs ray caster':>14}")
-    for name, count, fps in rows:
-        print(f"{name:<12} {count:>9} {fps:>9.2f} {fps / raycast:>13.1f}x")
-    best = rows[len(workers) - 1][2]
+    print(f"{'renderer':<12} {'processes':>9} {'frames/s':>9} {'vs ray caster':>14} {'cpu s/frame':>12}")
+    for name, count, fps, cpu_per_frame in rows:
+        print(f"{name:<12} {count:>9} {fps:>9.2f} {fps / raycast:>13.1f}x {cpu_per_frame:>12.3f}")
+    best = rows[len(workers) - 1]
     result = {
         "triangles": triangles,
         "height": args.height,
         "width": args.width,
         "cores": cores,
-        "mesh_fps": {str(count): round(fps, 3) for name, count, fps in rows if name == "mesh"},
-        "two_casts_fps": next((round(fps, 3) for name, _, fps in rows if name == "two casts"), None),
+        "mesh_fps": {str(row[1]): round(row[2], 3) for row in rows if row[0] == "mesh"},
+        "mesh_cpu_s_per_frame": {str(row[1]): round(row[3], 4) for row in rows if row[0] == "mesh"},
+        "two_casts_fps": next((round(row[2], 3) for row in rows if row[0] == "two casts"), None),
         "raycast_fps": round(raycast, 4),
-        "speedup": round(best / raycast, 2),
+        "raycast_cpu_s_per_frame": round(rows[-1][3], 3),
+        "speedup": round(best[2] / raycast, 2),
+        "idle_fps_estimate": round(cores / best[3], 2),
     }
     print(json.dumps(result))
 

@@ -243,33 +243,31 @@ class MeshRenderer:
     ) -> None:
         """Trace and shade the row blocks ``(frame, v0, v1)`` into the shared buffers."""
         rgb_out, depth_out, object_out = layout.arrays()
-        u = (np.arange(width) + 0.5 - k[0, 2]) / k[0, 0]
+        u = ((np.arange(width) + 0.5 - k[0, 2]) / k[0, 0]).astype(np.float32)
         for f, v0, v1 in tasks:
-            v = (np.arange(v0, v1) + 0.5 - k[1, 2]) / k[1, 1]
-            rotation, centre = pose[f, :3, :3], pose[f, :3, 3]
+            v = ((np.arange(v0, v1) + 0.5 - k[1, 2]) / k[1, 1]).astype(np.float32)
+            rotation, centre = pose[f, :3, :3].astype(np.float32), pose[f, :3, 3].astype(np.float32)
             # rotation @ (u, v, 1) without a matrix product (no BLAS threads in a forked worker)
-            directions = (
-                np.tile(u, len(v))[:, None] * rotation[:, 0]
-                + np.repeat(v, width)[:, None] * rotation[:, 1]
-                + rotation[:, 2]
-            ).astype(np.float32)
-            origins = np.broadcast_to(centre.astype(np.float32), directions.shape)
+            directions = np.tile(u, len(v))[:, None] * rotation[:, 0]
+            directions += np.repeat(v, width)[:, None] * rotation[:, 1]
+            directions += rotation[:, 2]
+            origins = np.broadcast_to(centre, directions.shape)
             hit = self._appearance.run(origins, directions, output=1)
             face = hit["primID"]
             found = face >= 0
-            depth = np.where(found, np.minimum(hit["tfar"], max_depth), 0.0).astype(np.float32)
-            rgb = np.zeros((len(face), 3), np.uint8)
             index = np.flatnonzero(found)
+            # write straight into this block's rows of the shared buffers
+            depth = depth_out[f, v0:v1].reshape(-1)
+            np.minimum(hit["tfar"], np.float32(max_depth), out=depth)
+            depth[~found] = 0.0
+            rgb = rgb_out[f, v0:v1].reshape(-1, 3)
+            rgb[~found] = 0
             rgb[index] = shade(self.scene.appearance, face[index], hit["u"][index], hit["v"][index])
-            if self._semantic is None:
-                objects = np.where(found, self._face_object[np.maximum(face, 0)], -1)
-            else:
-                semantic = self._semantic.run(origins, directions)
-                objects = np.where(semantic >= 0, self._face_object[np.maximum(semantic, 0)], -1)
-            rows = slice(v0, v1)
-            rgb_out[f, rows] = rgb.reshape(v1 - v0, width, 3)
-            depth_out[f, rows] = depth.reshape(v1 - v0, width)
-            object_out[f, rows] = objects.reshape(v1 - v0, width)
+            if self._semantic is not None:
+                face = self._semantic.run(origins, directions)
+            objects = object_out[f, v0:v1].reshape(-1)
+            objects[:] = self._face_object.take(np.maximum(face, 0))
+            objects[face < 0] = -1
 
 
 class _Buffers:

@@ -4,7 +4,9 @@ Scenes of furnished rooms made of axis-aligned boxes (:mod:`~t4m.world.scene`, :
 with per-category colours and procedural textures (:mod:`~t4m.world.materials`), a vectorised torch ray
 caster (:mod:`~t4m.world.raycast`), random-walk trajectories (:mod:`~t4m.world.trajectory`), ground-truth
 top-down maps (:mod:`~t4m.world.topdown`), presets (:mod:`~t4m.world.presets`) and a writer of SMNet's
-training-data layout (:mod:`~t4m.world.writer`), tied together by :func:`build_dataset`.
+training-data layout (:mod:`~t4m.world.writer`), tied together by :func:`build_dataset`; a Matterport3D-like
+fixture in the published layout (:mod:`~t4m.world.mp3d_like`) and an export of scenes as Matterport3D's and
+Replica's mesh files (:mod:`~t4m.world.export`).
 """
 
 from t4m.layout import read_semmaps
