@@ -9,8 +9,14 @@ defaults:
   - paths: default
   - hydra: default
   - experiment: null
+  - row: null          # one row of a paper table (conf/row/<table>/<row>.yaml); the table experiments sweep it
+  - debug: null        # debug=smoke: every row of a table in minutes on a CPU
 
 task_name: train
 seed: 9876           # the published recipe's seed
 ckpt_path: null      # resume from this checkpoint
-test: false          # also run the test split after fitting
+test: false          # also test after fitting (whole floors where the test data has them): metrics test/...
+test_data: null      # the test's data config (null: data), e.g. Replica for Table 2
+test_chunk_frames: 20   # whole-floor test: frames encoded at a time
+table_row: null      # the paper-table row this run is (set by conf/row/*); t4m-tables places runs by it
+weights_from: null   # a finished multirun of the same table rows: test that row's checkpoint instead of training

@@ -2,7 +2,7 @@
 # evaluated with a checkpoint trained on Matterport3D: t4m-eval data=replica split=test ckpt_path=...
 # Fireplace (label 5) is left out of every mean. Asking for train or val raises.
 _target_: t4m.data.mp3d.ReplicaDataModule
-root: ${paths.data_dir}/replica
+root: ${paths.replica_dir}
 frames: null
 projection: online
 batch_size: 1

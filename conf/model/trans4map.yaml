@@ -1,6 +1,9 @@
-# Trans4Map: backbone + SegFormer head -> online projection -> memory -> map decoder.
+# Trans4Map (one-stage, paper Fig. 2 (d)): backbone + SegFormer head -> online projection -> memory -> map decoder.
+# One of the model group's pipelines (model=trans4map|smnet|seg_proj|proj_seg|seg_gt_proj), which all keep the
+# same part slots (backbone, pretrain, optim) so that a table-wide override composes for every row.
 defaults:
   - backbone: mit_b0
+  - pretrain: none   # imagenet | ade20k | sunrgbd: local weight files under paths.weights_dir (Table 6)
   - memory: bam
   # quickstart: the from-scratch laptop default; paper: the published recipe, which every paper
   # experiment (conf/experiment/table*.yaml) selects with `override /model/optim: paper`.

@@ -1,4 +1,4 @@
-"""``t4m-tables DIR``: a Markdown table of a finished Hydra multirun, one row per run.
+"""``t4m-tables DIR [DIR ...]``: a table of finished runs (multirun folders or run folders), one row per run.
 
 A multirun folder holds ``DIR/<job>/.hydra/overrides.yaml`` (a list of ``key=value`` strings) and, once
 training finished, ``DIR/<job>/metrics.json`` (a flat JSON object of fractions in [0, 1], e.g.
@@ -8,7 +8,9 @@ The table has a "run" column, one column per override key and the chosen metrics
 runs without metrics show "—" and are marked "(unfinished)".
 
 Experiments that reproduce a paper table (``conf/experiment/table*.yaml``) describe it in a ``table`` node,
-saved with every run in ``.hydra/config.yaml``; ``t4m-tables`` then renders that table instead::
+saved with every run in ``.hydra/config.yaml``; ``t4m-tables`` then renders that table instead: with ``rows``,
+the paper's rows in its order, each measured value beside the paper's (:mod:`t4m.cli.paper_tables`; Table 3's
+``kind: resources``); without, one row per run::
 
     table:
       title: "Table 5: ablation of the BAM"
@@ -18,7 +20,7 @@ saved with every run in ``.hydra/config.yaml``; ``t4m-tables`` then renders that
 
 A ``config`` column shows the run's value at that dotted key (through ``labels`` when given), a ``metric``
 column the value in ``metrics.json`` (in percent unless ``percent: false``, then with ``decimals``,
-default 1).
+default 1). ``--format md|csv|latex`` picks the output (CSV puts the paper's values in their own columns).
 """
 
 from __future__ import annotations
@@ -33,6 +35,7 @@ from pathlib import Path
 
 from omegaconf import DictConfig, OmegaConf
 
+from t4m.cli.paper_tables import FORMATS, Cell, PaperTable, render, resources_table, row_table
 from t4m.metrics.confusion import HEADERS, MISSING, format_percent, markdown_table
 
 DEFAULT_METRICS: tuple[str, ...] = ("acc", "mrecall", "mprecision", "miou")
@@ -119,6 +122,22 @@ def load_multirun(directory: Path) -> list[Run]:
     return runs
 
 
+def _is_run(folder: Path) -> bool:
+    return (folder / ".hydra" / "overrides.yaml").is_file() or (folder / "metrics.json").is_file()
+
+
+def load_runs(folders: Sequence[Path]) -> list[Run]:
+    """The runs of several folders, in order: a run folder (``.hydra/`` or ``metrics.json`` in it) is one run
+    named after the folder; any other folder is a multirun (:func:`load_multirun`)."""
+    runs: list[Run] = []
+    for folder in folders:
+        if _is_run(folder):
+            runs += [run for run in load_multirun(folder.parent) if run.name == folder.name]
+        else:
+            runs += load_multirun(folder)
+    return runs
+
+
 def header(column: str) -> str:
     """Display name of a column key: "miou" -> "mIoU", "iou/chair" -> "IoU chair", others unchanged."""
     if column in HEADERS:
@@ -193,10 +212,22 @@ def sort_runs(runs: Sequence[Run], key: str, reverse: bool = False) -> list[Run]
     return ranked + [run for run in runs if not present(run)]
 
 
-def multirun_table(runs: Sequence[Run], metrics: Sequence[str] = DEFAULT_METRICS) -> str:
-    """Markdown table of runs: "run", every override key (first-seen order), then ``metrics`` in percent."""
+def multirun_table(runs: Sequence[Run], metrics: Sequence[str] = DEFAULT_METRICS) -> PaperTable:
+    """Runs as rows: "run", every override key (first-seen order), then ``metrics`` in percent."""
     override_keys = list(dict.fromkeys(key for run in runs for key in run.overrides))
-    return render_table([run.row() for run in runs], [RUN_COLUMN, *override_keys, *metrics], percent=metrics)
+    rows: list[list[str | Cell]] = []
+    for run in runs:
+        cells = run.row()
+        rows.append(
+            [str(cells.get(key, MISSING)) for key in (RUN_COLUMN, *override_keys)]
+            + [Cell(_percent(run.metrics.get(key)), None) for key in metrics]
+        )
+    columns = [RUN_COLUMN, *override_keys, *metrics]
+    return PaperTable("", [header(c) for c in columns], [c in metrics for c in columns], rows)
+
+
+def _percent(value: float | None) -> float | None:
+    return None if value is None or math.isnan(value) else 100.0 * value
 
 
 def table_spec(runs: Sequence[Run]) -> DictConfig | None:
@@ -207,39 +238,57 @@ def table_spec(runs: Sequence[Run]) -> DictConfig | None:
     return None
 
 
-def _spec_cell(run: Run, column: DictConfig) -> object:
+def _config_cell(run: Run, column: DictConfig) -> str | Cell:
     if "metric" in column:
         value = run.metrics.get(column.metric)
-        if value is None or column.get("percent", True):
-            return value
-        return f"{value:.{column.get('decimals', 1)}f}"
+        if column.get("percent", True):
+            return Cell(_percent(value), None)
+        return Cell(
+            None if value is None or math.isnan(value) else value, None, int(column.get("decimals", 1))
+        )
     if "config" in column:
         value = OmegaConf.select(run.config, column.config, throw_on_resolution_failure=False)
         labels = column.get("labels") or {}
-        return labels.get(str(value), value) if value is not None else None
+        return MISSING if value is None else str(labels.get(str(value), value))
     raise ValueError(f"table column {dict(column)} needs a 'metric' or a 'config' key")
 
 
-def paper_table(runs: Sequence[Run], spec: DictConfig) -> str:
-    """The table an experiment's ``table`` node describes: one row per run, in run order."""
-    columns = {str(i): column for i, column in enumerate(spec.columns)}
-    headers = {key: str(column.get("header", "")) for key, column in columns.items()}
-    percent = [key for key, c in columns.items() if "metric" in c and c.get("percent", True)]
-    rows = [{key: _spec_cell(run, column) for key, column in columns.items()} for run in runs]
-    table = render_table(rows, list(columns), headers=headers, percent=percent)
-    title = spec.get("title")
+def config_table(runs: Sequence[Run], spec: DictConfig) -> PaperTable:
+    """A ``table`` node without ``rows``: one row per run, in run order: its config and metric columns."""
+    rows = [[_config_cell(run, column) for column in spec.columns] for run in runs]
     unfinished = [run.name for run in runs if not run.metrics]
-    note = f"\n\nUnfinished runs: {', '.join(unfinished)}." if unfinished else ""
-    return (f"**{title}**\n\n" if title else "") + table + note
+    return PaperTable(
+        str(spec.get("title") or ""),
+        [str(column.get("header", "")) for column in spec.columns],
+        ["metric" in column for column in spec.columns],
+        rows,
+        [f"Unfinished runs: {', '.join(unfinished)}."] if unfinished else [],
+    )
+
+
+def paper_table(runs: Sequence[Run], spec: DictConfig) -> PaperTable:
+    """The table an experiment's ``table`` node describes (module docstring)."""
+    if spec.get("kind") == "resources":
+        return resources_table(runs, spec)
+    if spec.get("rows") is not None:
+        return row_table(runs, spec)
+    return config_table(runs, spec)
 
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="t4m-tables",
-        description="Markdown table of a finished Hydra multirun: "
-        "a row per run, its overrides, its final metrics.",
+        description="Table of finished runs: an experiment's paper table (each value beside the paper's), "
+        "or a row per run with its overrides and final metrics.",
     )
-    parser.add_argument("directory", metavar="DIR", type=Path, help="the multirun folder (holds 0/, 1/, ...)")
+    parser.add_argument(
+        "directories",
+        metavar="DIR",
+        type=Path,
+        nargs="+",
+        help="multirun folders (holding 0/, 1/, ...) or run folders; their runs form one table",
+    )
+    parser.add_argument("--format", choices=FORMATS, default="md", help="Markdown (default), CSV or LaTeX")
     parser.add_argument(
         "--metrics",
         default=None,
@@ -260,19 +309,20 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``t4m-tables``; returns the exit code (argument errors exit with 2)."""
     parser = build_parser()
     args = parser.parse_args(argv)
-    directory: Path = args.directory
-    if not directory.exists():
-        parser.error(f"multirun directory {str(directory)!r} does not exist")
-    if not directory.is_dir():
-        parser.error(f"{str(directory)!r} is not a directory; give the multirun folder")
+    for directory in args.directories:
+        if not directory.exists():
+            parser.error(f"multirun directory {str(directory)!r} does not exist")
+        if not directory.is_dir():
+            parser.error(f"{str(directory)!r} is not a directory; give the multirun folder")
     metric_arg = args.metrics if args.metrics is not None else ",".join(DEFAULT_METRICS)
     metrics = [key.strip() for key in metric_arg.split(",") if key.strip()]
     if not metrics:
         parser.error("--metrics needs at least one metric key, e.g. --metrics acc,miou")
-    runs = load_multirun(directory)
+    runs = load_runs(args.directories)
     if not runs:
+        where = ", ".join(repr(str(d)) for d in args.directories)
         print(
-            f"t4m-tables: no runs in {str(directory)!r}: expected sub-folders like 0/.hydra/overrides.yaml "
+            f"t4m-tables: no runs in {where}: expected sub-folders like 0/.hydra/overrides.yaml "
             "or 0/metrics.json (is this a Hydra multirun folder?)",
             file=sys.stderr,
         )
@@ -289,7 +339,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         if finished and not any(key in run.metrics for run in finished):
             print(f"t4m-tables: warning: no run has metric {key!r}", file=sys.stderr)
     spec = table_spec(runs) if args.metrics is None else None
-    table = paper_table(runs, spec) if spec is not None else multirun_table(runs, metrics)
+    table = render(
+        paper_table(runs, spec) if spec is not None else multirun_table(runs, metrics), args.format
+    )
     print(table)
     if args.output is not None:
         args.output.parent.mkdir(parents=True, exist_ok=True)

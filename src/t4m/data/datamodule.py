@@ -10,6 +10,7 @@ import lightning as L
 from torch.utils.data import DataLoader
 
 from t4m.data.checks import MAXH_PREFIX, TOURS_DIR, check_dataset
+from t4m.data.features import FeatureCrops
 from t4m.data.smnet import CROPS_DIR, DatasetFormatError, SMNetCrops
 
 SPLITS_FILE = "splits.json"
@@ -50,6 +51,7 @@ class CropsDataModule(L.LightningDataModule):
         self.skip_bad = skip_bad
         self.skipped: dict[str, list[str]] = {}
         self.datasets: dict[str, SMNetCrops] = {}
+        self.stored_features: dict[str, dict[str, Path]] = {}
 
     def split_names(self) -> dict[str, list[str]]:
         path = self.root / SPLITS_FILE
@@ -118,10 +120,18 @@ class CropsDataModule(L.LightningDataModule):
         for split in wanted.get(stage, ("train", "val")):
             self.dataset(split)
 
+    def use_features(self, split: str, entries: dict[str, Path]) -> None:
+        """Serve stored egocentric features (``features`` (T, C, h, w) in place of ``rgb``) for ``split``'s
+        loader from now on: ``entries`` maps every crop name to its file (see :mod:`t4m.data.features`)."""
+        self.stored_features[split] = dict(entries)
+
     def loader(self, split: str, shuffle: bool = False) -> DataLoader:
-        """A DataLoader over one split."""
+        """A DataLoader over one split (over its stored features after :meth:`use_features`)."""
+        dataset = self.dataset(split)
+        if split in self.stored_features:
+            dataset = FeatureCrops(dataset, self.stored_features[split])
         return DataLoader(
-            self.dataset(split),
+            dataset,
             batch_size=self.batch_size,
             shuffle=shuffle,
             num_workers=self.num_workers,

@@ -371,7 +371,8 @@ class Matterport3DDataModule(CropsDataModule):
     def on_after_batch_transfer(self, batch: dict[str, Any], dataloader_idx: int) -> dict[str, Any]:
         """Photometric augmentation of training batches, on the device they were moved to."""
         trainer = self.trainer
-        if self.augment is not None and trainer is not None and trainer.training:
+        # batches of stored features (the two-stage pipeline) have no rgb left to augment
+        if self.augment is not None and trainer is not None and trainer.training and "rgb" in batch:
             return augment_batch(self.augment, batch)
         return batch
 

@@ -22,6 +22,8 @@ from t4m.geometry import habitat_to_camera_to_world, smnet_intrinsics
 CROPS_DIR = "smnet_training_data"
 SEMMAP_FILE = "smnet_training_data_semmap.h5"
 SEMMAP_INDEX_FILE = "smnet_training_data_semmap.json"
+SEMANTIC_KEY = "semantic"
+"""Dataset of per-pixel labels (T, H, W) in crop and tour files (t4m's extension of the published layout)."""
 
 
 class DatasetFormatError(ValueError):
@@ -50,7 +52,9 @@ def read_frames(file: h5py.File, frames: slice = slice(None)) -> dict[str, torch
     Returns:
         ``rgb`` (t, 3, H, W) uint8, ``depth`` (t, H, W) float32 metres (the stored [0, 1] depth times
         :data:`~t4m.constants.HABITAT_MAX_DEPTH`, 0 = no depth) and ``pose`` (t, 4, 4) float32 OpenCV
-        camera-to-world from ``sensor_positions`` / ``sensor_rotations`` (Habitat x, y, z, w quaternions).
+        camera-to-world from ``sensor_positions`` / ``sensor_rotations`` (Habitat x, y, z, w quaternions);
+        plus ``semantic`` (t, H, W) int64 per-pixel labels where the file stores them (the frames' ground
+        truth, written by the procedural world and the mesh renderer).
 
     Raises:
         KeyError: a dataset is missing (callers turn it into a :class:`DatasetFormatError` naming the file).
@@ -60,11 +64,14 @@ def read_frames(file: h5py.File, frames: slice = slice(None)) -> dict[str, torch
     positions = np.asarray(file["sensor_positions"][frames], dtype=np.float64)
     rotations = np.asarray(file["sensor_rotations"][frames], dtype=np.float64)
     pose = habitat_to_camera_to_world(torch.from_numpy(positions), torch.from_numpy(rotations))
-    return {
+    out = {
         "rgb": torch.from_numpy(rgb).permute(0, 3, 1, 2).contiguous(),
         "depth": torch.from_numpy(depth),
         "pose": pose.float(),
     }
+    if SEMANTIC_KEY in file:
+        out[SEMANTIC_KEY] = torch.from_numpy(np.asarray(file[SEMANTIC_KEY][frames], dtype=np.int64))
+    return out
 
 
 def file_intrinsics(file: h5py.File, height: int, width: int) -> torch.Tensor:
@@ -92,7 +99,8 @@ class SMNetCrops(Dataset):
     A sample is a dict with ``rgb`` (T, 3, H, W) uint8, ``depth`` (T, H, W) float32 metres (0 = no depth),
     ``pose`` (T, 4, 4) float32 camera-to-world (OpenCV camera), ``intrinsics`` (3, 3) float32,
     ``world_shift`` (3,) float32 metres, ``semmap`` (Hm, Wm) int64, ``observed`` (Hm, Wm) bool and ``name``;
-    crops that store per-pixel labels (the synthetic world) add ``semantic`` (T, H, W) int64.
+    crops that store per-pixel labels (the procedural world, the Matterport3D-like fixture, renders of meshes)
+    add ``semantic`` (T, H, W) int64: the frames' ground truth, which the egocentric pipelines train on.
     """
 
     def __init__(
@@ -149,7 +157,6 @@ class SMNetCrops(Dataset):
                 frames = read_frames(f, t)
                 intrinsics = file_intrinsics(f, *frames["depth"].shape[-2:])
                 shift = np.asarray(f["map_world_shift"], dtype=np.float32) if "map_world_shift" in f else None
-                semantic = np.asarray(f["semantic"][t], dtype=np.int64) if "semantic" in f else None
             with h5py.File(self.root / SEMMAP_FILE, "r") as f:
                 semmap = np.asarray(f["semantic_maps"][self.rows[i]], dtype=np.int64)
                 masks = f.get("observed_masks")
@@ -178,8 +185,6 @@ class SMNetCrops(Dataset):
             "observed": torch.from_numpy(observed if observed is not None else np.zeros(0, dtype=bool)),
             "name": name,
         }
-        if semantic is not None:
-            sample["semantic"] = torch.from_numpy(semantic)
         sample = self.extend(sample, i)
         if observed is None:
             sample["observed"] = self.observed_without_mask(sample, path)

@@ -5,7 +5,8 @@ Layout under the dataset folder (README, "Matterport3D and Replica"):
 - ``tours/{env}.h5``: the scene's whole test tour with the per-frame datasets of a crop file: ``rgb``
   (N, H, W, 3) uint8, ``depth`` (N, H, W) float32 in [0, 1] (x 10 m, 0 = none), ``sensor_positions``
   (N, 3) metres, ``sensor_rotations`` (N, 4) Habitat quaternions x, y, z, w; optional ``intrinsics``
-  (3, 3) pixels (default: SMNet's preset for H x W). t4m's addition: the published pipeline renders tours
+  (3, 3) pixels (default: SMNet's preset for H x W) and ``semantic`` (N, H, W) per-pixel labels (needed by
+  the Seg. GT -> Proj. pipeline only). t4m's addition: the published pipeline renders tours
   live with Habitat, so they are written once to disk (``t4m-data synth-mp3d`` for the synthetic stand-in).
 - ``semmap/{env}.h5``: ``map_semantic`` (H, W) whole-floor labels (SMNet's data release).
 - ``observed_masks/{env}.h5``: ``observed_map`` (H, W) bool (SMNet's data release).
@@ -83,8 +84,9 @@ class TourChunks(Sequence[dict[str, Tensor]]):
     """Lazy chunks of a tour file: ``[k]`` reads frames ``k * size .. (k + 1) * size - 1`` from disk.
 
     Each chunk is a dict with a batch dimension of 1: ``rgb`` (1, t, 3, H, W) uint8, ``depth`` (1, t, H, W)
-    float32 metres (0 = no depth) and ``pose`` (1, t, 4, 4) float32 OpenCV camera-to-world; t = ``size``
-    except for a shorter last chunk. The file is opened per read and closed again.
+    float32 metres (0 = no depth), ``pose`` (1, t, 4, 4) float32 OpenCV camera-to-world, and ``semantic``
+    (1, t, H, W) int64 per-pixel labels where the tour file stores them; t = ``size`` except for a shorter
+    last chunk. The file is opened per read and closed again.
     """
 
     def __init__(self, path: str | Path, num_frames: int, size: int) -> None:

@@ -24,6 +24,7 @@ from t4m.geometry.projection import (
     depth_to_world_points,
     project_to_map,
     top_down_labels,
+    top_down_winners,
     world_to_cells,
 )
 
@@ -48,5 +49,6 @@ __all__ = [
     "project_to_map",
     "smnet_intrinsics",
     "top_down_labels",
+    "top_down_winners",
     "world_to_cells",
 ]

@@ -43,6 +43,7 @@ __all__ = [
     "depth_to_world_points",
     "project_to_map",
     "top_down_labels",
+    "top_down_winners",
     "world_to_cells",
 ]
 
@@ -261,6 +262,49 @@ def project_to_map(
     return MapProjection(indices=indices, observed=observed, points=points, inlier=inlier)
 
 
+def top_down_winners(
+    points: torch.Tensor,
+    inlier: torch.Tensor,
+    world_shift: torch.Tensor,
+    map_size: Sequence[int],
+    resolution: float = MAP_RESOLUTION,
+) -> torch.Tensor:
+    """The highest inlier point over all frames of each sample, per map cell.
+
+    The same max-height rule as :func:`project_to_map`, taken over all ``T * H * W`` points of a sample at
+    once (ties: the highest flat index ``(t * H + v) * W + u``, i.e. the latest frame).
+
+    Args:
+        points: ``(B, T, H, W, 3)`` world points in metres (e.g. ``MapProjection.points``).
+        inlier: ``(B, T, H, W)`` bool (e.g. ``MapProjection.inlier``); points outside the map never count.
+        world_shift: ``(B, 3)`` metres, world ``[x, y, z]`` of map cell (0, 0).
+        map_size: ``(Hm, Wm)`` cells.
+        resolution: metres per cell, > 0.
+
+    Returns:
+        ``(B, Hm*Wm)`` long flat point index ``(t * H + v) * W + u`` of the winner per cell, -1 where no
+        inlier falls.
+    """
+    sizes = check_shape(points, ("B", "T", "H", "W", 3), "points", hint="world points in metres")
+    check_tensor(inlier, "inlier")
+    if tuple(inlier.shape) != tuple(points.shape[:-1]):
+        raise ValueError(
+            f"inlier must have shape (B, T, H, W) = {tuple(points.shape[:-1])} matching points, "
+            f"got {tuple(inlier.shape)}"
+        )
+    if inlier.dtype != torch.bool:
+        raise TypeError(f"inlier must be a bool tensor, got dtype {inlier.dtype}")
+    height, width = check_map_size(map_size)
+    batch = sizes["B"]
+    rows, cols, inside = world_to_cells(points, world_shift, (height, width), resolution)
+    return _highest_per_cell(
+        points[..., 1].reshape(batch, -1),
+        (rows * width + cols).reshape(batch, -1),
+        (inlier.to(inside.device) & inside).reshape(batch, -1),
+        height * width,
+    )
+
+
 def top_down_labels(
     points: torch.Tensor,
     inlier: torch.Tensor,
@@ -269,10 +313,8 @@ def top_down_labels(
     map_size: Sequence[int],
     resolution: float = MAP_RESOLUTION,
 ) -> torch.Tensor:
-    """Label of the highest inlier point over all frames of each sample, per map cell.
-
-    The same max-height rule as :func:`project_to_map`, taken over all ``T * H * W`` points of a sample at
-    once (ties: the highest flat index ``(t * H + v) * W + u``, i.e. the latest frame).
+    """Label of the highest inlier point over all frames of each sample, per map cell
+    (:func:`top_down_winners`).
 
     Args:
         points: ``(B, T, H, W, 3)`` world points in metres (e.g. ``MapProjection.points``).
@@ -285,28 +327,16 @@ def top_down_labels(
     Returns:
         ``(B, Hm*Wm)`` long label of the winning point per cell, -1 where no inlier falls.
     """
-    sizes = check_shape(points, ("B", "T", "H", "W", 3), "points", hint="world points in metres")
-    for tensor, name in ((inlier, "inlier"), (labels, "labels")):
-        check_tensor(tensor, name)
-        if tuple(tensor.shape) != tuple(points.shape[:-1]):
-            raise ValueError(
-                f"{name} must have shape (B, T, H, W) = {tuple(points.shape[:-1])} matching points, "
-                f"got {tuple(tensor.shape)}"
-            )
-    if inlier.dtype != torch.bool:
-        raise TypeError(f"inlier must be a bool tensor, got dtype {inlier.dtype}")
+    check_tensor(labels, "labels")
+    if tuple(labels.shape) != tuple(points.shape[:-1]):
+        raise ValueError(
+            f"labels must have shape (B, T, H, W) = {tuple(points.shape[:-1])} matching points, "
+            f"got {tuple(labels.shape)}"
+        )
     if labels.is_floating_point() or labels.is_complex() or labels.dtype == torch.bool:
         raise TypeError(f"labels must be an integer tensor, got dtype {labels.dtype}")
-    height, width = check_map_size(map_size)
-    batch = sizes["B"]
-    rows, cols, inside = world_to_cells(points, world_shift, (height, width), resolution)
-    winners = _highest_per_cell(
-        points[..., 1].reshape(batch, -1),
-        (rows * width + cols).reshape(batch, -1),
-        (inlier.to(inside.device) & inside).reshape(batch, -1),
-        height * width,
-    )
-    flat_labels = labels.to(device=winners.device, dtype=torch.long).reshape(batch, -1)
+    winners = top_down_winners(points, inlier, world_shift, map_size, resolution)
+    flat_labels = labels.to(device=winners.device, dtype=torch.long).reshape(labels.shape[0], -1)
     picked = torch.gather(flat_labels, 1, winners.clamp_min(0))
     return torch.where(winners >= 0, picked, -1)
 

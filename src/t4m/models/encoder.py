@@ -12,8 +12,9 @@ channels and fusing them to 64 channels at 1/4 of the image size. Other backbone
 
 RGB-D (``modality="rgbd"``, paper Sec. 3.2): a depth branch of the same architecture with a 1-channel stem;
 after every stage the depth features are added to the RGB ones, the sum feeds the next RGB stage (as in
-RedNet) and is the level the head fuses. The depth branch starts from the RGB weights (stem averaged) when
-pretrained weights are given.
+RedNet) and is the level the head fuses. With pretrained weights, the depth branch takes the file's own
+depth branch (an RGB-D file, ``depth_backbone.*``: SUN-RGBD pre-training) or else starts from the RGB weights
+(stem averaged: ImageNet, ADE20K).
 """
 
 from __future__ import annotations
@@ -38,6 +39,7 @@ from t4m.models.backbones.pyramid import (
     forward_level,
     init_depth_from_rgb,
     num_levels,
+    one_channel_stem,
 )
 from t4m.models.backbones.rednet import RedNetEncoder
 from t4m.models.heads import SegFormerHead
@@ -49,6 +51,7 @@ __all__ = [
     "build_encoder",
     "check_depth",
     "load_backbone_state_dict",
+    "load_depth_branch",
 ]
 
 PYRAMID_STRIDES: tuple[int, ...] = (4, 8, 16, 32)
@@ -255,6 +258,34 @@ def load_backbone_state_dict(
     return load_state_dict(backbone, state, strict=strict, source=str(path))
 
 
+DEPTH_BRANCH_PREFIXES: tuple[str, ...] = (
+    "net.encoder.depth_backbone.",
+    "encoder.depth_backbone.",
+    "depth_backbone.",
+)
+"""Where an RGB-D weight file keeps its depth branch: a t4m checkpoint, a t4m model, an encoder state dict."""
+
+
+def load_depth_branch(depth_backbone: nn.Module, path: str | Path, strict: bool = True) -> LoadReport | None:
+    """Load the depth branch stored in an RGB-D weight file (e.g. SUN-RGBD pre-training), if it has one.
+
+    The file keeps the branch under one of :data:`DEPTH_BRANCH_PREFIXES` (the layout of a t4m RGB-D encoder,
+    ``backbone.*`` beside ``depth_backbone.*``); a 3-channel stem is averaged to the branch's 1 channel
+    (:func:`~t4m.models.backbones.pyramid.one_channel_stem`).
+
+    Returns:
+        The :class:`t4m.compat.LoadReport`, or None when the file holds no depth branch (the caller then
+        initialises it from the RGB weights, as for ImageNet / ADE20K files).
+    """
+    state = read_state_dict(path)
+    for prefix in DEPTH_BRANCH_PREFIXES:
+        part, _ = split_prefix(state, prefix)
+        if part:
+            aligned = one_channel_stem(backbone_state_from(part, depth_backbone), depth_backbone)
+            return load_state_dict(depth_backbone, aligned, strict=strict, source=f"{path} ({prefix}*)")
+    return None
+
+
 def _build_rednet(
     pretrained: Path | None, strict: bool, out_channels: int, drop_path_rate: float, kwargs: dict
 ) -> RedNetEncoder:
@@ -293,7 +324,8 @@ def build_encoder(
         pretrained: path of a local weight file for the backbone (never downloaded), loaded through
             :mod:`t4m.compat` (see :func:`load_backbone_state_dict`: plain / timm / official MiT, Swin and
             ConvNeXt / SegFormer / Trans4Map / t4m files). With ``modality="rgbd"`` the depth branch is
-            initialised from these RGB weights (stem averaged).
+            loaded from the file's own depth branch when it has one (``depth_backbone.*``, e.g. SUN-RGBD
+            pre-training, :func:`load_depth_branch`), else initialised from the RGB weights (stem averaged).
         head_dim: per-level projection width D of the head (256 for MiT, 768 for ConvNeXt / Swin, 64 for
             FAN in Trans4Map); unused by ``rednet``.
         out_channels: encoder output channels (64 in Trans4Map).
@@ -350,6 +382,7 @@ def build_encoder(
         net.feature_info.channels(), embed_dim=head_dim, out_channels=out_channels, fuse=fuse
     )
     encoder = EgocentricEncoder(net, head, depth_backbone=depth_net, adapter=adapter)
-    if depth_net is not None and pretrained is not None:
+    rgbd_pretrained = depth_net is not None and pretrained is not None
+    if rgbd_pretrained and load_depth_branch(depth_net, pretrained, pretrained_strict) is None:
         encoder.init_depth_from_rgb()
     return encoder

@@ -38,34 +38,20 @@ class Trans4MapOutput(NamedTuple):
     observed: Tensor
 
 
-class Trans4Map(nn.Module):
-    """Trans4Map: encoder, online projection, allocentric memory and map decoder in one module.
+class FrameEncoder(nn.Module):
+    """An egocentric encoder with t4m's input normalisation (the first stage of every mapping pipeline).
 
     Args:
         encoder: images (N, 3, H, W) normalised -> egocentric features (N, C, h, w) (``EgocentricEncoder``).
             An encoder whose ``modality`` attribute is ``"rgbd"`` is called as ``encoder(images, depth)`` with
             depth (N, 1, H, W) normalised by :meth:`normalize_depth`.
-        memory: a registered memory (``t4m.models.memory``): features (B, T, C, h, w) + winning pixels ->
-            memory (B, M, Hm, Wm).
-        decoder: memory (B, M, Hm, Wm) -> logits (B, num_classes, Hm, Wm) (:class:`MapDecoder`).
-        projector: :class:`t4m.geometry.MapProjector` giving the map size, resolution and ceiling margin.
     """
 
-    def __init__(
-        self, encoder: nn.Module, memory: nn.Module, decoder: nn.Module, projector: MapProjector
-    ) -> None:
+    def __init__(self, encoder: nn.Module) -> None:
         super().__init__()
         self.encoder = encoder
-        self.memory = memory
-        self.decoder = decoder
-        self.projector = projector
         self.register_buffer("rgb_mean", torch.tensor(IMAGENET_MEAN).view(1, 3, 1, 1), persistent=False)
         self.register_buffer("rgb_std", torch.tensor(IMAGENET_STD).view(1, 3, 1, 1), persistent=False)
-
-    @property
-    def map_size(self) -> tuple[int, int]:
-        """(Hm, Wm) of the predicted map, in cells."""
-        return tuple(self.projector.map_size)
 
     def normalize(self, rgb: Tensor) -> Tensor:
         """(N, 3, H, W) uint8 or float in [0, 255] -> float: /255 then ImageNet mean/std per channel."""
@@ -105,6 +91,32 @@ class Trans4Map(nn.Module):
         else:
             features = self.encoder(images)
         return features.view(batch, steps, *features.shape[1:])
+
+
+class Trans4Map(FrameEncoder):
+    """Trans4Map: encoder, online projection, allocentric memory and map decoder in one module.
+
+    Args:
+        encoder: images (N, 3, H, W) normalised -> egocentric features (N, C, h, w) (see
+            :class:`FrameEncoder`).
+        memory: a registered memory (``t4m.models.memory``): features (B, T, C, h, w) + winning pixels ->
+            memory (B, M, Hm, Wm).
+        decoder: memory (B, M, Hm, Wm) -> logits (B, num_classes, Hm, Wm) (:class:`MapDecoder`).
+        projector: :class:`t4m.geometry.MapProjector` giving the map size, resolution and ceiling margin.
+    """
+
+    def __init__(
+        self, encoder: nn.Module, memory: nn.Module, decoder: nn.Module, projector: MapProjector
+    ) -> None:
+        super().__init__(encoder)
+        self.memory = memory
+        self.decoder = decoder
+        self.projector = projector
+
+    @property
+    def map_size(self) -> tuple[int, int]:
+        """(Hm, Wm) of the predicted map, in cells."""
+        return tuple(self.projector.map_size)
 
     def forward(
         self,
@@ -146,6 +158,49 @@ class Trans4Map(nn.Module):
                 f"image sizes disagree: rgb frames are (H, W) = {(height, width)} but depth maps are "
                 f"{tuple(depth.shape[2:])}; pass depth at the RGB resolution"
             )
+        return self._map(self.encode(rgb, depth), depth, pose, intrinsics, world_shift, indices)
+
+    def map_features(
+        self,
+        features: Tensor,
+        depth: Tensor,
+        pose: Tensor,
+        intrinsics: Tensor,
+        world_shift: Tensor,
+        indices: Tensor | None = None,
+    ) -> Trans4MapOutput:
+        """Project, accumulate and decode egocentric features computed elsewhere (e.g. stored on disk by the
+        two-stage pipeline's frozen encoder, :class:`t4m.training.pipelines.OfflineFeatureTask`).
+
+        Args:
+            features: (B, T, C, h, w) egocentric features of the frames (what :meth:`encode` returns).
+            depth, pose, intrinsics, world_shift, indices: as :meth:`forward`; depth (B, T, H, W) gives the
+                image size the features cover.
+
+        Returns:
+            :class:`Trans4MapOutput`, as :meth:`forward`.
+        """
+        sizes = check_shape(features, ("B", "T", "C", "h", "w"), "features", hint="egocentric features")
+        check_shape(depth, ("B", "T", "H", "W"), "depth", hint="z-depth in metres, one map per frame")
+        check_shape(pose, ("B", "T", 4, 4), "pose", hint="one camera-to-world 4x4 matrix per frame")
+        check_shape(world_shift, ("B", 3), "world_shift", hint="world [x, y, z] of map cell (0, 0), metres")
+        for name, tensor in (("depth", depth), ("pose", pose), ("world_shift", world_shift)):
+            check_dim_match("B", name, tensor.shape[0], "features", sizes["B"])
+        for name, tensor in (("depth", depth), ("pose", pose)):
+            check_dim_match("T", name, tensor.shape[1], "features", sizes["T"])
+        return self._map(features, depth, pose, intrinsics, world_shift, indices)
+
+    def _map(
+        self,
+        features: Tensor,
+        depth: Tensor,
+        pose: Tensor,
+        intrinsics: Tensor,
+        world_shift: Tensor,
+        indices: Tensor | None,
+    ) -> Trans4MapOutput:
+        """Shape-checked :meth:`forward` after the encoder: projection, memory, decoder."""
+        batch, steps, height, width = depth.shape
         map_h, map_w = self.map_size
         if indices is None:
             with torch.no_grad():
@@ -156,11 +211,10 @@ class Trans4Map(nn.Module):
                 indices,
                 (batch, steps, map_h * map_w),
                 "indices",
-                hint=f"precomputed winners (B, T, Hm * Wm) for rgb (B, T) = {(batch, steps)} and map "
+                hint=f"precomputed winners (B, T, Hm * Wm) for frames (B, T) = {(batch, steps)} and map "
                 f"{(map_h, map_w)}",
             )
             observed = (indices >= 0).any(dim=1).view(batch, map_h, map_w)
-        features = self.encode(rgb, depth)
         memory = self.memory(features, indices, (height, width), (map_h, map_w))
         return Trans4MapOutput(logits=self.decoder(memory), observed=observed)
 

@@ -35,8 +35,129 @@ def observed_cross_entropy(logits: torch.Tensor, target: torch.Tensor, mask: tor
     return (loss * weight).sum() / weight.sum().clamp_min(1.0)
 
 
-class MapSegmentationTask(L.LightningModule):
-    """Egocentric frames in, allocentric semantic map out: loss, optimisation and map metrics.
+class MapTask(L.LightningModule):
+    """A mapping pipeline under training: loss, optimisation and map metrics around a ``net``.
+
+    Subclasses build ``net`` (the pipeline's module) and may change :meth:`forward` (batch -> map output)
+    and :meth:`_loss`; the rest (logging, validation / test metrics, optimiser and schedule) is shared by
+    every pipeline of :mod:`t4m.training.pipelines` and :class:`MapSegmentationTask`.
+
+    Args:
+        net: the pipeline's module; :meth:`forward` maps a batch through it.
+        optimizer: partial optimiser taking the trainable parameters, or ``None`` for a pipeline that learns
+            nothing.
+        scheduler: partial LR scheduler taking the optimiser, or ``None``.
+        scheduler_interval: ``"epoch"`` or ``"step"``: when the scheduler steps. A per-step scheduler is
+            also given ``total_steps``, the run's number of optimiser steps.
+        num_classes: labels predicted.
+        exclude_labels: labels left out of the metric means (Replica: fireplace).
+    """
+
+    def __init__(
+        self,
+        net: nn.Module,
+        optimizer: Callable[..., torch.optim.Optimizer] | None,
+        scheduler: Callable[..., torch.optim.lr_scheduler.LRScheduler] | None = None,
+        scheduler_interval: str = "epoch",
+        num_classes: int = NUM_CLASSES,
+        exclude_labels: Sequence[int] = (),
+    ) -> None:
+        super().__init__()
+        self.net = net
+        if scheduler_interval not in ("epoch", "step"):
+            raise ValueError(f"scheduler_interval must be 'epoch' or 'step', got {scheduler_interval!r}.")
+        self.optimizer_factory = optimizer
+        self.scheduler_factory = scheduler
+        self.scheduler_interval = scheduler_interval
+        self.val_metrics = MapMetrics(num_classes, exclude_labels=exclude_labels)
+        self.test_metrics = MapMetrics(num_classes, exclude_labels=exclude_labels)
+        self.last_results: dict[str, dict[str, torch.Tensor]] = {}
+
+    @property
+    def learns(self) -> bool:
+        """Whether training changes anything: the pipeline has an optimiser and trainable parameters."""
+        return self.optimizer_factory is not None and any(p.requires_grad for p in self.parameters())
+
+    def resource_report(self) -> dict[str, float]:
+        """What the pipeline needs beyond training itself, for Table 3: ``storage_bytes`` on disk beside
+        the dataset (the two-stage pipeline's stored features; 0 for one-stage pipelines)."""
+        return {"storage_bytes": 0.0}
+
+    def forward(self, batch: Batch) -> Trans4MapOutput:
+        return self.net(
+            batch["rgb"],
+            batch["depth"],
+            batch["pose"],
+            batch["intrinsics"],
+            batch["world_shift"],
+            indices=batch.get("indices"),
+        )
+
+    def _loss(self, batch: Batch) -> tuple[torch.Tensor | None, Trans4MapOutput]:
+        """(loss or None for a pipeline without one, map output) of a batch: cross-entropy on the cells
+        both the ground truth and the frames observe."""
+        out = self(batch)
+        mask = batch["observed"] & out.observed
+        return observed_cross_entropy(out.logits, batch["semmap"], mask), out
+
+    def training_loss(self, batch: Batch) -> torch.Tensor:
+        """The loss a training step minimises (default: the map loss of :meth:`_loss`)."""
+        loss, _ = self._loss(batch)
+        if loss is None:
+            raise ValueError(f"{type(self).__name__} has no training loss: it learns nothing.")
+        return loss
+
+    def training_step(self, batch: Batch, batch_idx: int) -> torch.Tensor:
+        loss = self.training_loss(batch)
+        self.log("train/loss", loss, prog_bar=True, batch_size=batch["depth"].shape[0], sync_dist=True)
+        return loss
+
+    def _eval_step(self, batch: Batch, stage: str, metrics: MapMetrics) -> None:
+        loss, out = self._loss(batch)
+        metrics.update(out.logits.argmax(1), batch["semmap"], batch["observed"])
+        if loss is not None:
+            self.log(f"{stage}/loss", loss, prog_bar=True, batch_size=batch["depth"].shape[0], sync_dist=True)
+
+    def validation_step(self, batch: Batch, batch_idx: int) -> None:
+        self._eval_step(batch, "val", self.val_metrics)
+
+    def test_step(self, batch: Batch, batch_idx: int) -> None:
+        self._eval_step(batch, "test", self.test_metrics)
+
+    def _log_epoch(self, stage: str, metrics: MapMetrics) -> None:
+        # compute() reduces the confusion matrix over all processes, so every rank holds the same values;
+        # sync_dist then averages identical numbers (and keeps Lightning from warning about DDP logging).
+        results = metrics.compute()
+        metrics.reset()
+        self.last_results[stage] = {k: v.detach().cpu() for k, v in results.items()}
+        scalars = {f"{stage}/{k}": v for k, v in flatten_metrics(results).items()}
+        self.log(f"{stage}/miou", scalars.pop(f"{stage}/miou"), prog_bar=True, sync_dist=True)
+        self.log_dict(scalars, sync_dist=True)
+
+    def on_validation_epoch_end(self) -> None:
+        self._log_epoch("val", self.val_metrics)
+
+    def on_test_epoch_end(self) -> None:
+        self._log_epoch("test", self.test_metrics)
+
+    def configure_optimizers(self) -> dict[str, Any]:
+        if self.optimizer_factory is None:
+            raise ValueError(f"{type(self).__name__} learns nothing: it has no optimizer to configure.")
+        optimizer = self.optimizer_factory(params=[p for p in self.parameters() if p.requires_grad])
+        if self.scheduler_factory is None:
+            return {"optimizer": optimizer}
+        kwargs = {}
+        if self.scheduler_interval == "step":
+            kwargs["total_steps"] = int(self.trainer.estimated_stepping_batches)
+        scheduler = self.scheduler_factory(optimizer=optimizer, **kwargs)
+        return {
+            "optimizer": optimizer,
+            "lr_scheduler": {"scheduler": scheduler, "interval": self.scheduler_interval},
+        }
+
+
+class MapSegmentationTask(MapTask):
+    """Egocentric frames in, allocentric semantic map out: the one-stage Trans4Map trained end to end.
 
     The parts are built by Hydra from ``model/backbone``, ``model/memory`` and friends and composed
     here into a :class:`~t4m.models.trans4map.Trans4Map`.
@@ -68,81 +189,18 @@ class MapSegmentationTask(L.LightningModule):
         num_classes: int = NUM_CLASSES,
         exclude_labels: Sequence[int] = (),
     ) -> None:
-        super().__init__()
-        self.save_hyperparameters(logger=False, ignore=["backbone", "memory", "projector", "decoder"])
-        built = getattr(backbone, "modality", "rgb")
-        if built != modality:
-            raise ValueError(
-                f"model.modality is {modality!r} but the backbone was built as {built!r}: set "
-                f"model.modality={built} (or drop a separate model.backbone.modality override)."
-            )
+        check_modality(backbone, modality)
         decoder = decoder if decoder is not None else MapDecoder(memory.out_channels, num_classes)
-        self.net = Trans4Map(encoder=backbone, memory=memory, decoder=decoder, projector=projector)
-        if scheduler_interval not in ("epoch", "step"):
-            raise ValueError(f"scheduler_interval must be 'epoch' or 'step', got {scheduler_interval!r}.")
-        self.optimizer_factory = optimizer
-        self.scheduler_factory = scheduler
-        self.scheduler_interval = scheduler_interval
-        self.val_metrics = MapMetrics(num_classes, exclude_labels=exclude_labels)
-        self.test_metrics = MapMetrics(num_classes, exclude_labels=exclude_labels)
-        self.last_results: dict[str, dict[str, torch.Tensor]] = {}
+        net = Trans4Map(encoder=backbone, memory=memory, decoder=decoder, projector=projector)
+        super().__init__(net, optimizer, scheduler, scheduler_interval, num_classes, exclude_labels)
+        self.save_hyperparameters(logger=False, ignore=["backbone", "memory", "projector", "decoder"])
 
-    def forward(self, batch: Batch) -> Trans4MapOutput:
-        return self.net(
-            batch["rgb"],
-            batch["depth"],
-            batch["pose"],
-            batch["intrinsics"],
-            batch["world_shift"],
-            indices=batch.get("indices"),
+
+def check_modality(backbone: nn.Module, modality: str) -> None:
+    """Raise when ``model.modality`` is not the modality the backbone was built with."""
+    built = getattr(backbone, "modality", "rgb")
+    if built != modality:
+        raise ValueError(
+            f"model.modality is {modality!r} but the backbone was built as {built!r}: set "
+            f"model.modality={built} (or drop a separate model.backbone.modality override)."
         )
-
-    def _loss(self, batch: Batch) -> tuple[torch.Tensor, Trans4MapOutput]:
-        out = self(batch)
-        mask = batch["observed"] & out.observed
-        return observed_cross_entropy(out.logits, batch["semmap"], mask), out
-
-    def training_step(self, batch: Batch, batch_idx: int) -> torch.Tensor:
-        loss, _ = self._loss(batch)
-        self.log("train/loss", loss, prog_bar=True, batch_size=batch["rgb"].shape[0], sync_dist=True)
-        return loss
-
-    def _eval_step(self, batch: Batch, stage: str, metrics: MapMetrics) -> None:
-        loss, out = self._loss(batch)
-        metrics.update(out.logits.argmax(1), batch["semmap"], batch["observed"])
-        self.log(f"{stage}/loss", loss, prog_bar=True, batch_size=batch["rgb"].shape[0], sync_dist=True)
-
-    def validation_step(self, batch: Batch, batch_idx: int) -> None:
-        self._eval_step(batch, "val", self.val_metrics)
-
-    def test_step(self, batch: Batch, batch_idx: int) -> None:
-        self._eval_step(batch, "test", self.test_metrics)
-
-    def _log_epoch(self, stage: str, metrics: MapMetrics) -> None:
-        # compute() reduces the confusion matrix over all processes, so every rank holds the same values;
-        # sync_dist then averages identical numbers (and keeps Lightning from warning about DDP logging).
-        results = metrics.compute()
-        metrics.reset()
-        self.last_results[stage] = {k: v.detach().cpu() for k, v in results.items()}
-        scalars = {f"{stage}/{k}": v for k, v in flatten_metrics(results).items()}
-        self.log(f"{stage}/miou", scalars.pop(f"{stage}/miou"), prog_bar=True, sync_dist=True)
-        self.log_dict(scalars, sync_dist=True)
-
-    def on_validation_epoch_end(self) -> None:
-        self._log_epoch("val", self.val_metrics)
-
-    def on_test_epoch_end(self) -> None:
-        self._log_epoch("test", self.test_metrics)
-
-    def configure_optimizers(self) -> dict[str, Any]:
-        optimizer = self.optimizer_factory(params=self.parameters())
-        if self.scheduler_factory is None:
-            return {"optimizer": optimizer}
-        kwargs = {}
-        if self.scheduler_interval == "step":
-            kwargs["total_steps"] = int(self.trainer.estimated_stepping_batches)
-        scheduler = self.scheduler_factory(optimizer=optimizer, **kwargs)
-        return {
-            "optimizer": optimizer,
-            "lr_scheduler": {"scheduler": scheduler, "interval": self.scheduler_interval},
-        }

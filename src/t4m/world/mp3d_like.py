@@ -12,9 +12,10 @@ release (README, "Matterport3D and Replica"), so that the Matterport3D loaders,
   its frames are projected onto the floor map, and a crop of the preset's map size is centred on the
   observed cells at integer cell offsets, clipped to the floor (``info_training_data_crops.json``
   ``dim`` = [min_y, max_y, min_x, max_x], max inclusive). Crop files ``smnet_training_data/{env}_{k}.h5``
-  hold ``rgb``, ``depth``, ``sensor_positions``, ``sensor_rotations``, ``projection_indices`` (world points
-  of every pixel) and ``masks_outliers`` (no depth); the crop's ground truth is the floor ground truth's
-  slice (``smnet_training_data_semmap.h5`` / ``.json``); the maxH files
+  hold ``rgb``, ``depth``, ``sensor_positions``, ``sensor_rotations``, ``semantic`` (per-pixel labels, as
+  the tours), ``projection_indices`` (world points of every pixel) and ``masks_outliers`` (no depth); the
+  crop's ground truth is the floor ground truth's slice (``smnet_training_data_semmap.h5`` / ``.json``);
+  the maxH files
   ``smnet_training_data_maxHIndices_{split}/{env}_{k}.h5`` follow the published rules
   (:func:`published_maxh`);
 - ``envs_splits.json`` with the synthetic scenes, and t4m's ``t4m_fixture.json`` (what was written, for
@@ -65,7 +66,8 @@ __all__ = [
     "write_mp3d_like",
 ]
 
-FIXTURE_FORMAT = "t4m-mp3d-like/1"
+FIXTURE_FORMAT = "t4m-mp3d-like/2"
+"""Version 2 adds the frames' ``semantic`` labels to crops and tours (older folders are rewritten)."""
 FIXTURE_FILE = "t4m_fixture.json"
 """t4m's record of what :func:`write_mp3d_like` wrote (the published layout has no such file)."""
 DEFAULT_ENVS = {"train": 1, "val": 1, "test": 1}
@@ -212,15 +214,22 @@ def _gzip() -> dict:
 
 
 def _write_frames(
-    path: Path, rgb: torch.Tensor, depth: torch.Tensor, pose: torch.Tensor, intrinsics: torch.Tensor
+    path: Path,
+    rgb: torch.Tensor,
+    depth: torch.Tensor,
+    pose: torch.Tensor,
+    intrinsics: torch.Tensor,
+    label: torch.Tensor,
 ) -> dict[str, torch.Tensor]:
-    """Write the per-frame datasets of a crop or tour file; return them as the loaders read them back
-    (``rgb``, ``depth`` metres, ``pose``, ``intrinsics``)."""
+    """Write the per-frame datasets of a crop or tour file (``semantic``: the (T, H, W) per-pixel labels);
+    return them as the loaders read them back (``rgb``, ``depth`` metres, ``pose``, ``intrinsics``, ...)."""
     stored = encode_frames(depth, pose)
     height, width = depth.shape[-2:]
     with h5py.File(path, "w") as f:
         f.create_dataset("rgb", data=rgb.numpy(), chunks=(1, height, width, 3), **_gzip())
         f.create_dataset("depth", data=stored["depth"], chunks=(1, height, width), **_gzip())
+        labels = label.numpy().astype(np.uint8)
+        f.create_dataset("semantic", data=labels, chunks=(1, height, width), **_gzip())
         f.create_dataset("sensor_positions", data=stored["sensor_positions"])
         f.create_dataset("sensor_rotations", data=stored["sensor_rotations"])
         if not torch.equal(intrinsics.float(), smnet_intrinsics(height, width)):
@@ -261,7 +270,9 @@ def _write_scene(
         scene, walk.pose, intrinsics, spec.height, spec.width, generator,
         tile=spec.tile, pairs_per_chunk=spec.pairs_per_chunk,
     )  # fmt: skip
-    tour = _write_frames(staging / TOURS_DIR / f"{env}.h5", frames.rgb, frames.depth, walk.pose, intrinsics)
+    tour = _write_frames(
+        staging / TOURS_DIR / f"{env}.h5", frames.rgb, frames.depth, walk.pose, intrinsics, frames.label
+    )
     observed = project_to_map(
         tour["depth"][None], tour["intrinsics"], tour["pose"][None], floor_shift[None], floor_size, res
     ).observed[0]
@@ -296,7 +307,7 @@ def _write_crop(
     res, map_size = spec.resolution, spec.map_size
     walk = generate_crop(scene, spec, generator, name)  # a rendered walk that sees some furniture
     path = staging / CROP_DIR / f"{name}.h5"
-    crop = _write_frames(path, walk.rgb, walk.depth, walk.pose, walk.intrinsics)
+    crop = _write_frames(path, walk.rgb, walk.depth, walk.pose, walk.intrinsics, walk.label)
     depth, pose, intrinsics = crop["depth"], crop["pose"], crop["intrinsics"]
 
     floor_shift = torch.tensor(shift, dtype=torch.float32)

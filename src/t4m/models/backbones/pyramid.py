@@ -4,18 +4,27 @@
   backbone takes any input size and yields levels of (ceil(H / r), ceil(W / r)).
 - :func:`forward_level`: one pyramid level of a timm feature model from the previous one, which the RGB-D
   encoder needs to add the depth features into the RGB stream after every stage.
-- :func:`init_depth_from_rgb`: initialise a 1-channel depth branch from the RGB one (stem averaged).
+- :func:`init_depth_from_rgb`: initialise a 1-channel depth branch from the RGB one (stem averaged);
+  :func:`one_channel_stem` fits any RGB-stem weights to a depth branch.
 """
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
 
 import torch
 from timm.models._features import FeatureDictNet, FeatureGetterNet
 from torch import nn
 
-__all__ = ["BackboneAdapter", "backbone_adapter", "forward_level", "init_depth_from_rgb", "num_levels"]
+__all__ = [
+    "BackboneAdapter",
+    "backbone_adapter",
+    "forward_level",
+    "init_depth_from_rgb",
+    "num_levels",
+    "one_channel_stem",
+]
 
 
 @dataclass(frozen=True)
@@ -93,16 +102,35 @@ def forward_level(net: nn.Module, level: int, x: torch.Tensor) -> torch.Tensor:
 
 
 @torch.no_grad()
+def one_channel_stem(state: Mapping[str, torch.Tensor], depth_net: nn.Module) -> dict[str, torch.Tensor]:
+    """``state`` made to fit a 1-channel depth branch: a kernel whose shape differs from ``depth_net``'s only
+    in its input channels (an RGB stem, (C, 3, k, k) for (C, 1, k, k)) is averaged over them; every other
+    tensor is returned unchanged (so a strict load still reports what does not fit)."""
+    expected = depth_net.state_dict()
+    out = dict(state)
+    for key, source in state.items():
+        target = expected.get(key)
+        if (
+            target is not None
+            and source.shape != target.shape
+            and source.ndim == 4
+            and target.shape[1] == 1
+            and source.shape[:1] + source.shape[2:] == target.shape[:1] + target.shape[2:]
+        ):
+            out[key] = source.mean(dim=1, keepdim=True)
+    return out
+
+
 def init_depth_from_rgb(depth_net: nn.Module, rgb_net: nn.Module) -> None:
     """Copy the RGB branch's weights into the depth branch of the same architecture.
 
     Every tensor is copied; the stem, whose input channels differ (3 for RGB, 1 for depth), gets the RGB
-    kernel averaged over its input channels.
+    kernel averaged over its input channels (:func:`one_channel_stem`).
 
     Raises:
         ValueError: the branches' keys differ, or a shape differs other than in the stem's input channels.
     """
-    rgb = rgb_net.state_dict()
+    rgb = one_channel_stem(rgb_net.state_dict(), depth_net)
     depth = depth_net.state_dict()
     if set(rgb) != set(depth):
         missing = sorted(set(rgb) ^ set(depth))[:5]
@@ -110,12 +138,5 @@ def init_depth_from_rgb(depth_net: nn.Module, rgb_net: nn.Module) -> None:
     for key, target in depth.items():
         source = rgb[key]
         if source.shape != target.shape:
-            if (
-                source.ndim == 4
-                and target.shape[1] == 1
-                and source.shape[:1] + source.shape[2:] == (target.shape[:1] + target.shape[2:])
-            ):
-                source = source.mean(dim=1, keepdim=True)
-            else:
-                raise ValueError(f"{key}: RGB shape {tuple(source.shape)} vs depth {tuple(target.shape)}")
+            raise ValueError(f"{key}: RGB shape {tuple(source.shape)} vs depth {tuple(target.shape)}")
         target.copy_(source)

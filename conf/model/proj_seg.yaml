@@ -1,0 +1,18 @@
+# Two-stage Proj. -> Seg. (paper Fig. 2 (a)): every crop's frames projected by the max-height rule into a top-down
+# image (the highest point's RGB per cell, and its height above the floor), then a 2D segmentation network (any
+# backbone + a per-pixel head) trained on those images with the map loss.
+defaults:
+  - backbone: mit_b0
+  - pretrain: none
+  - optim: quickstart
+  - _self_
+
+_target_: t4m.training.pipelines.TopDownSegmentationTask
+modality: rgbd        # rgbd: RGB + height (the height map in the depth branch) | rgb: the image alone
+num_classes: 13
+exclude_labels: []
+projector:
+  _target_: t4m.geometry.MapProjector
+  map_size: ${data.map_size}
+  resolution: ${data.resolution}
+  ceiling_margin: 0.5

@@ -1,0 +1,22 @@
+# Seg. GT -> Proj. (paper Table 1's upper bound): the frames' ground-truth labels (`semantic` in the crop and tour
+# files) projected onto the map by the max-height rule; nothing is learned, t4m-train validates (and tests) it.
+# The part slots of the learned pipelines are kept (and emptied below) so that table-wide overrides of
+# model/backbone, model/pretrain and model/optim compose for this row too.
+defaults:
+  - backbone: mit_b0
+  - pretrain: none
+  - optim: quickstart
+  - _self_
+
+_target_: t4m.training.pipelines.LabelProjectionTask
+backbone: null
+optimizer: null
+scheduler: null
+fusion: winner        # winner: the highest point's label | vote: the most frequent label of the cell's points
+num_classes: 13
+exclude_labels: []
+projector:
+  _target_: t4m.geometry.MapProjector
+  map_size: ${data.map_size}
+  resolution: ${data.resolution}
+  ceiling_margin: 0.5

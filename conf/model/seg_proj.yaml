@@ -1,0 +1,20 @@
+# Two-stage Seg. -> Proj. (paper Fig. 2 (b)): an egocentric segmenter (any backbone + a per-pixel head at image
+# resolution) trained with cross-entropy on the frames' labels (`semantic`), then its labels projected onto the
+# map by the max-height rule (fusion=winner), or by a per-cell vote of all points' labels (fusion=vote:
+# label-histogram fusion, the paper's "Semantic SLAM" row). Validation and test score the projected map.
+defaults:
+  - backbone: mit_b0
+  - pretrain: none
+  - optim: quickstart
+  - _self_
+
+_target_: t4m.training.pipelines.SegmenterTask
+modality: rgb         # rgbd: the segmenter's encoder takes depth too
+fusion: winner        # winner | vote
+num_classes: 13
+exclude_labels: []
+projector:
+  _target_: t4m.geometry.MapProjector
+  map_size: ${data.map_size}
+  resolution: ${data.resolution}
+  ceiling_margin: 0.5

@@ -1,0 +1,26 @@
+# Two-stage SMNet (paper Fig. 2 (c), Table 3's two-stage row): a frozen egocentric encoder (RedNet, RGB-D, as
+# SMNet; any model/backbone) encodes every frame once and its features are stored under feature_cache (keyed by
+# the encoder weights' digest and the frame file's content, so later runs reuse them); the memory (SMNet: one
+# GRU) and the map decoder then train on the stored features. The encoder's weights: model/pretrain (a weight
+# file, e.g. sunrgbd for RedNet) or encoder_from (a finished seg_proj / trans4map run's checkpoint, whose
+# backbone and modality model/backbone and model.modality must match).
+defaults:
+  - backbone: rednet
+  - pretrain: none
+  - memory: gru
+  - optim: quickstart
+  - _self_
+
+_target_: t4m.training.pipelines.OfflineFeatureTask
+modality: rgbd
+feature_cache: ${paths.cache_dir}/features
+feature_dtype: float32   # float16 halves the storage
+encoder_from: null
+chunk_frames: 8          # frames encoded at a time while storing
+num_classes: 13
+exclude_labels: []
+projector:
+  _target_: t4m.geometry.MapProjector
+  map_size: ${data.map_size}
+  resolution: ${data.resolution}
+  ceiling_margin: 0.5
