@@ -2,8 +2,8 @@
 # Smoke runs (as lightning-hydra-template's debug configs): every row of a paper table in minutes on a CPU,
 #   t4m-train -m experiment=table1_mp3d debug=smoke      then      t4m-tables logs/table1_mp3d/multiruns/<date>
 # The models stay as the experiment builds them; the data become the Matterport3D-like fixture (written on
-# first use; data=synthetic_tiny on the command line for the procedural world), 2 frames a crop, 2 training
-# steps and 1 validation batch, no pre-trained weight files, and the Replica test scenes are replaced by the
+# first use; data=synthetic_tiny on the command line for the procedural world), 2 frames a crop, 1 training
+# step and 1 validation batch, no pre-trained weight files, and the Replica test scenes are replaced by the
 # fixture's whole floors. The numbers check that everything runs, not the paper.
 defaults:
   - override /data: mp3d_fixture
@@ -19,7 +19,7 @@ data:
 trainer:
   max_epochs: 1
   max_time: null
-  limit_train_batches: 2
+  limit_train_batches: 1
   limit_val_batches: 1
   num_sanity_val_steps: 0
   log_every_n_steps: 1

@@ -7,6 +7,7 @@ from pathlib import Path
 import hydra
 import lightning as L
 import pytest
+import torch
 from hydra import compose, initialize_config_dir
 from omegaconf import DictConfig
 
@@ -103,3 +104,45 @@ def test_modality_switch_builds_the_dual_modal_encoder(tmp_path: Path) -> None:
 def test_unknown_option_lists_the_valid_ones(tmp_path: Path) -> None:
     with pytest.raises(Exception, match="mit_b0"):
         _compose(["model/backbone=mit_b9"], tmp_path)
+
+
+def _rows(table: str) -> list[str]:
+    return sorted(f"{table}/{p.stem}" for p in (CONFIG_DIR / "row" / table).glob("*.yaml"))
+
+
+@pytest.mark.parametrize(
+    ("experiment", "row"),
+    [("table1_mp3d", row) for row in _rows("table1")] + [("table6_sources", row) for row in _rows("table6")],
+)
+def test_every_table_row_builds_its_model(experiment: str, row: str, tmp_path: Path) -> None:
+    """Each row of the paper tables composes (with and without debug=smoke) and builds its pipeline (on the
+    meta device: no memory, no initialisation); the paper's rows name local pre-trained weight files, smoke
+    runs none."""
+    paper = _compose([f"experiment={experiment}", f"row={row}"], tmp_path)
+    assert paper.table_row == row.split("/")[1] and paper.data.frames in (4, 20)
+    if paper.model.backbone is not None:
+        assert str(paper.model.backbone.pretrained).startswith(str(Path(paper.paths.weights_dir)))
+    cfg = _compose([f"experiment={experiment}", f"row={row}", "debug=smoke"], tmp_path)
+    assert cfg.data.frames == 2 and cfg.trainer.accelerator == "cpu" and cfg.debug_mode == "smoke"
+    with torch.device("meta"):
+        task = hydra.utils.instantiate(cfg.model)
+    assert isinstance(task, L.LightningModule)
+    assert task.hparams.get("exclude_labels", []) == []
+
+
+def test_table_sweeps_name_existing_rows(tmp_path: Path) -> None:
+    for experiment in ("table1_mp3d", "table2_replica", "table3_resources", "table6_sources"):
+        with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
+            cfg = compose("train", overrides=[f"experiment={experiment}"], return_hydra_config=True)
+        rows = str(cfg.hydra.sweeper.params.row).split(",")
+        assert all((CONFIG_DIR / "row" / f"{row}.yaml").is_file() for row in rows), rows
+        keys = {str(row.key) for row in cfg.table.rows}
+        assert {row.split("/")[1] for row in rows} == keys, experiment
+
+
+@pytest.mark.parametrize("source", ["imagenet", "ade20k", "sunrgbd"])
+def test_pretrain_options_name_a_weight_file_per_backbone(source: str, tmp_path: Path) -> None:
+    cfg = _compose([f"model/pretrain={source}", "model/backbone=mit_b3"], tmp_path)
+    assert cfg.model.backbone.pretrained == f"{cfg.paths.weights_dir}/{source}/mit_b3.pth"
+    with pytest.raises(Exception, match="pretrained backbone weights not found"):
+        hydra.utils.instantiate(cfg.model)

@@ -140,3 +140,22 @@ def test_build_trans4map_rgbd_forward_backward() -> None:
     assert out.logits.shape == (1, 13, *MAP)
     out.logits.permute(0, 2, 3, 1)[out.observed].logsumexp(-1).mean().backward()
     assert stem(net.encoder.depth_backbone).weight.grad.abs().sum() > 0
+
+
+def test_rgbd_weights_with_their_own_depth_branch_load_both(tmp_path) -> None:
+    """SUN-RGBD-style weights: an RGB-D encoder's state with separate RGB and depth branches."""
+    torch.manual_seed(0)
+    source = build_encoder("mit_b0", modality="rgbd")
+    path = tmp_path / "sunrgbd_mit_b0.pth"
+    torch.save(source.state_dict(), path)
+    loaded = build_encoder("mit_b0", pretrained=path, modality="rgbd")
+    for branch in ("backbone", "depth_backbone"):
+        ours, theirs = getattr(loaded, branch).state_dict(), getattr(source, branch).state_dict()
+        assert all(torch.equal(ours[k], theirs[k]) for k in ours), branch
+    # a file with an RGB backbone only initialises the depth branch from it
+    torch.save({f"backbone.{k}": v for k, v in source.backbone.state_dict().items()}, path)
+    shared = build_encoder("mit_b0", pretrained=path, modality="rgbd")
+    stem = "model.patch_embed1.proj.weight"
+    assert torch.allclose(
+        shared.depth_backbone.state_dict()[stem], source.backbone.state_dict()[stem].mean(1, True)
+    )

@@ -334,11 +334,11 @@ def main(argv: Sequence[str] | None = None) -> int:
                 f"--sort {args.sort!r} is neither 'run', an override key nor a metric key of these runs"
             )
         runs = sort_runs(runs, args.sort, reverse=args.reverse)
+    spec = table_spec(runs) if args.metrics is None else None
     finished = [run for run in runs if run.metrics]
-    for key in metrics:
+    for key in metrics if spec is None else ():
         if finished and not any(key in run.metrics for run in finished):
             print(f"t4m-tables: warning: no run has metric {key!r}", file=sys.stderr)
-    spec = table_spec(runs) if args.metrics is None else None
     table = render(
         paper_table(runs, spec) if spec is not None else multirun_table(runs, metrics), args.format
     )

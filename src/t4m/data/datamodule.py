@@ -117,7 +117,10 @@ class CropsDataModule(L.LightningDataModule):
 
     def setup(self, stage: str | None = None) -> None:
         wanted = {"fit": ("train", "val"), "validate": ("val",), "test": ("test",), "predict": ("test",)}
-        for split in wanted.get(stage, ("train", "val")):
+        splits = wanted.get(stage, ("train", "val"))
+        if stage in ("test", "predict"):  # data without test crops is tested on other loaders (or floors)
+            splits = tuple(split for split in splits if split in self.split_names())
+        for split in splits:
             self.dataset(split)
 
     def use_features(self, split: str, entries: dict[str, Path]) -> None:

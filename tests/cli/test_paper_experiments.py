@@ -1,0 +1,113 @@
+"""The paper-table experiments end to end as a user runs them: ``t4m-train -m experiment=<table> debug=smoke``
+on the Matterport3D-like fixture, then ``t4m-tables`` on the sweep folder (every row with numbers)."""
+
+from __future__ import annotations
+
+import json
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from t4m.cli.tables import main as tables
+
+NUMBER = re.compile(r"^[+-]?\d+\.\d+%?$")
+
+
+def sweep(experiment: str, root: Path, out: Path, *overrides: str) -> Path:
+    """Run ``t4m-train -m experiment=... debug=smoke`` on the fixture at ``root``; return the sweep folder."""
+    folder = out / experiment
+    cmd = [
+        sys.executable,
+        "-m",
+        "t4m.cli.train",
+        "-m",
+        f"experiment={experiment}",
+        "debug=smoke",
+        f"data.root={root}",
+        f"paths.log_dir={out / 'logs'}",
+        f"paths.cache_dir={out / 'cache'}",
+        f"hydra.sweep.dir={folder}",
+        *overrides,
+    ]
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=1200)
+    assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-4000:]
+    return folder
+
+
+def table_rows(text: str) -> list[list[str]]:
+    """The body rows of the first Markdown table in ``text``, cells stripped."""
+    lines = [line for line in text.splitlines() if line.startswith("|")]
+    end = next((i for i in range(2, len(lines)) if lines[i].startswith("| Method ")), len(lines))
+    return [[cell.strip() for cell in line.strip("|").split("|")] for line in lines[2:end]]
+
+
+def measured(cell: str) -> str:
+    """The measured part of a "t4m (paper)" cell."""
+    return cell.split(" (")[0]
+
+
+@pytest.fixture(scope="module")
+def runs(mp3d_like: Path, tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    out = tmp_path_factory.mktemp("paper")
+    table1 = sweep("table1_mp3d", mp3d_like, out)
+    return {
+        "table1_mp3d": table1,
+        "table2_replica": sweep("table2_replica", mp3d_like, out, f"weights_from={table1}"),
+        "table3_resources": sweep("table3_resources", mp3d_like, out),
+        # the nine rows differ in backbone, pre-training, frames and modality; MiT-B0 keeps the test short
+        # (building every row's own backbone is tested in tests/cli/test_configs.py)
+        "table6_sources": sweep(
+            "table6_sources", mp3d_like, out, "model/backbone=mit_b0", "callbacks.map_snapshot=null"
+        ),
+    }
+
+
+@pytest.mark.parametrize(
+    ("experiment", "rows", "columns"),
+    [
+        ("table1_mp3d", 7, (1, 4)),  # Acc, mIoU of the seven rows (SMNet twice)
+        ("table2_replica", 6, (1, 4)),
+        ("table6_sources", 9, (5,)),  # mIoU
+    ],
+)
+def test_every_row_has_numbers(runs, capsys, experiment: str, rows: int, columns: tuple[int, ...]) -> None:
+    assert tables([str(runs[experiment])]) == 0
+    body = table_rows(capsys.readouterr().out)
+    assert len(body) == rows, body
+    for row in body:
+        assert all(NUMBER.match(measured(row[c])) for c in columns), row
+        assert "(" in row[columns[0]]  # the paper's value beside
+
+
+def test_table1_jobs_hold_whole_floor_test_numbers(runs) -> None:
+    for job in sorted(p for p in runs["table1_mp3d"].iterdir() if p.is_dir()):
+        metrics = json.loads((job / "metrics.json").read_text())
+        assert {"test/acc", "test/miou", "test/mbf1", "test/mrecall", "test/mprecision"} <= set(metrics), job
+        assert (job / "test" / "semmap").is_dir() and (job / "checkpoints" / "last.ckpt").exists()
+    gt = json.loads((runs["table1_mp3d"] / "0" / "metrics.json").read_text())
+    assert gt["test/acc"] > 0.9  # Seg. GT -> Proj. maps the fixture's floor almost exactly
+
+
+def test_table2_tests_the_table1_checkpoints_on_the_replica_stand_in(runs) -> None:
+    for job in sorted(p for p in runs["table2_replica"].iterdir() if p.is_dir()):
+        metrics = json.loads((job / "metrics.json").read_text())
+        assert "test/miou" in metrics and "miou" not in metrics  # tested only, not trained
+        assert "resources/epochs" not in metrics
+
+
+def test_table3_prints_change_and_extrapolation(runs, capsys) -> None:
+    assert tables([str(runs["table3_resources"])]) == 0
+    out = capsys.readouterr().out
+    body = table_rows(out)
+    assert [row[0].split(" (")[0] for row in body] == ["Two-stage", "One-stage", "Change"]
+    for row in body[:2]:
+        assert all(NUMBER.match(measured(cell)) for cell in row[1:]), row
+    assert all(NUMBER.match(measured(cell)) for cell in body[2][1:6]), body[2]  # mIoU change may be 0 / 0
+    assert measured(body[2][1]) == "-100.0%"  # one-stage stores nothing
+    assert "C = 102 train scenes x 50 crops = 5100" in out
+    for fmt, marker in (("csv", "Storage (TB) (paper)"), ("latex", r"\begin{tabular}")):
+        assert tables([str(runs["table3_resources"]), "--format", fmt]) == 0
+        assert marker in capsys.readouterr().out
