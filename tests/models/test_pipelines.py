@@ -130,3 +130,11 @@ def test_segmenters_predict_at_input_size_and_stream() -> None:
         streamed = pipeline.infer_tour(chunks, (30, 30), intrinsics, shift)
         assert whole.logits.shape == (1, 13, 30, 30)
         assert torch.allclose(whole.logits, streamed.logits, atol=1e-5)
+
+
+def test_labels_outside_the_label_set_are_refused() -> None:
+    frames = disagreeing_frames()
+    frames["semantic"][0, 0, 0, 0] = 13
+    for fusion in ("winner", "vote"):
+        with pytest.raises(ValueError, match=r"\[0, 13\)"):
+            _cell_label(fusion, frames)

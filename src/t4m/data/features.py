@@ -229,10 +229,6 @@ class FeatureCrops(Dataset):
         self.crops = crops
         self.entries = dict(entries)
 
-    @property
-    def names(self) -> list[str]:
-        return self.crops.names
-
     def __len__(self) -> int:
         return len(self.crops)
 

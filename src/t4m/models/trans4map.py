@@ -145,14 +145,8 @@ class Trans4Map(FrameEncoder):
             ValueError: on malformed or mutually inconsistent shapes (the message names the tensors).
         """
         sizes = check_shape(rgb, ("B", "T", 3, "H", "W"), "rgb", hint="a sequence of T RGB frames per sample")
-        batch, steps, height, width = sizes["B"], sizes["T"], sizes["H"], sizes["W"]
-        check_shape(depth, ("B", "T", "H", "W"), "depth", hint="z-depth in metres, one map per frame")
-        check_shape(pose, ("B", "T", 4, 4), "pose", hint="one camera-to-world 4x4 matrix per frame")
-        check_shape(world_shift, ("B", 3), "world_shift", hint="world [x, y, z] of map cell (0, 0), metres")
-        for name, tensor in (("depth", depth), ("pose", pose), ("world_shift", world_shift)):
-            check_dim_match("B", name, tensor.shape[0], "rgb", batch)
-        for name, tensor in (("depth", depth), ("pose", pose)):
-            check_dim_match("T", name, tensor.shape[1], "rgb", steps)
+        height, width = sizes["H"], sizes["W"]
+        _check_geometry(depth, pose, world_shift, "rgb", sizes)
         if tuple(depth.shape[2:]) != (height, width):
             raise ValueError(
                 f"image sizes disagree: rgb frames are (H, W) = {(height, width)} but depth maps are "
@@ -181,13 +175,7 @@ class Trans4Map(FrameEncoder):
             :class:`Trans4MapOutput`, as :meth:`forward`.
         """
         sizes = check_shape(features, ("B", "T", "C", "h", "w"), "features", hint="egocentric features")
-        check_shape(depth, ("B", "T", "H", "W"), "depth", hint="z-depth in metres, one map per frame")
-        check_shape(pose, ("B", "T", 4, 4), "pose", hint="one camera-to-world 4x4 matrix per frame")
-        check_shape(world_shift, ("B", 3), "world_shift", hint="world [x, y, z] of map cell (0, 0), metres")
-        for name, tensor in (("depth", depth), ("pose", pose), ("world_shift", world_shift)):
-            check_dim_match("B", name, tensor.shape[0], "features", sizes["B"])
-        for name, tensor in (("depth", depth), ("pose", pose)):
-            check_dim_match("T", name, tensor.shape[1], "features", sizes["T"])
+        _check_geometry(depth, pose, world_shift, "features", sizes)
         return self._map(features, depth, pose, intrinsics, world_shift, indices)
 
     def _map(
@@ -257,6 +245,20 @@ class Trans4Map(FrameEncoder):
         encoded = _EncodedChunks(self, chunks, size, intrinsics, world_shift)
         streamed = stream_memory(self.memory, encoded, (int(height), int(width)), size)
         return Trans4MapOutput(logits=self.decoder(streamed.memory), observed=streamed.observed)
+
+
+def _check_geometry(
+    depth: Tensor, pose: Tensor, world_shift: Tensor, reference: str, sizes: Mapping[str, int]
+) -> None:
+    """Shapes of depth (B, T, H, W), pose (B, T, 4, 4) and world_shift (B, 3), and their B and T against the
+    ``reference`` tensor's ``sizes`` (``rgb`` or ``features``)."""
+    check_shape(depth, ("B", "T", "H", "W"), "depth", hint="z-depth in metres, one map per frame")
+    check_shape(pose, ("B", "T", 4, 4), "pose", hint="one camera-to-world 4x4 matrix per frame")
+    check_shape(world_shift, ("B", 3), "world_shift", hint="world [x, y, z] of map cell (0, 0), metres")
+    for name, tensor in (("depth", depth), ("pose", pose), ("world_shift", world_shift)):
+        check_dim_match("B", name, tensor.shape[0], reference, sizes["B"])
+    for name, tensor in (("depth", depth), ("pose", pose)):
+        check_dim_match("T", name, tensor.shape[1], reference, sizes["T"])
 
 
 class _EncodedChunks(Sequence[MemoryChunk]):

@@ -21,7 +21,6 @@ the checkpoints load with ``torch.load(weights_only=True)``.
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from pathlib import Path
 from typing import Any
 
 import torch
@@ -308,7 +307,3 @@ class OfflineFeatureTask(MapTask):
         this run's crops need), ``storage_frames``, ``offline_seconds`` (hashing + encoding + writing),
         ``offline_bytes_written`` (0 when everything was reused), ``offline_files_written`` / ``_reused``."""
         return dict(self._report) or super().resource_report()
-
-    @property
-    def feature_cache(self) -> Path:
-        return Path(self.hparams.feature_cache)

@@ -28,7 +28,7 @@ from torch import Tensor, nn
 from t4m.constants import CAMERA_HEIGHT, NUM_CLASSES
 from t4m.geometry import MapProjector
 from t4m.models.pipelines.segmenter import Segmenter
-from t4m.models.pipelines.topdown import TopDownFusion, check_fusion
+from t4m.models.pipelines.topdown import TopDownFusion, check_fusion, check_labels
 from t4m.models.trans4map import Trans4MapOutput
 
 __all__ = ["Frames", "LabelProjection", "ProjectThenSegment", "SegmentThenProject", "TopDownMapper"]
@@ -142,11 +142,11 @@ class LabelProjection(TopDownMapper):
         labels = _require(
             frames, "semantic", "per-pixel labels (B, T, H, W); the crop or tour files need them"
         )
+        check_labels(labels, self.num_classes)
         return labels[:, :, None], labels if self.fusion == "vote" else None
 
     def decode(self, fused: TopDownFusion) -> Tensor:
-        labels = fused.labels(self.fusion).clamp(0, self.num_classes - 1)
-        return F.one_hot(labels, self.num_classes).permute(0, 3, 1, 2).float()
+        return F.one_hot(fused.labels(self.fusion), self.num_classes).permute(0, 3, 1, 2).float()
 
 
 class SegmentThenProject(nn.Module):

@@ -23,7 +23,7 @@ from torch import Tensor
 
 from t4m.geometry import check_shape, project_to_map, top_down_winners, world_to_cells
 
-__all__ = ["FUSIONS", "TopDownFusion", "check_fusion"]
+__all__ = ["FUSIONS", "TopDownFusion", "check_fusion", "check_labels"]
 
 FUSIONS: tuple[str, ...] = ("winner", "vote")
 """How per-pixel labels are fused per cell: the highest point's label, or a vote of all points."""
@@ -34,6 +34,17 @@ def check_fusion(fusion: str) -> str:
     if fusion not in FUSIONS:
         raise ValueError(f"fusion must be one of {FUSIONS} (model.fusion), got {fusion!r}.")
     return fusion
+
+
+def check_labels(labels: Tensor, num_classes: int) -> Tensor:
+    """``labels`` if they are integers in [0, num_classes), else a ValueError saying what they are."""
+    if labels.is_floating_point() or labels.dtype == torch.bool:
+        raise ValueError(f"labels must be an integer tensor, got {labels.dtype}.")
+    if labels.numel() and not (int(labels.min()) >= 0 and int(labels.max()) < num_classes):
+        raise ValueError(
+            f"labels must lie in [0, {num_classes}), got [{int(labels.min())}, {int(labels.max())}]."
+        )
+    return labels
 
 
 class TopDownFusion:
@@ -118,17 +129,12 @@ class TopDownFusion:
 
     def _add_votes(self, points: Tensor, inlier: Tensor, world_shift: Tensor, labels: Tensor) -> None:
         """Count every inlier point's label in its cell."""
-        if labels.shape != inlier.shape or labels.is_floating_point():
+        if labels.shape != inlier.shape:
             raise ValueError(
-                f"labels must be integer (B, t, H, W) = {tuple(inlier.shape)}, got {labels.dtype} "
-                f"{tuple(labels.shape)}."
+                f"labels must be (B, t, H, W) = {tuple(inlier.shape)}, got {tuple(labels.shape)}."
             )
         classes = int(self.num_classes)
-        labels = labels.to(inlier.device).long()
-        if bool(((labels < 0) | (labels >= classes)).any()):
-            raise ValueError(
-                f"labels must lie in [0, {classes}), got [{int(labels.min())}, {int(labels.max())}]."
-            )
+        labels = check_labels(labels, classes).to(inlier.device).long()
         height, width = self.map_size
         rows, cols, inside = world_to_cells(points, world_shift, self.map_size, self.resolution)
         batch = labels.shape[0]
