@@ -43,8 +43,9 @@ def test_layout_files_shapes_and_dtypes(mp3d_like: Path) -> None:
     frames, image, cells = 8, (96, 128), (100, 100)
     for name in CROPS:
         shapes = _shapes(root / "smnet_training_data" / f"{name}.h5")
-        assert shapes == {  # the published crop datasets only: no t4m extensions, SMNet's intrinsics
+        assert shapes == {  # the published crop datasets, SMNet's intrinsics, plus the frames' labels
             "rgb": ((frames, *image, 3), "|u1"),
+            "semantic": ((frames, *image), "|u1"),
             "depth": ((frames, *image), "<f4"),
             "sensor_positions": ((frames, 3), "<f4"),
             "sensor_rotations": ((frames, 4), "<f4"),
@@ -69,6 +70,7 @@ def test_layout_files_shapes_and_dtypes(mp3d_like: Path) -> None:
         assert _shapes(root / "observed_masks" / f"{env}.h5") == {"observed_map": ((height, width), "|b1")}
         assert _shapes(root / "tours" / f"{env}.h5") == {
             "rgb": ((12, *image, 3), "|u1"),
+            "semantic": ((12, *image), "|u1"),
             "depth": ((12, *image), "<f4"),
             "sensor_positions": ((12, 3), "<f4"),
             "sensor_rotations": ((12, 4), "<f4"),
