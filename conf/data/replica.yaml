@@ -11,3 +11,6 @@ map_size: [250, 250]      # the model's crop size; whole floors take their size 
 resolution: 0.02
 exclude_labels: [5]
 exclude_envs: [room_2]    # left out of the published Replica evaluation
+# A generated stand-in written at root on first use (t4m.world.mp3d_like arguments), null for the real scenes;
+# debug=smoke sets the top-level replica_fixture, so that Table 2's smoke runs need no Replica data.
+fixture: ${oc.select:replica_fixture,null}

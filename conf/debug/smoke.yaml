@@ -3,8 +3,8 @@
 #   t4m-train -m experiment=table1_mp3d debug=smoke      then      t4m-tables logs/table1_mp3d/multiruns/<date>
 # The models stay as the experiment builds them; the data become the Matterport3D-like fixture (written on
 # first use; data=synthetic_tiny on the command line for the procedural world), 2 frames a crop, 1 training
-# step and 1 validation batch, no pre-trained weight files, and the Replica test scenes are replaced by the
-# fixture's whole floors. The numbers check that everything runs, not the paper.
+# step and 1 validation batch, no pre-trained weight files, and two generated floors stand in for Replica's
+# test scenes. The numbers check that everything runs, not the paper.
 defaults:
   - override /data: mp3d_fixture
   - override /trainer: cpu
@@ -28,5 +28,10 @@ callbacks:
     save_last: link     # last.ckpt links to the one checkpoint (large backbones write hundreds of MB)
   progress_bar: null
 paths:
-  replica_dir: ${data.root}
+  replica_dir: ${paths.data_dir}/replica_fixture
+replica_fixture:       # Replica's stand-in (data/replica.yaml): two generated test floors at the data's preset
+  preset: ${oc.select:data.preset,tiny}
+  envs: {test: 2}
+  tour_frames: 12
+  seed: 1
 test_chunk_frames: 6

@@ -28,6 +28,7 @@ def sweep(experiment: str, root: Path, out: Path, *overrides: str) -> Path:
         f"experiment={experiment}",
         "debug=smoke",
         f"data.root={root}",
+        f"paths.data_dir={out / 'data'}",  # the Replica stand-in of debug=smoke is written there
         f"paths.log_dir={out / 'logs'}",
         f"paths.cache_dir={out / 'cache'}",
         f"hydra.sweep.dir={folder}",

@@ -414,10 +414,16 @@ class Matterport3DFixtureDataModule(Matterport3DDataModule):
         }
 
     def prepare_data(self) -> None:
-        from t4m.world.mp3d_like import mp3d_like_is_complete, write_mp3d_like
+        write_fixture(self.root, self.fixture)
 
-        if not mp3d_like_is_complete(self.root, **self.fixture):
-            write_mp3d_like(self.root, **self.fixture)
+
+def write_fixture(root: Path, fixture: Mapping[str, Any]) -> None:
+    """Write the Matterport3D-like folder ``fixture`` describes (:func:`t4m.world.mp3d_like.write_mp3d_like`
+    arguments) at ``root``, unless it is there already."""
+    from t4m.world.mp3d_like import mp3d_like_is_complete, write_mp3d_like
+
+    if not mp3d_like_is_complete(root, **fixture):
+        write_mp3d_like(root, **fixture)
 
 
 class ReplicaDataModule(Matterport3DDataModule):
@@ -429,6 +435,8 @@ class ReplicaDataModule(Matterport3DDataModule):
 
     Args:
         exclude_envs: scenes left out of the test split (default ``("room_2",)``, as published).
+        fixture: ``None`` (the real Replica scenes), or the :func:`t4m.world.mp3d_like.write_mp3d_like`
+            arguments of a generated stand-in written at ``root`` on first use (``debug=smoke``'s Replica).
         Others as :class:`Matterport3DDataModule` (``exclude_labels`` defaults to ``[5]``).
     """
 
@@ -437,10 +445,16 @@ class ReplicaDataModule(Matterport3DDataModule):
         root: str | Path,
         exclude_labels: Sequence[int] = (FIREPLACE,),
         exclude_envs: Sequence[str] = ("room_2",),
+        fixture: Mapping[str, Any] | None = None,
         **kwargs: Any,
     ) -> None:
         super().__init__(root, exclude_labels=exclude_labels, **kwargs)
         self.exclude_envs = tuple(exclude_envs)
+        self.fixture = None if fixture is None else dict(fixture)
+
+    def prepare_data(self) -> None:
+        if self.fixture is not None:
+            write_fixture(self.root, self.fixture)
 
     def _test_only(self, split: str) -> None:
         if split != "test":
