@@ -57,7 +57,8 @@ class SMNetCrops(Dataset):
     A sample is a dict with ``rgb`` (T, 3, H, W) uint8, ``depth`` (T, H, W) float32 metres (0 = no depth),
     ``pose`` (T, 4, 4) float32 camera-to-world (OpenCV camera), ``intrinsics`` (3, 3) float32,
     ``world_shift`` (3,) float32 metres, ``semmap`` (Hm, Wm) int64, ``observed`` (Hm, Wm) bool and ``name``;
-    crops that store per-pixel labels (the synthetic world) add ``semantic`` (T, H, W) int64.
+    crops that store per-pixel labels (the procedural world, the Matterport3D-like fixture, renders of meshes)
+    add ``semantic`` (T, H, W) int64: the frames' ground truth, which the egocentric pipelines train on.
     """
 
     def __init__(
@@ -114,7 +115,6 @@ class SMNetCrops(Dataset):
                 frames = read_frames(f, t)
                 intrinsics = file_intrinsics(f, *frames["depth"].shape[-2:])
                 shift = np.asarray(f["map_world_shift"], dtype=np.float32) if "map_world_shift" in f else None
-                semantic = np.asarray(f["semantic"][t], dtype=np.int64) if "semantic" in f else None
             with h5py.File(self.root / SEMMAP_FILE, "r") as f:
                 semmap = np.asarray(f["semantic_maps"][self.rows[i]], dtype=np.int64)
                 masks = f.get("observed_masks")
@@ -143,8 +143,6 @@ class SMNetCrops(Dataset):
             "observed": torch.from_numpy(observed if observed is not None else np.zeros(0, dtype=bool)),
             "name": name,
         }
-        if semantic is not None:
-            sample["semantic"] = torch.from_numpy(semantic)
         sample = self.extend(sample, i)
         if observed is None:
             sample["observed"] = self.observed_without_mask(sample, path)

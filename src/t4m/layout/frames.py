@@ -14,6 +14,7 @@ import torch
 
 from t4m.constants import HABITAT_MAX_DEPTH
 from t4m.geometry import camera_to_world_to_habitat, habitat_to_camera_to_world, smnet_intrinsics
+from t4m.layout.names import SEMANTIC_KEY
 
 __all__ = ["as_stored", "decode_frames", "encode_frames", "file_intrinsics", "read_frames"]
 
@@ -84,15 +85,23 @@ def as_stored(rgb: torch.Tensor, depth: torch.Tensor, pose: torch.Tensor) -> dic
 def read_frames(file: h5py.File, frames: slice = slice(None)) -> dict[str, torch.Tensor]:
     """Frames ``frames`` of an open crop or tour file (:func:`decode_frames` of its stored datasets).
 
+    Returns:
+        :func:`decode_frames`'s ``rgb``, ``depth`` and ``pose``, plus ``semantic`` (t, H, W) int64 per-pixel
+        labels where the file stores them (the frames' ground truth, written by the procedural world and
+        the mesh renderer).
+
     Raises:
         KeyError: a dataset is missing (callers turn it into an error naming the file).
     """
-    return decode_frames(
+    out = decode_frames(
         file["rgb"][frames],
         file["depth"][frames],
         file["sensor_positions"][frames],
         file["sensor_rotations"][frames],
     )
+    if SEMANTIC_KEY in file:
+        out[SEMANTIC_KEY] = torch.from_numpy(np.asarray(file[SEMANTIC_KEY][frames], dtype=np.int64))
+    return out
 
 
 def file_intrinsics(file: h5py.File, height: int, width: int) -> torch.Tensor:

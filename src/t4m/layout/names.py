@@ -18,6 +18,7 @@ __all__ = [
     "FLOOR_SEMMAP_DIR",
     "MAXH_PREFIX",
     "OBSERVED_DIR",
+    "SEMANTIC_KEY",
     "SEMMAP_FILE",
     "SEMMAP_INDEX_FILE",
     "SPLITS",
@@ -51,6 +52,8 @@ FLOOR_INFO_FILE = "semmap_GT_info.json"
 """Floor map geometry ``{env: {"dim": [W, _, H], "map_world_shift": [x, y, z], ...}}``."""
 SPLITS_INFO_FILE = "envs_splits.json"
 """Scene splits ``{"train_envs": [...], "val_envs": [...], "test_envs": [...]}``."""
+SEMANTIC_KEY = "semantic"
+"""Per-pixel labels (T, H, W) of crop and tour files (t4m's extension of the published layout)."""
 
 
 def crop_env(name: str) -> str:

@@ -12,9 +12,10 @@ release (README, "Matterport3D and Replica"), so that the Matterport3D loaders,
   its frames are projected onto the floor map, and a crop of the preset's map size is centred on the
   observed cells at integer cell offsets, clipped to the floor (``info_training_data_crops.json``
   ``dim`` = [min_y, max_y, min_x, max_x], max inclusive). Crop files ``smnet_training_data/{env}_{k}.h5``
-  hold ``rgb``, ``depth``, ``sensor_positions``, ``sensor_rotations``, ``projection_indices`` (world points
-  of every pixel) and ``masks_outliers`` (no depth); the crop's ground truth is the floor ground truth's
-  slice (``smnet_training_data_semmap.h5`` / ``.json``); the maxH files
+  hold ``rgb``, ``depth``, ``sensor_positions``, ``sensor_rotations``, ``semantic`` (per-pixel labels, as
+  the tours), ``projection_indices`` (world points of every pixel) and ``masks_outliers`` (no depth); the
+  crop's ground truth is the floor ground truth's slice (``smnet_training_data_semmap.h5`` / ``.json``);
+  the maxH files
   ``smnet_training_data_maxHIndices_{split}/{env}_{k}.h5`` follow the published rules
   (:func:`published_maxh`);
 - ``envs_splits.json`` with the synthetic scenes, and t4m's ``t4m_fixture.json`` (what was written, for
@@ -74,7 +75,8 @@ __all__ = [
     "write_mp3d_like",
 ]
 
-FIXTURE_FORMAT = "t4m-mp3d-like/1"
+FIXTURE_FORMAT = "t4m-mp3d-like/2"
+"""Version 2 adds the frames' ``semantic`` labels to crops and tours (older folders are rewritten)."""
 FIXTURE_FILE = "t4m_fixture.json"
 """t4m's record of what :func:`write_mp3d_like` wrote (the published layout has no such file)."""
 DEFAULT_ENVS = {"train": 1, "val": 1, "test": 1}
@@ -160,9 +162,8 @@ def _write_scene(
         scene, walk.pose, intrinsics, spec.height, spec.width, generator,
         tile=spec.tile, pairs_per_chunk=spec.pairs_per_chunk,
     )  # fmt: skip
-    write_tour(
-        staging, env, [(frames.rgb, frames.depth, walk.pose, None)], intrinsics, shift, floor_size, res
-    )
+    chunks = [(frames.rgb, frames.depth, walk.pose, frames.label)]
+    write_tour(staging, env, chunks, intrinsics, shift, floor_size, res)
     centre = [shift[0] + (floor_size[1] - 1) * res / 2.0, 0.0, shift[2] + (floor_size[0] - 1) * res / 2.0]
     info = {
         "dim": [floor_size[1], 1, floor_size[0]],
@@ -187,6 +188,7 @@ def _write_scene(
                     floor_semmap,
                     res,
                     spec.map_size,
+                    semantic=walk.label,
                 )
             )
     return info, records
