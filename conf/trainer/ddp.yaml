@@ -1,10 +1,10 @@
-# Lightning DDP over all visible GPUs (multi-node: set num_nodes, launch with SLURM / submitit).
+# Lightning DDP over all visible GPUs; multi-node under SLURM (hydra/launcher=slurm sets the nodes, and
+# trainer.num_nodes follows SLURM_NNODES), else set trainer.num_nodes and launch one process per node.
 defaults:
   - default
 strategy: ddp
 accelerator: gpu
 devices: -1
-num_nodes: 1
 use_distributed_sampler: true
 # Batch norm statistics stay per process (the published recipe's 1 crop per GPU); set
 # sync_batchnorm: true to share them (CUDA only).

@@ -4,6 +4,7 @@ min_epochs: 1
 max_epochs: 100          # published recipe
 accelerator: auto
 devices: 1
+num_nodes: ${oc.decode:${oc.env:SLURM_NNODES,1}}   # under SLURM: the job's nodes, else 1
 precision: 32-true
 check_val_every_n_epoch: 1
 log_every_n_steps: 10

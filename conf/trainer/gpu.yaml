@@ -1,5 +1,5 @@
 defaults:
   - default
 accelerator: gpu
-devices: 1
+devices: ${oc.decode:${oc.env:SLURM_NTASKS_PER_NODE,1}}   # under SLURM: one GPU per task, else 1
 precision: 16-mixed

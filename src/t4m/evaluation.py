@@ -35,6 +35,7 @@ from torch import Tensor, nn
 
 from t4m.constants import CLASS_NAMES, NUM_CLASSES
 from t4m.data.tours import FloorTour, WholeFloorTours
+from t4m.files import atomic_path, atomic_write_text
 from t4m.metrics import (
     BoundaryF1,
     MapMetrics,
@@ -169,7 +170,8 @@ def predict_tour(
 
 
 def write_prediction(output_dir: str | Path, env: str, semmap: Tensor, observed: Tensor) -> Path:
-    """Write ``{output_dir}/semmap/{env}.h5``: ``semmap`` (H, W) uint8 and ``observed_map`` (H, W) bool."""
+    """Write ``{output_dir}/semmap/{env}.h5``: ``semmap`` (H, W) uint8 and ``observed_map`` (H, W) bool,
+    atomically (a temporary file renamed into place once complete)."""
     if semmap.ndim != 2 or semmap.shape != observed.shape:
         raise ValueError(
             f"semmap and observed must be one (H, W) map each, got {tuple(semmap.shape)} and "
@@ -179,8 +181,7 @@ def write_prediction(output_dir: str | Path, env: str, semmap: Tensor, observed:
     if labels.size and (labels.min() < 0 or labels.max() > np.iinfo(np.uint8).max):
         raise ValueError(f"labels of {env} lie in [{labels.min()}, {labels.max()}]; uint8 holds 0..255.")
     path = Path(output_dir) / PREDICTIONS_DIR / f"{env}.h5"
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with h5py.File(path, "w") as f:
+    with atomic_path(path) as tmp, h5py.File(tmp, "w") as f:
         f.create_dataset("semmap", data=labels.astype(np.uint8))
         f.create_dataset("observed_map", data=observed.cpu().numpy().astype(bool))
     return path
@@ -301,11 +302,10 @@ def write_reports(
     output_dir: str | Path, results: Mapping[str, Any], class_names: Sequence[str] = CLASS_NAMES
 ) -> None:
     """Write ``metrics.json`` (:func:`flatten_floor_metrics`) and ``metrics.md``
-    (:func:`format_floor_markdown`) in ``output_dir``."""
+    (:func:`format_floor_markdown`) in ``output_dir``, each atomically."""
     out = Path(output_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "metrics.json").write_text(json.dumps(flatten_floor_metrics(results, class_names), indent=2))
-    (out / "metrics.md").write_text(format_floor_markdown(results, class_names))
+    atomic_write_text(out / "metrics.json", json.dumps(flatten_floor_metrics(results, class_names), indent=2))
+    atomic_write_text(out / "metrics.md", format_floor_markdown(results, class_names))
 
 
 def flatten_floor_metrics(

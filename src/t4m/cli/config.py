@@ -2,15 +2,22 @@
 
 from __future__ import annotations
 
+import logging
 import os
 from pathlib import Path
 from typing import Any
 
 import hydra
 import lightning as L
+from lightning.fabric.plugins.environments import SLURMEnvironment
+from lightning.pytorch.callbacks import LearningRateMonitor
 from omegaconf import DictConfig, OmegaConf
 
+from t4m.training.checkpoints import SafeCheckpointIO
+
 CONFIG_DIR_ENV = "T4M_CONFIG_DIR"
+
+log = logging.getLogger(__name__)
 
 
 def config_dir() -> str:
@@ -47,5 +54,22 @@ def instantiate_group(cfg: DictConfig | None) -> list[Any]:
 
 
 def build_trainer(cfg: DictConfig, callbacks: list[L.Callback], loggers: list[Any]) -> L.Trainer:
-    """The Lightning trainer of ``cfg.trainer`` with the given callbacks and loggers."""
-    return hydra.utils.instantiate(cfg.trainer, callbacks=callbacks, logger=loggers or False)
+    """The Lightning trainer of ``cfg.trainer`` with the given callbacks and loggers.
+
+    Checkpoints are written atomically and read with ``weights_only=True``
+    (:class:`~t4m.training.checkpoints.SafeCheckpointIO`). Under SLURM, Lightning takes ranks and nodes
+    from SLURM's environment; its auto-requeue is off because :class:`~t4m.training.preemption.Preemption`
+    checkpoints and requeues between steps. Without a logger, a ``LearningRateMonitor`` (it needs one)
+    is left out with a warning.
+    """
+    if not loggers:
+        monitors = [c for c in callbacks if isinstance(c, LearningRateMonitor)]
+        if monitors:
+            log.warning(
+                "no logger (logger=none): leaving out the LearningRateMonitor callback, which needs one"
+            )
+            callbacks = [c for c in callbacks if not isinstance(c, LearningRateMonitor)]
+    plugins: list[Any] = [SafeCheckpointIO()]
+    if SLURMEnvironment.detect():
+        plugins.append(SLURMEnvironment(auto_requeue=False))
+    return hydra.utils.instantiate(cfg.trainer, callbacks=callbacks, logger=loggers or False, plugins=plugins)

@@ -26,6 +26,7 @@ from t4m.cli.config import build_trainer, config_dir
 from t4m.compat.formats import read_t4m_checkpoint
 from t4m.constants import CLASS_NAMES
 from t4m.evaluation import evaluate_tours, floor_tours, format_floor_rich, has_whole_floor, resolve_device
+from t4m.files import atomic_write_text
 from t4m.metrics import flatten_metrics, format_metrics_markdown, format_metrics_rich
 from t4m.training.callbacks import CONFIG_KEY
 
@@ -76,9 +77,8 @@ def evaluate(cfg: DictConfig) -> dict[str, Any]:
     trainer.validate(task, dataloaders=datamodule.loader(cfg.split), verbose=False)
     results = task.last_results["val"]
     output_dir = Path(cfg.paths.output_dir)
-    output_dir.mkdir(parents=True, exist_ok=True)
-    (output_dir / "metrics.json").write_text(json.dumps(flatten_metrics(results), indent=2))
-    (output_dir / "metrics.md").write_text(format_metrics_markdown(results, CLASS_NAMES))
+    atomic_write_text(output_dir / "metrics.json", json.dumps(flatten_metrics(results), indent=2))
+    atomic_write_text(output_dir / "metrics.md", format_metrics_markdown(results, CLASS_NAMES))
     Console().print(format_metrics_rich(results, CLASS_NAMES))
     return results
 

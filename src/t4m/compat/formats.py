@@ -2,15 +2,18 @@
 
 Files are read with ``torch.load(weights_only=True)``, which cannot run code from the file; NumPy scalars
 (the ``best_iou`` of published Trans4Map/SMNet checkpoints) are allowed as well. A file that stores other
-Python objects (a Lightning checkpoint's optimiser factories, say) is only fully unpickled when the caller
-trusts it (``trusted=True``); otherwise the error says so.
+Python objects is only fully unpickled when the caller trusts it (``trusted=True``); otherwise the error
+says so. Lightning checkpoints that t4m-train wrote before its hyper-parameters were plain values (they
+hold omegaconf containers or Hydra's partial factories there) are read safely too:
+:func:`read_lightning_checkpoint` stands inert placeholders in for those objects and drops them.
 """
 
 from __future__ import annotations
 
+import collections
 import logging
 import re
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -23,7 +26,9 @@ from t4m.compat.keys import common_prefix
 __all__ = [
     "T4M_CONFIG_KEY",
     "WRAPPER_KEYS",
+    "LegacyObject",
     "read_checkpoint",
+    "read_lightning_checkpoint",
     "read_state_dict",
     "read_t4m_checkpoint",
     "unwrap_state_dict",
@@ -95,6 +100,96 @@ def read_checkpoint(path: str | Path, trusted: bool = False) -> Any:
         raise ValueError(f"cannot read {path}: {err}") from err
 
 
+class LegacyObject:
+    """Stands in for an object of a class the safe reader does not know (an omegaconf container, a Hydra
+    partial) while an old t4m checkpoint is read: it records what the file says and runs nothing of the
+    original class."""
+
+    def __new__(cls, *args: Any, **kwargs: Any) -> LegacyObject:
+        return super().__new__(cls)
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        self.args = args
+
+    def __setstate__(self, state: Any) -> None:
+        self.state = state
+
+
+HPARAMS_KEY = "hyper_parameters"
+
+
+def _plain_dict(*args: Any) -> dict:
+    """Rebuilds a pickled ``defaultdict`` as a plain dict (the safe reader fills plain dicts only)."""
+    return {}
+
+
+_PLAIN_TYPES: dict[str, Any] = {
+    **{f"builtins.{t.__name__}": t for t in (list, dict, tuple, set, int, float, str, bool)},
+    "collections.OrderedDict": collections.OrderedDict,
+    "collections.defaultdict": _plain_dict,
+}
+"""What old checkpoints name besides their omegaconf / Hydra classes (omegaconf's type metadata, its
+resolver cache), read as plain types: nothing of the file's choosing runs."""
+
+
+def _legacy_paths(obj: Any, path: str = "") -> Iterator[str]:
+    """Key paths (``a/b/0``) inside ``obj`` where a :class:`LegacyObject` sits."""
+    if isinstance(obj, LegacyObject):
+        yield path or "/"
+    elif isinstance(obj, Mapping):
+        for key, value in obj.items():
+            yield from _legacy_paths(value, f"{path}/{key}")
+    elif isinstance(obj, list | tuple | set):
+        for i, value in enumerate(obj):
+            yield from _legacy_paths(value, f"{path}/{i}")
+
+
+def read_lightning_checkpoint(path: str | Path) -> dict[str, Any]:
+    """Read a Lightning checkpoint of t4m-train with ``torch.load(weights_only=True)``, old ones included.
+
+    Checkpoints written since t4m stores plain hyper-parameters load directly. Older ones hold omegaconf
+    containers or Hydra partials in ``hyper_parameters``; their classes are replaced by inert
+    :class:`LegacyObject` placeholders (no code of those classes runs) and the hyper-parameters that needed
+    them are dropped (the run config under ``t4m_config`` holds the same values as plain data).
+
+    Raises:
+        FileNotFoundError: no such file.
+        ValueError: not a readable torch file, or Python objects outside ``hyper_parameters`` (then it
+            is not a checkpoint t4m wrote); the message names the path and where the objects sit.
+    """
+    path = Path(path)
+    try:
+        checkpoint = read_checkpoint(path)
+    except ValueError as err:
+        if not isinstance(err.__cause__, Exception) or not _UNSUPPORTED_GLOBAL.search(str(err.__cause__)):
+            raise
+        names = torch.serialization.get_unsafe_globals_in_checkpoint(path)
+        stand_ins = [(_PLAIN_TYPES.get(name, LegacyObject), name) for name in names]
+        names = [name for name in names if name not in _PLAIN_TYPES]
+        with torch.serialization.safe_globals([*_numpy_safe_globals(), *stand_ins]):
+            checkpoint = torch.load(path, map_location="cpu", weights_only=True)
+        outside = [p for p in _legacy_paths(checkpoint) if not p.startswith(f"/{HPARAMS_KEY}/")]
+        if outside or not isinstance(checkpoint, dict):
+            raise ValueError(
+                f"{path} stores Python objects ({', '.join(names)}) at {', '.join(outside[:5]) or '/'}, "
+                "outside the hyper-parameters where old t4m-train checkpoints held them: it is not a "
+                "checkpoint t4m wrote. If you trust it, read it with t4m.compat.read_checkpoint(path, "
+                "trusted=True) and re-save its state dict."
+            ) from err
+        hparams = checkpoint.get(HPARAMS_KEY, {})
+        dropped = sorted({p.split("/")[2] for p in _legacy_paths(hparams, f"/{HPARAMS_KEY}")})
+        checkpoint[HPARAMS_KEY] = {k: v for k, v in hparams.items() if k not in dropped}
+        log.info(
+            "%s was written by an older t4m: its hyper-parameters %s held %s and were dropped",
+            path,
+            dropped,
+            names,
+        )
+    if not isinstance(checkpoint, dict):
+        raise ValueError(f"{path} holds a {type(checkpoint).__name__}, not a Lightning checkpoint dict.")
+    return checkpoint
+
+
 def _is_state_dict(obj: Any) -> bool:
     return (
         isinstance(obj, Mapping)
@@ -148,8 +243,8 @@ def read_state_dict(path: str | Path, trusted: bool = False) -> dict[str, Tensor
 def read_t4m_checkpoint(path: str | Path) -> dict[str, Any]:
     """Read a t4m checkpoint (written by ``t4m-train`` or ``t4m-convert``) from a local file.
 
-    Converted checkpoints load with the safe reader; t4m-train's Lightning checkpoints store optimiser
-    factories and are fully unpickled, as they are the user's own files.
+    Both load with ``torch.load(weights_only=True)`` (:func:`read_lightning_checkpoint`), old t4m-train
+    checkpoints with omegaconf or Hydra objects in their hyper-parameters included.
 
     Returns:
         The checkpoint dict, with at least ``state_dict`` (``net.*`` keys) and ``t4m_config``.
@@ -161,7 +256,7 @@ def read_t4m_checkpoint(path: str | Path) -> dict[str, Any]:
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"Checkpoint not found: {path}. Pass ckpt_path=PATH to a .ckpt file.")
-    checkpoint = read_checkpoint(path, trusted=True)
+    checkpoint = read_lightning_checkpoint(path)
     if (
         not isinstance(checkpoint, Mapping)
         or T4M_CONFIG_KEY not in checkpoint

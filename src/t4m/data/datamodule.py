@@ -7,10 +7,11 @@ import warnings
 from pathlib import Path
 
 import lightning as L
-from torch.utils.data import DataLoader
 
 from t4m.data.checks import MAXH_PREFIX, TOURS_DIR, check_dataset
+from t4m.data.loading import CropLoader, EpochSampler, SkipUnreadable, run_seed
 from t4m.data.smnet import CROPS_DIR, DatasetFormatError, SMNetCrops
+from t4m.files import build_once
 
 SPLITS_FILE = "splits.json"
 WHOLE_FLOOR_DIRS = (f"{TOURS_DIR}/", "semmap/", "observed_masks/")
@@ -27,7 +28,12 @@ class CropsDataModule(L.LightningDataModule):
         map_size: (Hm, Wm) cells the model predicts; checked against the stored ground truth.
         resolution: metres per cell (documentation of the data; the model's projector uses the same value).
         skip_bad: check the folder first (as ``t4m-data check``) and leave out, with a warning that counts
-            them, the crops whose files have problems; by default a bad crop raises when it is read.
+            them, the crops whose files have problems; a crop that still fails to read during an epoch
+            (corrupted after the check) is skipped too and counted in the epoch's log
+            (``data/skipped_crops``). By default a bad crop raises, naming its file, when it is read.
+
+    The train loader resumes mid-epoch from a checkpoint and draws epoch ``e``'s order from the run's seed
+    plus ``e`` (:class:`t4m.data.loading.CropLoader`, :class:`~t4m.data.loading.EpochSampler`).
     """
 
     def __init__(
@@ -118,23 +124,33 @@ class CropsDataModule(L.LightningDataModule):
         for split in wanted.get(stage, ("train", "val")):
             self.dataset(split)
 
-    def loader(self, split: str, shuffle: bool = False) -> DataLoader:
-        """A DataLoader over one split."""
-        return DataLoader(
-            self.dataset(split),
+    def loader(self, split: str, shuffle: bool = False) -> CropLoader:
+        """A DataLoader over one split; ``shuffle``: the training order (:class:`EpochSampler`, sharded over
+        the trainer's processes) and ``None`` for a batch whose crops were all skipped."""
+        dataset = self.dataset(split)
+        if self.skip_bad:
+            dataset = SkipUnreadable(dataset)
+        sampler = None
+        if shuffle:
+            trainer = self.trainer
+            replicas, rank = (trainer.world_size, trainer.global_rank) if trainer is not None else (1, 0)
+            sampler = EpochSampler(dataset, num_replicas=replicas, rank=rank, seed=run_seed())
+        return CropLoader(
+            dataset,
             batch_size=self.batch_size,
-            shuffle=shuffle,
+            sampler=sampler,
             num_workers=self.num_workers,
             persistent_workers=self.num_workers > 0,
+            keep_empty=shuffle,
         )
 
-    def train_dataloader(self) -> DataLoader:
+    def train_dataloader(self) -> CropLoader:
         return self.loader("train", shuffle=True)
 
-    def val_dataloader(self) -> DataLoader:
+    def val_dataloader(self) -> CropLoader:
         return self.loader("val", shuffle=False)
 
-    def test_dataloader(self) -> DataLoader:
+    def test_dataloader(self) -> CropLoader:
         return self.loader("test", shuffle=False)
 
 
@@ -163,7 +179,11 @@ class SyntheticWorldDataModule(CropsDataModule):
         self.seed = seed
 
     def prepare_data(self) -> None:
+        """Build the world into ``root`` unless it is complete; concurrent processes build it once."""
         from t4m.world import build_dataset, dataset_is_complete
 
-        if not dataset_is_complete(self.root, self.preset, self.sizes):
-            build_dataset(self.root, self.preset, sizes=self.sizes, seed=self.seed, progress=True)
+        build_once(
+            self.root,
+            lambda: dataset_is_complete(self.root, self.preset, self.sizes),
+            lambda: build_dataset(self.root, self.preset, sizes=self.sizes, seed=self.seed, progress=True),
+        )

@@ -46,6 +46,7 @@ from t4m.data.reference import (
     read_scene_splits,
 )
 from t4m.data.smnet import CROPS_DIR, DatasetFormatError, SMNetCrops
+from t4m.files import build_once
 from t4m.geometry import project_to_map
 
 __all__ = [
@@ -371,7 +372,7 @@ class Matterport3DDataModule(CropsDataModule):
     def on_after_batch_transfer(self, batch: dict[str, Any], dataloader_idx: int) -> dict[str, Any]:
         """Photometric augmentation of training batches, on the device they were moved to."""
         trainer = self.trainer
-        if self.augment is not None and trainer is not None and trainer.training:
+        if batch is not None and self.augment is not None and trainer is not None and trainer.training:
             return augment_batch(self.augment, batch)
         return batch
 
@@ -413,10 +414,14 @@ class Matterport3DFixtureDataModule(Matterport3DDataModule):
         }
 
     def prepare_data(self) -> None:
+        """Write the fixture into ``root`` unless it is complete; concurrent processes write it once."""
         from t4m.world.mp3d_like import mp3d_like_is_complete, write_mp3d_like
 
-        if not mp3d_like_is_complete(self.root, **self.fixture):
-            write_mp3d_like(self.root, **self.fixture)
+        build_once(
+            self.root,
+            lambda: mp3d_like_is_complete(self.root, **self.fixture),
+            lambda: write_mp3d_like(self.root, **self.fixture),
+        )
 
 
 class ReplicaDataModule(Matterport3DDataModule):

@@ -17,6 +17,7 @@ import torch
 from torch.utils.data import Dataset
 
 from t4m.constants import HABITAT_MAX_DEPTH
+from t4m.data.checks import QUATERNION_TOLERANCE
 from t4m.geometry import habitat_to_camera_to_world, smnet_intrinsics
 
 CROPS_DIR = "smnet_training_data"
@@ -53,12 +54,22 @@ def read_frames(file: h5py.File, frames: slice = slice(None)) -> dict[str, torch
         camera-to-world from ``sensor_positions`` / ``sensor_rotations`` (Habitat x, y, z, w quaternions).
 
     Raises:
-        KeyError: a dataset is missing (callers turn it into a :class:`DatasetFormatError` naming the file).
+        KeyError: a dataset is missing; ValueError: a rotation is not a unit quaternion (beyond
+            :data:`~t4m.data.checks.QUATERNION_TOLERANCE`, so the pose would not be a rotation), naming the
+            frame. Callers turn both into a :class:`DatasetFormatError` naming the file.
     """
     rgb = np.asarray(file["rgb"][frames])
     depth = np.asarray(file["depth"][frames], dtype=np.float32) * HABITAT_MAX_DEPTH
     positions = np.asarray(file["sensor_positions"][frames], dtype=np.float64)
     rotations = np.asarray(file["sensor_rotations"][frames], dtype=np.float64)
+    norms = np.linalg.norm(rotations, axis=-1)
+    off = np.flatnonzero(~(np.abs(norms - 1) <= QUATERNION_TOLERANCE))
+    if off.size:
+        first = (frames.start or 0) + int(off[0])
+        raise ValueError(
+            f"'sensor_rotations' of frame {first} has norm {norms[off[0]]:.4g}, not a unit quaternion, so "
+            f"its pose is not a rotation ({off.size} such frames); `t4m-data check` lists them all."
+        )
     pose = habitat_to_camera_to_world(torch.from_numpy(positions), torch.from_numpy(rotations))
     return {
         "rgb": torch.from_numpy(rgb).permute(0, 3, 1, 2).contiguous(),
@@ -154,7 +165,7 @@ class SMNetCrops(Dataset):
                 semmap = np.asarray(f["semantic_maps"][self.rows[i]], dtype=np.int64)
                 masks = f.get("observed_masks")
                 observed = np.asarray(masks[self.rows[i]], dtype=bool) if masks is not None else None
-        except (OSError, KeyError) as err:
+        except (OSError, KeyError, ValueError) as err:
             raise DatasetFormatError(f"Cannot read {path}: {err}") from err
         if self.frames is not None and frames["rgb"].shape[0] < self.frames:
             raise DatasetFormatError(

@@ -108,7 +108,7 @@ class TourChunks(Sequence[dict[str, Tensor]]):
         try:
             with h5py.File(self.path, "r") as f:
                 chunk = read_frames(f, frames)
-        except (OSError, KeyError) as err:
+        except (OSError, KeyError, ValueError) as err:
             raise DatasetFormatError(
                 f"Cannot read frames {frames.start}..{frames.stop - 1} of {self.path}: {err}"
             ) from err

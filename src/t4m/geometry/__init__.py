@@ -11,6 +11,7 @@ from t4m.geometry.checks import (
     check_map_size,
     check_number,
     check_positive,
+    check_rigid_pose,
     check_shape,
     check_tensor,
 )
@@ -39,6 +40,7 @@ __all__ = [
     "check_map_size",
     "check_number",
     "check_positive",
+    "check_rigid_pose",
     "check_shape",
     "check_tensor",
     "depth_to_camera_points",

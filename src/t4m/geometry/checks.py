@@ -19,6 +19,7 @@ __all__ = [
     "check_map_size",
     "check_number",
     "check_positive",
+    "check_rigid_pose",
     "check_shape",
     "check_tensor",
 ]
@@ -124,6 +125,45 @@ def check_intrinsics(intrinsics: torch.Tensor, batch_size: int | None = None) ->
     if not bool(torch.isfinite(intrinsics).all()):
         raise ValueError("intrinsics must be finite, got NaN or infinite entries")
     return intrinsics
+
+
+RIGID_TOLERANCE = 1e-3
+"""Largest accepted entry of ``|R^T R - I|``, ``|det R - 1|`` and of the bottom row's distance from
+``(0, 0, 0, 1)`` in a camera-to-world pose (float32 poses from unit quaternions are good to about 1e-6)."""
+
+
+def check_rigid_pose(
+    pose: torch.Tensor, name: str = "pose", tolerance: float = RIGID_TOLERANCE
+) -> torch.Tensor:
+    """Check that every ``(..., 4, 4)`` matrix of ``pose`` is a rigid motion ``[[R, t], [0, 1]]`` with ``R`` a
+    rotation (orthonormal, det +1) to within ``tolerance``; return ``pose`` unchanged.
+
+    Raises:
+        ValueError: a matrix is scaled, sheared, mirrored or has a bottom row other than ``(0, 0, 0, 1)``; the
+            message names the first such frame by its index and counts the others.
+    """
+    check_shape(pose, ("...", 4, 4), name, hint="camera-to-world matrices")
+    with torch.no_grad():
+        matrix = pose.detach().to(torch.float64)
+        rotation = matrix[..., :3, :3]
+        eye = torch.eye(3, dtype=matrix.dtype, device=matrix.device)
+        orthogonality = (rotation.transpose(-1, -2) @ rotation - eye).abs().amax(dim=(-1, -2))
+        determinant = (torch.linalg.det(rotation) - 1).abs()
+        bottom = torch.tensor([0.0, 0.0, 0.0, 1.0], dtype=matrix.dtype, device=matrix.device)
+        row = (matrix[..., 3, :] - bottom).abs().amax(dim=-1)
+        error = torch.stack([orthogonality, determinant, row], dim=-1)  # (..., 3)
+        bad = ~(error <= tolerance).all(dim=-1)  # NaN counts as bad
+        if not bool(bad.any()):
+            return pose
+        first = torch.nonzero(bad)[0]
+        worst = error[tuple(first)].cpu().tolist()
+    index = ", ".join(str(int(i)) for i in first.tolist())
+    raise ValueError(
+        f"{name}[{index}] is not a rigid camera-to-world matrix [[R, t], [0, 0, 0, 1]] with R a rotation: "
+        f"max |R^T R - I| = {worst[0]:.3g}, |det R - 1| = {worst[1]:.3g}, bottom row off by {worst[2]:.3g} "
+        f"(tolerance {tolerance:g}; {int(bad.sum())} of {bad.numel()} frames fail). A scaled, sheared or "
+        "mirrored matrix is not a camera pose: build it from a unit quaternion or an orthonormal rotation."
+    )
 
 
 def check_map_size(map_size: Sequence[int]) -> tuple[int, int]:

@@ -31,6 +31,7 @@ from t4m.geometry.checks import (
     check_map_size,
     check_number,
     check_positive,
+    check_rigid_pose,
     check_shape,
     check_tensor,
 )
@@ -86,6 +87,7 @@ def _check_pose(pose: torch.Tensor, sizes: dict[str, int], ref_name: str) -> Non
     check_dim_match("T", "pose", pose.shape[1], ref_name, sizes["T"])
     if not bool(torch.isfinite(pose).all()):
         raise ValueError("pose must be finite, got NaN or infinite entries")
+    check_rigid_pose(pose)
 
 
 def _unproject(depth: torch.Tensor, intrinsics: torch.Tensor) -> torch.Tensor:

@@ -1,7 +1,9 @@
-"""Callbacks: map snapshots after validation and the run's config stored in checkpoints."""
+"""Callbacks: map snapshots, the run's config in checkpoints, the non-finite-loss stop, skipped crops."""
 
 from __future__ import annotations
 
+import warnings
+from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
@@ -62,3 +64,89 @@ class StoreConfig(L.Callback):
         self, trainer: L.Trainer, pl_module: L.LightningModule, checkpoint: dict[str, Any]
     ) -> None:
         checkpoint[CONFIG_KEY] = self.config
+
+
+class NonFiniteLossError(FloatingPointError):
+    """Training produced a NaN or infinite loss (raised before the step that would spread it)."""
+
+
+class StopOnNonFiniteLoss(L.Callback):
+    """Stop training with :class:`NonFiniteLossError` when the loss is not finite, before its backward pass.
+
+    The error names the global step and the batch's crop files; no optimiser step has used the loss, and
+    no checkpoint is written after it (checkpoints are saved at batch and epoch ends), so the last
+    checkpoint keeps the last good weights. Under DDP every process stops at the same step.
+    """
+
+    def __init__(self) -> None:
+        self.crops: list[str] = []
+
+    def on_train_batch_start(
+        self, trainer: L.Trainer, pl_module: L.LightningModule, batch: Any, batch_idx: int
+    ) -> None:
+        names = batch.get("name", []) if isinstance(batch, dict) else []
+        dataset = getattr(getattr(trainer, "datamodule", None), "datasets", {}).get("train")
+        path = getattr(dataset, "crop_path", None)
+        self.crops = [str(path(n)) if path is not None else str(n) for n in names]
+
+    def on_before_backward(
+        self, trainer: L.Trainer, pl_module: L.LightningModule, loss: torch.Tensor
+    ) -> None:
+        finite = bool(torch.isfinite(loss.detach()).all())
+        everywhere = (
+            trainer.strategy.reduce_boolean_decision(finite, all=True) if trainer.world_size > 1 else finite
+        )
+        if everywhere:
+            return
+        where = (
+            f"loss {float(loss.detach().float().mean())}; the batch's crops: {', '.join(self.crops) or '?'}"
+            if not finite
+            else "on another process (its error names the crops)"
+        )
+        raise NonFiniteLossError(
+            f"non-finite training loss at global step {trainer.global_step} (epoch "
+            f"{trainer.current_epoch}, batch {trainer.fit_loop.epoch_loop.batch_idx}), {where}. Training "
+            "stopped before this step; the last checkpoint holds the last good weights. Check these crops "
+            "(t4m-data check), lower model.optimizer.lr, or train in full precision "
+            "(trainer.precision=32-true)."
+        )
+
+
+def _loaders(loaders: Any) -> Iterable[Any]:
+    if loaders is None:
+        return []
+    if isinstance(loaders, dict):
+        return loaders.values()
+    return loaders if isinstance(loaders, list | tuple) else [loaders]
+
+
+class SkippedCrops(L.Callback):
+    """Each epoch, log how many crops ``data.skip_bad`` skipped because they failed to read
+    (``data/skipped_crops`` for training, ``data/skipped_crops_val`` for validation; summed over
+    processes) and warn with their files. Loaders report them in a ``skipped`` list
+    (:class:`t4m.data.loading.CropLoader`).
+    """
+
+    def _report(self, stage: str, loaders: Any, pl_module: L.LightningModule, key: str) -> None:
+        skipped = []
+        for loader in _loaders(loaders):
+            found = getattr(loader, "skipped", None)
+            if found:
+                skipped.extend(found)
+                found.clear()
+        if not any(hasattr(loader, "skipped") for loader in _loaders(loaders)):
+            return
+        pl_module.log(key, float(len(skipped)), reduce_fx="sum", sync_dist=True)
+        if skipped:
+            details = "; ".join(crop.error for crop in skipped[:3])
+            warnings.warn(
+                f"data.skip_bad: skipped {len(skipped)} unreadable {stage} crop(s) this epoch: {details}",
+                stacklevel=2,
+            )
+
+    def on_train_epoch_end(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
+        self._report("training", trainer.train_dataloader, pl_module, "data/skipped_crops")
+
+    def on_validation_epoch_end(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
+        if not trainer.sanity_checking:
+            self._report("validation", trainer.val_dataloaders, pl_module, "data/skipped_crops_val")

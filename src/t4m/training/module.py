@@ -15,6 +15,7 @@ from t4m.geometry import MapProjector
 from t4m.metrics import MapMetrics, flatten_metrics
 from t4m.models.decoder import MapDecoder
 from t4m.models.trans4map import Trans4Map, Trans4MapOutput
+from t4m.training.checkpoints import plain_values
 
 Batch = dict[str, Any]
 
@@ -69,7 +70,10 @@ class MapSegmentationTask(L.LightningModule):
         exclude_labels: Sequence[int] = (),
     ) -> None:
         super().__init__()
-        self.save_hyperparameters(logger=False, ignore=["backbone", "memory", "projector", "decoder"])
+        # Plain values only, so that checkpoints load with torch.load(weights_only=True); the parts and
+        # the optimiser / scheduler factories are recorded by the run config stored beside them.
+        hparams = {"scheduler_interval": scheduler_interval, "modality": modality, "num_classes": num_classes}
+        self.save_hyperparameters(plain_values({**hparams, "exclude_labels": exclude_labels}), logger=False)
         built = getattr(backbone, "modality", "rgb")
         if built != modality:
             raise ValueError(

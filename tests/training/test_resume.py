@@ -1,0 +1,93 @@
+"""Preemption and resume: SIGTERM mid-epoch, ckpt_path=last; a resumed run equals an uninterrupted one."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+import torch
+from hydra import compose, initialize_config_dir
+
+from t4m.cli.train import train
+from t4m.compat.formats import read_lightning_checkpoint
+from tests.conftest import CONFIG_DIR, TINY_SIZES
+
+
+def short_run(world: Path, output_dir: Path, *extra: str) -> list[str]:
+    """Three epochs of two one-crop batches of two frames (one val batch each) on the tiny world,
+    deterministic, on the CPU."""
+    return [
+        f"data.root={world}",
+        f"data.num_train={TINY_SIZES['train']}",
+        f"data.num_val={TINY_SIZES['val']}",
+        "data.batch_size=1",
+        "data.frames=2",
+        f"paths.log_dir={output_dir.parent}",
+        f"paths.output_dir={output_dir}",
+        "trainer.max_epochs=3",
+        "+trainer.limit_train_batches=2",
+        "+trainer.limit_val_batches=1",
+        "+trainer.num_sanity_val_steps=0",
+        "trainer.deterministic=true",
+        "logger=csv",
+        "callbacks.progress_bar=null",
+        "callbacks.map_snapshot=null",
+        *extra,
+    ]
+
+
+def run(overrides: list[str]) -> dict:
+    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
+        return train(compose(config_name="train", overrides=overrides))
+
+
+def weights(path: Path) -> dict[str, torch.Tensor]:
+    return read_lightning_checkpoint(path)["state_dict"]
+
+
+@pytest.fixture(scope="module")
+def uninterrupted(tiny_world: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("resume") / "uninterrupted"
+    run(short_run(tiny_world, out))
+    return out
+
+
+def test_sigterm_in_epoch_two_then_resume_equals_uninterrupted(
+    tiny_world: Path, tmp_path: Path, uninterrupted: Path
+) -> None:
+    out = tmp_path / "interrupted"
+    signal_at = "+callbacks.signal._target_=tests.training.probes.SendSignal"
+    with pytest.raises(SystemExit) as stopped:
+        run(short_run(tiny_world, out, signal_at, "+callbacks.signal.epoch=1", "+callbacks.signal.batch=0"))
+    assert stopped.value.code == 128 + 15
+    saved = read_lightning_checkpoint(out / "checkpoints" / "last.ckpt")
+    assert (saved["epoch"], saved["global_step"]) == (1, 3)  # written after batch 0 of epoch 1
+    assert not (out / "metrics.json").exists()
+
+    run(short_run(tiny_world, out, "ckpt_path=last"))
+    resumed, reference = (
+        weights(out / "checkpoints" / "last.ckpt"),
+        weights(uninterrupted / "checkpoints" / "last.ckpt"),
+    )
+    assert resumed.keys() == reference.keys()
+    different = [k for k in reference if not torch.equal(resumed[k], reference[k])]
+    assert not different, f"{len(different)} tensors differ, e.g. {different[:3]}"  # bitwise
+    assert json.loads((out / "metrics.json").read_text()) == json.loads(
+        (uninterrupted / "metrics.json").read_text()
+    )
+
+
+def test_seeded_deterministic_runs_give_identical_metrics(
+    tiny_world: Path, tmp_path: Path, uninterrupted: Path
+) -> None:
+    again = tmp_path / "again"
+    run(short_run(tiny_world, again))
+    assert json.loads((again / "metrics.json").read_text()) == json.loads(
+        (uninterrupted / "metrics.json").read_text()
+    )
+    first, second = (
+        weights(uninterrupted / "checkpoints" / "last.ckpt"),
+        weights(again / "checkpoints" / "last.ckpt"),
+    )
+    assert all(torch.equal(first[k], second[k]) for k in first)
