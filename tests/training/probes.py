@@ -30,3 +30,16 @@ class PoisonWeights(L.Callback):
         if (trainer.current_epoch, batch_idx) == (self.epoch, self.batch):
             with torch.no_grad():
                 next(pl_module.parameters()).fill_(float("nan"))
+
+
+class CorruptFile(L.Callback):
+    """Overwrites the middle of ``path`` with garbage when training starts (after the data were checked)."""
+
+    def __init__(self, path: str) -> None:
+        self.path = path
+
+    def on_train_start(self, trainer, pl_module) -> None:
+        size = os.path.getsize(self.path)
+        with open(self.path, "r+b") as f:
+            f.seek(size // 2)
+            f.write(b"\xff" * 8192)

@@ -2,15 +2,19 @@
 
 from __future__ import annotations
 
+import functools
 import json
+import pickle
 from pathlib import Path
 
 import pytest
 import torch
 from hydra import compose, initialize_config_dir
+from omegaconf import OmegaConf
 
 from t4m.cli.train import train
 from t4m.compat.formats import read_lightning_checkpoint
+from t4m.training.callbacks import NonFiniteLossError
 from tests.conftest import CONFIG_DIR, TINY_SIZES
 
 
@@ -91,3 +95,38 @@ def test_seeded_deterministic_runs_give_identical_metrics(
         weights(again / "checkpoints" / "last.ckpt"),
     )
     assert all(torch.equal(first[k], second[k]) for k in first)
+
+
+def test_non_finite_loss_stops_naming_step_and_crops_and_keeps_the_last_good_checkpoint(
+    tiny_world: Path, tmp_path: Path
+) -> None:
+    out = tmp_path / "nan"
+    poison = ["+callbacks.poison._target_=tests.training.probes.PoisonWeights", "+callbacks.poison.epoch=1"]
+    with pytest.raises(NonFiniteLossError) as stopped:
+        run(short_run(tiny_world, out, *poison, "+callbacks.poison.batch=1"))
+    message = str(stopped.value)
+    assert "global step 3 (epoch 1, batch 1)" in message
+    assert f"{tiny_world}/smnet_training_data/synth" in message and ".h5" in message
+    last = read_lightning_checkpoint(out / "checkpoints" / "last.ckpt")  # epoch 0's, the last good one
+    assert last["global_step"] == 2
+    assert all(bool(torch.isfinite(t).all()) for t in last["state_dict"].values())
+
+
+def test_checkpoints_of_older_t4m_still_resume(tiny_world: Path, tmp_path: Path, uninterrupted: Path) -> None:
+    """Older t4m-train checkpoints held omegaconf containers and (Hydra 1.3's) partial optimisers in their
+    hyper-parameters."""
+    old = torch.load(uninterrupted / "checkpoints" / "last.ckpt", weights_only=True)
+    old["hyper_parameters"] = {
+        "optimizer": functools.partial(torch.optim.AdamW, lr=1e-3, betas=OmegaConf.create([0.9, 0.999])),
+        "exclude_labels": OmegaConf.create([5]),
+        "projector": OmegaConf.create({"map_size": [100, 100]}),
+        "num_classes": 13,
+    }
+    legacy = tmp_path / "legacy.ckpt"
+    torch.save(old, legacy)
+    with pytest.raises(pickle.UnpicklingError):
+        torch.load(legacy, weights_only=True)
+    assert read_lightning_checkpoint(legacy)["hyper_parameters"] == {"num_classes": 13}
+    out = tmp_path / "continued"
+    run(short_run(tiny_world, out, "trainer.max_epochs=4", f"ckpt_path={legacy}"))
+    assert read_lightning_checkpoint(out / "checkpoints" / "last.ckpt")["global_step"] == 8
