@@ -13,7 +13,10 @@ from t4m.geometry import (
     check_map_size,
     check_number,
     check_positive,
+    check_rigid_pose,
     check_shape,
+    depth_to_world_points,
+    smnet_intrinsics,
 )
 
 
@@ -72,3 +75,49 @@ def test_scalar_checks() -> None:
     assert check_number(float("inf"), "ceiling_margin") == float("inf")
     with pytest.raises(ValueError, match="ceiling_margin must be a real number"):
         check_number(float("nan"), "ceiling_margin")
+
+
+def _poses(batch: int = 2, frames: int = 3) -> torch.Tensor:
+    angle = torch.linspace(0, 2, batch * frames).reshape(batch, frames)
+    pose = torch.eye(4).repeat(batch, frames, 1, 1)
+    pose[..., 0, 0], pose[..., 0, 2], pose[..., 2, 0], pose[..., 2, 2] = (
+        angle.cos(),
+        angle.sin(),
+        -angle.sin(),
+        angle.cos(),
+    )
+    pose[..., :3, 3] = torch.tensor([1.0, 1.5, -2.0])
+    return pose
+
+
+def test_rigid_poses_pass() -> None:
+    pose = _poses()
+    assert check_rigid_pose(pose) is pose
+
+
+@pytest.mark.parametrize(
+    "damage",
+    [
+        lambda p: p[..., :3, :3].mul_(1.1),  # scaled
+        lambda p: p[..., 0, 1].add_(0.2),  # sheared
+        lambda p: p[..., :3, 0].neg_(),  # mirrored: det -1
+        lambda p: p[..., 3, 2].fill_(0.5),  # not a rigid motion's bottom row
+    ],
+)
+def test_non_rigid_pose_is_refused_naming_the_frame(damage) -> None:
+    pose = _poses()
+    damage(pose[1, 2])
+    with pytest.raises(
+        ValueError, match=r"pose\[1, 2\] is not a rigid camera-to-world matrix.*1 of 6 frames"
+    ):
+        check_rigid_pose(pose)
+
+
+def test_tiny_rounding_is_accepted_and_projection_refuses_a_scaled_pose() -> None:
+    pose = _poses()
+    pose[..., :3, :3] *= 1 + 1e-5
+    check_rigid_pose(pose)
+    pose[0, 1, :3, :3] *= 2
+    depth = torch.ones(2, 3, 4, 5)
+    with pytest.raises(ValueError, match=r"pose\[0, 1\]"):
+        depth_to_world_points(depth, smnet_intrinsics(4, 5), pose)

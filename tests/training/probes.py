@@ -33,13 +33,11 @@ class PoisonWeights(L.Callback):
 
 
 class CorruptFile(L.Callback):
-    """Overwrites the middle of ``path`` with garbage when training starts (after the data were checked)."""
+    """Cuts ``path`` to half its size when training starts (after the data were checked), as a copy or a
+    write interrupted on a full disk would leave it."""
 
     def __init__(self, path: str) -> None:
         self.path = path
 
     def on_train_start(self, trainer, pl_module) -> None:
-        size = os.path.getsize(self.path)
-        with open(self.path, "r+b") as f:
-            f.seek(size // 2)
-            f.write(b"\xff" * 8192)
+        os.truncate(self.path, os.path.getsize(self.path) // 2)

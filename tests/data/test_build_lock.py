@@ -1,0 +1,45 @@
+"""Two processes ask for the same fresh world: one builds it, the other waits for the lock and reuses it."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+from filelock import FileLock
+
+from t4m.data.checks import check_dataset
+from t4m.files import build_lock_path
+from t4m.world import dataset_is_complete
+from tests.conftest import REPO
+
+PREPARE = """
+import sys
+from t4m.data.datamodule import SyntheticWorldDataModule
+SyntheticWorldDataModule(sys.argv[1], num_train=2, num_val=1, map_size=(100, 100)).prepare_data()
+print("done", flush=True)
+"""
+
+
+def test_concurrent_world_builds_end_with_one_complete_world(tmp_path: Path) -> None:
+    root = tmp_path / "data" / "synthetic_tiny"
+    env = {**os.environ, "PYTHONPATH": f"{REPO / 'src'}{os.pathsep}{REPO}", "OMP_NUM_THREADS": "1"}
+    lock = FileLock(build_lock_path(root))
+    with lock:  # hold the lock until both processes are waiting for it
+        procs = [
+            subprocess.Popen(
+                [sys.executable, "-c", PREPARE, str(root)], env=env, stderr=subprocess.PIPE, text=True
+            )
+            for _ in range(2)
+        ]
+        for proc in procs:
+            assert proc.stderr is not None
+            while "another process is building" not in (line := proc.stderr.readline()):
+                assert line, "the process ended without waiting for the lock"
+    errors = [proc.communicate(timeout=600)[1] for proc in procs]
+    assert [proc.returncode for proc in procs] == [0, 0], errors
+    assert sum("reusing it" in err for err in errors) == 1  # the other one built it
+    assert dataset_is_complete(root, "tiny", {"train": 2, "val": 1})
+    assert check_dataset(root) == []
+    assert not list(root.glob(".staging-*"))
