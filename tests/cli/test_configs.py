@@ -78,6 +78,16 @@ def test_logger_and_callback_options(group: str, tmp_path: Path) -> None:
         assert (option == "none") == (not objects)
 
 
+@pytest.mark.parametrize("option", _options("hydra/launcher"))
+def test_launcher_options(option: str, tmp_path: Path) -> None:
+    pytest.importorskip("hydra_plugins.hydra_submitit_launcher", reason='needs pip install "t4m[slurm]"')
+    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
+        cfg = compose("train", overrides=[f"hydra/launcher={option}"], return_hydra_config=True)
+    launcher = cfg.hydra.launcher
+    assert launcher.tasks_per_node == (launcher.gpus_per_node or 1)  # one process per GPU
+    hydra.utils.instantiate(launcher)
+
+
 @pytest.mark.parametrize("option", _options("experiment"))
 def test_experiment_options(option: str, tmp_path: Path) -> None:
     cfg = _compose([f"experiment={option}"], tmp_path)

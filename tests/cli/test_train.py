@@ -83,3 +83,51 @@ def test_multirun_then_tables(tiny_world: Path, tmp_path: Path) -> None:
     assert sorted(p.name for p in sweep.iterdir() if p.is_dir()) == ["0", "1"]
     assert all((sweep / job / "metrics.json").is_file() for job in ("0", "1"))
     assert tables([str(sweep), "--metrics", "miou"]) == 0
+
+
+DOCUMENTED_OPTIONS = ["logger=csv", "logger=none", "callbacks=none", "trainer=gpu"]
+"""The README's options of logger/, callbacks/ and trainer/ besides the defaults (test above) and
+trainer=ddp (tests/training/test_ddp.py runs it on two CPU processes)."""
+
+
+@pytest.mark.parametrize("option", DOCUMENTED_OPTIONS)
+def test_documented_option_fast_dev_runs_with_the_other_defaults(
+    option: str, tiny_world: Path, tmp_path: Path
+) -> None:
+    if option == "trainer=gpu" and not torch.cuda.is_available():
+        pytest.skip("trainer=gpu needs a CUDA device (it composes in tests/cli/test_configs.py)")
+    overrides = tiny_overrides(tiny_world, tmp_path)
+    if option.startswith("callbacks="):
+        overrides = [o for o in overrides if not o.startswith("callbacks.")]
+    results = train(_compose("train", [*overrides, option]))
+    assert 0.0 <= float(results["acc"]) <= 1.0
+    assert (tmp_path / "metrics.json").is_file()
+
+
+def test_submitit_local_sweep_then_tables(tiny_world: Path, tmp_path: Path, capsys) -> None:
+    """``t4m-train -m hydra/launcher=local ...``: submitit runs each job as a process of its own."""
+    import os
+    import subprocess
+    import sys
+
+    from t4m.cli.tables import main as tables
+    from tests.conftest import REPO
+
+    pytest.importorskip("hydra_plugins.hydra_submitit_launcher", reason='needs pip install "t4m[slurm]"')
+    sweep = tmp_path / "sweep"
+    overrides = [o for o in tiny_overrides(tiny_world, tmp_path) if not o.startswith("paths.output_dir")]
+    cmd = [sys.executable, "-m", "t4m.cli.train", "-m", "hydra/launcher=local", "model/memory=gru,bam"]
+    env = {**os.environ, "PYTHONPATH": f"{REPO / 'src'}{os.pathsep}{REPO}", "OMP_NUM_THREADS": "1"}
+    proc = subprocess.run(
+        [*cmd, f"hydra.sweep.dir={sweep}", *overrides, "logger=csv", "data.frames=2"],
+        capture_output=True,
+        text=True,
+        timeout=900,
+        env=env,
+    )
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert (sweep / ".submitit").is_dir()  # the jobs went through submitit
+    assert all((sweep / job / "metrics.json").is_file() for job in ("0", "1"))
+    assert tables([str(sweep), "--metrics", "miou"]) == 0
+    table = capsys.readouterr().out
+    assert "model/memory" in table and "gru" in table and "bam" in table and "unfinished" not in table

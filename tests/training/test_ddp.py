@@ -19,8 +19,7 @@ def test_ddp_two_cpu_processes_reduce_metrics(tiny_world: Path, tmp_path: Path) 
         "trainer.accelerator=cpu",
         "trainer.devices=2",
         "data.batch_size=1",
-        "logger=none",
-        "callbacks.lr_monitor=null",
+        "logger=none",  # the LR monitor of the default callbacks is left out, with a warning
         "+callbacks.probe._target_=tests.training.ddp_probe.ReductionProbe",
         f"+callbacks.probe.dirpath={probe}",
     ]
