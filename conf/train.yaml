@@ -12,5 +12,5 @@ defaults:
 
 task_name: train
 seed: 9876           # the published recipe's seed
-ckpt_path: null      # resume from this checkpoint
+ckpt_path: null      # resume: a .ckpt file, a run folder, or `last` (README, "On a cluster")
 test: false          # also run the test split after fitting
