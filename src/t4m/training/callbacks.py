@@ -11,6 +11,7 @@ import lightning as L
 import torch
 from lightning.pytorch.utilities import rank_zero_only
 
+from t4m.data.smnet import DatasetFormatError
 from t4m.viz import save_map_panel
 
 CONFIG_KEY = "t4m_config"
@@ -38,7 +39,15 @@ class MapSnapshot(L.Callback):
         if trainer.sanity_checking:
             return
         dataset = trainer.datamodule.dataset("val")
-        sample = dataset[self.sample_index % len(dataset)]
+        try:
+            sample = dataset[self.sample_index % len(dataset)]
+        except DatasetFormatError as err:
+            if not getattr(trainer.datamodule, "skip_bad", False):
+                raise
+            warnings.warn(
+                f"data.skip_bad: no map snapshot this epoch, its crop is unreadable: {err}", stacklevel=2
+            )
+            return
         batch = {
             k: v.unsqueeze(0).to(pl_module.device) if isinstance(v, torch.Tensor) else v
             for k, v in sample.items()
