@@ -48,9 +48,9 @@ def train(cfg: DictConfig) -> dict[str, Any]:
         *instantiate_group(cfg.get("callbacks")),
         StoreConfig(OmegaConf.to_container(cfg, resolve=True)),
         ResumeState(),
-        preemption,
         StopOnNonFiniteLoss(),
         SkippedCrops(),
+        preemption,  # last: the others finish their epoch-end work before it stops the run
     ]
     trainer = build_trainer(cfg, callbacks, instantiate_group(cfg.get("logger")))
     try:
@@ -58,10 +58,15 @@ def train(cfg: DictConfig) -> dict[str, Any]:
     except SIGTERMException:
         signum = preemption.received or signal.SIGTERM
         if trainer.is_global_zero:
+            resume = (
+                f"checkpoint {preemption.saved}; resume with ckpt_path={preemption.saved} (or ckpt_path=last "
+                f"and hydra.run.dir={output_dir})"
+                if preemption.saved is not None
+                else "before training started: no checkpoint written"
+            )
             Console(stderr=True).print(
                 f"stopped by {signal.Signals(signum).name} at epoch {trainer.current_epoch}, global step "
-                f"{trainer.global_step}: checkpoint {preemption.saved}. Resume with "
-                f"t4m-train ckpt_path={preemption.saved} (or ckpt_path=last with hydra.run.dir={output_dir})"
+                f"{trainer.global_step}: {resume}"
             )
         raise SystemExit(128 + int(signum)) from None
     results = task.last_results.get("val", {})
