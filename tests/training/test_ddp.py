@@ -23,7 +23,7 @@ def test_ddp_two_cpu_processes_reduce_metrics(tiny_world: Path, tmp_path: Path) 
         "+callbacks.probe._target_=tests.training.ddp_probe.ReductionProbe",
         f"+callbacks.probe.dirpath={probe}",
     ]
-    env = {**os.environ, "PYTHONPATH": str(REPO), "OMP_NUM_THREADS": "1"}
+    env = {**os.environ, "PYTHONPATH": f"{REPO / 'src'}{os.pathsep}{REPO}", "OMP_NUM_THREADS": "1"}
     proc = subprocess.run(
         [sys.executable, "-m", "t4m.cli.train", *overrides],
         cwd=tmp_path,
