@@ -209,8 +209,10 @@ class Preemption(L.Callback):
             self.stop(trainer)
 
     def on_train_epoch_end(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
-        # a signal that came during the epoch's validation (after its checkpoints were written)
-        if self._should_stop(trainer):
+        # A signal that came during the epoch's validation, whose checkpoints are written by now; after the
+        # last epoch the run ends anyway (and reports its metrics).
+        last_epoch = trainer.max_epochs not in (None, -1) and trainer.current_epoch + 1 >= trainer.max_epochs
+        if not last_epoch and self._should_stop(trainer):
             self.stop(trainer)
 
     def stop(self, trainer: L.Trainer) -> None:
