@@ -14,7 +14,7 @@ defaults:
 
 task_name: train
 seed: 9876           # the published recipe's seed
-ckpt_path: null      # resume from this checkpoint
+ckpt_path: null      # resume: a .ckpt file, a run folder, or `last` (README, "On a cluster")
 test: false          # also test after fitting (whole floors where the test data has them): metrics test/...
 test_data: null      # the test's data config (null: data), e.g. Replica for Table 2
 test_chunk_frames: 20   # whole-floor test: frames encoded at a time

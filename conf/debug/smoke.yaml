@@ -24,8 +24,7 @@ trainer:
   num_sanity_val_steps: 0
   log_every_n_steps: 1
 callbacks:
-  model_checkpoint:
-    save_last: link     # last.ckpt links to the one checkpoint (large backbones write hundreds of MB)
+  model_checkpoint: null   # only last.ckpt (large backbones write hundreds of MB a checkpoint)
   progress_bar: null
 paths:
   replica_dir: ${paths.data_dir}/replica_fixture

@@ -9,8 +9,9 @@ import numpy as np
 import pytest
 import torch
 
+from t4m.files import atomic_path
 from t4m.geometry import smnet_intrinsics
-from t4m.layout import FramesWriter, atomic_path, file_intrinsics, read_frames, write_frames, write_json
+from t4m.layout import FramesWriter, file_intrinsics, read_frames, write_frames, write_json
 from t4m.world import pose_from_yaw
 
 

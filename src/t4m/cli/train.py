@@ -9,11 +9,17 @@ test data has them (``data=mp3d``, ``mp3d_fixture``, ``replica``; ``test_data`` 
 from __future__ import annotations
 
 import json
+import logging
+import signal
 from pathlib import Path
 from typing import Any
 
 import hydra
 import lightning as L
+from hydra.core.hydra_config import HydraConfig
+from hydra.types import RunMode
+from lightning.fabric.plugins.environments import SLURMEnvironment
+from lightning.pytorch.utilities.exceptions import SIGTERMException
 from omegaconf import DictConfig, OmegaConf
 from rich.console import Console
 
@@ -21,16 +27,21 @@ from t4m.cli.config import build_trainer, config_dir, instantiate_group
 from t4m.compat.formats import read_t4m_checkpoint
 from t4m.constants import CLASS_NAMES
 from t4m.evaluation import evaluate_tours, flatten_floor_metrics, floor_tours, has_whole_floor
+from t4m.files import atomic_write_text
 from t4m.metrics import flatten_metrics, format_metrics_rich, format_percent
 from t4m.training.baselines import majority_label_results
-from t4m.training.callbacks import StoreConfig
+from t4m.training.callbacks import SkippedCrops, StopOnNonFiniteLoss, StoreConfig
+from t4m.training.checkpoints import CHECKPOINT_DIR, find_checkpoint
 from t4m.training.module import MapTask
+from t4m.training.preemption import Preemption, ResumeState
 from t4m.training.resources import ResourceMonitor
 
 METRICS_FILE = "metrics.json"
 TEST_DIR = "test"
 """Folder of the run holding the whole-floor test's predictions (``semmap/``) and reports."""
 TEST_PREFIX = "test/"
+
+log = logging.getLogger(__name__)
 
 
 def train(cfg: DictConfig) -> dict[str, Any]:
@@ -42,27 +53,78 @@ def train(cfg: DictConfig) -> dict[str, Any]:
     :class:`~t4m.training.resources.ResourceMonitor`) into the run folder for ``t4m-tables``.
     """
     L.seed_everything(cfg.seed, workers=True)
+    output_dir = Path(cfg.paths.output_dir)
+    ckpt_path = resume_checkpoint(cfg.get("ckpt_path"), output_dir)
     datamodule: L.LightningDataModule = hydra.utils.instantiate(cfg.data)
     task: MapTask = hydra.utils.instantiate(cfg.model)
     resources = ResourceMonitor()
+    preemption = Preemption(output_dir / CHECKPOINT_DIR)
     callbacks = [
         *instantiate_group(cfg.get("callbacks")),
         StoreConfig(OmegaConf.to_container(cfg, resolve=True)),
         resources,
+        ResumeState(),
+        StopOnNonFiniteLoss(),
+        SkippedCrops(),
+        preemption,  # last: the others finish their epoch-end work before it stops the run
     ]
     trainer = build_trainer(cfg, callbacks, instantiate_group(cfg.get("logger")))
     weights = row_checkpoint(cfg.weights_from, cfg.get("table_row")) if cfg.get("weights_from") else None
     if weights is not None:
         load_weights(task, weights)
     elif getattr(task, "learns", True):
-        trainer.fit(task, datamodule=datamodule, ckpt_path=cfg.get("ckpt_path"))
+        fit(trainer, task, datamodule, ckpt_path, preemption, output_dir)
     else:
         validate_and_save(trainer, task, datamodule)
     results = task.last_results.get("val", {})
     tested = run_test(cfg, trainer, task, datamodule) if cfg.get("test") else {}
     if trainer.is_global_zero and (results or tested):
-        report(cfg, task, datamodule, results, Path(cfg.paths.output_dir), {**tested, **resources.summary()})
+        report(cfg, task, datamodule, results, output_dir, {**tested, **resources.summary()})
     return results
+
+
+def resume_checkpoint(ckpt_path: str | None, output_dir: Path) -> Path | None:
+    """The checkpoint to resume from (:func:`t4m.training.checkpoints.find_checkpoint`).
+
+    ``ckpt_path=last`` in a sweep's job only looks in the job's own folder. With no ``ckpt_path``, a SLURM
+    job that finds ``checkpoints/last.ckpt`` in its run folder was requeued after a preemption and
+    resumes from it.
+    """
+    multirun = HydraConfig.initialized() and HydraConfig.get().mode == RunMode.MULTIRUN
+    if ckpt_path is None and SLURMEnvironment.detect():
+        found = find_checkpoint("last", output_dir, search_siblings=False)
+        if found is not None:
+            log.warning("SLURM job restarted: resuming from %s", found)
+        return found
+    return find_checkpoint(ckpt_path, output_dir, search_siblings=not multirun)
+
+
+def fit(
+    trainer: L.Trainer,
+    task: MapTask,
+    datamodule: L.LightningDataModule,
+    ckpt_path: Path | None,
+    preemption: Preemption,
+    output_dir: Path,
+) -> None:
+    """``trainer.fit``; a run stopped by a signal (:class:`~t4m.training.preemption.Preemption`) says where
+    its checkpoint is and exits with ``128 + signal``."""
+    try:
+        trainer.fit(task, datamodule=datamodule, ckpt_path=ckpt_path)
+    except SIGTERMException:
+        signum = preemption.received or signal.SIGTERM
+        if trainer.is_global_zero:
+            resume = (
+                f"checkpoint {preemption.saved}; resume with ckpt_path={preemption.saved} (or ckpt_path=last "
+                f"and hydra.run.dir={output_dir})"
+                if preemption.saved is not None
+                else "before training started: no checkpoint written"
+            )
+            Console(stderr=True).print(
+                f"stopped by {signal.Signals(signum).name} at epoch {trainer.current_epoch}, global step "
+                f"{trainer.global_step}: {resume}"
+            )
+        raise SystemExit(128 + int(signum)) from None
 
 
 def row_checkpoint(sweep_dir: str | Path, row: str | None) -> Path:
@@ -192,7 +254,7 @@ def report(
         flat["baseline/miou"] = float(baseline["miou"])
     flat["params_m"] = sum(p.numel() for p in task.parameters()) / 1e6
     flat.update(extra or {})
-    (output_dir / METRICS_FILE).write_text(json.dumps(flat, indent=2))
+    atomic_write_text(output_dir / METRICS_FILE, json.dumps(flat, indent=2))
     console.print(f"metrics: {output_dir / METRICS_FILE}")
 
 

@@ -33,6 +33,7 @@ from t4m.layout import (
     CROPS_DIR,
     FLOOR_INFO_FILE,
     MAXH_PREFIX,
+    QUATERNION_TOLERANCE,
     SEMMAP_FILE,
     SEMMAP_INDEX_FILE,
     SPLITS_INFO_FILE,
@@ -50,8 +51,6 @@ __all__ = [
 ]
 
 SPLITS_FILE = "splits.json"
-QUATERNION_TOLERANCE = 1e-3
-"""Largest accepted | |q| - 1 | of a stored rotation (float32 files are good to about 1e-7)."""
 MAX_LISTED = 5
 """Frames or rows named in one message; the rest are counted."""
 

@@ -46,6 +46,7 @@ from t4m.data.reference import (
     read_scene_splits,
 )
 from t4m.data.smnet import CROPS_DIR, DatasetFormatError, SMNetCrops
+from t4m.files import build_once
 from t4m.geometry import project_to_map
 from t4m.layout import CROP_INFO_FILE, MAXH_PREFIX, TOURS_DIR, crop_env, floor_crop_shift, maxh_path
 
@@ -341,8 +342,10 @@ class Matterport3DDataModule(CropsDataModule):
     def on_after_batch_transfer(self, batch: dict[str, Any], dataloader_idx: int) -> dict[str, Any]:
         """Photometric augmentation of training batches, on the device they were moved to."""
         trainer = self.trainer
-        # batches of stored features (the two-stage pipeline) have no rgb left to augment
-        if self.augment is not None and trainer is not None and trainer.training and "rgb" in batch:
+        # batches of stored features (the two-stage pipeline) have no rgb left to augment; a batch whose
+        # crops were all skipped (data.skip_bad) is None
+        augmentable = batch is not None and "rgb" in batch
+        if augmentable and self.augment is not None and trainer is not None and trainer.training:
             return augment_batch(self.augment, batch)
         return batch
 
@@ -389,11 +392,14 @@ class Matterport3DFixtureDataModule(Matterport3DDataModule):
 
 def write_fixture(root: Path, fixture: Mapping[str, Any]) -> None:
     """Write the Matterport3D-like folder ``fixture`` describes (:func:`t4m.world.mp3d_like.write_mp3d_like`
-    arguments) at ``root``, unless it is there already."""
+    arguments) at ``root`` unless it is complete; concurrent processes write it once."""
     from t4m.world.mp3d_like import mp3d_like_is_complete, write_mp3d_like
 
-    if not mp3d_like_is_complete(root, **fixture):
-        write_mp3d_like(root, **fixture)
+    build_once(
+        root,
+        lambda: mp3d_like_is_complete(root, **fixture),
+        lambda: write_mp3d_like(root, **fixture),
+    )
 
 
 class ReplicaDataModule(Matterport3DDataModule):

@@ -119,7 +119,7 @@ class SMNetCrops(Dataset):
                 semmap = np.asarray(f["semantic_maps"][self.rows[i]], dtype=np.int64)
                 masks = f.get("observed_masks")
                 observed = np.asarray(masks[self.rows[i]], dtype=bool) if masks is not None else None
-        except (OSError, KeyError) as err:
+        except (OSError, KeyError, ValueError) as err:
             raise DatasetFormatError(f"Cannot read {path}: {err}") from err
         if self.frames is not None and frames["rgb"].shape[0] < self.frames:
             raise DatasetFormatError(

@@ -10,12 +10,19 @@ it, so both produce exactly what the loaders read (CONVENTIONS.md, "SMNet / Tran
 - :mod:`~t4m.layout.crops`: crop placement, maxH indices and the crop files (SMNet's ``build_crops``);
 - :mod:`~t4m.layout.floors`: whole-floor ground truth, tours, observed masks and the index files.
 
-It imports nothing of t4m but :mod:`t4m.constants` and :mod:`t4m.geometry`.
+It imports nothing of t4m but :mod:`t4m.constants`, :mod:`t4m.files` and :mod:`t4m.geometry`.
 """
 
 from t4m.layout.crops import CropRecord, place_crop, published_maxh, write_crop
 from t4m.layout.floors import write_floor_semmap, write_index, write_tour
-from t4m.layout.frames import as_stored, decode_frames, encode_frames, file_intrinsics, read_frames
+from t4m.layout.frames import (
+    QUATERNION_TOLERANCE,
+    as_stored,
+    decode_frames,
+    encode_frames,
+    file_intrinsics,
+    read_frames,
+)
 from t4m.layout.names import (
     CROP_INFO_FILE,
     CROPS_DIR,
@@ -37,7 +44,6 @@ from t4m.layout.names import (
 )
 from t4m.layout.writer import (
     FramesWriter,
-    atomic_path,
     read_semmaps,
     write_frames,
     write_h5,
@@ -52,6 +58,7 @@ __all__ = [
     "FLOOR_SEMMAP_DIR",
     "MAXH_PREFIX",
     "OBSERVED_DIR",
+    "QUATERNION_TOLERANCE",
     "SEMANTIC_KEY",
     "SEMMAP_FILE",
     "SEMMAP_INDEX_FILE",
@@ -61,7 +68,6 @@ __all__ = [
     "CropRecord",
     "FramesWriter",
     "as_stored",
-    "atomic_path",
     "crop_env",
     "crop_path",
     "decode_frames",

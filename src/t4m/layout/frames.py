@@ -16,7 +16,17 @@ from t4m.constants import HABITAT_MAX_DEPTH
 from t4m.geometry import camera_to_world_to_habitat, habitat_to_camera_to_world, smnet_intrinsics
 from t4m.layout.names import SEMANTIC_KEY
 
-__all__ = ["as_stored", "decode_frames", "encode_frames", "file_intrinsics", "read_frames"]
+__all__ = [
+    "QUATERNION_TOLERANCE",
+    "as_stored",
+    "decode_frames",
+    "encode_frames",
+    "file_intrinsics",
+    "read_frames",
+]
+
+QUATERNION_TOLERANCE = 1e-3
+"""Largest accepted | |q| - 1 | of a stored rotation (float32 files are good to about 1e-7)."""
 
 
 def encode_frames(depth: torch.Tensor, pose: torch.Tensor) -> dict[str, np.ndarray]:
@@ -91,14 +101,21 @@ def read_frames(file: h5py.File, frames: slice = slice(None)) -> dict[str, torch
         the mesh renderer).
 
     Raises:
-        KeyError: a dataset is missing (callers turn it into an error naming the file).
+        KeyError: a dataset is missing; ValueError: a rotation is not a unit quaternion (beyond
+            :data:`QUATERNION_TOLERANCE`, so the pose would not be a rotation), naming the frame. Callers
+            turn both into an error naming the file.
     """
-    out = decode_frames(
-        file["rgb"][frames],
-        file["depth"][frames],
-        file["sensor_positions"][frames],
-        file["sensor_rotations"][frames],
-    )
+    rotations = np.asarray(file["sensor_rotations"][frames], dtype=np.float64)
+    norms = np.linalg.norm(rotations, axis=-1)
+    off = np.flatnonzero(~(np.abs(norms - 1) <= QUATERNION_TOLERANCE))
+    if off.size:
+        first = (frames.start or 0) + int(off[0])
+        raise ValueError(
+            f"'sensor_rotations' of frame {first} has norm {norms[off[0]]:.4g}, not a unit quaternion, so "
+            f"its pose is not a rotation ({off.size} such frames); `t4m-data check` lists them all."
+        )
+    positions = file["sensor_positions"][frames]
+    out = decode_frames(file["rgb"][frames], file["depth"][frames], positions, rotations)
     if SEMANTIC_KEY in file:
         out[SEMANTIC_KEY] = torch.from_numpy(np.asarray(file[SEMANTIC_KEY][frames], dtype=np.int64))
     return out

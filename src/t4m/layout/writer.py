@@ -8,20 +8,18 @@ later check or resume takes for a finished one.
 from __future__ import annotations
 
 import json
-import os
-from collections.abc import Iterator, Mapping, Sequence
-from contextlib import contextmanager
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 import h5py
 import numpy as np
 import torch
 
+from t4m.files import atomic_path
 from t4m.layout.frames import decode_frames, encode_frames
 
 __all__ = [
     "FramesWriter",
-    "atomic_path",
     "read_semmaps",
     "write_frames",
     "write_h5",
@@ -30,20 +28,6 @@ __all__ = [
 ]
 
 _GZIP = {"compression": "gzip", "compression_opts": 1}
-
-
-@contextmanager
-def atomic_path(path: str | Path) -> Iterator[Path]:
-    """Yield a temporary path beside ``path`` (its folder is created); rename it to ``path`` when the block
-    succeeds, remove it when the block raises."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    try:
-        yield tmp
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
 
 
 def write_json(path: str | Path, value: object) -> None:

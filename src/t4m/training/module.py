@@ -15,8 +15,12 @@ from t4m.geometry import MapProjector
 from t4m.metrics import MapMetrics, flatten_metrics
 from t4m.models.decoder import MapDecoder
 from t4m.models.trans4map import Trans4Map, Trans4MapOutput
+from t4m.training.checkpoints import plain_values
 
 Batch = dict[str, Any]
+FACTORIES = ["optimizer", "scheduler"]
+"""Constructor arguments that are partial objects: left out of the saved hyper-parameters (the run config
+stored beside them in every checkpoint names them)."""
 
 
 def observed_cross_entropy(logits: torch.Tensor, target: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
@@ -140,6 +144,11 @@ class MapTask(L.LightningModule):
     def on_test_epoch_end(self) -> None:
         self._log_epoch("test", self.test_metrics)
 
+    def on_save_checkpoint(self, checkpoint: dict[str, Any]) -> None:
+        # plain values only (no omegaconf containers), so that checkpoints load with weights_only=True
+        if "hyper_parameters" in checkpoint:
+            checkpoint["hyper_parameters"] = plain_values(checkpoint["hyper_parameters"])
+
     def configure_optimizers(self) -> dict[str, Any]:
         if self.optimizer_factory is None:
             raise ValueError(f"{type(self).__name__} learns nothing: it has no optimizer to configure.")
@@ -193,7 +202,8 @@ class MapSegmentationTask(MapTask):
         decoder = decoder if decoder is not None else MapDecoder(memory.out_channels, num_classes)
         net = Trans4Map(encoder=backbone, memory=memory, decoder=decoder, projector=projector)
         super().__init__(net, optimizer, scheduler, scheduler_interval, num_classes, exclude_labels)
-        self.save_hyperparameters(logger=False, ignore=["backbone", "memory", "projector", "decoder"])
+        parts = ["backbone", "memory", "projector", "decoder"]
+        self.save_hyperparameters(logger=False, ignore=[*parts, *FACTORIES])
 
 
 def check_modality(backbone: nn.Module, modality: str) -> None:

@@ -33,16 +33,13 @@ from t4m.geometry import MapProjector
 from t4m.models.decoder import MapDecoder
 from t4m.models.pipelines import LabelProjection, ProjectThenSegment, Segmenter, SegmentThenProject
 from t4m.models.trans4map import Trans4Map, Trans4MapOutput
-from t4m.training.module import Batch, MapTask, check_modality
+from t4m.training.module import FACTORIES, Batch, MapTask, check_modality
 from t4m.training.offline import load_run_encoder, store_crop_features
 
 __all__ = ["LabelProjectionTask", "OfflineFeatureTask", "SegmenterTask", "TopDownSegmentationTask"]
 
 Optimizer = Callable[..., torch.optim.Optimizer]
 Scheduler = Callable[..., torch.optim.lr_scheduler.LRScheduler]
-FACTORIES = ["optimizer", "scheduler"]
-
-
 def _plain_labels(labels: Sequence[int]) -> list[int]:
     return [int(label) for label in labels]
 
