@@ -1,8 +1,7 @@
-"""Update rules of the allocentric memories: the fused per-cell step of a GRU stack, an LSTM and "replace".
+"""Update rules of the allocentric memories: a GRU stack, an LSTM and "replace", with hand-derived backward.
 
-A rule turns the input-side products ``gi`` of the entries observed at one step (``x W_ih^T + b_ih``, see
-:mod:`t4m.models.memory.scan`) and the entries' previous states into their new states. The equations are
-PyTorch's (and the published code's, which calls ``nn.GRUCell`` / ``nn.LSTMCell``):
+A rule updates the n map rows observed at one step from their features x (n, C) and previous states. The
+equations are PyTorch's (and the published code's, which calls ``nn.GRUCell`` / ``nn.LSTMCell``):
 
 GRU (gate order r, z, n in ``weight_ih`` / ``weight_hh``)::
 
@@ -15,6 +14,17 @@ LSTM (gate order i, f, g, o)::
 
     i, f, o = sigmoid(.), g = tanh(.)   of  W_i* x + b_i* + W_h* h + b_h*
     c' = f * c + i * g,  h' = o * tanh(c')
+
+``rule.bind(product_dtype, state_dtype, workspace)`` gives a kernel with ``forward`` (new states of the rows)
+and ``backward`` (gradients of the rows' features and previous states, the parameters' gradients summed over
+the steps in ``parameter_grads``), written out by hand: a step recomputes its gates from the previous rows
+and the features (nothing of gate size is kept between forward and backward) and runs each product once,
+with no autograd graph (whose slicing backward zero-fills full-size tensors at every step).
+
+Precision: the matrix products run in ``product_dtype`` (the autocast dtype under mixed precision: bf16 or
+fp16 operands, float32 accumulation inside the GEMM) and their results are added up in ``state_dtype``; the
+biases, gate nonlinearities, state updates and parameter gradients stay in ``state_dtype`` (float32, or
+float64 for float64 models).
 """
 
 from __future__ import annotations
@@ -29,6 +39,9 @@ GRU_INIT_RANGE: float = 0.01
 
 States = tuple[Tensor, ...]
 """The per-entry states of one direction: (n, hidden_size) tensors (one per GRU layer; h and c for LSTM)."""
+
+_sigmoid_backward = torch.ops.aten.sigmoid_backward.grad_input  # grad * y * (1 - y), written into grad_input
+_tanh_backward = torch.ops.aten.tanh_backward.grad_input  # grad * (1 - y^2), written into grad_input
 
 
 def _published_init(cell: nn.RNNCellBase) -> nn.RNNCellBase:
@@ -50,23 +63,361 @@ def make_lstm_cell(input_size: int, hidden_size: int) -> nn.LSTMCell:
     return _published_init(nn.LSTMCell(input_size, hidden_size, bias=True))
 
 
-def gru_update(gi: Tensor, h: Tensor, weight_hh: Tensor, bias_hh: Tensor) -> Tensor:
-    """One fused GRU step (equal to ``nn.GRUCell``) from precomputed input-side products.
+class Workspace:
+    """Scratch matrices of up to ``rows`` rows, reused by every step of a recurrence.
+
+    A freshly allocated CPU tensor of tens of MB is mapped page by page on first touch (about as long as a
+    GEMM of that size takes), and the CPU allocator returns such tensors to the system when they are freed;
+    the steps therefore slice the same buffers (n_t <= rows). On CUDA this only saves allocator calls.
 
     Args:
-        gi: (n, 3H) ``x W_ih^T + b_ih``.
-        h: (n, H) previous states.
-        weight_hh: (3H, H); bias_hh: (3H,).
-
-    Returns:
-        (n, H) new states. Autograd keeps h, the r/z gates, ``W_hn h + b_hn`` and n (5H per entry).
+        rows: the most rows any step needs.
+        device: where the buffers live.
     """
-    hidden = h.shape[1]
-    gh_rz = torch.addmm(bias_hh[: 2 * hidden], h, weight_hh[: 2 * hidden].t())
-    gh_n = torch.addmm(bias_hh[2 * hidden :], h, weight_hh[2 * hidden :].t())
-    rz = torch.sigmoid(gi[:, : 2 * hidden] + gh_rz)
-    n = torch.tanh(gi[:, 2 * hidden :] + rz[:, :hidden] * gh_n)
-    return torch.lerp(n, h, rz[:, hidden:])
+
+    def __init__(self, rows: int, device: torch.device) -> None:
+        self.rows = rows
+        self.device = device
+        self._buffers: dict[tuple[object, ...], Tensor] = {}
+
+    def take(self, key: tuple[object, ...], rows: int, cols: int, dtype: torch.dtype) -> Tensor:
+        """A (rows, cols) view of the buffer named ``key``; its contents are whatever was last written."""
+        buffer = self._buffers.get(key)
+        if buffer is None or buffer.shape[1] != cols or buffer.dtype != dtype or buffer.shape[0] < rows:
+            buffer = torch.empty(max(rows, self.rows), cols, dtype=dtype, device=self.device)
+            self._buffers[key] = buffer
+        return buffer[:rows]
+
+
+class _Kernel:
+    """What every bound rule shares: its dtypes, the workspace, a key prefix for its buffers and the
+    parameter gradients it sums over the steps.
+
+    With products in the states' dtype (float32 / float64), GEMMs take the states and features as they are
+    and fold the biases in. With low-precision products (bf16 / fp16) the features and previous states are
+    copied side by side into one operand ``[x | h]`` (n, C + H) of that dtype and multiplied by the stacked
+    weights in one GEMM; its result is converted to the states' dtype before the biases are added. (Every
+    elementwise op here takes operands of one dtype: on the CPU an op mixing dtypes makes converted copies.)
+    """
+
+    def __init__(self, product_dtype: torch.dtype, state_dtype: torch.dtype, ws: Workspace, key: int) -> None:
+        self.dtype = product_dtype
+        self.state_dtype = state_dtype
+        self.low = product_dtype != state_dtype
+        self.ws = ws
+        self.key = key
+        self.grads: list[Tensor] | None = None
+
+    def buffer(self, name: str, rows: int, cols: int, low: bool = False) -> Tensor:
+        """A workspace matrix in the states' dtype (``low``: in the products' dtype)."""
+        return self.ws.take((self.key, name), rows, cols, self.dtype if low else self.state_dtype)
+
+    def operand(self, x: Tensor, h: Tensor) -> Tensor:
+        """``[x | h]`` (n, C + H) in the products' dtype (low-precision products only)."""
+        out = self.buffer("operand", x.shape[0], x.shape[1] + h.shape[1], low=True)
+        out[:, : x.shape[1]].copy_(x)
+        out[:, x.shape[1] :].copy_(h)
+        return out
+
+    def widened(self, name: str, x: Tensor) -> Tensor:
+        """A workspace copy of the low-precision ``x`` in the states' dtype."""
+        return self.buffer(name, x.shape[0], x.shape[1]).copy_(x)
+
+    def accumulate(self, shapes: Sequence[Sequence[int]], *updates: Tensor) -> None:
+        """Add ``updates`` to the parameter gradients (zeros of ``shapes`` the first time), in place."""
+        if self.grads is None:
+            self.grads = [
+                torch.zeros(*shape, dtype=self.state_dtype, device=self.ws.device) for shape in shapes
+            ]
+        for grad, update in zip(self.grads, updates, strict=True):
+            grad.add_(update)
+
+
+def _stacked(w_ih: Tensor, w_hh: Tensor, dtype: torch.dtype, split: int | None = None) -> Tensor:
+    """(C + H, G) weights of the operand ``[x | h]``: ``[w_ih^T; w_hh^T]``, in ``dtype``. With ``split`` = k,
+    the hidden-side rows from k on get their own columns (``[[w_ih^T, 0], [w_hh[:k]^T, 0, w_hh[k:]^T]]``,
+    G = rows of w_ih + rows of w_hh - k): the GRU's n gate keeps W_in x and W_hn h apart."""
+    if split is None:
+        return torch.cat((w_ih.t(), w_hh.t())).to(dtype)
+    top = torch.cat((w_ih.t(), w_ih.new_zeros(w_ih.shape[1], w_hh.shape[0] - split)), dim=1)
+    bottom = torch.cat(
+        (w_hh[:split].t(), w_hh.new_zeros(w_hh.shape[1], w_ih.shape[0] - split), w_hh[split:].t()), dim=1
+    )
+    return torch.cat((top, bottom)).to(dtype)
+
+
+class _GRULayerKernel(_Kernel):
+    """One ``nn.GRUCell`` on the observed rows; the gates' pre-activations are laid out (n, 4H) as
+    ``[r | z | n (input side) | n (hidden side)]``: W_ir x + b_ir + W_hr h + b_hr, ..., W_in x + b_in,
+    W_hn h + b_hn (full precision: three GEMMs with the biases folded in; low precision: one GEMM of
+    ``[x | h]``, the n gate's blocks kept apart by zeros in the stacked weights)."""
+
+    def __init__(
+        self, cell: nn.GRUCell, product_dtype: torch.dtype, state_dtype: torch.dtype, ws: Workspace, key: int
+    ) -> None:
+        super().__init__(product_dtype, state_dtype, ws, key)
+        self.cell = cell
+        hidden = self.hidden = cell.hidden_size
+        w_ih, w_hh = cell.weight_ih.detach(), cell.weight_hh.detach()
+        b_ih, b_hh = cell.bias_ih.detach(), cell.bias_hh.detach()
+        rz = b_ih[: 2 * hidden] + b_hh[: 2 * hidden]
+        self.bias = torch.cat((rz, b_ih[2 * hidden :], b_hh[2 * hidden :])).to(state_dtype)  # (4H,)
+        if self.low:
+            self.stacked = _stacked(w_ih, w_hh, product_dtype, split=2 * hidden)  # (C + H, 4H)
+        else:
+            self.w_ih, self.w_hh = w_ih.to(state_dtype), w_hh.to(state_dtype)
+
+    def gates(self, x: Tensor, h: Tensor) -> Tensor:
+        """(n, 4H) activations ``[r | z | n | W_hn h + b_hn]`` of rows with features x (n, C), states h."""
+        rows, hidden = x.shape[0], self.hidden
+        g = self.buffer("gates", rows, 4 * hidden)
+        if self.low:
+            g.copy_(
+                torch.mm(self.operand(x, h), self.stacked, out=self.buffer("product", rows, 4 * hidden, True))
+            )
+            g.add_(self.bias)
+        else:
+            torch.addmm(self.bias[: 3 * hidden], x, self.w_ih.t(), out=g[:, : 3 * hidden])
+            g[:, : 2 * hidden].addmm_(h, self.w_hh[: 2 * hidden].t())
+            torch.addmm(self.bias[3 * hidden :], h, self.w_hh[2 * hidden :].t(), out=g[:, 3 * hidden :])
+        rz = g[:, : 2 * hidden].sigmoid_()
+        g[:, 2 * hidden : 3 * hidden].addcmul_(rz[:, :hidden], g[:, 3 * hidden :]).tanh_()
+        return g
+
+    def forward(self, x: Tensor, h: Tensor) -> Tensor:
+        """New states (n, H) (a workspace buffer) of rows with features x (n, C) and states h (n, H)."""
+        g, hidden = self.gates(x, h), self.hidden
+        n, z = g[:, 2 * hidden : 3 * hidden], g[:, hidden : 2 * hidden]
+        return torch.lerp(n, h, z, out=self.buffer("new", x.shape[0], hidden))
+
+    def backward(self, x: Tensor, h: Tensor, grad: Tensor, need_x: bool) -> tuple[Tensor | None, Tensor]:
+        """Gradients of x (products' dtype; None unless ``need_x``) and of h (a workspace buffer) from the
+        gradient of the new states (consumed); the parameters' gradients are added to :attr:`grads`."""
+        rows, hidden = x.shape[0], self.hidden
+        g = self.gates(x, h)  # recomputed from the step's rows
+        r, z, n, hn = g.split(hidden, dim=1)
+        d = self.buffer("grad_gates", rows, 4 * hidden)  # gradients of the pre-activations, same layout
+        d_r, d_z, d_n, d_hn = d.split(hidden, dim=1)
+        grad_h = self.buffer("grad_h", rows, hidden)
+        _sigmoid_backward(torch.sub(h, n, out=grad_h).mul_(grad), z, grad_input=d_z)
+        torch.mul(grad, z, out=grad_h)  # along h' = n + z (h - n)
+        _tanh_backward(grad.sub_(grad_h), n, grad_input=d_n)
+        torch.mul(d_n, r, out=d_hn)
+        _sigmoid_backward(hn.mul_(d_n), r, grad_input=d_r)
+        sums = d.sum(0)
+        bias = (sums[: 3 * hidden], torch.cat((sums[: 2 * hidden], sums[3 * hidden :])))
+        grad_x = None
+        if self.low:
+            d_low = self.buffer("grad_gates_low", rows, 4 * hidden, low=True).copy_(d)
+            operand = self.buffer("operand", rows, x.shape[1] + hidden, low=True)  # filled by gates()
+            product = torch.mm(
+                d_low, self.stacked.t(), out=self.buffer("grad_operand", rows, operand.shape[1], True)
+            )
+            grad_h.add_(self.widened("grad_h_wide", product[:, x.shape[1] :]))
+            grad_x = product[:, : x.shape[1]] if need_x else None
+            self.accumulate(
+                [self.stacked.shape, (3 * hidden,), (3 * hidden,)], torch.mm(operand.t(), d_low), *bias
+            )
+            return grad_x, grad_h
+        if need_x:
+            grad_x = torch.mm(d[:, : 3 * hidden], self.w_ih, out=self.buffer("grad_x", rows, x.shape[1]))
+        grad_h.addmm_(d[:, : 2 * hidden], self.w_hh[: 2 * hidden]).addmm_(d_hn, self.w_hh[2 * hidden :])
+        w_hh = torch.cat((torch.mm(d[:, : 2 * hidden].t(), h), torch.mm(d_hn.t(), h)))
+        self.accumulate(
+            [self.w_ih.shape, self.w_hh.shape, (3 * hidden,), (3 * hidden,)],
+            torch.mm(d[:, : 3 * hidden].t(), x),
+            w_hh,
+            *bias,
+        )
+        return grad_x, grad_h
+
+    def parameter_grads(self) -> tuple[Tensor | None, ...]:
+        """Gradients of (weight_ih, weight_hh, bias_ih, bias_hh), or Nones before any backward."""
+        if self.grads is None:
+            return (None, None, None, None)
+        if not self.low:
+            return tuple(self.grads)
+        stacked, b_ih, b_hh = self.grads
+        inputs, hidden = self.cell.input_size, self.hidden
+        w_ih = stacked[:inputs, : 3 * hidden].t().contiguous()
+        w_hh = (
+            torch.cat((stacked[inputs:, : 2 * hidden], stacked[inputs:, 3 * hidden :]), dim=1)
+            .t()
+            .contiguous()
+        )
+        return w_ih, w_hh, b_ih, b_hh
+
+
+class _GRUStackKernel:
+    """L stacked GRU layers: layer 1 reads the features, layer l > 1 the new state of layer l - 1."""
+
+    def __init__(self, layers: Sequence[_GRULayerKernel]) -> None:
+        self.layers = tuple(layers)
+
+    def forward(self, x: Tensor, states: States) -> States:
+        """New states (L tensors (n, H), workspace buffers) of rows with features x (n, C)."""
+        new = []
+        for kernel, h in zip(self.layers, states, strict=True):
+            new.append(kernel.forward(x if not new else new[-1], h))
+        return tuple(new)
+
+    def backward(
+        self, x: Tensor, states: States, grads: Sequence[Tensor], need_x: bool
+    ) -> tuple[Tensor | None, tuple[Tensor | None, ...]]:
+        """Gradients of x (None unless ``need_x``) and of the previous states from those of the new ones
+        (consumed)."""
+        inputs = [x]
+        for kernel, h in zip(self.layers[:-1], states[:-1], strict=True):  # the upper layers' inputs
+            inputs.append(kernel.forward(inputs[-1], h))
+        grad_states: list[Tensor | None] = [None] * len(self.layers)
+        grad_x = None
+        for layer in reversed(range(len(self.layers))):
+            kernel = self.layers[layer]
+            grad_x, grad_states[layer] = kernel.backward(
+                inputs[layer], states[layer], grads[layer], need_x or layer > 0
+            )
+            if layer > 0:
+                grads[layer - 1].add_(kernel.widened("grad_x_wide", grad_x) if kernel.low else grad_x)
+        return grad_x, tuple(grad_states)
+
+    def parameter_grads(self) -> tuple[Tensor | None, ...]:
+        """Every layer's (weight_ih, weight_hh, bias_ih, bias_hh) gradients, layer 1 first."""
+        return tuple(g for kernel in self.layers for g in kernel.parameter_grads())
+
+
+class _LSTMKernel(_Kernel):
+    """One ``nn.LSTMCell`` on the observed rows: one (n, 4H) gate matrix, gates i, f, g, o in place."""
+
+    def __init__(
+        self, cell: nn.LSTMCell, product_dtype: torch.dtype, state_dtype: torch.dtype, ws: Workspace, key: int
+    ) -> None:
+        super().__init__(product_dtype, state_dtype, ws, key)
+        self.cell = cell
+        self.hidden = cell.hidden_size
+        w_ih, w_hh = cell.weight_ih.detach(), cell.weight_hh.detach()
+        self.bias = (cell.bias_ih.detach() + cell.bias_hh.detach()).to(state_dtype)
+        if self.low:
+            self.stacked = _stacked(w_ih, w_hh, product_dtype)  # (C + H, 4H)
+        else:
+            self.w_ih, self.w_hh = w_ih.to(state_dtype), w_hh.to(state_dtype)
+
+    def gates(self, x: Tensor, h: Tensor) -> Tensor:
+        """(n, 4H) gates ``[i | f | g | o]`` of rows with features x (n, C) and states h (n, H)."""
+        rows, hidden = x.shape[0], self.hidden
+        g = self.buffer("gates", rows, 4 * hidden)
+        if self.low:
+            g.copy_(
+                torch.mm(self.operand(x, h), self.stacked, out=self.buffer("product", rows, 4 * hidden, True))
+            )
+            g.add_(self.bias)
+        else:
+            torch.addmm(self.bias, x, self.w_ih.t(), out=g).addmm_(h, self.w_hh.t())
+        g[:, : 2 * hidden].sigmoid_()
+        g[:, 2 * hidden : 3 * hidden].tanh_()
+        g[:, 3 * hidden :].sigmoid_()
+        return g
+
+    def forward(self, x: Tensor, states: States) -> States:
+        """New (h, c), each (n, H) (workspace buffers), from features x (n, C) and the previous (h, c)."""
+        h, c = states
+        i, f, g, o = self.gates(x, h).split(self.hidden, dim=1)
+        c_new = torch.mul(f, c, out=self.buffer("c", x.shape[0], self.hidden)).addcmul_(i, g)
+        h_new = torch.tanh(c_new, out=self.buffer("h", x.shape[0], self.hidden)).mul_(o)
+        return h_new, c_new
+
+    def backward(
+        self, x: Tensor, states: States, grads: Sequence[Tensor], need_x: bool
+    ) -> tuple[Tensor | None, tuple[Tensor, Tensor]]:
+        """Gradients of x (None unless ``need_x``) and of (h, c) from those of the new (h, c) (consumed)."""
+        h, c = states
+        grad_h, grad_c = grads
+        rows, hidden = x.shape[0], self.hidden
+        _, c_new = self.forward(x, states)  # recomputed from the step's rows
+        i, f, g, o = self.buffer("gates", rows, 4 * hidden).split(hidden, dim=1)
+        d = self.buffer("grad_gates", rows, 4 * hidden)
+        d_i, d_f, d_g, d_o = d.split(hidden, dim=1)
+        tanh_c = torch.tanh(c_new, out=self.buffer("tanh_c", rows, hidden))
+        _sigmoid_backward(torch.mul(grad_h, tanh_c, out=d_o), o, grad_input=d_o)
+        grad_c.add_(_tanh_backward(grad_h.mul_(o), tanh_c, grad_input=grad_h))  # dL/dc'
+        _sigmoid_backward(torch.mul(grad_c, g, out=d_i), i, grad_input=d_i)
+        _tanh_backward(torch.mul(grad_c, i, out=d_g), g, grad_input=d_g)
+        _sigmoid_backward(torch.mul(grad_c, c, out=d_f), f, grad_input=d_f)
+        grad_c_prev = grad_c.mul_(f)
+        sums = d.sum(0)
+        grad_x = None
+        if self.low:
+            d_low = self.buffer("grad_gates_low", rows, 4 * hidden, low=True).copy_(d)
+            operand = self.buffer("operand", rows, x.shape[1] + hidden, low=True)  # filled by gates()
+            product = torch.mm(
+                d_low, self.stacked.t(), out=self.buffer("grad_operand", rows, operand.shape[1], True)
+            )
+            grad_h_prev = self.widened("grad_h", product[:, x.shape[1] :])
+            grad_x = product[:, : x.shape[1]] if need_x else None
+            self.accumulate([self.stacked.shape, sums.shape], torch.mm(operand.t(), d_low), sums)
+            return grad_x, (grad_h_prev, grad_c_prev)
+        grad_h_prev = torch.mm(d, self.w_hh, out=self.buffer("grad_h", rows, hidden))
+        if need_x:
+            grad_x = torch.mm(d, self.w_ih, out=self.buffer("grad_x", rows, x.shape[1]))
+        self.accumulate([self.w_ih.shape, self.w_hh.shape, sums.shape], d.t() @ x, d.t() @ h, sums)
+        return grad_x, (grad_h_prev, grad_c_prev)
+
+    def parameter_grads(self) -> tuple[Tensor | None, ...]:
+        """Gradients of (weight_ih, weight_hh, bias_ih, bias_hh), or Nones before any backward."""
+        if self.grads is None:
+            return (None, None, None, None)
+        if self.low:
+            stacked, bias = self.grads
+            inputs = self.cell.input_size
+            return stacked[:inputs].t().contiguous(), stacked[inputs:].t().contiguous(), bias, bias.clone()
+        w_ih, w_hh, bias = self.grads
+        return w_ih, w_hh, bias, bias.clone()
+
+
+class _ReplaceKernel(_Kernel):
+    """``nn.Linear`` of the features; the previous state is overwritten."""
+
+    def __init__(
+        self, linear: nn.Linear, product_dtype: torch.dtype, state_dtype: torch.dtype, ws: Workspace, key: int
+    ) -> None:
+        super().__init__(product_dtype, state_dtype, ws, key)
+        self.linear = linear
+        self.weight = linear.weight.detach().to(product_dtype)
+        self.bias = linear.bias.detach().to(state_dtype)
+
+    def forward(self, x: Tensor, states: States) -> States:
+        """The new state (n, H) = linear(x) (a workspace buffer)."""
+        del states
+        rows, hidden = x.shape[0], self.weight.shape[0]
+        out = self.buffer("new", rows, hidden)
+        if not self.low:
+            return (torch.addmm(self.bias, x, self.weight.t(), out=out),)
+        out.copy_(torch.mm(x, self.weight.t(), out=self.buffer("product", rows, hidden, low=True)))
+        return (out.add_(self.bias),)
+
+    def backward(
+        self, x: Tensor, states: States, grads: Sequence[Tensor], need_x: bool
+    ) -> tuple[Tensor | None, tuple[None]]:
+        """Gradient of x (None unless ``need_x``); the previous state gets none (it was overwritten)."""
+        del states
+        (grad,) = grads
+        grad_low = self.buffer("grad_low", *grad.shape, low=True).copy_(grad) if self.low else grad
+        shapes = [self.weight.shape, self.bias.shape]
+        self.accumulate(shapes, torch.mm(grad_low.t(), x), grad.sum(0))
+        grad_x = None
+        if need_x:
+            grad_x = torch.mm(
+                grad_low, self.weight, out=self.buffer("grad_x", x.shape[0], x.shape[1], low=True)
+            )
+        return grad_x, (None,)
+
+    def parameter_grads(self) -> tuple[Tensor | None, ...]:
+        """Gradients of (weight, bias), or Nones before any backward."""
+        return (None, None) if self.grads is None else tuple(self.grads)
+
+
+Kernel = _GRUStackKernel | _LSTMKernel | _ReplaceKernel
+"""A rule bound to dtypes and a workspace: ``forward(x, states)``, ``backward(x, states, grads, need_x)``,
+``parameter_grads()`` (aligned with the rule's ``parameters``)."""
 
 
 class GRUStack:
@@ -82,27 +433,15 @@ class GRUStack:
         self.num_states = len(self.cells)
 
     @property
-    def input_weight(self) -> Tensor:
-        """(3H, C) weight of the input-side products computed for all entries at once."""
-        return self.cells[0].weight_ih
-
-    @property
-    def input_bias(self) -> Tensor:
-        """(3H,) bias of the input-side products."""
-        return self.cells[0].bias_ih
-
-    @property
     def parameters(self) -> tuple[Tensor, ...]:
-        """Every tensor the rule's products read (all layers' weights and biases)."""
+        """Every layer's (weight_ih, weight_hh, bias_ih, bias_hh), layer 1 first."""
         return tuple(p for cell in self.cells for p in cell.parameters())
 
-    def step(self, gi: Tensor, states: States) -> States:
-        """New states (L tensors (n, H)) of n entries from their ``gi`` (n, 3H) and previous states."""
-        new = [gru_update(gi, states[0], self.cells[0].weight_hh, self.cells[0].bias_hh)]
-        for cell, h in zip(self.cells[1:], states[1:], strict=True):
-            gi_next = torch.addmm(cell.bias_ih, new[-1], cell.weight_ih.t())
-            new.append(gru_update(gi_next, h, cell.weight_hh, cell.bias_hh))
-        return tuple(new)
+    def bind(self, product_dtype: torch.dtype, state_dtype: torch.dtype, ws: Workspace) -> _GRUStackKernel:
+        """The kernel of this stack with products in ``product_dtype`` and states in ``state_dtype``."""
+        return _GRUStackKernel(
+            [_GRULayerKernel(cell, product_dtype, state_dtype, ws, k) for k, cell in enumerate(self.cells)]
+        )
 
     def output(self, states: States) -> Tensor:
         """The memory of a direction: the last layer's state."""
@@ -122,29 +461,13 @@ class LSTMRule:
         self.num_states = 2
 
     @property
-    def input_weight(self) -> Tensor:
-        """(4H, C) weight of the input-side products."""
-        return self.cell.weight_ih
-
-    @property
-    def input_bias(self) -> Tensor:
-        """(4H,) bias of the input-side products."""
-        return self.cell.bias_ih
-
-    @property
     def parameters(self) -> tuple[Tensor, ...]:
-        """Every tensor the rule's products read."""
+        """(weight_ih, weight_hh, bias_ih, bias_hh)."""
         return tuple(self.cell.parameters())
 
-    def step(self, gi: Tensor, states: States) -> States:
-        """New (h, c), each (n, H), from ``gi`` (n, 4H) and the previous (h, c)."""
-        h, c = states
-        hidden = self.hidden_size
-        gates = gi + torch.addmm(self.cell.bias_hh, h, self.cell.weight_hh.t())
-        ifo = torch.sigmoid(torch.cat((gates[:, : 2 * hidden], gates[:, 3 * hidden :]), dim=1))
-        g = torch.tanh(gates[:, 2 * hidden : 3 * hidden])
-        c_new = ifo[:, hidden : 2 * hidden] * c + ifo[:, :hidden] * g
-        return ifo[:, 2 * hidden :] * torch.tanh(c_new), c_new
+    def bind(self, product_dtype: torch.dtype, state_dtype: torch.dtype, ws: Workspace) -> _LSTMKernel:
+        """The kernel of this cell with products in ``product_dtype`` and states in ``state_dtype``."""
+        return _LSTMKernel(self.cell, product_dtype, state_dtype, ws, 0)
 
     def output(self, states: States) -> Tensor:
         """The memory: h."""
@@ -164,24 +487,13 @@ class ReplaceRule:
         self.num_states = 1
 
     @property
-    def input_weight(self) -> Tensor:
-        """(H, C) weight of the projection."""
-        return self.linear.weight
-
-    @property
-    def input_bias(self) -> Tensor:
-        """(H,) bias of the projection."""
-        return self.linear.bias
-
-    @property
     def parameters(self) -> tuple[Tensor, ...]:
-        """Every tensor the rule's products read."""
+        """(weight, bias)."""
         return tuple(self.linear.parameters())
 
-    def step(self, gi: Tensor, states: States) -> States:
-        """The new state is the projected feature ``gi`` (n, H); the previous state is dropped."""
-        del states
-        return (gi,)
+    def bind(self, product_dtype: torch.dtype, state_dtype: torch.dtype, ws: Workspace) -> _ReplaceKernel:
+        """The kernel of this projection with products in ``product_dtype``."""
+        return _ReplaceKernel(self.linear, product_dtype, state_dtype, ws, 0)
 
     def output(self, states: States) -> Tensor:
         """The memory: the state."""
@@ -189,5 +501,4 @@ class ReplaceRule:
 
 
 Rule = GRUStack | LSTMRule | ReplaceRule
-"""Any update rule: ``input_weight`` / ``input_bias``, ``parameters``, ``num_states``, ``hidden_size``,
-``step``, ``output``."""
+"""Any update rule: ``parameters``, ``num_states``, ``hidden_size``, ``bind``, ``output``."""

@@ -2,20 +2,24 @@
 
 For D directions (D = 1 for GRU, 2 for BiGRU), given the observed entries of T frames (sorted by frame,
 :class:`~t4m.models.memory.sampling.ObservedFeatures`), step i of direction d reads frame ``t = i``
-(forward) or ``t = T - 1 - i`` (backward), gathers the n_t observed rows of its state, computes their
-input-side products ``x W_ih^T + b_ih`` and applies its rule (:mod:`t4m.models.memory.cells`: the
-hidden-side GEMM (n_t, H) x (H, G) and the gate arithmetic), and writes the rows back in place. Every other
-cell keeps its state: the same result as running the cell over the whole map and selecting the observed
-cells with ``torch.where``, at ~n_t / (B Hm Wm) of the cost.
+(forward) or ``t = T - 1 - i`` (backward), gathers the n_t observed rows of its state, applies its rule's
+kernel (:mod:`t4m.models.memory.cells`: the input- and hidden-side GEMMs of the n_t rows and the gate
+arithmetic) and writes the rows back in place. Every other cell keeps its state: the same result as running
+the cell over the whole map and selecting the observed cells with ``torch.where``, at ~n_t / (B Hm Wm) of
+the cost.
 
 The input-side products are computed per step rather than for all K entries at once: at paper size a
-(D, K, 3H) product tensor is 1.9 GB, and its per-frame split costs a copy of that size in backward, more
-than the GEMM itself (the two directions read different frames at every step, so they share no GEMM).
+(D, K, 3H) product tensor is 1.9 GB (the two directions read different frames at every step, so they share
+no GEMM).
 
 Gradients come from :class:`_MaskedRecurrence`, a hand-written backward that keeps one full-map gradient
-buffer per state and otherwise only the n_t rows of each step (its previous states), recomputing each step
-on those rows with autograd. Memory: one (n_t, H) tensor per state and step instead of autograd's gate
-activations, and no map-size tensor per step.
+buffer per state and otherwise only the n_t rows of each step (its previous states); each step's gates are
+recomputed from those rows by the kernel, which also writes out their gradients. Memory: one (n_t, H)
+tensor per state and step instead of autograd's gate activations, and no map-size tensor per step.
+
+Mixed precision: under ``torch.autocast`` (Lightning's ``bf16-mixed`` / ``16-mixed``) the matrix products
+run in the autocast dtype (float32 accumulation inside the GEMMs), while the map states, the gates'
+nonlinearities, the state updates and the parameters' gradients stay in float32.
 
 With ``checkpoint=True`` (and gradients enabled) the steps run in segments under
 ``torch.utils.checkpoint``: only the full-map states at segment boundaries are kept, each segment is run
@@ -33,7 +37,7 @@ from torch import Tensor
 from torch.autograd.function import once_differentiable
 from torch.utils.checkpoint import checkpoint as torch_checkpoint
 
-from t4m.models.memory.cells import Rule, States
+from t4m.models.memory.cells import Kernel, Rule, States, Workspace
 from t4m.models.memory.sampling import ObservedFeatures
 
 
@@ -89,20 +93,23 @@ def scan(
 
     Returns:
         Each direction's final states, ``num_states`` tensors (num_rows, H); rows never observed keep their
-        initial state. The recurrence runs in float32 (float64 for float64 features) whatever the autocast
-        setting, so mixed-precision training keeps full-precision memory states.
+        initial state. The states are float32 (float64 for float64 features); under autocast the matrix
+        products run in the autocast dtype (:func:`product_dtype`).
     """
-    dtype = torch.promote_types(observed.values.dtype, torch.float32)
-    observed = observed._replace(values=observed.values.to(dtype))
+    state_dtype = torch.promote_types(observed.values.dtype, torch.float32)
+    products = product_dtype(observed.values.device, state_dtype)
+    observed = observed._replace(values=observed.values.to(products))
     if initial is None:
-        states = zero_states(directions, num_rows, observed.values)
+        states = zero_states(directions, num_rows, observed.values.new_empty((), dtype=state_dtype))
     else:
-        states = [tuple(s.to(dtype) for s in group) for group in initial]
+        states = [tuple(s.to(state_dtype) for s in group) for group in initial]
     steps = len(observed.counts)
     sizes = [d.rule.num_states for d in directions]
 
     def run(first: int, last: int, values: Tensor, cells: Tensor, *flat: Tensor) -> tuple[Tensor, ...]:
-        new = _run_steps(directions, _regroup(flat, sizes), values, cells, observed.counts, first, last)
+        new = _run_steps(
+            directions, _regroup(flat, sizes), values, cells, observed.counts, first, last, products
+        )
         return _flatten(new)
 
     if not (checkpoint and torch.is_grad_enabled()):
@@ -113,6 +120,14 @@ def scan(
         last = min(first + segment, steps)
         flat = torch_checkpoint(run, first, last, observed.values, observed.cells, *flat, use_reentrant=False)
     return _regroup(flat, sizes)
+
+
+def product_dtype(device: torch.device, state_dtype: torch.dtype) -> torch.dtype:
+    """dtype of the recurrence's matrix products: the autocast dtype of ``device`` when autocast is on there
+    and the states are float32, else the states' dtype."""
+    if state_dtype == torch.float32 and torch.is_autocast_enabled(device.type):
+        return torch.get_autocast_dtype(device.type)
+    return state_dtype
 
 
 def _flatten(states: Sequence[States]) -> tuple[Tensor, ...]:
@@ -127,15 +142,8 @@ def _regroup(flat: Sequence[Tensor], sizes: Sequence[int]) -> list[States]:
     return out
 
 
-def _frame_range(direction: Direction, steps: int, first: int, last: int) -> tuple[int, int]:
-    """Frames [lo, hi) that steps first..last-1 of a direction read (t = i, or T - 1 - i when reversed)."""
-    if direction.reverse:
-        return steps - last, steps - first
-    return first, last
-
-
 class _Plan(NamedTuple):
-    """What steps first..last-1 of every direction read: per frame, the entries' map rows and features."""
+    """What steps first..last-1 of every direction read: per frame, the entries' map rows; the dtypes."""
 
     directions: Sequence[Direction]
     cells: tuple[Tensor, ...]
@@ -143,6 +151,8 @@ class _Plan(NamedTuple):
     first: int
     last: int
     sizes: tuple[int, ...]
+    product_dtype: torch.dtype
+    state_dtype: torch.dtype
 
     def order(self) -> list[tuple[int, int]]:
         """(direction, frame) of every non-empty step, in execution order."""
@@ -154,30 +164,57 @@ class _Plan(NamedTuple):
                     out.append((d, t))
         return out
 
+    def workspace(self, device: torch.device) -> Workspace:
+        """Scratch buffers for the plan's steps (the largest frame's rows)."""
+        return Workspace(max((len(c) for c in self.cells), default=0), device)
 
-def _step(direction: Direction, features: Tensor, previous: States) -> States:
-    """New states of n entries: the input-side products ``features W_ih^T + b_ih`` then the rule, in the
-    states' dtype (autocast off: a low-precision product would not match the full-precision states)."""
-    rule = direction.rule
-    with torch.autocast(device_type=features.device.type, enabled=False):
-        return rule.step(torch.addmm(rule.input_bias, features, rule.input_weight.t()), previous)
+    def kernels(self, ws: Workspace) -> list[Kernel]:
+        """Every direction's rule bound to the plan's dtypes; they share ``ws`` (the steps run one by one)."""
+        return [d.rule.bind(self.product_dtype, self.state_dtype, ws) for d in self.directions]
+
+    def kept_rows(self) -> list[int]:
+        """Per direction, the rows its steps update in total (each step keeps its previous rows)."""
+        total = [0] * len(self.directions)
+        for d, t in self.order():
+            total[d] += len(self.cells[t])
+        return total
 
 
 def _advance(
-    plan: _Plan, values: Tensor, states: Sequence[States], kept: list[Tensor] | None
-) -> list[States]:
-    """Run the plan's steps on clones of ``states`` (no autograd); append each step's previous rows to
-    ``kept`` when given."""
+    plan: _Plan, values: Tensor, states: Sequence[States], keep: bool
+) -> tuple[list[States], list[Tensor]]:
+    """Run the plan's steps on clones of ``states`` (no autograd); with ``keep``, also return the previous
+    rows of every step, stacked in step order: one (rows, H) tensor per direction and state."""
     states = [tuple(s.clone() for s in group) for group in states]
     pieces = values.split([len(c) for c in plan.cells])
-    for d, t in plan.order():
-        rows = plan.cells[t]
-        previous = tuple(s.index_select(0, rows) for s in states[d])
-        if kept is not None:
-            kept.extend(previous)
-        for state, updated in zip(states[d], _step(plan.directions[d], pieces[t], previous), strict=True):
-            state.index_copy_(0, rows, updated)
-    return states
+    ws = plan.workspace(values.device)
+    kernels = plan.kernels(ws)
+    kept = [
+        [s.new_empty(rows, s.shape[1]) for s in group] if keep else []
+        for group, rows in zip(states, plan.kept_rows(), strict=True)
+    ]
+    offsets = [0] * len(states)
+    with torch.autocast(device_type=values.device.type, enabled=False):
+        for d, t in plan.order():
+            rows = plan.cells[t]
+            n, start = len(rows), offsets[d]
+            previous = tuple(
+                torch.index_select(s, 0, rows, out=_rows_buffer(kept, ws, d, j, start, n, s))
+                for j, s in enumerate(states[d])
+            )
+            offsets[d] += n
+            for state, updated in zip(states[d], kernels[d].forward(pieces[t], previous), strict=True):
+                state.index_copy_(0, rows, updated)
+    return states, [k for group in kept for k in group]
+
+
+def _rows_buffer(
+    kept: list[list[Tensor]], ws: Workspace, d: int, j: int, start: int, n: int, state: Tensor
+) -> Tensor:
+    """Where step rows start..start+n of direction d's state j go: the kept rows, or scratch."""
+    if kept[d]:
+        return kept[d][j][start : start + n]
+    return ws.take(("previous", j), n, state.shape[1], state.dtype)
 
 
 class _MaskedRecurrence(torch.autograd.Function):
@@ -185,18 +222,18 @@ class _MaskedRecurrence(torch.autograd.Function):
 
     Forward runs without autograd and updates the (cloned) states in place; it keeps only each step's
     previous rows (n_t, H) of the observed cells. Backward walks the steps in reverse with one full-map
-    gradient buffer per state, updated in place: the gradient reaching a step's new rows is taken out of
-    the buffer (those rows are zeroed, since the step overwrote them), the step is recomputed with autograd
-    on its n_t rows alone (the rule's own ``step``, so every rule gets its exact gradient), and the gradient
-    of the previous rows is added back. Nothing per step is of map size, unlike autograd through in-place
-    ``index_copy_`` (a full-map clone per step) and ``index_select`` (a full-map zero tensor per step).
+    gradient buffer per state, updated in place: the gradient reaching a step's new rows is read out of
+    the buffer, the rule's kernel recomputes the step's gates from its n_t rows and returns the gradients
+    of the rows' features and previous states (written over those rows of the buffer: the step overwrote
+    the rows, so nothing else reaches their previous values) and of the parameters (summed over the steps).
+    Nothing per step is of map size, unlike autograd through in-place ``index_copy_`` (a full-map clone per
+    step) and ``index_select`` (a full-map zero tensor per step).
     """
 
     @staticmethod
     def forward(ctx, plan: _Plan, values: Tensor, *tensors: Tensor) -> tuple[Tensor, ...]:  # type: ignore[override]
         num_flat = sum(plan.sizes)
-        kept: list[Tensor] = []
-        states = _advance(plan, values, _regroup(tensors[:num_flat], plan.sizes), kept)
+        states, kept = _advance(plan, values, _regroup(tensors[:num_flat], plan.sizes), keep=True)
         ctx.plan = plan
         ctx.save_for_backward(
             values, *kept
@@ -207,52 +244,36 @@ class _MaskedRecurrence(torch.autograd.Function):
     @once_differentiable
     def backward(ctx, *grads: Tensor) -> tuple[Tensor | None, ...]:  # type: ignore[override]
         plan: _Plan = ctx.plan
-        values, *kept = ctx.saved_tensors
+        values, *kept_flat = ctx.saved_tensors
+        kept = _regroup(kept_flat, plan.sizes)
         buffers = _regroup([g.clone() for g in grads], plan.sizes)
         pieces = values.split([len(c) for c in plan.cells])
-        grad_pieces: list[Tensor | None] = [None] * len(pieces)
-        params = [p for d in plan.directions for p in d.rule.parameters]
-        grad_params: dict[int, Tensor] = {}
-        order = plan.order()
-        offsets = [0]
-        for d, _ in order:
-            offsets.append(offsets[-1] + plan.sizes[d])
-        for k in reversed(range(len(order))):
-            d, t = order[k]
-            direction, rows = plan.directions[d], plan.cells[t]
-            grad_new = tuple(b.index_select(0, rows) for b in buffers[d])
-            for b in buffers[d]:
-                b.index_fill_(0, rows, 0.0)
-            rule_params = direction.rule.parameters
-            with torch.enable_grad():
-                previous = tuple(s.detach().requires_grad_() for s in kept[offsets[k] : offsets[k + 1]])
-                piece = pieces[t].detach().requires_grad_()
-                updated = _step(direction, piece, previous)
-                wanted = (piece, *previous, *rule_params)
-                found = torch.autograd.grad(updated, wanted, grad_new, allow_unused=True)
-            grad_piece, grad_previous, grad_rule = (
-                found[0],
-                found[1 : 1 + len(previous)],
-                found[1 + len(previous) :],
-            )
-            if grad_piece is not None:
-                grad_pieces[t] = grad_piece if grad_pieces[t] is None else grad_pieces[t] + grad_piece
-            for b, g in zip(buffers[d], grad_previous, strict=True):
-                if g is not None:
-                    b.index_add_(0, rows, g)
-            for p, g in zip(rule_params, grad_rule, strict=True):
-                if g is not None:
-                    grad_params[id(p)] = g if id(p) not in grad_params else grad_params[id(p)] + g
-        grad_values = None
-        if ctx.needs_input_grad[1]:
-            grad_values = torch.cat(
-                [
-                    g if g is not None else torch.zeros_like(x)
-                    for g, x in zip(grad_pieces, pieces, strict=True)
-                ]
-            )
-        flat = _flatten(buffers)
-        return (None, grad_values, *flat, *(grad_params.get(id(p)) for p in params))
+        need_values = ctx.needs_input_grad[1]
+        grad_values = torch.zeros_like(values) if need_values else None
+        grad_pieces = grad_values.split([len(c) for c in plan.cells]) if need_values else None
+        ws = plan.workspace(values.device)
+        kernels = plan.kernels(ws)
+        offsets = plan.kept_rows()
+        with torch.autocast(device_type=values.device.type, enabled=False):
+            for d, t in reversed(plan.order()):
+                rows = plan.cells[t]
+                n = len(rows)
+                offsets[d] -= n
+                previous = tuple(k[offsets[d] : offsets[d] + n] for k in kept[d])
+                grad_new = tuple(
+                    torch.index_select(b, 0, rows, out=ws.take(("grad", j), n, b.shape[1], b.dtype))
+                    for j, b in enumerate(buffers[d])
+                )
+                grad_x, grad_previous = kernels[d].backward(pieces[t], previous, grad_new, need_values)
+                if grad_x is not None:
+                    grad_pieces[t].add_(grad_x)
+                for b, g in zip(buffers[d], grad_previous, strict=True):  # the step's rows are unique
+                    if g is None:  # the step overwrote the state
+                        b.index_fill_(0, rows, 0.0)
+                    else:
+                        b.index_copy_(0, rows, g)
+        grad_params = [g for kernel in kernels for g in kernel.parameter_grads()]
+        return (None, grad_values, *_flatten(buffers), *grad_params)
 
 
 def _run_steps(
@@ -263,14 +284,22 @@ def _run_steps(
     counts: Sequence[int],
     first: int,
     last: int,
+    product_dtype: torch.dtype,
 ) -> list[States]:
     """Steps first..last-1 of every direction; returns new state tensors (the inputs are not modified)."""
     plan = _Plan(
-        directions, tuple(cells.split(list(counts))), len(counts), first, last, tuple(len(g) for g in states)
+        directions,
+        tuple(cells.split(list(counts))),
+        len(counts),
+        first,
+        last,
+        tuple(len(g) for g in states),
+        product_dtype,
+        states[0][0].dtype,
     )
     params = [p for d in directions for p in d.rule.parameters]
     flat_states = _flatten(states)
     if not torch.is_grad_enabled() or not any(x.requires_grad for x in (values, *flat_states, *params)):
         with torch.no_grad():
-            return _advance(plan, values, states, kept=None)
+            return _advance(plan, values, states, keep=False)[0]
     return _regroup(_MaskedRecurrence.apply(plan, values, *flat_states, *params), plan.sizes)
