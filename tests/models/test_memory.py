@@ -7,11 +7,14 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from t4m.compat.maxh import pixels_to_published_indices
+from t4m.models.decoder import MapDecoder
 from t4m.models.memory import MEMORIES, build_memory, list_memories, register_memory
 from t4m.models.memory.bam import BidirectionalMemory
 from t4m.models.memory.gru import GRUMemory
+from t4m.models.memory.published import published_memory
 from t4m.models.memory.sampling import gather_observed, pixel_to_grid, sample_pixels
-from t4m.models.memory.scan import default_segment_steps
+from t4m.models.memory.scan import default_segment_steps, scan
 
 
 def random_indices(
@@ -260,3 +263,64 @@ def test_mixed_precision_keeps_full_precision_states(name):
     out.float().square().sum().backward()
     torch.testing.assert_close(out.float(), reference, rtol=0.05, atol=0.02)
     assert low.grad is not None and torch.isfinite(low.grad).all()
+
+
+@pytest.mark.parametrize("name", ["bam", "gru_2cells", "lstm", "replace"])
+def test_low_precision_products_follow_full_precision(name):
+    # float32 products on float64 states take the mixed-precision code path with almost no rounding
+    features, indices, image_size, map_size = make_inputs(seed=17)
+    memory = build_memory(name, in_channels=5, hidden_size=8).double()
+    for param in memory.parameters():
+        nn.init.normal_(param, std=0.5)
+    features.requires_grad_(True)
+    params = [features, *memory.parameters()]
+
+    def run(products):
+        observed = gather_observed(features, indices, image_size)
+        directions = memory.directions()
+        states = scan(directions, observed, indices.shape[0] * indices.shape[2], products=products)
+        return memory.finish(directions, states, indices.shape[0], map_size)
+
+    reference, low = run(None), run(torch.float32)
+    weights = torch.randn_like(reference)
+    expected = torch.autograd.grad((reference * weights).sum(), params)
+    got = torch.autograd.grad((low * weights).sum(), params)
+    assert low.dtype == torch.float64
+    assert ((low - reference).norm() / reference.norm()) < 1e-5
+    for g, e in zip(got, expected, strict=True):
+        assert ((g - e).norm() / e.norm()) < 1e-5
+
+
+def test_bf16_memory_and_decoder_logits_match_float32():
+    # the benchmark's inputs at a small size: 64-channel features at 1/4 of the image, a quarter of the
+    # cells seen per frame, hidden 256, BAM + decoder with the published initialisation
+    torch.manual_seed(0)
+    memory, decoder = build_memory("bam", in_channels=64, hidden_size=256), MapDecoder(256)
+    gen = torch.Generator().manual_seed(0)
+    features = torch.randn(1, 4, 64, 30, 40, generator=gen)
+    pixels = torch.randint(0, 120 * 160, (1, 4, 40 * 40), generator=gen)
+    indices = torch.where(torch.rand(1, 4, 40 * 40, generator=gen) < 0.25, pixels, -1)
+    inliers = torch.rand(1, 4, 120, 160, generator=gen) < 0.3
+    inliers.view(1, 4, -1).scatter_(2, indices.clamp(min=0), True)
+    proj_indices = pixels_to_published_indices(indices, ~inliers)
+    params = list(memory.parameters())
+
+    def run(bf16: bool, published: bool = False):
+        with torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
+            if published:
+                out = published_memory(memory, features, proj_indices, inliers, (40, 40))
+            else:
+                out = memory(features, indices, (120, 160), (40, 40))
+            logits = decoder(out).float()
+        return logits, torch.autograd.grad(logits.square().mean(), params)
+
+    def rel_error(a, b):
+        return float((a - b).norm() / b.norm())
+
+    (reference, expected), (low, got) = run(False), run(True)
+    assert rel_error(low, reference) < 2e-2
+    # the hand-written bf16 backward is about as accurate as autograd through the published cells under
+    # autocast (both about 0.1 relative: the bf16 decoder backward dominates)
+    _, autocast_grads = run(True, published=True)
+    for g, a, e in zip(got, autocast_grads, expected, strict=True):
+        assert rel_error(g, e) < 1.5 * rel_error(a, e)

@@ -1,9 +1,10 @@
-"""Every registered memory's fast path against the plain formulation, and the published BAM layout.
+"""Every registered memory's fast path against the plain and the published formulations.
 
-The plain formulation (also timed by ``benchmarks/bench_memory.py``): upsample every feature map to image
-size (``align_corners=True``), gather each frame's winning pixels, call the ``nn.GRUCell`` / ``nn.LSTMCell``
-/ ``nn.Linear`` modules once per step over the WHOLE map and keep the result only where the cell is
-observed (``torch.where``).
+The plain formulation: upsample every feature map to image size (``align_corners=True``), gather each
+frame's winning pixels, call the ``nn.GRUCell`` / ``nn.LSTMCell`` / ``nn.Linear`` modules once per step over
+the WHOLE map and keep the result only where the cell is observed (``torch.where``). The published one
+(:mod:`t4m.models.memory.published`, timed by ``benchmarks/bench_memory.py``) runs the modules on the
+observed rows only, read through the frame's inlier pixels.
 """
 
 from __future__ import annotations
@@ -13,30 +14,14 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
+from t4m.compat.maxh import pixels_to_published_indices
 from t4m.models.decoder import MapDecoder
 from t4m.models.memory import build_memory, list_memories
 from t4m.models.memory.base import AllocentricMemory
-from t4m.models.memory.cells import GRUStack, LSTMRule, ReplaceRule
-from t4m.models.memory.scan import Direction
+from t4m.models.memory.published import published_memory, published_step
 
 TABLE5 = ("gru", "gru_conv", "gru_2cells", "bigru_concat", "bigru_gmlp_concat", "bigru_gmlp_conv")
 ALL = (*TABLE5, "bigru_2cells_conv", "bam", "lstm", "replace")
-
-
-def plain_step(direction: Direction, x: Tensor, states: list[Tensor]) -> list[Tensor]:
-    """The published per-step module calls on (N, C) inputs and (N, H) states."""
-    rule = direction.rule
-    if isinstance(rule, GRUStack):
-        new, inputs = [], x
-        for cell, h in zip(rule.cells, states, strict=True):
-            inputs = cell(inputs, h)
-            new.append(inputs)
-        return new
-    if isinstance(rule, LSTMRule):
-        return list(rule.cell(x, (states[0], states[1])))
-    if isinstance(rule, ReplaceRule):
-        return [rule.linear(x)]
-    raise TypeError(f"no plain step for {type(rule).__name__}")
 
 
 def plain_memory(
@@ -61,7 +46,7 @@ def plain_memory(
             full = F.interpolate(features[:, t], size=image_size, mode="bilinear", align_corners=True)
             x = full.flatten(2).transpose(1, 2)[items, indices[:, t].clamp(min=0).flatten()]  # (B M, C)
             keep = mask[:, t].reshape(-1, 1)
-            new = plain_step(direction, x, states)
+            new = published_step(direction, x, states)
             states = [torch.where(keep, n, s) for n, s in zip(new, states, strict=True)]
         outputs.append(direction.rule.output(tuple(states)))
     both = torch.cat(outputs, dim=1).view(batch, *map_size, -1).permute(0, 3, 1, 2)
@@ -208,37 +193,32 @@ def test_unknown_memory_lists_every_valid_name():
         assert name in str(info.value)
 
 
-# ------------------------------------------------------------------------------ published layout (BAM)
+# ------------------------------------------------------------------------------ published formulation
 
 
-def published_bam(state: dict[str, Tensor], features, proj_indices, masks_inliers, hidden: int) -> Tensor:
-    """The published Trans4Map ``memory_update`` + ``Decoder`` (N = 1): per step nn.GRUCell on the observed
-    cells' features, indexed through the frame's inlier pixels, then fuse and decode."""
-    steps, channels = features.shape[1:3]
-    rnn, rnn_r = nn.GRUCell(channels, hidden).double(), nn.GRUCell(channels, hidden).double()
-    rnn.load_state_dict({k[4:]: v for k, v in state.items() if k.startswith("rnn.")})
-    rnn_r.load_state_dict({k[6:]: v for k, v in state.items() if k.startswith("rnn_r.")})
-    cells = proj_indices.shape[2]
-    memory_f = features.new_zeros(cells, hidden)
-    memory_r = features.new_zeros(cells, hidden)
-    for t in range(steps):
-        for cell, memory, frame in ((rnn, memory_f, t), (rnn_r, memory_r, steps - t - 1)):
-            proj_index = proj_indices[:, frame]
-            m = proj_index >= 0
-            if m.any():
-                feature = F.interpolate(
-                    features[:, frame], size=masks_inliers.shape[-2:], mode="bilinear", align_corners=True
-                ).permute(0, 2, 3, 1)
-                feature = feature[masks_inliers[:, frame], :]
-                tmp_memory = feature[proj_index[m], :]
-                tmp_mask = m.view(-1)
-                memory[tmp_mask, :] = cell(tmp_memory, memory[tmp_mask, :])
-    side = int(cells**0.5)
-    both = torch.cat((memory_f, memory_r), dim=-1).view(1, side, side, 2 * hidden).permute(0, 3, 1, 2)
-    fused = F.conv2d(both, state["fuse.weight"], state["fuse.bias"])
-    decoder = MapDecoder(hidden).double().eval()
-    decoder.load_state_dict({k[8:]: v for k, v in state.items() if k.startswith("decoder.")})
-    return decoder(fused)
+def published_layout(indices: Tensor, image_size: tuple[int, int], seed: int) -> tuple[Tensor, Tensor]:
+    """Random inlier masks (B, T, H, W) holding every winner, and the winners' ranks among the inliers."""
+    gen = torch.Generator().manual_seed(seed)
+    batch, steps = indices.shape[:2]
+    inliers = torch.rand(batch, steps, *image_size, generator=gen) < 0.5
+    inliers.view(batch, steps, -1).scatter_(2, indices.clamp(min=0), True)
+    return pixels_to_published_indices(indices, ~inliers), inliers
+
+
+@pytest.mark.parametrize("name", ALL)
+def test_published_formulation_matches_fast_path(name):
+    memory = randomised(name, seed=2)
+    features, indices, image_size, map_size = make_inputs(seed=9)
+    proj_indices, inliers = published_layout(indices, image_size, seed=9)
+    features.requires_grad_(True)
+    fast = memory(features, indices, image_size, map_size)
+    published = published_memory(memory, features, proj_indices, inliers, map_size)
+    assert rel(fast, published) < 1e-10
+    weights = torch.randn_like(fast)
+    for got, expected in zip(
+        grads(fast, memory, features, weights), grads(published, memory, features, weights), strict=True
+    ):
+        assert rel(got, expected) < 1e-10
 
 
 def test_published_state_dict_loads_into_bam_and_matches_published_formulation():
@@ -260,17 +240,12 @@ def test_published_state_dict_loads_into_bam_and_matches_published_formulation()
     features, indices, _, _ = make_inputs(
         batch=1, steps=4, channels=channels, image=image, map_size=(side, side)
     )
-    # the published files index into the frame's inlier pixels: build inlier masks holding every winner
-    inliers = torch.rand(1, 4, *image, generator=gen) < 0.5
-    inliers.view(1, 4, -1).scatter_(2, indices.clamp(min=0), True)
-    rank = inliers.view(1, 4, -1).long().cumsum(2) - 1
-    proj_indices = torch.where(indices >= 0, torch.gather(rank, 2, indices.clamp(min=0)), -1)
-
+    proj_indices, inliers = published_layout(indices, image, seed=8)
     memory = build_memory("bam", in_channels=channels, hidden_size=hidden).double()
     memory.load_state_dict({k: v for k, v in state.items() if not k.startswith("decoder.")})
     decoder = MapDecoder(memory.out_channels).double().eval()
     decoder.load_state_dict({k[8:]: v for k, v in state.items() if k.startswith("decoder.")})
     with torch.no_grad():
         got = decoder(memory(features, indices, image, (side, side)))
-        expected = published_bam(state, features, proj_indices, inliers, hidden)
+        expected = decoder(published_memory(memory, features, proj_indices, inliers, (side, side)))
     assert rel(got, expected) < 1e-10

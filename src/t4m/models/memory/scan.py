@@ -80,6 +80,7 @@ def scan(
     initial: Sequence[States] | None = None,
     checkpoint: bool = False,
     segment_steps: int | None = None,
+    products: torch.dtype | None = None,
 ) -> list[States]:
     """Run every direction's masked recurrence over the frames of ``observed``.
 
@@ -90,14 +91,15 @@ def scan(
         initial: each direction's states (``num_states`` tensors (num_rows, H)); zero when None. Not modified.
         checkpoint: recompute the recurrence in segments during backward (bounded memory).
         segment_steps: steps per checkpoint segment (default: :func:`default_segment_steps`).
+        products: dtype of the matrix products (default: :func:`product_dtype`, the autocast dtype under
+            autocast, else the states' dtype).
 
     Returns:
         Each direction's final states, ``num_states`` tensors (num_rows, H); rows never observed keep their
-        initial state. The states are float32 (float64 for float64 features); under autocast the matrix
-        products run in the autocast dtype (:func:`product_dtype`).
+        initial state. The states are float32 (float64 for float64 features).
     """
     state_dtype = torch.promote_types(observed.values.dtype, torch.float32)
-    products = product_dtype(observed.values.device, state_dtype)
+    products = products or product_dtype(observed.values.device, state_dtype)
     observed = observed._replace(values=observed.values.to(products))
     if initial is None:
         states = zero_states(directions, num_rows, observed.values.new_empty((), dtype=state_dtype))
