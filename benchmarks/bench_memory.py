@@ -1,34 +1,39 @@
-"""Forward + backward of memory + map decoder: the fast path against the plain formulation.
+"""Forward + backward of memory + map decoder: t4m's fast path against the published memory update.
 
 Paper size by default: B = 1, T = 20 frames of 64 x 120 x 160 features (480 x 640 images), a 250 x 250 map,
-hidden 256, about a quarter of the cells observed per frame, memory ``bam``. Modes:
+hidden 256, about a quarter of the cells observed per frame, memory ``bam``, then the map decoder. Modes:
 
-- ``plain``: the plain formulation (upsample every frame to image size, gather, one ``nn.GRUCell`` call per
-  step over the whole map, ``torch.where`` on the mask; ``plain_memory`` in
-  tests/models/test_memory_plain.py);
-- ``fast``: the memory's own forward (observed cells only, one GEMM for all input-side products);
-- ``checkpoint``: the fast path with ``checkpoint=True`` (recurrence recomputed in segments in backward).
+- ``published``: what the published Trans4Map ``memory_update`` does, step by step
+  (:mod:`t4m.models.memory.published`): upsample the frame's features to 480 x 640 (bilinear,
+  ``align_corners=True``), keep the inlier pixels, gather the winners, ``nn.GRUCell`` on the observed rows
+  only, write them back; the backward direction the same over t = T-1..0; concatenate, 1x1 fuse. The inlier
+  mask of a frame holds its winners and 30 % of the other pixels;
+- ``fast``: t4m's memory (winners read straight from the 1/4 features, one hand-written recurrence);
+- ``checkpoint``: the fast path with ``checkpoint=True`` (recurrence recomputed in segments in backward);
+
+each in float32, and ``published`` and ``fast`` also under bf16 autocast (Lightning's ``bf16-mixed``) where
+the device has native bf16 (``--bf16`` forces it elsewhere, ``--no-bf16`` skips it). The published code
+trains in float32: the ratios that answer "how much faster than what I would otherwise run" are against
+``published`` in float32; ``published`` under autocast is shown beside them.
 
 Each measurement runs in a fresh subprocess. Peak memory = ``ru_maxrss`` at the end minus ``ru_maxrss``
 after setup (inputs and modules built), i.e. the extra resident memory forward + backward needed; on CUDA,
 ``torch.cuda.max_memory_allocated`` minus the allocation after setup. FLOPs are counted with
-``torch.utils.flop_counter.FlopCounterMode`` during the (untimed) warm-up run; the achieved fraction of
-this machine's matrix-multiply peak uses the best GFLOP/s of float32 ``torch.mm`` measured here.
+``torch.utils.flop_counter.FlopCounterMode`` during the (untimed) warm-up run; the achieved fraction of the
+machine's matrix-multiply peak uses the best float32 (bf16) ``torch.mm`` GFLOP/s measured here.
 
     python benchmarks/bench_memory.py            # everything (several minutes on 2 CPU cores)
-    python benchmarks/bench_memory.py --quick    # fewer points for the scaling tables
+    python benchmarks/bench_memory.py --quick    # fewer points for the scaling table
     python benchmarks/bench_memory.py --map 100 --repeats 1 --quick   # a smaller map (same T, coverage)
 
-The scaling table times the fast path for T = 4, 10, 20, 40 and maps of --map and 2 x --map cells a side.
+The scaling table times the fast path (float32) for T = 4, 10, 20, 40 and maps of --map and 2 x --map
+cells a side (--quick: T = 4 and --frames, map --map only).
 
-If the plain formulation does not fit in memory at the requested size (at paper size it needs about 24 GB
-on the CPU), it is measured at T = 4 and T / 2 and extrapolated linearly in T (time and memory are a
-constant plus a per-step part); the JSON then names the frame counts used
-(``plain_extrapolated_from_frames``).
-
-Prints tables and, last, one JSON line: speedup = plain_time / fast_time, peak_memory_ratio =
-fast_peak / plain_peak, checkpoint_peak_memory_ratio = checkpoint_peak / plain_peak,
-checkpoint_time_ratio = checkpoint_time / fast_time.
+Prints tables and, last, one JSON line: ``speedup_vs_published`` = published / fast (float32),
+``bf16_speedup_vs_published`` = published (float32) / fast (bf16), ``bf16_speedup_vs_published_bf16`` =
+published (bf16) / fast (bf16), ``peak_memory_ratio`` = fast / published peak (float32),
+``bf16_peak_memory_ratio`` = fast (bf16) / published (float32) peak, ``checkpoint_peak_memory_ratio`` =
+checkpoint / published peak, ``checkpoint_time_ratio`` = checkpoint / fast time.
 """
 
 from __future__ import annotations
@@ -44,19 +49,39 @@ from pathlib import Path
 
 import torch
 
-REPO = Path(__file__).resolve().parents[1]
+from t4m.compat.maxh import pixels_to_published_indices
+from t4m.models.decoder import MapDecoder
+from t4m.models.memory import build_memory
+from t4m.models.memory.published import published_memory
+from t4m.training.precision import bf16_supported
+
+IMAGE = (480, 640)
+INLIER_FRACTION = 0.3
+"""Pixels besides the winners that are inliers of a frame in the published layout."""
+
+MODES = ("published", "fast", "checkpoint")
+BF16_MODES = ("published", "fast")
 
 
 def make_inputs(steps: int, map_side: int, observed: float, device: torch.device, seed: int = 0):
     """Features (1, T, 64, 120, 160) and winners (1, T, M): a random ``observed`` fraction of the cells per
-    frame, each at a random pixel of the 480 x 640 image."""
+    frame, each at a random pixel of the 480 x 640 image; and the published layout of the same winners
+    (inlier masks (1, T, 480, 640) holding them, their ranks among the inliers)."""
     gen = torch.Generator().manual_seed(seed)
     cells = map_side * map_side
-    features = torch.randn(1, steps, 64, 120, 160, generator=gen)
-    pixels = torch.randint(0, 480 * 640, (1, steps, cells), generator=gen)
+    features = torch.randn(1, steps, 64, IMAGE[0] // 4, IMAGE[1] // 4, generator=gen)
+    pixels = torch.randint(0, IMAGE[0] * IMAGE[1], (1, steps, cells), generator=gen)
     seen = torch.rand(1, steps, cells, generator=gen) < observed
     indices = torch.where(seen, pixels, torch.full_like(pixels, -1))
-    return features.to(device).requires_grad_(True), indices.to(device)
+    inliers = torch.rand(1, steps, *IMAGE, generator=gen) < INLIER_FRACTION
+    inliers.view(1, steps, -1).scatter_(2, indices.clamp(min=0), True)
+    proj_indices = pixels_to_published_indices(indices, ~inliers)
+    return (
+        features.to(device).requires_grad_(True),
+        indices.to(device),
+        proj_indices.to(device),
+        inliers.to(device),
+    )
 
 
 def peak_bytes(device: torch.device) -> int:
@@ -69,11 +94,6 @@ def worker(args: argparse.Namespace) -> dict[str, float]:
     """One measurement in this (fresh) process: median seconds, peak extra bytes, counted FLOPs."""
     from torch.utils.flop_counter import FlopCounterMode
 
-    sys.path.insert(0, str(REPO))
-    from t4m.models.decoder import MapDecoder
-    from t4m.models.memory import build_memory
-    from tests.models.test_memory_plain import plain_memory
-
     device = torch.device(args.device)
     if device.type == "cpu":
         limit_address_space()
@@ -81,15 +101,17 @@ def worker(args: argparse.Namespace) -> dict[str, float]:
     memory = build_memory(args.memory, in_channels=64, hidden_size=256, checkpoint=args.mode == "checkpoint")
     decoder = MapDecoder(memory.out_channels)
     memory, decoder = memory.to(device), decoder.to(device)
-    features, indices = make_inputs(args.frames, args.map, args.observed, device)
+    features, indices, proj_indices, inliers = make_inputs(args.frames, args.map, args.observed, device)
     map_size = (args.map, args.map)
 
     def step() -> None:
-        if args.mode == "plain":
-            out = plain_memory(memory, features, indices, (480, 640), map_size)
-        else:
-            out = memory(features, indices, (480, 640), map_size)
-        decoder(out).square().mean().backward()
+        with torch.autocast(device.type, dtype=torch.bfloat16, enabled=args.bf16):
+            if args.mode == "published":
+                out = published_memory(memory, features, proj_indices, inliers, map_size)
+            else:
+                out = memory(features, indices, IMAGE, map_size)
+            logits = decoder(out)
+        logits.float().square().mean().backward()
         if device.type == "cuda":
             torch.cuda.synchronize(device)
 
@@ -123,49 +145,57 @@ def limit_address_space(fraction: float = 0.85) -> None:
     resource.setrlimit(resource.RLIMIT_AS, (limit, limit))
 
 
-def gemm_peak_gflops(device: torch.device) -> float:
-    """Best float32 ``torch.mm`` GFLOP/s over a few square and GRU-like shapes."""
+def gemm_peak_gflops(device: torch.device, dtype: torch.dtype) -> float:
+    """Best ``torch.mm`` GFLOP/s in ``dtype`` over a few square and GRU-like shapes (outputs preallocated)."""
     best = 0.0
     for m, k, n in ((2048, 2048, 2048), (4096, 1024, 1024), (15625, 256, 768)):
-        a, b = torch.randn(m, k, device=device), torch.randn(k, n, device=device)
-        torch.mm(a, b)
+        a = torch.randn(m, k, device=device, dtype=dtype)
+        b = torch.randn(k, n, device=device, dtype=dtype)
+        out = torch.mm(a, b)
         reps = 5
         if device.type == "cuda":
             torch.cuda.synchronize(device)
         start = time.perf_counter()
         for _ in range(reps):
-            torch.mm(a, b)
+            torch.mm(a, b, out=out)
         if device.type == "cuda":
             torch.cuda.synchronize(device)
         best = max(best, 2 * m * k * n * reps / (time.perf_counter() - start) / 1e9)
     return best
 
 
-def measure(mode: str, frames: int, side: int, args: argparse.Namespace) -> dict[str, float] | None:
+def label(mode: str, bf16: bool) -> str:
+    return f"{mode}_bf16" if bf16 else mode
+
+
+def measure(
+    mode: str, frames: int, side: int, args: argparse.Namespace, bf16: bool = False
+) -> dict[str, float] | None:
     """Run one measurement in a fresh subprocess; None if it failed (e.g. out of memory)."""
     cmd = [
         sys.executable, __file__, "--worker", "--mode", mode, "--frames", str(frames), "--map", str(side),
         "--memory", args.memory, "--observed", str(args.observed), "--repeats", str(args.repeats),
-        "--device", args.device,
+        "--device", args.device, "--bf16" if bf16 else "--no-bf16",
     ]  # fmt: skip
     done = subprocess.run(cmd, capture_output=True, text=True, check=False)
+    name = label(mode, bf16)
     if done.returncode != 0:
-        print(f"  [{mode} T={frames} map={side}] failed: {done.stderr.strip().splitlines()[-1:]}", flush=True)
+        print(f"  [{name} T={frames} map={side}] failed: {done.stderr.strip().splitlines()[-1:]}", flush=True)
         return None
     result = json.loads(done.stdout.strip().splitlines()[-1])
     print(
-        f"  {mode:<10} T={frames:<3} map={side:<4} {result['seconds']:8.2f} s  "
+        f"  {name:<16} T={frames:<3} map={side:<4} {result['seconds']:8.2f} s  "
         f"{result['peak_bytes'] / 2**20:9.0f} MiB  {result['flops'] / 1e9:9.1f} GFLOP",
         flush=True,
     )
     return result
 
 
-def extrapolate_plain(args: argparse.Namespace) -> tuple[dict[int, dict[str, float]] | None, dict | None]:
-    """The plain formulation at T = 4 and T / 2 frames, extrapolated linearly to T (its time and memory are
-    a constant (decoder, setup) plus a per-step part), for when the full run does not fit in memory."""
+def extrapolate(mode: str, args: argparse.Namespace, bf16: bool) -> tuple[list[int] | None, dict | None]:
+    """``mode`` at T = 4 and T / 2 frames, extrapolated linearly to T (its time and memory are a constant
+    (decoder, setup) plus a per-step part), for when the full run does not fit in memory."""
     small = sorted({4, max(5, args.frames // 2)})
-    points = {t: measure("plain", t, args.map, args) for t in small}
+    points = {t: measure(mode, t, args.map, args, bf16) for t in small}
     if any(r is None for r in points.values()):
         return None, None
     (t0, r0), (t1, r1) = points.items()
@@ -176,12 +206,12 @@ def extrapolate_plain(args: argparse.Namespace) -> tuple[dict[int, dict[str, flo
 
     estimate = {key: line(key) for key in ("seconds", "peak_bytes", "flops")}
     print(
-        f"  plain      T={args.frames:<3} map={args.map:<4} {estimate['seconds']:8.2f} s  "
+        f"  {label(mode, bf16):<16} T={args.frames:<3} map={args.map:<4} {estimate['seconds']:8.2f} s  "
         f"{estimate['peak_bytes'] / 2**20:9.0f} MiB  (extrapolated from T = {t0} and {t1}: the full run does "
         "not fit in this machine's memory)",
         flush=True,
     )
-    return points, estimate
+    return sorted(points), estimate
 
 
 def main() -> None:
@@ -194,46 +224,56 @@ def main() -> None:
     parser.add_argument("--observed", type=float, default=0.25, help="fraction of cells observed per frame")
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--device", default="cuda" if torch.cuda.is_available() else "cpu")
-    parser.add_argument("--quick", action="store_true", help="fewer points in the scaling tables")
-    parser.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
     parser.add_argument(
-        "--mode", default="fast", choices=("plain", "fast", "checkpoint"), help=argparse.SUPPRESS
+        "--bf16",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="also time published and fast under bf16 autocast (default: where the device has native bf16)",
     )
+    parser.add_argument("--quick", action="store_true", help="fewer points in the scaling table")
+    parser.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
+    parser.add_argument("--mode", default="fast", choices=MODES, help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.worker:
         print(json.dumps(worker(args)))
         return
 
     device = torch.device(args.device)
+    with_bf16 = bf16_supported(device) if args.bf16 is None else args.bf16
     print(
-        f"memory {args.memory}, T={args.frames}, map {args.map}x{args.map}, features 64x120x160, "
-        f"image 480x640, "
-        f"hidden 256, {args.observed:.0%} of the cells observed per frame, {args.repeats} timed runs, "
-        f"device {device}, {torch.get_num_threads()} threads",
+        f"memory {args.memory} + decoder, T={args.frames}, map {args.map}x{args.map}, features 64x120x160, "
+        f"image 480x640, hidden 256, {args.observed:.0%} of the cells observed per frame, {args.repeats} "
+        f"timed runs, device {device}, {torch.get_num_threads()} threads, bf16 runs: {with_bf16}",
         flush=True,
     )
-    peak = gemm_peak_gflops(device)
-    print(f"measured float32 GEMM peak: {peak:.1f} GFLOP/s", flush=True)
-    results = {mode: measure(mode, args.frames, args.map, args) for mode in ("plain", "fast", "checkpoint")}
-    plain_points = None
-    if results["plain"] is None and args.frames > 4:
-        plain_points, results["plain"] = extrapolate_plain(args)
+    peaks = {False: gemm_peak_gflops(device, torch.float32)}
+    if with_bf16:
+        peaks[True] = gemm_peak_gflops(device, torch.bfloat16)
+    print(", ".join(f"{'bf16' if k else 'float32'} GEMM peak {v:.1f} GFLOP/s" for k, v in peaks.items()))
+    runs = [(mode, False) for mode in MODES] + ([(mode, True) for mode in BF16_MODES] if with_bf16 else [])
+    results = {label(mode, bf16): measure(mode, args.frames, args.map, args, bf16) for mode, bf16 in runs}
+    extrapolated = {}
+    for mode, bf16 in runs:
+        if results[label(mode, bf16)] is None and args.frames > 4 and mode == "published":
+            frames, results[label(mode, bf16)] = extrapolate(mode, args, bf16)
+            extrapolated[label(mode, bf16)] = frames
 
     print("\n| mode | median time (s) | peak memory (MiB) | GFLOP | GFLOP/s | % of GEMM peak |")
     print("|---|---|---|---|---|---|")
-    for mode, r in results.items():
+    for mode, bf16 in runs:
+        r = results[label(mode, bf16)]
         if r is None:
-            print(f"| {mode} | failed | | | | |")
+            print(f"| {label(mode, bf16)} | failed | | | | |")
             continue
         rate = r["flops"] / r["seconds"] / 1e9
         print(
-            f"| {mode} | {r['seconds']:.2f} | {r['peak_bytes'] / 2**20:.0f} | {r['flops'] / 1e9:.1f} | "
-            f"{rate:.1f} | {100 * rate / peak:.1f} |"
+            f"| {label(mode, bf16)} | {r['seconds']:.2f} | {r['peak_bytes'] / 2**20:.0f} | "
+            f"{r['flops'] / 1e9:.1f} | {rate:.1f} | {100 * rate / peaks[bf16]:.1f} |"
         )
 
     frames_points = (4, args.frames) if args.quick else (4, 10, 20, 40)
     map_points = (args.map,) if args.quick else (args.map, 2 * args.map)
-    print("\nfast path time against T and map size (seconds):")
+    print("\nfast path (float32) time against T and map size (seconds):")
     scaling = {}
     for side in map_points:
         for frames in frames_points:
@@ -246,34 +286,47 @@ def main() -> None:
         cells = [scaling[f"T{t}_map{side}"] for t in frames_points]
         print(f"| {side}x{side} | " + " | ".join("failed" if c is None else f"{c:.2f}" for c in cells) + " |")
 
-    plain, fast, ckpt = results["plain"], results["fast"], results["checkpoint"]
+    def get(name: str, key: str, scale: float = 1.0, digits: int = 3) -> float | None:
+        r = results.get(name)
+        return None if r is None else round(r[key] / scale, digits)
 
-    def ratio(a: dict | None, b: dict | None, key: str) -> float | None:
-        return None if a is None or b is None else round(a[key] / b[key], 4)
+    def ratio(a: str, b: str, key: str) -> float | None:
+        ra, rb = results.get(a), results.get(b)
+        return None if ra is None or rb is None else round(ra[key] / rb[key], 4)
+
+    def peak_fraction(name: str, bf16: bool) -> float | None:
+        r = results.get(name)
+        return None if r is None else round(r["flops"] / r["seconds"] / 1e9 / peaks[bf16], 4)
 
     summary = {
         "memory": args.memory,
         "device": str(device),
+        "threads": torch.get_num_threads(),
         "frames": args.frames,
         "map": args.map,
-        "gemm_peak_gflops": round(peak, 1),
-        "plain_seconds": None if plain is None else round(plain["seconds"], 3),
-        "fast_seconds": None if fast is None else round(fast["seconds"], 3),
-        "checkpoint_seconds": None if ckpt is None else round(ckpt["seconds"], 3),
-        "plain_peak_mib": None if plain is None else round(plain["peak_bytes"] / 2**20, 1),
-        "fast_peak_mib": None if fast is None else round(fast["peak_bytes"] / 2**20, 1),
-        "checkpoint_peak_mib": None if ckpt is None else round(ckpt["peak_bytes"] / 2**20, 1),
-        "fast_gemm_peak_fraction": None
-        if fast is None
-        else round(fast["flops"] / fast["seconds"] / 1e9 / peak, 4),
-        "plain_gemm_peak_fraction": None
-        if plain is None
-        else round(plain["flops"] / plain["seconds"] / 1e9 / peak, 4),
-        "plain_extrapolated_from_frames": None if plain_points is None else sorted(plain_points),
-        "speedup": ratio(plain, fast, "seconds"),
-        "peak_memory_ratio": ratio(fast, plain, "peak_bytes"),
-        "checkpoint_peak_memory_ratio": ratio(ckpt, plain, "peak_bytes"),
-        "checkpoint_time_ratio": ratio(ckpt, fast, "seconds"),
+        "gemm_peak_gflops": round(peaks[False], 1),
+        "bf16_gemm_peak_gflops": round(peaks[True], 1) if with_bf16 else None,
+        "published_seconds": get("published", "seconds"),
+        "fast_seconds": get("fast", "seconds"),
+        "checkpoint_seconds": get("checkpoint", "seconds"),
+        "published_bf16_seconds": get("published_bf16", "seconds"),
+        "bf16_seconds": get("fast_bf16", "seconds"),
+        "published_peak_mib": get("published", "peak_bytes", 2**20, 1),
+        "fast_peak_mib": get("fast", "peak_bytes", 2**20, 1),
+        "checkpoint_peak_mib": get("checkpoint", "peak_bytes", 2**20, 1),
+        "published_bf16_peak_mib": get("published_bf16", "peak_bytes", 2**20, 1),
+        "bf16_peak_mib": get("fast_bf16", "peak_bytes", 2**20, 1),
+        "fast_gemm_peak_fraction": peak_fraction("fast", False),
+        "bf16_gemm_peak_fraction": peak_fraction("fast_bf16", True) if with_bf16 else None,
+        "published_gemm_peak_fraction": peak_fraction("published", False),
+        "extrapolated_from_frames": extrapolated or None,
+        "speedup_vs_published": ratio("published", "fast", "seconds"),
+        "bf16_speedup_vs_published": ratio("published", "fast_bf16", "seconds"),
+        "bf16_speedup_vs_published_bf16": ratio("published_bf16", "fast_bf16", "seconds"),
+        "peak_memory_ratio": ratio("fast", "published", "peak_bytes"),
+        "bf16_peak_memory_ratio": ratio("fast_bf16", "published", "peak_bytes"),
+        "checkpoint_peak_memory_ratio": ratio("checkpoint", "published", "peak_bytes"),
+        "checkpoint_time_ratio": ratio("checkpoint", "fast", "seconds"),
         "scaling_seconds": scaling,
     }
     print(json.dumps(summary))

@@ -315,7 +315,7 @@ def test_bf16_memory_and_decoder_logits_match_float32():
         return logits, torch.autograd.grad(logits.square().mean(), params)
 
     def rel_error(a, b):
-        return float((a - b).norm() / b.norm())
+        return float(((a - b).norm() / b.norm()).detach())
 
     (reference, expected), (low, got) = run(False), run(True)
     assert rel_error(low, reference) < 2e-2

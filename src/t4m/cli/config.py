@@ -10,6 +10,8 @@ import hydra
 import lightning as L
 from omegaconf import DictConfig, OmegaConf
 
+from t4m.training.precision import resolve_precision
+
 CONFIG_DIR_ENV = "T4M_CONFIG_DIR"
 
 
@@ -47,5 +49,11 @@ def instantiate_group(cfg: DictConfig | None) -> list[Any]:
 
 
 def build_trainer(cfg: DictConfig, callbacks: list[L.Callback], loggers: list[Any]) -> L.Trainer:
-    """The Lightning trainer of ``cfg.trainer`` with the given callbacks and loggers."""
-    return hydra.utils.instantiate(cfg.trainer, callbacks=callbacks, logger=loggers or False)
+    """The Lightning trainer of ``cfg.trainer`` with the given callbacks and loggers; a bf16 precision falls
+    back to float32 where the device has no native bf16 (``t4m.training.precision.resolve_precision``)."""
+    precision = resolve_precision(
+        cfg.trainer.get("precision", "32-true"), cfg.trainer.get("accelerator", "auto")
+    )
+    return hydra.utils.instantiate(
+        cfg.trainer, callbacks=callbacks, logger=loggers or False, precision=precision
+    )

@@ -89,15 +89,35 @@ class Workspace:
         return buffer[:rows]
 
 
+OPERAND_ALIGN = 32
+"""Columns of the low-precision operand ``[x | h | 1 | 0]`` are padded to a multiple of this (bf16 GEMM
+tiles on AMX / tensor cores work on blocks of 16 or 32)."""
+
+
+def _operand_width(*widths: int) -> int:
+    """Columns of ``[x | h | 1 | 0...]``: the parts, the ones column, padded to :data:`OPERAND_ALIGN`."""
+    return -(-(sum(widths) + 1) // OPERAND_ALIGN) * OPERAND_ALIGN
+
+
+def _stacked(blocks: Sequence[Tensor], bias: Tensor, dtype: torch.dtype) -> Tensor:
+    """(width, G) weights of the operand ``[x | h | 1 | 0]``: the (rows_i, G) ``blocks`` stacked, then the
+    bias row, then zero rows up to :func:`_operand_width`, in ``dtype``."""
+    rows = sum(block.shape[0] for block in blocks)
+    pad = bias.new_zeros(_operand_width(rows) - rows - 1, bias.shape[0])
+    return torch.cat((*blocks, bias[None], pad)).to(dtype)
+
+
 class _Kernel:
     """What every bound rule shares: its dtypes, the workspace, a key prefix for its buffers and the
     parameter gradients it sums over the steps.
 
-    With products in the states' dtype (float32 / float64), GEMMs take the states and features as they are
-    and fold the biases in. With low-precision products (bf16 / fp16) the features and previous states are
-    copied side by side into one operand ``[x | h]`` (n, C + H) of that dtype and multiplied by the stacked
-    weights in one GEMM; its result is converted to the states' dtype before the biases are added. (Every
-    elementwise op here takes operands of one dtype: on the CPU an op mixing dtypes makes converted copies.)
+    With products in the states' dtype (float32 / float64), GEMMs take the features and states as they are
+    and fold the biases in (``addmm``). With low-precision products (bf16 / fp16) the features and previous
+    states are copied side by side into one operand ``[x | h | 1 | 0]`` of that dtype and multiplied by the
+    stacked weights ``[W_ih^T; W_hh^T; bias; 0]`` in one GEMM (float32 accumulation inside; the ones column
+    adds the bias, whose gradient comes out of the weight-gradient GEMM); its result is converted to the
+    states' dtype. (Every elementwise op here takes operands of one dtype: on the CPU an op mixing dtypes
+    makes converted copies first.)
     """
 
     def __init__(self, product_dtype: torch.dtype, state_dtype: torch.dtype, ws: Workspace, key: int) -> None:
@@ -112,11 +132,16 @@ class _Kernel:
         """A workspace matrix in the states' dtype (``low``: in the products' dtype)."""
         return self.ws.take((self.key, name), rows, cols, self.dtype if low else self.state_dtype)
 
-    def operand(self, x: Tensor, h: Tensor) -> Tensor:
-        """``[x | h]`` (n, C + H) in the products' dtype (low-precision products only)."""
-        out = self.buffer("operand", x.shape[0], x.shape[1] + h.shape[1], low=True)
-        out[:, : x.shape[1]].copy_(x)
-        out[:, x.shape[1] :].copy_(h)
+    def operand(self, *parts: Tensor) -> Tensor:
+        """``[x | h | 1 | 0]`` (n, :func:`_operand_width`) in the products' dtype (low precision only)."""
+        widths = [part.shape[1] for part in parts]
+        out = self.buffer("operand", parts[0].shape[0], _operand_width(*widths), low=True)
+        start = 0
+        for part, width in zip(parts, widths, strict=True):
+            out[:, start : start + width].copy_(part)
+            start += width
+        out[:, start].fill_(1.0)
+        out[:, start + 1 :].zero_()
         return out
 
     def widened(self, name: str, x: Tensor) -> Tensor:
@@ -133,24 +158,11 @@ class _Kernel:
             grad.add_(update)
 
 
-def _stacked(w_ih: Tensor, w_hh: Tensor, dtype: torch.dtype, split: int | None = None) -> Tensor:
-    """(C + H, G) weights of the operand ``[x | h]``: ``[w_ih^T; w_hh^T]``, in ``dtype``. With ``split`` = k,
-    the hidden-side rows from k on get their own columns (``[[w_ih^T, 0], [w_hh[:k]^T, 0, w_hh[k:]^T]]``,
-    G = rows of w_ih + rows of w_hh - k): the GRU's n gate keeps W_in x and W_hn h apart."""
-    if split is None:
-        return torch.cat((w_ih.t(), w_hh.t())).to(dtype)
-    top = torch.cat((w_ih.t(), w_ih.new_zeros(w_ih.shape[1], w_hh.shape[0] - split)), dim=1)
-    bottom = torch.cat(
-        (w_hh[:split].t(), w_hh.new_zeros(w_hh.shape[1], w_ih.shape[0] - split), w_hh[split:].t()), dim=1
-    )
-    return torch.cat((top, bottom)).to(dtype)
-
-
 class _GRULayerKernel(_Kernel):
     """One ``nn.GRUCell`` on the observed rows; the gates' pre-activations are laid out (n, 4H) as
     ``[r | z | n (input side) | n (hidden side)]``: W_ir x + b_ir + W_hr h + b_hr, ..., W_in x + b_in,
     W_hn h + b_hn (full precision: three GEMMs with the biases folded in; low precision: one GEMM of
-    ``[x | h]``, the n gate's blocks kept apart by zeros in the stacked weights)."""
+    ``[x | h | 1 | 0]``, the n gate's two blocks kept apart by zeros in the stacked weights)."""
 
     def __init__(
         self, cell: nn.GRUCell, product_dtype: torch.dtype, state_dtype: torch.dtype, ws: Workspace, key: int
@@ -161,10 +173,16 @@ class _GRULayerKernel(_Kernel):
         w_ih, w_hh = cell.weight_ih.detach(), cell.weight_hh.detach()
         b_ih, b_hh = cell.bias_ih.detach(), cell.bias_hh.detach()
         rz = b_ih[: 2 * hidden] + b_hh[: 2 * hidden]
-        self.bias = torch.cat((rz, b_ih[2 * hidden :], b_hh[2 * hidden :])).to(state_dtype)  # (4H,)
+        bias = torch.cat((rz, b_ih[2 * hidden :], b_hh[2 * hidden :]))  # (4H,)
         if self.low:
-            self.stacked = _stacked(w_ih, w_hh, product_dtype, split=2 * hidden)  # (C + H, 4H)
+            inputs = w_ih.new_zeros(w_ih.shape[1], 4 * hidden)
+            inputs[:, : 3 * hidden] = w_ih.t()
+            states = w_hh.new_zeros(hidden, 4 * hidden)
+            states[:, : 2 * hidden] = w_hh[: 2 * hidden].t()
+            states[:, 3 * hidden :] = w_hh[2 * hidden :].t()
+            self.stacked = _stacked((inputs, states), bias, product_dtype)
         else:
+            self.bias = bias.to(state_dtype)
             self.w_ih, self.w_hh = w_ih.to(state_dtype), w_hh.to(state_dtype)
 
     def gates(self, x: Tensor, h: Tensor) -> Tensor:
@@ -172,10 +190,8 @@ class _GRULayerKernel(_Kernel):
         rows, hidden = x.shape[0], self.hidden
         g = self.buffer("gates", rows, 4 * hidden)
         if self.low:
-            g.copy_(
-                torch.mm(self.operand(x, h), self.stacked, out=self.buffer("product", rows, 4 * hidden, True))
-            )
-            g.add_(self.bias)
+            product = self.buffer("product", rows, 4 * hidden, low=True)
+            g.copy_(torch.mm(self.operand(x, h), self.stacked, out=product))
         else:
             torch.addmm(self.bias[: 3 * hidden], x, self.w_ih.t(), out=g[:, : 3 * hidden])
             g[:, : 2 * hidden].addmm_(h, self.w_hh[: 2 * hidden].t())
@@ -204,48 +220,40 @@ class _GRULayerKernel(_Kernel):
         _tanh_backward(grad.sub_(grad_h), n, grad_input=d_n)
         torch.mul(d_n, r, out=d_hn)
         _sigmoid_backward(hn.mul_(d_n), r, grad_input=d_r)
-        sums = d.sum(0)
-        bias = (sums[: 3 * hidden], torch.cat((sums[: 2 * hidden], sums[3 * hidden :])))
-        grad_x = None
         if self.low:
             d_low = self.buffer("grad_gates_low", rows, 4 * hidden, low=True).copy_(d)
-            operand = self.buffer("operand", rows, x.shape[1] + hidden, low=True)  # filled by gates()
-            product = torch.mm(
-                d_low, self.stacked.t(), out=self.buffer("grad_operand", rows, operand.shape[1], True)
-            )
-            grad_h.add_(self.widened("grad_h_wide", product[:, x.shape[1] :]))
-            grad_x = product[:, : x.shape[1]] if need_x else None
-            self.accumulate(
-                [self.stacked.shape, (3 * hidden,), (3 * hidden,)], torch.mm(operand.t(), d_low), *bias
-            )
-            return grad_x, grad_h
-        if need_x:
-            grad_x = torch.mm(d[:, : 3 * hidden], self.w_ih, out=self.buffer("grad_x", rows, x.shape[1]))
+            operand = self.buffer("operand", rows, self.stacked.shape[0], low=True)  # filled by gates()
+            product = torch.mm(d_low, self.stacked.t(), out=self.buffer("grad_operand", *operand.shape, True))
+            grad_h.add_(self.widened("grad_h_wide", product[:, x.shape[1] : x.shape[1] + hidden]))
+            self.accumulate([self.stacked.shape], torch.mm(operand.t(), d_low))
+            return (product[:, : x.shape[1]] if need_x else None), grad_h
+        if self.grads is None:
+            self.grads = [torch.zeros_like(t) for t in (self.w_ih, self.w_hh, self.bias)]
+        grad_w_ih, grad_w_hh, grad_bias = self.grads
+        grad_w_ih.addmm_(d[:, : 3 * hidden].t(), x)
+        grad_w_hh[: 2 * hidden].addmm_(d[:, : 2 * hidden].t(), h)
+        grad_w_hh[2 * hidden :].addmm_(d_hn.t(), h)
+        grad_bias.add_(d.sum(0))
         grad_h.addmm_(d[:, : 2 * hidden], self.w_hh[: 2 * hidden]).addmm_(d_hn, self.w_hh[2 * hidden :])
-        w_hh = torch.cat((torch.mm(d[:, : 2 * hidden].t(), h), torch.mm(d_hn.t(), h)))
-        self.accumulate(
-            [self.w_ih.shape, self.w_hh.shape, (3 * hidden,), (3 * hidden,)],
-            torch.mm(d[:, : 3 * hidden].t(), x),
-            w_hh,
-            *bias,
-        )
-        return grad_x, grad_h
+        if not need_x:
+            return None, grad_h
+        return torch.mm(d[:, : 3 * hidden], self.w_ih, out=self.buffer("grad_x", rows, x.shape[1])), grad_h
 
     def parameter_grads(self) -> tuple[Tensor | None, ...]:
         """Gradients of (weight_ih, weight_hh, bias_ih, bias_hh), or Nones before any backward."""
         if self.grads is None:
             return (None, None, None, None)
-        if not self.low:
-            return tuple(self.grads)
-        stacked, b_ih, b_hh = self.grads
-        inputs, hidden = self.cell.input_size, self.hidden
-        w_ih = stacked[:inputs, : 3 * hidden].t().contiguous()
-        w_hh = (
-            torch.cat((stacked[inputs:, : 2 * hidden], stacked[inputs:, 3 * hidden :]), dim=1)
-            .t()
-            .contiguous()
-        )
-        return w_ih, w_hh, b_ih, b_hh
+        hidden, inputs = self.hidden, self.cell.input_size
+        if self.low:
+            (stacked,) = self.grads
+            w_ih = stacked[:inputs, : 3 * hidden].t()
+            states = stacked[inputs : inputs + hidden]
+            w_hh = torch.cat((states[:, : 2 * hidden], states[:, 3 * hidden :]), dim=1).t()
+            bias = stacked[inputs + hidden]
+        else:
+            w_ih, w_hh, bias = self.grads
+        b_hh = torch.cat((bias[: 2 * hidden], bias[3 * hidden :]))
+        return w_ih.contiguous(), w_hh.contiguous(), bias[: 3 * hidden].clone(), b_hh
 
 
 class _GRUStackKernel:
@@ -295,21 +303,19 @@ class _LSTMKernel(_Kernel):
         self.cell = cell
         self.hidden = cell.hidden_size
         w_ih, w_hh = cell.weight_ih.detach(), cell.weight_hh.detach()
-        self.bias = (cell.bias_ih.detach() + cell.bias_hh.detach()).to(state_dtype)
+        bias = cell.bias_ih.detach() + cell.bias_hh.detach()
         if self.low:
-            self.stacked = _stacked(w_ih, w_hh, product_dtype)  # (C + H, 4H)
+            self.stacked = _stacked((w_ih.t(), w_hh.t()), bias, product_dtype)
         else:
-            self.w_ih, self.w_hh = w_ih.to(state_dtype), w_hh.to(state_dtype)
+            self.w_ih, self.w_hh, self.bias = w_ih.to(state_dtype), w_hh.to(state_dtype), bias.to(state_dtype)
 
     def gates(self, x: Tensor, h: Tensor) -> Tensor:
         """(n, 4H) gates ``[i | f | g | o]`` of rows with features x (n, C) and states h (n, H)."""
         rows, hidden = x.shape[0], self.hidden
         g = self.buffer("gates", rows, 4 * hidden)
         if self.low:
-            g.copy_(
-                torch.mm(self.operand(x, h), self.stacked, out=self.buffer("product", rows, 4 * hidden, True))
-            )
-            g.add_(self.bias)
+            product = self.buffer("product", rows, 4 * hidden, low=True)
+            g.copy_(torch.mm(self.operand(x, h), self.stacked, out=product))
         else:
             torch.addmm(self.bias, x, self.w_ih.t(), out=g).addmm_(h, self.w_hh.t())
         g[:, : 2 * hidden].sigmoid_()
@@ -343,22 +349,21 @@ class _LSTMKernel(_Kernel):
         _tanh_backward(torch.mul(grad_c, i, out=d_g), g, grad_input=d_g)
         _sigmoid_backward(torch.mul(grad_c, c, out=d_f), f, grad_input=d_f)
         grad_c_prev = grad_c.mul_(f)
-        sums = d.sum(0)
-        grad_x = None
         if self.low:
             d_low = self.buffer("grad_gates_low", rows, 4 * hidden, low=True).copy_(d)
-            operand = self.buffer("operand", rows, x.shape[1] + hidden, low=True)  # filled by gates()
-            product = torch.mm(
-                d_low, self.stacked.t(), out=self.buffer("grad_operand", rows, operand.shape[1], True)
-            )
-            grad_h_prev = self.widened("grad_h", product[:, x.shape[1] :])
-            grad_x = product[:, : x.shape[1]] if need_x else None
-            self.accumulate([self.stacked.shape, sums.shape], torch.mm(operand.t(), d_low), sums)
-            return grad_x, (grad_h_prev, grad_c_prev)
+            operand = self.buffer("operand", rows, self.stacked.shape[0], low=True)  # filled by gates()
+            product = torch.mm(d_low, self.stacked.t(), out=self.buffer("grad_operand", *operand.shape, True))
+            grad_h_prev = self.widened("grad_h", product[:, x.shape[1] : x.shape[1] + hidden])
+            self.accumulate([self.stacked.shape], torch.mm(operand.t(), d_low))
+            return (product[:, : x.shape[1]] if need_x else None), (grad_h_prev, grad_c_prev)
+        if self.grads is None:
+            self.grads = [torch.zeros_like(t) for t in (self.w_ih, self.w_hh, self.bias)]
+        grad_w_ih, grad_w_hh, grad_bias = self.grads
+        grad_w_ih.addmm_(d.t(), x)
+        grad_w_hh.addmm_(d.t(), h)
+        grad_bias.add_(d.sum(0))
         grad_h_prev = torch.mm(d, self.w_hh, out=self.buffer("grad_h", rows, hidden))
-        if need_x:
-            grad_x = torch.mm(d, self.w_ih, out=self.buffer("grad_x", rows, x.shape[1]))
-        self.accumulate([self.w_ih.shape, self.w_hh.shape, sums.shape], d.t() @ x, d.t() @ h, sums)
+        grad_x = torch.mm(d, self.w_ih, out=self.buffer("grad_x", rows, x.shape[1])) if need_x else None
         return grad_x, (grad_h_prev, grad_c_prev)
 
     def parameter_grads(self) -> tuple[Tensor | None, ...]:
@@ -366,11 +371,16 @@ class _LSTMKernel(_Kernel):
         if self.grads is None:
             return (None, None, None, None)
         if self.low:
-            stacked, bias = self.grads
-            inputs = self.cell.input_size
-            return stacked[:inputs].t().contiguous(), stacked[inputs:].t().contiguous(), bias, bias.clone()
-        w_ih, w_hh, bias = self.grads
-        return w_ih, w_hh, bias, bias.clone()
+            (stacked,) = self.grads
+            inputs, hidden = self.cell.input_size, self.hidden
+            w_ih, w_hh, bias = (
+                stacked[:inputs].t(),
+                stacked[inputs : inputs + hidden].t(),
+                stacked[inputs + hidden],
+            )
+        else:
+            w_ih, w_hh, bias = self.grads
+        return w_ih.contiguous(), w_hh.contiguous(), bias.clone(), bias.clone()
 
 
 class _ReplaceKernel(_Kernel):
@@ -381,18 +391,21 @@ class _ReplaceKernel(_Kernel):
     ) -> None:
         super().__init__(product_dtype, state_dtype, ws, key)
         self.linear = linear
-        self.weight = linear.weight.detach().to(product_dtype)
-        self.bias = linear.bias.detach().to(state_dtype)
+        weight, bias = linear.weight.detach(), linear.bias.detach()
+        if self.low:
+            self.stacked = _stacked((weight.t(),), bias, product_dtype)
+        else:
+            self.weight, self.bias = weight.to(state_dtype), bias.to(state_dtype)
 
     def forward(self, x: Tensor, states: States) -> States:
         """The new state (n, H) = linear(x) (a workspace buffer)."""
         del states
-        rows, hidden = x.shape[0], self.weight.shape[0]
+        rows, hidden = x.shape[0], self.linear.out_features
         out = self.buffer("new", rows, hidden)
         if not self.low:
             return (torch.addmm(self.bias, x, self.weight.t(), out=out),)
-        out.copy_(torch.mm(x, self.weight.t(), out=self.buffer("product", rows, hidden, low=True)))
-        return (out.add_(self.bias),)
+        product = self.buffer("product", rows, hidden, low=True)
+        return (out.copy_(torch.mm(self.operand(x), self.stacked, out=product)),)
 
     def backward(
         self, x: Tensor, states: States, grads: Sequence[Tensor], need_x: bool
@@ -400,19 +413,30 @@ class _ReplaceKernel(_Kernel):
         """Gradient of x (None unless ``need_x``); the previous state gets none (it was overwritten)."""
         del states
         (grad,) = grads
-        grad_low = self.buffer("grad_low", *grad.shape, low=True).copy_(grad) if self.low else grad
-        shapes = [self.weight.shape, self.bias.shape]
-        self.accumulate(shapes, torch.mm(grad_low.t(), x), grad.sum(0))
-        grad_x = None
-        if need_x:
-            grad_x = torch.mm(
-                grad_low, self.weight, out=self.buffer("grad_x", x.shape[0], x.shape[1], low=True)
-            )
+        rows, inputs = x.shape
+        if self.low:
+            grad_low = self.buffer("grad_low", *grad.shape, low=True).copy_(grad)
+            self.accumulate([self.stacked.shape], torch.mm(self.operand(x).t(), grad_low))
+            if not need_x:
+                return None, (None,)
+            out = self.buffer("grad_x", rows, inputs, low=True)
+            return torch.mm(grad_low, self.stacked[:inputs].t(), out=out), (None,)
+        if self.grads is None:
+            self.grads = [torch.zeros_like(self.weight), torch.zeros_like(self.bias)]
+        self.grads[0].addmm_(grad.t(), x)
+        self.grads[1].add_(grad.sum(0))
+        grad_x = torch.mm(grad, self.weight, out=self.buffer("grad_x", rows, inputs)) if need_x else None
         return grad_x, (None,)
 
     def parameter_grads(self) -> tuple[Tensor | None, ...]:
         """Gradients of (weight, bias), or Nones before any backward."""
-        return (None, None) if self.grads is None else tuple(self.grads)
+        if self.grads is None:
+            return (None, None)
+        if self.low:
+            (stacked,) = self.grads
+            inputs = self.linear.in_features
+            return stacked[:inputs].t().contiguous(), stacked[inputs].clone()
+        return tuple(self.grads)
 
 
 Kernel = _GRUStackKernel | _LSTMKernel | _ReplaceKernel
