@@ -1,29 +1,58 @@
-"""Time one training step (forward + backward) of Trans4Map and report its peak memory.
+"""One training step of Trans4Map (forward, backward, AdamW step): t4m against the published step.
 
 Defaults are the paper's setting: MiT-B2 + BAM, 1 crop of 20 frames at 480x640 into 250x250 cells of
-2 cm. Run on whatever device is present:
+2 cm (synthetic frames: a camera turning on the spot in front of a random depth field). Modes:
 
-    python benchmarks/bench_train_step.py                       # paper size
+- ``published``: the published training step: the winners are precomputed (the published maxH files: ranks
+  among the frame's inlier pixels, here projected once before timing), then the encoder, the published
+  memory update (:mod:`t4m.models.memory.published`: upsampling to image size, inlier gather, GRUCell on
+  the observed rows), the decoder, the loss on the observed cells, backward and AdamW;
+- ``t4m``: ``Trans4Map.forward`` as ``t4m-train`` runs it (the projection of depth to the map is part of the
+  step), the same loss, backward and AdamW;
+
+each in float32, and also under bf16 autocast (Lightning's ``bf16-mixed``) where the device has native bf16
+(``--bf16`` forces it elsewhere, ``--no-bf16`` skips it). Same model, weights and inputs in every mode; each
+measurement runs in a fresh subprocess.
+
+    python benchmarks/bench_train_step.py --frames 4            # the issue's CPU comparison (T = 4)
+    python benchmarks/bench_train_step.py                       # paper size (T = 20)
     python benchmarks/bench_train_step.py --backbone mit_b0 --frames 4 --height 96 --width 128 \\
         --map 100 --resolution 0.05                             # the tiny CPU preset
 
-Prints a table and, last, one JSON line with the numbers.
+Prints where the time goes (projection, encoder, memory, decoder + loss, their backward passes, the
+optimiser), a table and, last, one JSON line: ``speedup_vs_published`` = published / t4m (float32),
+``bf16_speedup_vs_published`` = published (float32) / t4m (bf16), ``bf16_speedup_vs_published_bf16`` =
+published (bf16) / t4m (bf16), ``peak_memory_ratio`` = t4m / published extra memory of the step. Peak
+memory: the resident memory the step adds to the built model and inputs (``ru_maxrss`` growth; on CUDA,
+``max_memory_allocated`` growth), and the process peak.
 """
 
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import resource
 import statistics
+import subprocess
+import sys
 import time
 
 import torch
 
 import t4m  # noqa: F401  (registers the backbones)
+from t4m.compat.maxh import pixels_to_published_indices
 from t4m.geometry import smnet_intrinsics
-from t4m.models.trans4map import build_trans4map
+from t4m.models.memory.published import published_memory
+from t4m.models.trans4map import Trans4Map, build_trans4map
 from t4m.training.module import observed_cross_entropy
+from t4m.training.precision import bf16_supported
+
+MODES = ("published", "t4m")
+PHASES = (
+    "projection", "encoder", "memory", "decoder_loss",
+    "decoder_backward", "memory_backward", "encoder_backward", "optimizer",
+)  # fmt: skip
 
 
 def synthetic_inputs(args: argparse.Namespace, device: torch.device) -> dict[str, torch.Tensor]:
@@ -47,6 +76,139 @@ def synthetic_inputs(args: argparse.Namespace, device: torch.device) -> dict[str
     }
 
 
+class Timeline:
+    """Wall-clock marks of one step (synchronising CUDA first), set by module and gradient hooks."""
+
+    def __init__(self, device: torch.device) -> None:
+        self.device = device
+        self.marks: dict[str, float] = {}
+
+    def mark(self, name: str) -> None:
+        if self.device.type == "cuda":
+            torch.cuda.synchronize(self.device)
+        self.marks[name] = time.perf_counter()
+
+    def on_grad(self, tensor: torch.Tensor, name: str) -> None:
+        """Mark ``name`` once the gradient of ``tensor`` is computed (its producer's backward starts)."""
+        if tensor.requires_grad:
+            tensor.register_hook(lambda grad: self.mark(name))
+
+    def phases(self) -> dict[str, float]:
+        order = ["start", *PHASES]
+        present = [k for k in order if k in self.marks]
+        out = {name: 0.0 for name in PHASES}
+        for before, after in itertools.pairwise(present):
+            out[after] = self.marks[after] - self.marks[before]
+        return out
+
+
+def attach(model: Trans4Map, timeline: Timeline) -> None:
+    """Module hooks marking the end of the projection, encoder, memory and decoder forward passes and the
+    backward passes of the decoder (gradient of the memory) and memory (gradient of the features)."""
+
+    def after(name: str, backward: str | None = None):
+        def hook(module, inputs, output):
+            timeline.mark(name)
+            if backward is not None:
+                timeline.on_grad(output, backward)
+
+        return hook
+
+    model.projector.register_forward_hook(after("projection"))
+    model.encoder.register_forward_hook(after("encoder", "memory_backward"))
+    model.memory.register_forward_hook(after("memory", "decoder_backward"))
+
+
+def worker(args: argparse.Namespace) -> dict[str, object]:
+    """One measurement in this (fresh) process."""
+    device = torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    torch.manual_seed(0)
+    model = build_trans4map(args.backbone, args.memory, (args.map, args.map), args.resolution).to(device)
+    inputs = synthetic_inputs(args, device)
+    map_size = (args.map, args.map)
+    with torch.no_grad():  # the published step reads these from its precomputed files
+        projection = model.projector(
+            inputs["depth"], inputs["intrinsics"], inputs["pose"], inputs["world_shift"]
+        )
+    proj_indices = pixels_to_published_indices(projection.indices, ~projection.inlier)
+    inliers, observed = projection.inlier, projection.observed
+    optimizer = torch.optim.AdamW(model.parameters(), lr=6e-5)
+    timeline = Timeline(device)
+    attach(model, timeline)
+
+    def step() -> dict[str, float]:
+        timeline.marks.clear()
+        timeline.mark("start")
+        with torch.autocast(device.type, dtype=torch.bfloat16, enabled=args.bf16):
+            if args.mode == "t4m":
+                out = model(
+                    inputs["rgb"],
+                    inputs["depth"],
+                    inputs["pose"],
+                    inputs["intrinsics"],
+                    inputs["world_shift"],
+                )
+                logits, seen = out.logits, out.observed
+            else:
+                timeline.mark("projection")  # precomputed
+                features = model.encode(inputs["rgb"])
+                memory = published_memory(model.memory, features, proj_indices, inliers, map_size)
+                timeline.mark("memory")
+                timeline.on_grad(memory, "decoder_backward")
+                logits, seen = model.decoder(memory), observed
+            loss = observed_cross_entropy(logits.float(), inputs["semmap"], seen)
+        timeline.mark("decoder_loss")
+        optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        timeline.mark("encoder_backward")
+        optimizer.step()
+        timeline.mark("optimizer")
+        return timeline.phases()
+
+    def peak() -> int:
+        if device.type == "cuda":
+            return torch.cuda.max_memory_allocated(device)
+        return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+
+    if device.type == "cuda":
+        torch.cuda.synchronize(device)
+        torch.cuda.reset_peak_memory_stats(device)
+    base = torch.cuda.memory_allocated(device) if device.type == "cuda" else peak()
+    step()  # warm-up (AdamW creates its state here)
+    runs = [step() for _ in range(args.repeats)]
+    totals = [sum(r.values()) for r in runs]
+    best = runs[totals.index(sorted(totals)[len(totals) // 2])]  # the median run's phases
+    return {
+        "seconds": statistics.median(totals),
+        "phases": best,
+        "peak_bytes": max(peak() - base, 0),
+        "process_peak_bytes": peak(),
+        "params_m": sum(p.numel() for p in model.parameters()) / 1e6,
+    }
+
+
+def label(mode: str, bf16: bool) -> str:
+    return f"{mode}_bf16" if bf16 else mode
+
+
+def measure(mode: str, bf16: bool, args: argparse.Namespace) -> dict | None:
+    """Run one measurement in a fresh subprocess; None if it failed (e.g. out of memory)."""
+    cmd = [sys.executable, __file__, "--worker", "--mode", mode, "--bf16" if bf16 else "--no-bf16"]
+    for key in ("backbone", "memory", "batch", "frames", "height", "width", "map", "resolution", "repeats"):
+        cmd += [f"--{key}", str(getattr(args, key))]
+    done = subprocess.run(cmd, capture_output=True, text=True, check=False)
+    if done.returncode != 0:
+        print(f"  [{label(mode, bf16)}] failed: {done.stderr.strip().splitlines()[-1:]}", flush=True)
+        return None
+    result = json.loads(done.stdout.strip().splitlines()[-1])
+    print(
+        f"  {label(mode, bf16):<14} {result['seconds']:8.2f} s  {result['peak_bytes'] / 2**20:8.0f} MiB "
+        f"step, {result['process_peak_bytes'] / 2**20:8.0f} MiB process",
+        flush=True,
+    )
+    return result
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -60,40 +222,52 @@ def main() -> None:
     parser.add_argument("--map", type=int, default=250)
     parser.add_argument("--resolution", type=float, default=0.02)
     parser.add_argument("--repeats", type=int, default=3)
-    parser.add_argument("--bf16", action="store_true", help="bfloat16 autocast (Lightning's bf16-mixed)")
+    parser.add_argument(
+        "--bf16",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="also time both modes under bf16 autocast (default: where the device has native bf16)",
+    )
+    parser.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
+    parser.add_argument("--mode", default="t4m", choices=MODES, help=argparse.SUPPRESS)
     args = parser.parse_args()
+    if args.worker:
+        print(json.dumps(worker(args)))
+        return
 
     device = torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    model = build_trans4map(args.backbone, args.memory, (args.map, args.map), args.resolution).to(device)
-    inputs = synthetic_inputs(args, device)
-    optimizer = torch.optim.AdamW(model.parameters(), lr=6e-5)
+    with_bf16 = bf16_supported(device) if args.bf16 is None else args.bf16
+    name = torch.cuda.get_device_name(device) if device.type == "cuda" else "cpu"
+    print(
+        f"{args.backbone} + {args.memory}, batch {args.batch} x {args.frames} frames of "
+        f"{args.height}x{args.width}, map {args.map}x{args.map} at {args.resolution} m, {args.repeats} timed "
+        f"steps, device {name}, {torch.get_num_threads()} threads, bf16 runs: {with_bf16}",
+        flush=True,
+    )
+    runs = [(mode, False) for mode in MODES] + ([(mode, True) for mode in MODES] if with_bf16 else [])
+    results = {label(mode, bf16): measure(mode, bf16, args) for mode, bf16 in runs}
 
-    def step() -> float:
-        if device.type == "cuda":
-            torch.cuda.synchronize()
-        start = time.perf_counter()
-        out = model(
-            inputs["rgb"], inputs["depth"], inputs["pose"], inputs["intrinsics"], inputs["world_shift"]
-        )
-        loss = observed_cross_entropy(out.logits, inputs["semmap"], out.observed)
-        optimizer.zero_grad(set_to_none=True)
-        loss.backward()
-        optimizer.step()
-        if device.type == "cuda":
-            torch.cuda.synchronize()
-        return time.perf_counter() - start
+    done = [k for k, r in results.items() if r is not None]
+    print("\nwhere the time goes (seconds, the median step):")
+    print("| phase | " + " | ".join(done) + " |")
+    print("|---|" + "---|" * len(done))
+    for phase in PHASES:
+        print(f"| {phase} | " + " | ".join(f"{results[k]['phases'][phase]:.2f}" for k in done) + " |")
+    print("| **step** | " + " | ".join(f"**{results[k]['seconds']:.2f}**" for k in done) + " |")
+    print(
+        "| step memory (MiB) | " + " | ".join(f"{results[k]['peak_bytes'] / 2**20:.0f}" for k in done) + " |"
+    )
 
-    step()  # warm-up
-    if device.type == "cuda":
-        torch.cuda.reset_peak_memory_stats()
-    times = [step() for _ in range(args.repeats)]
-    if device.type == "cuda":
-        peak_mib = torch.cuda.max_memory_allocated() / 2**20
-    else:
-        peak_mib = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024  # process peak RSS
-    params = sum(p.numel() for p in model.parameters()) / 1e6
-    result = {
-        "device": torch.cuda.get_device_name() if device.type == "cuda" else "cpu",
+    def get(key: str, field: str, scale: float = 1.0, digits: int = 3) -> float | None:
+        r = results.get(key)
+        return None if r is None else round(r[field] / scale, digits)
+
+    def ratio(a: str, b: str, field: str) -> float | None:
+        ra, rb = results.get(a), results.get(b)
+        return None if ra is None or rb is None else round(ra[field] / rb[field], 4)
+
+    summary = {
+        "device": name,
         "threads": torch.get_num_threads(),
         "backbone": args.backbone,
         "memory": args.memory,
@@ -101,14 +275,23 @@ def main() -> None:
         "frames": args.frames,
         "image": [args.height, args.width],
         "map": args.map,
-        "bf16": args.bf16,
-        "params_m": round(params, 2),
-        "step_s_median": round(statistics.median(times), 3),
-        "peak_memory_mib": round(peak_mib, 1),
+        "params_m": next((round(r["params_m"], 2) for r in results.values() if r is not None), None),
+        "published_seconds": get("published", "seconds"),
+        "t4m_seconds": get("t4m", "seconds"),
+        "published_bf16_seconds": get("published_bf16", "seconds"),
+        "bf16_seconds": get("t4m_bf16", "seconds"),
+        "published_peak_mib": get("published", "peak_bytes", 2**20, 1),
+        "t4m_peak_mib": get("t4m", "peak_bytes", 2**20, 1),
+        "bf16_peak_mib": get("t4m_bf16", "peak_bytes", 2**20, 1),
+        "published_process_peak_mib": get("published", "process_peak_bytes", 2**20, 1),
+        "t4m_process_peak_mib": get("t4m", "process_peak_bytes", 2**20, 1),
+        "speedup_vs_published": ratio("published", "t4m", "seconds"),
+        "bf16_speedup_vs_published": ratio("published", "t4m_bf16", "seconds"),
+        "bf16_speedup_vs_published_bf16": ratio("published_bf16", "t4m_bf16", "seconds"),
+        "peak_memory_ratio": ratio("t4m", "published", "peak_bytes"),
+        "phases": {k: {p: round(v, 3) for p, v in results[k]["phases"].items()} for k in done},
     }
-    for key, value in result.items():
-        print(f"{key:>16}: {value}")
-    print(json.dumps(result))
+    print(json.dumps(summary))
 
 
 if __name__ == "__main__":

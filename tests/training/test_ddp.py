@@ -24,7 +24,8 @@ def test_ddp_two_cpu_processes_reduce_metrics(tiny_world: Path, tmp_path: Path) 
         "+callbacks.probe._target_=tests.training.ddp_probe.ReductionProbe",
         f"+callbacks.probe.dirpath={probe}",
     ]
-    env = {**os.environ, "PYTHONPATH": str(REPO), "OMP_NUM_THREADS": "1"}
+    path = os.pathsep.join(p for p in (str(REPO), os.environ.get("PYTHONPATH", "")) if p)  # keep src/ if set
+    env = {**os.environ, "PYTHONPATH": path, "OMP_NUM_THREADS": "1"}
     proc = subprocess.run(
         [sys.executable, "-m", "t4m.cli.train", *overrides],
         cwd=tmp_path,
@@ -34,6 +35,7 @@ def test_ddp_two_cpu_processes_reduce_metrics(tiny_world: Path, tmp_path: Path) 
         timeout=600,
     )
     assert proc.returncode == 0, proc.stderr[-4000:]
+    assert "Grad strides do not match bucket view strides" not in proc.stderr  # no copies into buckets
     records = [json.loads((probe / f"rank{r}.json").read_text()) for r in (0, 1)]
     assert all(r["world_size"] == 2 for r in records)
     assert records[0]["pid"] != records[1]["pid"]

@@ -22,6 +22,7 @@ from t4m.constants import (
 from t4m.geometry import MapProjector, check_dim_match, check_shape, project_to_map
 from t4m.models.decoder import MapDecoder
 from t4m.models.encoder import build_encoder
+from t4m.models.layout import match_gradient_strides
 from t4m.models.memory import build_memory
 from t4m.models.memory.stream import MemoryChunk, stream_memory
 
@@ -61,6 +62,7 @@ class Trans4Map(nn.Module):
         self.projector = projector
         self.register_buffer("rgb_mean", torch.tensor(IMAGENET_MEAN).view(1, 3, 1, 1), persistent=False)
         self.register_buffer("rgb_std", torch.tensor(IMAGENET_STD).view(1, 3, 1, 1), persistent=False)
+        match_gradient_strides(self)  # 1x1 / depthwise conv gradients as DDP's buckets expect them
 
     @property
     def map_size(self) -> tuple[int, int]:
