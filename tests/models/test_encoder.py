@@ -141,3 +141,11 @@ def test_mit_b2_encoder_parameter_count() -> None:
     n_params = sum(p.numel() for p in encoder.parameters())
     head = (64 + 128 + 320 + 512) * 256 + 4 * 256 + 1024 * 64 + 64
     assert n_params == 24_196_288 + head == 24_525_056
+
+
+def test_torch_compile_option_compiles_in_place_and_keeps_parameter_names():
+    plain = build_encoder("mit_b0")
+    compiled = build_encoder("mit_b0", torch_compile=True)
+    assert getattr(compiled, "_compiled_call_impl", None) is not None  # compiled lazily, on the first call
+    assert getattr(plain, "_compiled_call_impl", None) is None
+    assert list(compiled.state_dict()) == list(plain.state_dict())

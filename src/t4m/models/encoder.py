@@ -282,6 +282,7 @@ def build_encoder(
     modality: Literal["rgb", "rgbd"] = "rgb",
     name: str | None = None,
     pretrained_strict: bool = True,
+    torch_compile: bool = False,
     **backbone_kwargs: Any,
 ) -> EgocentricEncoder | RedNetEncoder:
     """Build the egocentric encoder.
@@ -304,6 +305,8 @@ def build_encoder(
         name: alias of ``backbone`` (the field of the generic ``model/backbone=timm`` config); give one.
         pretrained_strict: refuse weights with missing, unexpected or mis-shaped keys (one error listing
             them); False loads what fits and logs what was skipped.
+        torch_compile: compile the encoder's forward with ``torch.compile`` (``nn.Module.compile``: the
+            parameter names stay as they are); the first step takes minutes. See ``conf/trainer/gpu.yaml``.
         **backbone_kwargs: passed to ``timm.create_model`` (for ``rednet``: :class:`RedNetEncoder`).
 
     Returns:
@@ -334,9 +337,10 @@ def build_encoder(
             raise ValueError(
                 "rednet is SMNet's RGB-D encoder: it needs modality='rgbd' (in Hydra: model.modality=rgbd)"
             )
-        return _build_rednet(
+        rednet = _build_rednet(
             pretrained, pretrained_strict, out_channels, drop_path_rate, dict(backbone_kwargs)
         )
+        return _compiled(rednet, torch_compile)
     adapter = backbone_adapter(backbone)
     kwargs = {**dict(adapter.kwargs), **backbone_kwargs}
     net = _create_backbone(backbone, drop_path_rate, kwargs)
@@ -352,4 +356,11 @@ def build_encoder(
     encoder = EgocentricEncoder(net, head, depth_backbone=depth_net, adapter=adapter)
     if depth_net is not None and pretrained is not None:
         encoder.init_depth_from_rgb()
+    return _compiled(encoder, torch_compile)
+
+
+def _compiled(encoder: nn.Module, torch_compile: bool) -> nn.Module:
+    """``encoder`` with its forward compiled in place (``nn.Module.compile``) when asked."""
+    if torch_compile:
+        encoder.compile()
     return encoder
