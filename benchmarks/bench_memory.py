@@ -42,12 +42,12 @@ import argparse
 import json
 import resource
 import statistics
-import subprocess
 import sys
 import time
 from pathlib import Path
 
 import torch
+from workers import run_worker  # benchmarks/workers.py, beside this script
 
 from t4m.compat.maxh import pixels_to_published_indices
 from t4m.models.decoder import MapDecoder
@@ -177,12 +177,10 @@ def measure(
         "--memory", args.memory, "--observed", str(args.observed), "--repeats", str(args.repeats),
         "--device", args.device, "--bf16" if bf16 else "--no-bf16",
     ]  # fmt: skip
-    done = subprocess.run(cmd, capture_output=True, text=True, check=False)
     name = label(mode, bf16)
-    if done.returncode != 0:
-        print(f"  [{name} T={frames} map={side}] failed: {done.stderr.strip().splitlines()[-1:]}", flush=True)
+    result = run_worker(cmd, f"{name} T={frames} map={side}")
+    if result is None:
         return None
-    result = json.loads(done.stdout.strip().splitlines()[-1])
     print(
         f"  {name:<16} T={frames:<3} map={side:<4} {result['seconds']:8.2f} s  "
         f"{result['peak_bytes'] / 2**20:9.0f} MiB  {result['flops'] / 1e9:9.1f} GFLOP",

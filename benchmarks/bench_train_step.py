@@ -34,11 +34,11 @@ import itertools
 import json
 import resource
 import statistics
-import subprocess
 import sys
 import time
 
 import torch
+from workers import run_worker  # benchmarks/workers.py, beside this script
 
 import t4m  # noqa: F401  (registers the backbones)
 from t4m.compat.maxh import pixels_to_published_indices
@@ -196,11 +196,9 @@ def measure(mode: str, bf16: bool, args: argparse.Namespace) -> dict | None:
     cmd = [sys.executable, __file__, "--worker", "--mode", mode, "--bf16" if bf16 else "--no-bf16"]
     for key in ("backbone", "memory", "batch", "frames", "height", "width", "map", "resolution", "repeats"):
         cmd += [f"--{key}", str(getattr(args, key))]
-    done = subprocess.run(cmd, capture_output=True, text=True, check=False)
-    if done.returncode != 0:
-        print(f"  [{label(mode, bf16)}] failed: {done.stderr.strip().splitlines()[-1:]}", flush=True)
+    result = run_worker(cmd, label(mode, bf16))
+    if result is None:
         return None
-    result = json.loads(done.stdout.strip().splitlines()[-1])
     print(
         f"  {label(mode, bf16):<14} {result['seconds']:8.2f} s  {result['peak_bytes'] / 2**20:8.0f} MiB "
         f"step, {result['process_peak_bytes'] / 2**20:8.0f} MiB process",

@@ -120,13 +120,21 @@ class _Kernel:
     makes converted copies first.)
     """
 
-    def __init__(self, product_dtype: torch.dtype, state_dtype: torch.dtype, ws: Workspace, key: int) -> None:
+    def __init__(
+        self, module: nn.Module, product_dtype: torch.dtype, state_dtype: torch.dtype, ws: Workspace, key: int
+    ) -> None:
         self.dtype = product_dtype
         self.state_dtype = state_dtype
         self.low = product_dtype != state_dtype
         self.ws = ws
         self.key = key
         self.grads: list[Tensor] | None = None
+        self.stacked: Tensor | None = None  # low precision: the (width, G) weights of [x | h | 1 | 0]
+        self.prepare(module)
+
+    def prepare(self, module: nn.Module) -> None:
+        """Read the module's weights in the dtypes the steps use (the products', or the states')."""
+        raise NotImplementedError
 
     def buffer(self, name: str, rows: int, cols: int, low: bool = False) -> Tensor:
         """A workspace matrix in the states' dtype (``low``: in the products' dtype)."""
@@ -143,6 +151,20 @@ class _Kernel:
         out[:, start].fill_(1.0)
         out[:, start + 1 :].zero_()
         return out
+
+    def stacked_product(self, out: Tensor, *parts: Tensor) -> Tensor:
+        """``out`` (n, G) = ``[parts | 1 | 0] @ stacked``: products and biases in one low-precision GEMM,
+        converted to the states' dtype (``stacked``: the kernel's (width, G) weights, :func:`_stacked`)."""
+        product = self.buffer("product", out.shape[0], out.shape[1], low=True)
+        return out.copy_(torch.mm(self.operand(*parts), self.stacked, out=product))
+
+    def stacked_backward(self, grad: Tensor) -> Tensor:
+        """From the gradient (n, G) of the last :meth:`stacked_product`: add the stacked weights' gradient to
+        :attr:`grads` and return the operand's gradient (n, width), in the products' dtype."""
+        grad_low = self.buffer("grad_low", *grad.shape, low=True).copy_(grad)
+        operand = self.buffer("operand", grad.shape[0], self.stacked.shape[0], low=True)
+        self.accumulate([self.stacked.shape], torch.mm(operand.t(), grad_low))
+        return torch.mm(grad_low, self.stacked.t(), out=self.buffer("grad_operand", *operand.shape, low=True))
 
     def widened(self, name: str, x: Tensor) -> Tensor:
         """A workspace copy of the low-precision ``x`` in the states' dtype."""
@@ -164,10 +186,8 @@ class _GRULayerKernel(_Kernel):
     W_hn h + b_hn (full precision: three GEMMs with the biases folded in; low precision: one GEMM of
     ``[x | h | 1 | 0]``, the n gate's two blocks kept apart by zeros in the stacked weights)."""
 
-    def __init__(
-        self, cell: nn.GRUCell, product_dtype: torch.dtype, state_dtype: torch.dtype, ws: Workspace, key: int
-    ) -> None:
-        super().__init__(product_dtype, state_dtype, ws, key)
+    def prepare(self, cell: nn.GRUCell) -> None:
+        """The GRU's weights: stacked (low precision) or as they are, and the biases."""
         self.cell = cell
         hidden = self.hidden = cell.hidden_size
         w_ih, w_hh = cell.weight_ih.detach(), cell.weight_hh.detach()
@@ -180,18 +200,17 @@ class _GRULayerKernel(_Kernel):
             states = w_hh.new_zeros(hidden, 4 * hidden)
             states[:, : 2 * hidden] = w_hh[: 2 * hidden].t()
             states[:, 3 * hidden :] = w_hh[2 * hidden :].t()
-            self.stacked = _stacked((inputs, states), bias, product_dtype)
+            self.stacked = _stacked((inputs, states), bias, self.dtype)
         else:
-            self.bias = bias.to(state_dtype)
-            self.w_ih, self.w_hh = w_ih.to(state_dtype), w_hh.to(state_dtype)
+            self.bias = bias.to(self.state_dtype)
+            self.w_ih, self.w_hh = w_ih.to(self.state_dtype), w_hh.to(self.state_dtype)
 
     def gates(self, x: Tensor, h: Tensor) -> Tensor:
         """(n, 4H) activations ``[r | z | n | W_hn h + b_hn]`` of rows with features x (n, C), states h."""
         rows, hidden = x.shape[0], self.hidden
         g = self.buffer("gates", rows, 4 * hidden)
         if self.low:
-            product = self.buffer("product", rows, 4 * hidden, low=True)
-            g.copy_(torch.mm(self.operand(x, h), self.stacked, out=product))
+            self.stacked_product(g, x, h)
         else:
             torch.addmm(self.bias[: 3 * hidden], x, self.w_ih.t(), out=g[:, : 3 * hidden])
             g[:, : 2 * hidden].addmm_(h, self.w_hh[: 2 * hidden].t())
@@ -221,12 +240,9 @@ class _GRULayerKernel(_Kernel):
         torch.mul(d_n, r, out=d_hn)
         _sigmoid_backward(hn.mul_(d_n), r, grad_input=d_r)
         if self.low:
-            d_low = self.buffer("grad_gates_low", rows, 4 * hidden, low=True).copy_(d)
-            operand = self.buffer("operand", rows, self.stacked.shape[0], low=True)  # filled by gates()
-            product = torch.mm(d_low, self.stacked.t(), out=self.buffer("grad_operand", *operand.shape, True))
-            grad_h.add_(self.widened("grad_h_wide", product[:, x.shape[1] : x.shape[1] + hidden]))
-            self.accumulate([self.stacked.shape], torch.mm(operand.t(), d_low))
-            return (product[:, : x.shape[1]] if need_x else None), grad_h
+            grad_operand = self.stacked_backward(d)
+            grad_h.add_(self.widened("grad_h_wide", grad_operand[:, x.shape[1] : x.shape[1] + hidden]))
+            return (grad_operand[:, : x.shape[1]] if need_x else None), grad_h
         if self.grads is None:
             self.grads = [torch.zeros_like(t) for t in (self.w_ih, self.w_hh, self.bias)]
         grad_w_ih, grad_w_hh, grad_bias = self.grads
@@ -296,26 +312,27 @@ class _GRUStackKernel:
 class _LSTMKernel(_Kernel):
     """One ``nn.LSTMCell`` on the observed rows: one (n, 4H) gate matrix, gates i, f, g, o in place."""
 
-    def __init__(
-        self, cell: nn.LSTMCell, product_dtype: torch.dtype, state_dtype: torch.dtype, ws: Workspace, key: int
-    ) -> None:
-        super().__init__(product_dtype, state_dtype, ws, key)
+    def prepare(self, cell: nn.LSTMCell) -> None:
+        """The LSTM's weights: stacked (low precision) or as they are, and the summed biases."""
         self.cell = cell
         self.hidden = cell.hidden_size
         w_ih, w_hh = cell.weight_ih.detach(), cell.weight_hh.detach()
         bias = cell.bias_ih.detach() + cell.bias_hh.detach()
         if self.low:
-            self.stacked = _stacked((w_ih.t(), w_hh.t()), bias, product_dtype)
+            self.stacked = _stacked((w_ih.t(), w_hh.t()), bias, self.dtype)
         else:
-            self.w_ih, self.w_hh, self.bias = w_ih.to(state_dtype), w_hh.to(state_dtype), bias.to(state_dtype)
+            self.w_ih, self.w_hh, self.bias = (
+                w_ih.to(self.state_dtype),
+                w_hh.to(self.state_dtype),
+                bias.to(self.state_dtype),
+            )
 
     def gates(self, x: Tensor, h: Tensor) -> Tensor:
         """(n, 4H) gates ``[i | f | g | o]`` of rows with features x (n, C) and states h (n, H)."""
         rows, hidden = x.shape[0], self.hidden
         g = self.buffer("gates", rows, 4 * hidden)
         if self.low:
-            product = self.buffer("product", rows, 4 * hidden, low=True)
-            g.copy_(torch.mm(self.operand(x, h), self.stacked, out=product))
+            self.stacked_product(g, x, h)
         else:
             torch.addmm(self.bias, x, self.w_ih.t(), out=g).addmm_(h, self.w_hh.t())
         g[:, : 2 * hidden].sigmoid_()
@@ -350,12 +367,9 @@ class _LSTMKernel(_Kernel):
         _sigmoid_backward(torch.mul(grad_c, c, out=d_f), f, grad_input=d_f)
         grad_c_prev = grad_c.mul_(f)
         if self.low:
-            d_low = self.buffer("grad_gates_low", rows, 4 * hidden, low=True).copy_(d)
-            operand = self.buffer("operand", rows, self.stacked.shape[0], low=True)  # filled by gates()
-            product = torch.mm(d_low, self.stacked.t(), out=self.buffer("grad_operand", *operand.shape, True))
-            grad_h_prev = self.widened("grad_h", product[:, x.shape[1] : x.shape[1] + hidden])
-            self.accumulate([self.stacked.shape], torch.mm(operand.t(), d_low))
-            return (product[:, : x.shape[1]] if need_x else None), (grad_h_prev, grad_c_prev)
+            grad_operand = self.stacked_backward(d)
+            grad_h_prev = self.widened("grad_h", grad_operand[:, x.shape[1] : x.shape[1] + hidden])
+            return (grad_operand[:, : x.shape[1]] if need_x else None), (grad_h_prev, grad_c_prev)
         if self.grads is None:
             self.grads = [torch.zeros_like(t) for t in (self.w_ih, self.w_hh, self.bias)]
         grad_w_ih, grad_w_hh, grad_bias = self.grads
@@ -386,16 +400,14 @@ class _LSTMKernel(_Kernel):
 class _ReplaceKernel(_Kernel):
     """``nn.Linear`` of the features; the previous state is overwritten."""
 
-    def __init__(
-        self, linear: nn.Linear, product_dtype: torch.dtype, state_dtype: torch.dtype, ws: Workspace, key: int
-    ) -> None:
-        super().__init__(product_dtype, state_dtype, ws, key)
+    def prepare(self, linear: nn.Linear) -> None:
+        """The projection's weight and bias: stacked (low precision) or as they are."""
         self.linear = linear
         weight, bias = linear.weight.detach(), linear.bias.detach()
         if self.low:
-            self.stacked = _stacked((weight.t(),), bias, product_dtype)
+            self.stacked = _stacked((weight.t(),), bias, self.dtype)
         else:
-            self.weight, self.bias = weight.to(state_dtype), bias.to(state_dtype)
+            self.weight, self.bias = weight.to(self.state_dtype), bias.to(self.state_dtype)
 
     def forward(self, x: Tensor, states: States) -> States:
         """The new state (n, H) = linear(x) (a workspace buffer)."""
@@ -404,8 +416,7 @@ class _ReplaceKernel(_Kernel):
         out = self.buffer("new", rows, hidden)
         if not self.low:
             return (torch.addmm(self.bias, x, self.weight.t(), out=out),)
-        product = self.buffer("product", rows, hidden, low=True)
-        return (out.copy_(torch.mm(self.operand(x), self.stacked, out=product)),)
+        return (self.stacked_product(out, x),)
 
     def backward(
         self, x: Tensor, states: States, grads: Sequence[Tensor], need_x: bool
@@ -415,12 +426,9 @@ class _ReplaceKernel(_Kernel):
         (grad,) = grads
         rows, inputs = x.shape
         if self.low:
-            grad_low = self.buffer("grad_low", *grad.shape, low=True).copy_(grad)
-            self.accumulate([self.stacked.shape], torch.mm(self.operand(x).t(), grad_low))
-            if not need_x:
-                return None, (None,)
-            out = self.buffer("grad_x", rows, inputs, low=True)
-            return torch.mm(grad_low, self.stacked[:inputs].t(), out=out), (None,)
+            self.operand(x)  # the forward's operand, for the weights' gradient
+            grad_operand = self.stacked_backward(grad)
+            return (grad_operand[:, :inputs] if need_x else None), (None,)
         if self.grads is None:
             self.grads = [torch.zeros_like(self.weight), torch.zeros_like(self.bias)]
         self.grads[0].addmm_(grad.t(), x)
