@@ -92,7 +92,11 @@ def peak_bytes(device: torch.device) -> int:
 
 def worker(args: argparse.Namespace) -> dict[str, float]:
     """One measurement in this (fresh) process: median seconds, peak extra bytes, counted FLOPs."""
-    from torch.utils.flop_counter import FlopCounterMode
+    from torch.utils.flop_counter import FlopCounterMode, mm_flop, register_flop_formula
+
+    @register_flop_formula(torch.ops.aten.addmm_)
+    def _(self_shape, a_shape, b_shape, *args, **kwargs) -> int:  # the fast path accumulates in place
+        return mm_flop(a_shape, b_shape)
 
     device = torch.device(args.device)
     if device.type == "cpu":

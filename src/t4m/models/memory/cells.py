@@ -90,34 +90,32 @@ class Workspace:
 
 
 OPERAND_ALIGN = 32
-"""Columns of the low-precision operand ``[x | h | 1 | 0]`` are padded to a multiple of this (bf16 GEMM
+"""Columns of the low-precision operand ``[x | 1 | h | 0]`` are padded to a multiple of this (bf16 GEMM
 tiles on AMX / tensor cores work on blocks of 16 or 32)."""
 
 
-def _operand_width(*widths: int) -> int:
-    """Columns of ``[x | h | 1 | 0...]``: the parts, the ones column, padded to :data:`OPERAND_ALIGN`."""
-    return -(-(sum(widths) + 1) // OPERAND_ALIGN) * OPERAND_ALIGN
+def with_ones(x: Tensor) -> Tensor:
+    """``[x | 1]`` (n, C + 1): the features as the kernels take them (the ones column adds the biases in the
+    input-side GEMM, and their gradients come out of the weight-gradient GEMM)."""
+    return torch.cat((x, x.new_ones(x.shape[0], 1)), dim=1)
 
 
-def _stacked(blocks: Sequence[Tensor], bias: Tensor, dtype: torch.dtype) -> Tensor:
-    """(width, G) weights of the operand ``[x | h | 1 | 0]``: the (rows_i, G) ``blocks`` stacked, then the
-    bias row, then zero rows up to :func:`_operand_width`, in ``dtype``."""
-    rows = sum(block.shape[0] for block in blocks)
-    pad = bias.new_zeros(_operand_width(rows) - rows - 1, bias.shape[0])
-    return torch.cat((*blocks, bias[None], pad)).to(dtype)
+def _affine(weight: Tensor, bias: Tensor) -> Tensor:
+    """(G, C + 1) ``[weight | bias]``, the weights of ``[x | 1]``."""
+    return torch.cat((weight, bias[:, None]), dim=1)
 
 
 class _Kernel:
     """What every bound rule shares: its dtypes, the workspace, a key prefix for its buffers and the
     parameter gradients it sums over the steps.
 
-    With products in the states' dtype (float32 / float64), GEMMs take the features and states as they are
-    and fold the biases in (``addmm``). With low-precision products (bf16 / fp16) the features and previous
-    states are copied side by side into one operand ``[x | h | 1 | 0]`` of that dtype and multiplied by the
-    stacked weights ``[W_ih^T; W_hh^T; bias; 0]`` in one GEMM (float32 accumulation inside; the ones column
-    adds the bias, whose gradient comes out of the weight-gradient GEMM); its result is converted to the
-    states' dtype. (Every elementwise op here takes operands of one dtype: on the CPU an op mixing dtypes
-    makes converted copies first.)
+    The features x come with a ones column, ``[x | 1]`` (:func:`with_ones`), and the input-side weights with
+    the bias column, so that one GEMM gives ``x W^T + b``. With products in the states' dtype (float32 /
+    float64) the GEMMs take the features and states as they are. With low-precision products (bf16 / fp16)
+    the features and previous states are copied side by side into one operand ``[x | 1 | h | 0]`` of that
+    dtype and multiplied by the stacked weights ``[W_ih^T; b; W_hh^T; 0]`` in one GEMM (float32 accumulation
+    inside), whose result is converted to the states' dtype. (Every elementwise op here takes operands of
+    one dtype: on the CPU an op mixing dtypes makes converted copies first.)
     """
 
     def __init__(
@@ -129,7 +127,7 @@ class _Kernel:
         self.ws = ws
         self.key = key
         self.grads: list[Tensor] | None = None
-        self.stacked: Tensor | None = None  # low precision: the (width, G) weights of [x | h | 1 | 0]
+        self.stacked: Tensor | None = None  # low precision: the (width, G) weights of [x | 1 | h | 0]
         self.prepare(module)
 
     def prepare(self, module: nn.Module) -> None:
@@ -140,21 +138,26 @@ class _Kernel:
         """A workspace matrix in the states' dtype (``low``: in the products' dtype)."""
         return self.ws.take((self.key, name), rows, cols, self.dtype if low else self.state_dtype)
 
+    def stack(self, blocks: Sequence[Tensor]) -> Tensor:
+        """(width, G) low-precision weights: the (rows_i, G) ``blocks`` (``[W_ih^T; b]``, then ``W_hh^T``)
+        stacked, then zero rows up to a multiple of :data:`OPERAND_ALIGN`."""
+        rows = sum(block.shape[0] for block in blocks)
+        pad = blocks[0].new_zeros(-rows % OPERAND_ALIGN, blocks[0].shape[1])
+        return torch.cat((*blocks, pad)).to(self.dtype)
+
     def operand(self, *parts: Tensor) -> Tensor:
-        """``[x | h | 1 | 0]`` (n, :func:`_operand_width`) in the products' dtype (low precision only)."""
-        widths = [part.shape[1] for part in parts]
-        out = self.buffer("operand", parts[0].shape[0], _operand_width(*widths), low=True)
+        """``[x | 1 | h | 0]`` (n, rows of :attr:`stacked`) in the products' dtype."""
+        out = self.buffer("operand", parts[0].shape[0], self.stacked.shape[0], low=True)
         start = 0
-        for part, width in zip(parts, widths, strict=True):
-            out[:, start : start + width].copy_(part)
-            start += width
-        out[:, start].fill_(1.0)
-        out[:, start + 1 :].zero_()
+        for part in parts:
+            out[:, start : start + part.shape[1]].copy_(part)
+            start += part.shape[1]
+        out[:, start:].zero_()
         return out
 
     def stacked_product(self, out: Tensor, *parts: Tensor) -> Tensor:
-        """``out`` (n, G) = ``[parts | 1 | 0] @ stacked``: products and biases in one low-precision GEMM,
-        converted to the states' dtype (``stacked``: the kernel's (width, G) weights, :func:`_stacked`)."""
+        """``out`` (n, G) = ``[x | 1 | h | 0] @ stacked``: the products and biases in one low-precision GEMM,
+        converted to the states' dtype."""
         product = self.buffer("product", out.shape[0], out.shape[1], low=True)
         return out.copy_(torch.mm(self.operand(*parts), self.stacked, out=product))
 
@@ -163,71 +166,71 @@ class _Kernel:
         :attr:`grads` and return the operand's gradient (n, width), in the products' dtype."""
         grad_low = self.buffer("grad_low", *grad.shape, low=True).copy_(grad)
         operand = self.buffer("operand", grad.shape[0], self.stacked.shape[0], low=True)
-        self.accumulate([self.stacked.shape], torch.mm(operand.t(), grad_low))
+        self.gradients([self.stacked.shape])[0].add_(torch.mm(operand.t(), grad_low))
         return torch.mm(grad_low, self.stacked.t(), out=self.buffer("grad_operand", *operand.shape, low=True))
 
     def widened(self, name: str, x: Tensor) -> Tensor:
         """A workspace copy of the low-precision ``x`` in the states' dtype."""
         return self.buffer(name, x.shape[0], x.shape[1]).copy_(x)
 
-    def accumulate(self, shapes: Sequence[Sequence[int]], *updates: Tensor) -> None:
-        """Add ``updates`` to the parameter gradients (zeros of ``shapes`` the first time), in place."""
+    def gradients(self, shapes: Sequence[Sequence[int]]) -> list[Tensor]:
+        """The parameter gradients summed over the steps so far (zeros of ``shapes`` the first time)."""
         if self.grads is None:
             self.grads = [
                 torch.zeros(*shape, dtype=self.state_dtype, device=self.ws.device) for shape in shapes
             ]
-        for grad, update in zip(self.grads, updates, strict=True):
-            grad.add_(update)
+        return self.grads
 
 
 class _GRULayerKernel(_Kernel):
     """One ``nn.GRUCell`` on the observed rows; the gates' pre-activations are laid out (n, 4H) as
     ``[r | z | n (input side) | n (hidden side)]``: W_ir x + b_ir + W_hr h + b_hr, ..., W_in x + b_in,
-    W_hn h + b_hn (full precision: three GEMMs with the biases folded in; low precision: one GEMM of
-    ``[x | h | 1 | 0]``, the n gate's two blocks kept apart by zeros in the stacked weights)."""
+    W_hn h + b_hn (full precision: three GEMMs; low precision: one GEMM of ``[x | 1 | h | 0]``, the n gate's
+    two blocks kept apart by zeros in the stacked weights)."""
 
     def prepare(self, cell: nn.GRUCell) -> None:
-        """The GRU's weights: stacked (low precision) or as they are, and the biases."""
+        """The GRU's weights (stacked in low precision) with the biases: ``[r, z]`` biases summed."""
         self.cell = cell
         hidden = self.hidden = cell.hidden_size
         w_ih, w_hh = cell.weight_ih.detach(), cell.weight_hh.detach()
         b_ih, b_hh = cell.bias_ih.detach(), cell.bias_hh.detach()
         rz = b_ih[: 2 * hidden] + b_hh[: 2 * hidden]
-        bias = torch.cat((rz, b_ih[2 * hidden :], b_hh[2 * hidden :]))  # (4H,)
+        w_in = _affine(w_ih, torch.cat((rz, b_ih[2 * hidden :])))  # (3H, C + 1)
         if self.low:
-            inputs = w_ih.new_zeros(w_ih.shape[1], 4 * hidden)
-            inputs[:, : 3 * hidden] = w_ih.t()
+            inputs = torch.cat((w_in.t(), w_in.new_zeros(w_in.shape[1], hidden)), dim=1)
+            inputs[-1, 3 * hidden :] = b_hh[2 * hidden :]
             states = w_hh.new_zeros(hidden, 4 * hidden)
             states[:, : 2 * hidden] = w_hh[: 2 * hidden].t()
             states[:, 3 * hidden :] = w_hh[2 * hidden :].t()
-            self.stacked = _stacked((inputs, states), bias, self.dtype)
+            self.stacked = self.stack((inputs, states))
         else:
-            self.bias = bias.to(self.state_dtype)
-            self.w_ih, self.w_hh = w_ih.to(self.state_dtype), w_hh.to(self.state_dtype)
+            self.w_in = w_in.to(self.state_dtype)
+            self.w_hh = w_hh.to(self.state_dtype)
+            self.b_hn = b_hh[2 * hidden :].to(self.state_dtype)
 
     def gates(self, x: Tensor, h: Tensor) -> Tensor:
-        """(n, 4H) activations ``[r | z | n | W_hn h + b_hn]`` of rows with features x (n, C), states h."""
+        """(n, 4H) activations ``[r | z | n | W_hn h + b_hn]`` of rows with features ``[x | 1]``, states h."""
         rows, hidden = x.shape[0], self.hidden
         g = self.buffer("gates", rows, 4 * hidden)
         if self.low:
             self.stacked_product(g, x, h)
         else:
-            torch.addmm(self.bias[: 3 * hidden], x, self.w_ih.t(), out=g[:, : 3 * hidden])
+            torch.mm(x, self.w_in.t(), out=g[:, : 3 * hidden])
             g[:, : 2 * hidden].addmm_(h, self.w_hh[: 2 * hidden].t())
-            torch.addmm(self.bias[3 * hidden :], h, self.w_hh[2 * hidden :].t(), out=g[:, 3 * hidden :])
+            torch.addmm(self.b_hn, h, self.w_hh[2 * hidden :].t(), out=g[:, 3 * hidden :])
         rz = g[:, : 2 * hidden].sigmoid_()
         g[:, 2 * hidden : 3 * hidden].addcmul_(rz[:, :hidden], g[:, 3 * hidden :]).tanh_()
         return g
 
     def forward(self, x: Tensor, h: Tensor) -> Tensor:
-        """New states (n, H) (a workspace buffer) of rows with features x (n, C) and states h (n, H)."""
+        """New states (n, H) (a workspace buffer) of rows with features ``[x | 1]`` and states h (n, H)."""
         g, hidden = self.gates(x, h), self.hidden
         n, z = g[:, 2 * hidden : 3 * hidden], g[:, hidden : 2 * hidden]
         return torch.lerp(n, h, z, out=self.buffer("new", x.shape[0], hidden))
 
     def backward(self, x: Tensor, h: Tensor, grad: Tensor, need_x: bool) -> tuple[Tensor | None, Tensor]:
-        """Gradients of x (products' dtype; None unless ``need_x``) and of h (a workspace buffer) from the
-        gradient of the new states (consumed); the parameters' gradients are added to :attr:`grads`."""
+        """Gradients of ``[x | 1]`` (products' dtype; None unless ``need_x``) and of h (a workspace buffer)
+        from the gradient of the new states (consumed); the parameters' gradients go to :attr:`grads`."""
         rows, hidden = x.shape[0], self.hidden
         g = self.gates(x, h)  # recomputed from the step's rows
         r, z, n, hn = g.split(hidden, dim=1)
@@ -243,17 +246,15 @@ class _GRULayerKernel(_Kernel):
             grad_operand = self.stacked_backward(d)
             grad_h.add_(self.widened("grad_h_wide", grad_operand[:, x.shape[1] : x.shape[1] + hidden]))
             return (grad_operand[:, : x.shape[1]] if need_x else None), grad_h
-        if self.grads is None:
-            self.grads = [torch.zeros_like(t) for t in (self.w_ih, self.w_hh, self.bias)]
-        grad_w_ih, grad_w_hh, grad_bias = self.grads
-        grad_w_ih.addmm_(d[:, : 3 * hidden].t(), x)
+        grad_w_in, grad_w_hh, grad_b_hn = self.gradients([self.w_in.shape, self.w_hh.shape, self.b_hn.shape])
+        grad_w_in.addmm_(d[:, : 3 * hidden].t(), x)
         grad_w_hh[: 2 * hidden].addmm_(d[:, : 2 * hidden].t(), h)
         grad_w_hh[2 * hidden :].addmm_(d_hn.t(), h)
-        grad_bias.add_(d.sum(0))
+        grad_b_hn.add_(d_hn.sum(0))
         grad_h.addmm_(d[:, : 2 * hidden], self.w_hh[: 2 * hidden]).addmm_(d_hn, self.w_hh[2 * hidden :])
         if not need_x:
             return None, grad_h
-        return torch.mm(d[:, : 3 * hidden], self.w_ih, out=self.buffer("grad_x", rows, x.shape[1])), grad_h
+        return torch.mm(d[:, : 3 * hidden], self.w_in, out=self.buffer("grad_x", *x.shape)), grad_h
 
     def parameter_grads(self) -> tuple[Tensor | None, ...]:
         """Gradients of (weight_ih, weight_hh, bias_ih, bias_hh), or Nones before any backward."""
@@ -262,14 +263,18 @@ class _GRULayerKernel(_Kernel):
         hidden, inputs = self.hidden, self.cell.input_size
         if self.low:
             (stacked,) = self.grads
-            w_ih = stacked[:inputs, : 3 * hidden].t()
-            states = stacked[inputs : inputs + hidden]
+            w_in, b_hn = stacked[: inputs + 1, : 3 * hidden].t(), stacked[inputs, 3 * hidden :]
+            states = stacked[inputs + 1 : inputs + 1 + hidden]
             w_hh = torch.cat((states[:, : 2 * hidden], states[:, 3 * hidden :]), dim=1).t()
-            bias = stacked[inputs + hidden]
         else:
-            w_ih, w_hh, bias = self.grads
-        b_hh = torch.cat((bias[: 2 * hidden], bias[3 * hidden :]))
-        return w_ih.contiguous(), w_hh.contiguous(), bias[: 3 * hidden].clone(), b_hh
+            w_in, w_hh, b_hn = self.grads
+        b_ih = w_in[:, inputs]
+        return (
+            w_in[:, :inputs].contiguous(),
+            w_hh.contiguous(),
+            b_ih.clone(),
+            torch.cat((b_ih[: 2 * hidden], b_hn)),
+        )
 
 
 class _GRUStackKernel:
@@ -278,21 +283,28 @@ class _GRUStackKernel:
     def __init__(self, layers: Sequence[_GRULayerKernel]) -> None:
         self.layers = tuple(layers)
 
+    def _input(self, layer: int, new: Tensor) -> Tensor:
+        """``[h' | 1]`` of layer ``layer - 1``'s new states h', the input of layer ``layer`` (workspace)."""
+        out = self.layers[layer].buffer("input", new.shape[0], new.shape[1] + 1)
+        out[:, :-1].copy_(new)
+        out[:, -1].fill_(1.0)
+        return out
+
     def forward(self, x: Tensor, states: States) -> States:
-        """New states (L tensors (n, H), workspace buffers) of rows with features x (n, C)."""
+        """New states (L tensors (n, H), workspace buffers) of rows with features ``[x | 1]`` (n, C + 1)."""
         new = []
-        for kernel, h in zip(self.layers, states, strict=True):
-            new.append(kernel.forward(x if not new else new[-1], h))
+        for layer, (kernel, h) in enumerate(zip(self.layers, states, strict=True)):
+            new.append(kernel.forward(x if not new else self._input(layer, new[-1]), h))
         return tuple(new)
 
     def backward(
         self, x: Tensor, states: States, grads: Sequence[Tensor], need_x: bool
     ) -> tuple[Tensor | None, tuple[Tensor | None, ...]]:
-        """Gradients of x (None unless ``need_x``) and of the previous states from those of the new ones
-        (consumed)."""
+        """Gradients of ``[x | 1]`` (None unless ``need_x``) and of the previous states from those of the new
+        ones (consumed)."""
         inputs = [x]
-        for kernel, h in zip(self.layers[:-1], states[:-1], strict=True):  # the upper layers' inputs
-            inputs.append(kernel.forward(inputs[-1], h))
+        for layer, (kernel, h) in enumerate(zip(self.layers[:-1], states[:-1], strict=True)):
+            inputs.append(self._input(layer + 1, kernel.forward(inputs[-1], h)))  # the upper layers' inputs
         grad_states: list[Tensor | None] = [None] * len(self.layers)
         grad_x = None
         for layer in reversed(range(len(self.layers))):
@@ -301,6 +313,7 @@ class _GRUStackKernel:
                 inputs[layer], states[layer], grads[layer], need_x or layer > 0
             )
             if layer > 0:
+                grad_x = grad_x[:, :-1]  # the ones column's gradient is dropped
                 grads[layer - 1].add_(kernel.widened("grad_x_wide", grad_x) if kernel.low else grad_x)
         return grad_x, tuple(grad_states)
 
@@ -313,35 +326,31 @@ class _LSTMKernel(_Kernel):
     """One ``nn.LSTMCell`` on the observed rows: one (n, 4H) gate matrix, gates i, f, g, o in place."""
 
     def prepare(self, cell: nn.LSTMCell) -> None:
-        """The LSTM's weights: stacked (low precision) or as they are, and the summed biases."""
+        """The LSTM's weights (stacked in low precision), both biases summed."""
         self.cell = cell
         self.hidden = cell.hidden_size
-        w_ih, w_hh = cell.weight_ih.detach(), cell.weight_hh.detach()
-        bias = cell.bias_ih.detach() + cell.bias_hh.detach()
+        w_in = _affine(cell.weight_ih.detach(), cell.bias_ih.detach() + cell.bias_hh.detach())  # (4H, C + 1)
+        w_hh = cell.weight_hh.detach()
         if self.low:
-            self.stacked = _stacked((w_ih.t(), w_hh.t()), bias, self.dtype)
+            self.stacked = self.stack((w_in.t(), w_hh.t()))
         else:
-            self.w_ih, self.w_hh, self.bias = (
-                w_ih.to(self.state_dtype),
-                w_hh.to(self.state_dtype),
-                bias.to(self.state_dtype),
-            )
+            self.w_in, self.w_hh = w_in.to(self.state_dtype), w_hh.to(self.state_dtype)
 
     def gates(self, x: Tensor, h: Tensor) -> Tensor:
-        """(n, 4H) gates ``[i | f | g | o]`` of rows with features x (n, C) and states h (n, H)."""
+        """(n, 4H) gates ``[i | f | g | o]`` of rows with features ``[x | 1]`` and states h (n, H)."""
         rows, hidden = x.shape[0], self.hidden
         g = self.buffer("gates", rows, 4 * hidden)
         if self.low:
             self.stacked_product(g, x, h)
         else:
-            torch.addmm(self.bias, x, self.w_ih.t(), out=g).addmm_(h, self.w_hh.t())
+            torch.mm(x, self.w_in.t(), out=g).addmm_(h, self.w_hh.t())
         g[:, : 2 * hidden].sigmoid_()
         g[:, 2 * hidden : 3 * hidden].tanh_()
         g[:, 3 * hidden :].sigmoid_()
         return g
 
     def forward(self, x: Tensor, states: States) -> States:
-        """New (h, c), each (n, H) (workspace buffers), from features x (n, C) and the previous (h, c)."""
+        """New (h, c), each (n, H) (workspace buffers), from features ``[x | 1]`` and the previous (h, c)."""
         h, c = states
         i, f, g, o = self.gates(x, h).split(self.hidden, dim=1)
         c_new = torch.mul(f, c, out=self.buffer("c", x.shape[0], self.hidden)).addcmul_(i, g)
@@ -351,7 +360,8 @@ class _LSTMKernel(_Kernel):
     def backward(
         self, x: Tensor, states: States, grads: Sequence[Tensor], need_x: bool
     ) -> tuple[Tensor | None, tuple[Tensor, Tensor]]:
-        """Gradients of x (None unless ``need_x``) and of (h, c) from those of the new (h, c) (consumed)."""
+        """Gradients of ``[x | 1]`` (None unless ``need_x``) and of (h, c) from those of the new (h, c)
+        (consumed)."""
         h, c = states
         grad_h, grad_c = grads
         rows, hidden = x.shape[0], self.hidden
@@ -370,81 +380,67 @@ class _LSTMKernel(_Kernel):
             grad_operand = self.stacked_backward(d)
             grad_h_prev = self.widened("grad_h", grad_operand[:, x.shape[1] : x.shape[1] + hidden])
             return (grad_operand[:, : x.shape[1]] if need_x else None), (grad_h_prev, grad_c_prev)
-        if self.grads is None:
-            self.grads = [torch.zeros_like(t) for t in (self.w_ih, self.w_hh, self.bias)]
-        grad_w_ih, grad_w_hh, grad_bias = self.grads
-        grad_w_ih.addmm_(d.t(), x)
+        grad_w_in, grad_w_hh = self.gradients([self.w_in.shape, self.w_hh.shape])
+        grad_w_in.addmm_(d.t(), x)
         grad_w_hh.addmm_(d.t(), h)
-        grad_bias.add_(d.sum(0))
         grad_h_prev = torch.mm(d, self.w_hh, out=self.buffer("grad_h", rows, hidden))
-        grad_x = torch.mm(d, self.w_ih, out=self.buffer("grad_x", rows, x.shape[1])) if need_x else None
+        grad_x = torch.mm(d, self.w_in, out=self.buffer("grad_x", *x.shape)) if need_x else None
         return grad_x, (grad_h_prev, grad_c_prev)
 
     def parameter_grads(self) -> tuple[Tensor | None, ...]:
         """Gradients of (weight_ih, weight_hh, bias_ih, bias_hh), or Nones before any backward."""
         if self.grads is None:
             return (None, None, None, None)
+        inputs, hidden = self.cell.input_size, self.hidden
         if self.low:
             (stacked,) = self.grads
-            inputs, hidden = self.cell.input_size, self.hidden
-            w_ih, w_hh, bias = (
-                stacked[:inputs].t(),
-                stacked[inputs : inputs + hidden].t(),
-                stacked[inputs + hidden],
-            )
+            w_in, w_hh = stacked[: inputs + 1].t(), stacked[inputs + 1 : inputs + 1 + hidden].t()
         else:
-            w_ih, w_hh, bias = self.grads
-        return w_ih.contiguous(), w_hh.contiguous(), bias.clone(), bias.clone()
+            w_in, w_hh = self.grads
+        bias = w_in[:, inputs]
+        return w_in[:, :inputs].contiguous(), w_hh.contiguous(), bias.clone(), bias.clone()
 
 
 class _ReplaceKernel(_Kernel):
     """``nn.Linear`` of the features; the previous state is overwritten."""
 
     def prepare(self, linear: nn.Linear) -> None:
-        """The projection's weight and bias: stacked (low precision) or as they are."""
+        """The projection ``[weight | bias]`` (stacked in low precision)."""
         self.linear = linear
-        weight, bias = linear.weight.detach(), linear.bias.detach()
+        weight = _affine(linear.weight.detach(), linear.bias.detach())  # (H, C + 1)
         if self.low:
-            self.stacked = _stacked((weight.t(),), bias, self.dtype)
+            self.stacked = self.stack((weight.t(),))
         else:
-            self.weight, self.bias = weight.to(self.state_dtype), bias.to(self.state_dtype)
+            self.weight = weight.to(self.state_dtype)
 
     def forward(self, x: Tensor, states: States) -> States:
-        """The new state (n, H) = linear(x) (a workspace buffer)."""
+        """The new state (n, H) = linear(x) (a workspace buffer) from features ``[x | 1]``."""
         del states
-        rows, hidden = x.shape[0], self.linear.out_features
-        out = self.buffer("new", rows, hidden)
-        if not self.low:
-            return (torch.addmm(self.bias, x, self.weight.t(), out=out),)
-        return (self.stacked_product(out, x),)
+        out = self.buffer("new", x.shape[0], self.linear.out_features)
+        return (self.stacked_product(out, x) if self.low else torch.mm(x, self.weight.t(), out=out),)
 
     def backward(
         self, x: Tensor, states: States, grads: Sequence[Tensor], need_x: bool
     ) -> tuple[Tensor | None, tuple[None]]:
-        """Gradient of x (None unless ``need_x``); the previous state gets none (it was overwritten)."""
+        """Gradient of ``[x | 1]`` (None unless ``need_x``); the previous state gets none (overwritten)."""
         del states
         (grad,) = grads
-        rows, inputs = x.shape
         if self.low:
             self.operand(x)  # the forward's operand, for the weights' gradient
             grad_operand = self.stacked_backward(grad)
-            return (grad_operand[:, :inputs] if need_x else None), (None,)
-        if self.grads is None:
-            self.grads = [torch.zeros_like(self.weight), torch.zeros_like(self.bias)]
-        self.grads[0].addmm_(grad.t(), x)
-        self.grads[1].add_(grad.sum(0))
-        grad_x = torch.mm(grad, self.weight, out=self.buffer("grad_x", rows, inputs)) if need_x else None
+            return (grad_operand[:, : x.shape[1]] if need_x else None), (None,)
+        (grad_weight,) = self.gradients([self.weight.shape])
+        grad_weight.addmm_(grad.t(), x)
+        grad_x = torch.mm(grad, self.weight, out=self.buffer("grad_x", *x.shape)) if need_x else None
         return grad_x, (None,)
 
     def parameter_grads(self) -> tuple[Tensor | None, ...]:
         """Gradients of (weight, bias), or Nones before any backward."""
         if self.grads is None:
             return (None, None)
-        if self.low:
-            (stacked,) = self.grads
-            inputs = self.linear.in_features
-            return stacked[:inputs].t().contiguous(), stacked[inputs].clone()
-        return tuple(self.grads)
+        inputs = self.linear.in_features
+        weight = self.grads[0] if not self.low else self.grads[0][: inputs + 1].t()
+        return weight[:, :inputs].contiguous(), weight[:, inputs].clone()
 
 
 Kernel = _GRUStackKernel | _LSTMKernel | _ReplaceKernel

@@ -37,7 +37,7 @@ from torch import Tensor
 from torch.autograd.function import once_differentiable
 from torch.utils.checkpoint import checkpoint as torch_checkpoint
 
-from t4m.models.memory.cells import Kernel, Rule, States, Workspace
+from t4m.models.memory.cells import Kernel, Rule, States, Workspace, with_ones
 from t4m.models.memory.sampling import ObservedFeatures
 
 
@@ -100,7 +100,7 @@ def scan(
     """
     state_dtype = torch.promote_types(observed.values.dtype, torch.float32)
     products = products or product_dtype(observed.values.device, state_dtype)
-    observed = observed._replace(values=observed.values.to(products))
+    observed = observed._replace(values=with_ones(observed.values.to(products)))  # (K, C + 1)
     if initial is None:
         states = zero_states(directions, num_rows, observed.values.new_empty((), dtype=state_dtype))
     else:
