@@ -107,6 +107,7 @@ def worker(args: argparse.Namespace) -> dict[str, float]:
     memory, decoder = memory.to(device), decoder.to(device)
     features, indices, proj_indices, inliers = make_inputs(args.frames, args.map, args.observed, device)
     map_size = (args.map, args.map)
+    computed = {}
 
     def step() -> None:
         with torch.autocast(device.type, dtype=torch.bfloat16, enabled=args.bf16):
@@ -115,6 +116,7 @@ def worker(args: argparse.Namespace) -> dict[str, float]:
             else:
                 out = memory(features, indices, IMAGE, map_size)
             logits = decoder(out)
+        computed["logits_dtype"] = str(logits.dtype).removeprefix("torch.")
         logits.float().square().mean().backward()
         if device.type == "cuda":
             torch.cuda.synchronize(device)
@@ -135,6 +137,7 @@ def worker(args: argparse.Namespace) -> dict[str, float]:
         "seconds": statistics.median(times),
         "peak_bytes": max(peak_bytes(device) - base, 0),
         "flops": float(counter.get_total_flops()),
+        **computed,
     }
 
 
@@ -329,6 +332,9 @@ def main() -> None:
         "bf16_peak_memory_ratio": ratio("fast_bf16", "published", "peak_bytes"),
         "checkpoint_peak_memory_ratio": ratio("checkpoint", "published", "peak_bytes"),
         "checkpoint_time_ratio": ratio("checkpoint", "fast", "seconds"),
+        "logits_dtype": {
+            k: r["logits_dtype"] for k, r in results.items() if r is not None and "logits_dtype" in r
+        },
         "scaling_seconds": scaling,
     }
     print(json.dumps(summary))

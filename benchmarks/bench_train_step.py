@@ -135,6 +135,7 @@ def worker(args: argparse.Namespace) -> dict[str, object]:
     optimizer = torch.optim.AdamW(model.parameters(), lr=6e-5)
     timeline = Timeline(device)
     attach(model, timeline)
+    computed: dict[str, str] = {}
 
     def step() -> dict[str, float]:
         timeline.marks.clear()
@@ -157,6 +158,7 @@ def worker(args: argparse.Namespace) -> dict[str, object]:
                 timeline.on_grad(memory, "decoder_backward")
                 logits, seen = model.decoder(memory), observed
             loss = observed_cross_entropy(logits.float(), inputs["semmap"], seen)
+        computed["logits_dtype"] = str(logits.dtype).removeprefix("torch.")
         timeline.mark("decoder_loss")
         optimizer.zero_grad(set_to_none=True)
         loss.backward()
@@ -177,13 +179,14 @@ def worker(args: argparse.Namespace) -> dict[str, object]:
     step()  # warm-up (AdamW creates its state here)
     runs = [step() for _ in range(args.repeats)]
     totals = [sum(r.values()) for r in runs]
-    best = runs[totals.index(sorted(totals)[len(totals) // 2])]  # the median run's phases
+    median = totals.index(statistics.median_high(totals))  # the median step, with its phases
     return {
-        "seconds": statistics.median(totals),
-        "phases": best,
+        "seconds": totals[median],
+        "phases": runs[median],
         "peak_bytes": max(peak() - base, 0),
         "process_peak_bytes": peak(),
         "params_m": sum(p.numel() for p in model.parameters()) / 1e6,
+        **computed,
     }
 
 
@@ -288,6 +291,7 @@ def main() -> None:
         "bf16_speedup_vs_published_bf16": ratio("published_bf16", "t4m_bf16", "seconds"),
         "peak_memory_ratio": ratio("t4m", "published", "peak_bytes"),
         "phases": {k: {p: round(v, 3) for p, v in results[k]["phases"].items()} for k in done},
+        "logits_dtype": {k: results[k]["logits_dtype"] for k in done},
     }
     print(json.dumps(summary))
 

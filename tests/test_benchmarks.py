@@ -1,0 +1,60 @@
+"""The benchmarks run on the base install alone (no pytest, no test suite) and report against published."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+from tests.conftest import REPO
+
+
+def run_benchmark(script: str, args: list[str], tmp_path: Path) -> dict:
+    """Run a benchmark where ``import pytest`` fails (as after ``pip install -e .``); its JSON line."""
+    blocker = tmp_path / "no_pytest"
+    blocker.mkdir()
+    (blocker / "pytest.py").write_text("raise ImportError('pytest is not installed')\n")
+    path = os.pathsep.join(p for p in (str(blocker), os.environ.get("PYTHONPATH", "")) if p)
+    env = {**os.environ, "PYTHONPATH": path, "OMP_NUM_THREADS": "1"}
+    cmd = [sys.executable, str(REPO / "benchmarks" / script), *args]
+    proc = subprocess.run(cmd, cwd=tmp_path, env=env, capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert "failed" not in proc.stdout, proc.stdout[-3000:]
+    return json.loads(proc.stdout.strip().splitlines()[-1])
+
+
+def test_bench_memory_against_published(tmp_path: Path) -> None:
+    args = ["--frames", "4", "--map", "12", "--repeats", "1", "--quick", "--bf16"]  # quick: T = 4 only
+    result = run_benchmark("bench_memory.py", args, tmp_path)
+    for key in (
+        "published_seconds",
+        "speedup_vs_published",
+        "bf16_speedup_vs_published",
+        "peak_memory_ratio",
+    ):
+        assert result[key] is not None and result[key] > 0, key
+    assert result["logits_dtype"] == {
+        "published": "float32",
+        "fast": "float32",
+        "checkpoint": "float32",
+        "published_bf16": "bfloat16",
+        "fast_bf16": "bfloat16",
+    }
+
+
+def test_bench_train_step_against_published(tmp_path: Path) -> None:
+    args = ["--backbone", "mit_b0", "--frames", "2", "--height", "32", "--width", "48", "--map", "12"]
+    result = run_benchmark(
+        "bench_train_step.py", [*args, "--resolution", "0.1", "--repeats", "1", "--bf16"], tmp_path
+    )
+    assert result["speedup_vs_published"] > 0 and result["bf16_speedup_vs_published"] > 0
+    assert result["logits_dtype"] == {
+        "published": "float32",
+        "t4m": "float32",
+        "published_bf16": "bfloat16",
+        "t4m_bf16": "bfloat16",
+    }
+    for phases in result["phases"].values():
+        assert phases["encoder"] > 0 and phases["memory"] > 0 and phases["optimizer"] > 0
