@@ -50,10 +50,10 @@ import torch
 from workers import run_worker  # benchmarks/workers.py, beside this script
 
 from t4m.compat.maxh import pixels_to_published_indices
+from t4m.devices import bf16_supported
 from t4m.models.decoder import MapDecoder
 from t4m.models.memory import build_memory
 from t4m.models.memory.published import published_memory
-from t4m.training.precision import bf16_supported
 
 IMAGE = (480, 640)
 INLIER_FRACTION = 0.3

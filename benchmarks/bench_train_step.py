@@ -42,11 +42,11 @@ from workers import run_worker  # benchmarks/workers.py, beside this script
 
 import t4m  # noqa: F401  (registers the backbones)
 from t4m.compat.maxh import pixels_to_published_indices
+from t4m.devices import bf16_supported
 from t4m.geometry import smnet_intrinsics
 from t4m.models.memory.published import published_memory
 from t4m.models.trans4map import Trans4Map, build_trans4map
 from t4m.training.module import observed_cross_entropy
-from t4m.training.precision import bf16_supported
 
 MODES = ("published", "t4m")
 PHASES = (

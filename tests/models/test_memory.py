@@ -10,6 +10,7 @@ from torch import nn
 from t4m.compat.maxh import pixels_to_published_indices
 from t4m.models.decoder import MapDecoder
 from t4m.models.memory import MEMORIES, build_memory, list_memories, register_memory
+from t4m.models.memory import scan as scan_module
 from t4m.models.memory.bam import BidirectionalMemory
 from t4m.models.memory.gru import GRUMemory
 from t4m.models.memory.published import published_memory
@@ -324,3 +325,17 @@ def test_bf16_memory_and_decoder_logits_match_float32():
     _, autocast_grads = run(True, published=True)
     for g, a, e in zip(got, autocast_grads, expected, strict=True):
         assert rel_error(g, e) < 1.5 * rel_error(a, e)
+
+
+def test_bf16_autocast_without_native_bf16_keeps_float32_products(monkeypatch):
+    monkeypatch.setattr(scan_module, "bf16_supported", lambda device: False)
+    features, indices, image_size, _ = make_inputs(seed=21)
+    memory = build_memory("bam", in_channels=5, hidden_size=8)
+    observed = gather_observed(features.float(), indices, image_size)
+    rows = indices.shape[0] * indices.shape[2]
+    expected = scan(memory.directions(), observed, rows)
+    bf16 = torch.autocast("cpu", dtype=torch.bfloat16)
+    with pytest.warns(UserWarning, match="without native bfloat16"), bf16:
+        got = scan(memory.directions(), observed, rows)
+    for a, b in zip(got, expected, strict=True):
+        torch.testing.assert_close(a, b, rtol=0, atol=0)

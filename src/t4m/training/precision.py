@@ -1,9 +1,8 @@
 """Mixed precision where the device has it: Lightning's ``trainer.precision`` checked against the hardware.
 
-``bf16-mixed`` pays off only where bf16 matrix products are native: NVIDIA GPUs from Ampere on (compute
-capability 8.0), and CPUs with AVX512-BF16 or AMX (oneDNN runs bf16 GEMMs and convolutions on them several
-times faster than float32). Elsewhere autocast still runs, emulated and slower than float32, so
-:func:`resolve_precision` falls back to ``32-true`` and says so once.
+``bf16-mixed`` pays off only where bf16 matrix products are native (:func:`t4m.devices.bf16_supported`:
+NVIDIA GPUs from Ampere on, CPUs with AVX512-BF16 or AMX). Elsewhere autocast still runs, emulated and slower
+than float32, so :func:`resolve_precision` falls back to ``32-true`` and says so once.
 """
 
 from __future__ import annotations
@@ -11,19 +10,10 @@ from __future__ import annotations
 import torch
 from lightning.pytorch.utilities import rank_zero_warn
 
+from t4m.devices import bf16_supported
+
 BF16_PRECISIONS: tuple[str, ...] = ("bf16-mixed", "bf16-true", "bf16")
 """Lightning precision values that compute in bfloat16."""
-
-
-def bf16_supported(device: torch.device | str) -> bool:
-    """Whether ``device`` runs bfloat16 matrix products natively (see the module docstring)."""
-    device = torch.device(device)
-    if device.type == "cuda":
-        return torch.cuda.is_available() and torch.cuda.is_bf16_supported(including_emulation=False)
-    if device.type == "cpu":
-        native = torch.cpu._is_avx512_bf16_supported() or torch.cpu._is_amx_tile_supported()
-        return torch.backends.mkldnn.is_available() and native
-    return False
 
 
 def accelerator_device(accelerator: str) -> torch.device | None:

@@ -29,6 +29,7 @@ again during backward; peak memory is about (T / s) full-map states plus the row
 from __future__ import annotations
 
 import math
+import warnings
 from collections.abc import Sequence
 from typing import NamedTuple
 
@@ -37,6 +38,7 @@ from torch import Tensor
 from torch.autograd.function import once_differentiable
 from torch.utils.checkpoint import checkpoint as torch_checkpoint
 
+from t4m.devices import bf16_supported
 from t4m.models.memory.cells import Kernel, Rule, States, Workspace, with_ones
 from t4m.models.memory.sampling import ObservedFeatures
 
@@ -126,10 +128,19 @@ def scan(
 
 def product_dtype(device: torch.device, state_dtype: torch.dtype) -> torch.dtype:
     """dtype of the recurrence's matrix products: the autocast dtype of ``device`` when autocast is on there
-    and the states are float32, else the states' dtype."""
-    if state_dtype == torch.float32 and torch.is_autocast_enabled(device.type):
-        return torch.get_autocast_dtype(device.type)
-    return state_dtype
+    and the states are float32, else the states' dtype; float32 (with a warning, once) for bf16 autocast on
+    a device that would only emulate bf16 (:func:`t4m.devices.bf16_supported`)."""
+    if state_dtype != torch.float32 or not torch.is_autocast_enabled(device.type):
+        return state_dtype
+    dtype = torch.get_autocast_dtype(device.type)
+    if dtype == torch.bfloat16 and not bf16_supported(device):
+        warnings.warn(
+            f"bf16 autocast on a {device.type} device without native bfloat16: the memory's matrix products "
+            "run in float32 (emulated bf16 would be slower)",
+            stacklevel=2,
+        )
+        return state_dtype
+    return dtype
 
 
 def _flatten(states: Sequence[States]) -> tuple[Tensor, ...]:
