@@ -16,7 +16,9 @@ the device has native bf16 (``--bf16`` forces it elsewhere, ``--no-bf16`` skips 
 trains in float32: the ratios that answer "how much faster than what I would otherwise run" are against
 ``published`` in float32; ``published`` under autocast is shown beside them.
 
-Each measurement runs in a fresh subprocess. Peak memory = ``ru_maxrss`` at the end minus ``ru_maxrss``
+Each measurement runs in a fresh subprocess: one untimed warm-up step, then one timed step; the modes take
+turns, ``--repeats`` rounds of them (so that a change of load on a shared machine hits every mode alike), and
+each mode reports its median round. Peak memory = ``ru_maxrss`` at the end minus ``ru_maxrss``
 after setup (inputs and modules built), i.e. the extra resident memory forward + backward needed; on CUDA,
 ``torch.cuda.max_memory_allocated`` minus the allocation after setup. FLOPs are counted with
 ``torch.utils.flop_counter.FlopCounterMode`` during the (untimed) warm-up run; the achieved fraction of the
@@ -47,7 +49,7 @@ import time
 from pathlib import Path
 
 import torch
-from workers import run_worker  # benchmarks/workers.py, beside this script
+from workers import interleaved, run_worker  # benchmarks/workers.py, beside this script
 
 from t4m.compat.maxh import pixels_to_published_indices
 from t4m.devices import bf16_supported
@@ -129,7 +131,7 @@ def worker(args: argparse.Namespace) -> dict[str, float]:
     with counter:
         step()  # warm-up, untimed
     times = []
-    for _ in range(args.repeats):
+    for _ in range(args.steps):
         start = time.perf_counter()
         step()
         times.append(time.perf_counter() - start)
@@ -181,7 +183,7 @@ def measure(
     """Run one measurement in a fresh subprocess; None if it failed (e.g. out of memory)."""
     cmd = [
         sys.executable, __file__, "--worker", "--mode", mode, "--frames", str(frames), "--map", str(side),
-        "--memory", args.memory, "--observed", str(args.observed), "--repeats", str(args.repeats),
+        "--memory", args.memory, "--observed", str(args.observed), "--steps", "1",
         "--device", args.device, "--bf16" if bf16 else "--no-bf16",
     ]  # fmt: skip
     name = label(mode, bf16)
@@ -227,7 +229,12 @@ def main() -> None:
     parser.add_argument("--frames", type=int, default=20)
     parser.add_argument("--map", type=int, default=250)
     parser.add_argument("--observed", type=float, default=0.25, help="fraction of cells observed per frame")
-    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument(
+        "--repeats",
+        type=int,
+        default=3,
+        help="rounds: every mode times one step in a fresh process per round",
+    )
     parser.add_argument("--device", default="cuda" if torch.cuda.is_available() else "cpu")
     parser.add_argument(
         "--bf16",
@@ -237,6 +244,7 @@ def main() -> None:
     )
     parser.add_argument("--quick", action="store_true", help="fewer points in the scaling table")
     parser.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
+    parser.add_argument("--steps", type=int, default=1, help=argparse.SUPPRESS)  # timed steps of a worker
     parser.add_argument("--mode", default="fast", choices=MODES, help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.worker:
@@ -248,7 +256,7 @@ def main() -> None:
     print(
         f"memory {args.memory} + decoder, T={args.frames}, map {args.map}x{args.map}, features 64x120x160, "
         f"image 480x640, hidden 256, {args.observed:.0%} of the cells observed per frame, {args.repeats} "
-        f"timed runs, device {device}, {torch.get_num_threads()} threads, bf16 runs: {with_bf16}",
+        f"rounds, device {device}, {torch.get_num_threads()} threads, bf16 runs: {with_bf16}",
         flush=True,
     )
     peaks = {False: gemm_peak_gflops(device, torch.float32)}
@@ -256,7 +264,11 @@ def main() -> None:
         peaks[True] = gemm_peak_gflops(device, torch.bfloat16)
     print(", ".join(f"{'bf16' if k else 'float32'} GEMM peak {v:.1f} GFLOP/s" for k, v in peaks.items()))
     runs = [(mode, False) for mode in MODES] + ([(mode, True) for mode in BF16_MODES] if with_bf16 else [])
-    results = {label(mode, bf16): measure(mode, args.frames, args.map, args, bf16) for mode, bf16 in runs}
+    results = interleaved(
+        [label(mode, bf16) for mode, bf16 in runs],
+        lambda name: measure(name.removesuffix("_bf16"), args.frames, args.map, args, name.endswith("_bf16")),
+        args.repeats,
+    )
     extrapolated = {}
     for mode, bf16 in runs:
         if results[label(mode, bf16)] is None and args.frames > 4 and mode == "published":

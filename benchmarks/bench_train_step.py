@@ -11,8 +11,9 @@ Defaults are the paper's setting: MiT-B2 + BAM, 1 crop of 20 frames at 480x640 i
   step), the same loss, backward and AdamW;
 
 each in float32, and also under bf16 autocast (Lightning's ``bf16-mixed``) where the device has native bf16
-(``--bf16`` forces it elsewhere, ``--no-bf16`` skips it). Same model, weights and inputs in every mode; each
-measurement runs in a fresh subprocess.
+(``--bf16`` forces it elsewhere, ``--no-bf16`` skips it). Same model, weights and inputs in every mode. Each
+measurement runs in a fresh subprocess (one untimed warm-up step, in which AdamW creates its state, then one
+timed step); the modes take turns, ``--repeats`` rounds of them, and each reports its median round.
 
     python benchmarks/bench_train_step.py --frames 4            # the issue's CPU comparison (T = 4)
     python benchmarks/bench_train_step.py                       # paper size (T = 20)
@@ -38,7 +39,7 @@ import sys
 import time
 
 import torch
-from workers import run_worker  # benchmarks/workers.py, beside this script
+from workers import interleaved, run_worker  # benchmarks/workers.py, beside this script
 
 import t4m  # noqa: F401  (registers the backbones)
 from t4m.compat.maxh import pixels_to_published_indices
@@ -177,7 +178,7 @@ def worker(args: argparse.Namespace) -> dict[str, object]:
         torch.cuda.reset_peak_memory_stats(device)
     base = torch.cuda.memory_allocated(device) if device.type == "cuda" else peak()
     step()  # warm-up (AdamW creates its state here)
-    runs = [step() for _ in range(args.repeats)]
+    runs = [step() for _ in range(args.steps)]
     totals = [sum(r.values()) for r in runs]
     median = totals.index(statistics.median_high(totals))  # the median step, with its phases
     return {
@@ -197,7 +198,7 @@ def label(mode: str, bf16: bool) -> str:
 def measure(mode: str, bf16: bool, args: argparse.Namespace) -> dict | None:
     """Run one measurement in a fresh subprocess; None if it failed (e.g. out of memory)."""
     cmd = [sys.executable, __file__, "--worker", "--mode", mode, "--bf16" if bf16 else "--no-bf16"]
-    for key in ("backbone", "memory", "batch", "frames", "height", "width", "map", "resolution", "repeats"):
+    for key in ("backbone", "memory", "batch", "frames", "height", "width", "map", "resolution"):
         cmd += [f"--{key}", str(getattr(args, key))]
     result = run_worker(cmd, label(mode, bf16))
     if result is None:
@@ -222,7 +223,12 @@ def main() -> None:
     parser.add_argument("--width", type=int, default=640)
     parser.add_argument("--map", type=int, default=250)
     parser.add_argument("--resolution", type=float, default=0.02)
-    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument(
+        "--repeats",
+        type=int,
+        default=3,
+        help="rounds: every mode times one step in a fresh process per round",
+    )
     parser.add_argument(
         "--bf16",
         action=argparse.BooleanOptionalAction,
@@ -230,6 +236,7 @@ def main() -> None:
         help="also time both modes under bf16 autocast (default: where the device has native bf16)",
     )
     parser.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
+    parser.add_argument("--steps", type=int, default=1, help=argparse.SUPPRESS)  # timed steps of a worker
     parser.add_argument("--mode", default="t4m", choices=MODES, help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.worker:
@@ -241,12 +248,16 @@ def main() -> None:
     name = torch.cuda.get_device_name(device) if device.type == "cuda" else "cpu"
     print(
         f"{args.backbone} + {args.memory}, batch {args.batch} x {args.frames} frames of "
-        f"{args.height}x{args.width}, map {args.map}x{args.map} at {args.resolution} m, {args.repeats} timed "
-        f"steps, device {name}, {torch.get_num_threads()} threads, bf16 runs: {with_bf16}",
+        f"{args.height}x{args.width}, map {args.map}x{args.map} at {args.resolution} m, {args.repeats} "
+        f"rounds, device {name}, {torch.get_num_threads()} threads, bf16 runs: {with_bf16}",
         flush=True,
     )
     runs = [(mode, False) for mode in MODES] + ([(mode, True) for mode in MODES] if with_bf16 else [])
-    results = {label(mode, bf16): measure(mode, bf16, args) for mode, bf16 in runs}
+    results = interleaved(
+        [label(mode, bf16) for mode, bf16 in runs],
+        lambda name: measure(name.removesuffix("_bf16"), name.endswith("_bf16"), args),
+        args.repeats,
+    )
 
     done = [k for k, r in results.items() if r is not None]
     print("\nwhere the time goes (seconds, the median step):")

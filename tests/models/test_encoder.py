@@ -7,6 +7,7 @@ import math
 import pytest
 import timm
 import torch
+import torch.nn.functional as F
 
 from t4m.models.encoder import EgocentricEncoder, build_encoder, load_backbone_state_dict
 from t4m.models.heads import SegFormerHead
@@ -47,9 +48,9 @@ def test_head_concatenates_coarsest_first() -> None:
     with torch.no_grad():
         head.linear_fuse.weight.zero_()
         head.linear_fuse.weight[:, :3, 0, 0] = weight[:, :3]  # keep only the first concatenated block
-    up = torch.nn.functional.interpolate(
-        head.linear_c2(c2), size=(4, 4), mode="bilinear", align_corners=False
-    )
+    proj = head.linear_c2.proj
+    projected = torch.einsum("dc,nchw->ndhw", proj.weight, c2) + proj.bias[:, None, None]
+    up = F.interpolate(projected, size=(4, 4), mode="bilinear", align_corners=False)
     expected = torch.einsum("oc,nchw->nohw", weight[:, :3], up) + head.linear_fuse.bias[None, :, None, None]
     torch.testing.assert_close(head([c1, c2]), expected)
 
@@ -149,3 +150,20 @@ def test_torch_compile_option_compiles_in_place_and_keeps_parameter_names():
     assert getattr(compiled, "_compiled_call_impl", None) is not None  # compiled lazily, on the first call
     assert getattr(plain, "_compiled_call_impl", None) is None
     assert list(compiled.state_dict()) == list(plain.state_dict())
+
+
+@pytest.mark.parametrize("fuse", ["trans4map", "segformer"])
+def test_head_equals_the_published_project_resize_concatenate_fuse(fuse: str) -> None:
+    torch.manual_seed(0)
+    head = SegFormerHead((4, 6, 8), embed_dim=5, out_channels=3, fuse=fuse).double().train()
+    levels = [torch.randn(2, c, s, s + 2, dtype=torch.float64) for c, s in ((4, 12), (6, 6), (8, 3))]
+    levels[1] = levels[1].contiguous(memory_format=torch.channels_last)  # any layout
+    projected = []
+    for i, x in enumerate(levels):
+        proj = getattr(head, f"linear_c{i + 1}").proj
+        y = torch.einsum("dc,nchw->ndhw", proj.weight, x) + proj.bias[:, None, None]
+        projected.append(F.interpolate(y, size=(12, 14), mode="bilinear", align_corners=False))
+    expected = head.linear_fuse(torch.cat(projected[::-1], dim=1))
+    if fuse == "segformer":
+        expected = head.linear_pred(expected)
+    torch.testing.assert_close(head(levels), expected, rtol=1e-10, atol=1e-12)

@@ -150,7 +150,7 @@ class EgocentricEncoder(nn.Module):
             if self.pad_multiple > 1:
                 r = self.reductions[i]
                 x = x[..., : math.ceil(height / r), : math.ceil(width / r)]
-            out.append(x.contiguous())
+            out.append(x)  # any layout: the head's convolutions take channels-last maps as they are
         return out
 
     def forward(self, images: torch.Tensor, depth: torch.Tensor | None = None) -> torch.Tensor:

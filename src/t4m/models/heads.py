@@ -26,15 +26,12 @@ FUSE_MODES: tuple[str, ...] = ("trans4map", "segformer")
 
 
 class LinearEmbed(nn.Module):
-    """Per-pixel Linear ``proj``: (N, C_in, h, w) -> (N, C_out, h, w) (the published ``linear_c{i}``)."""
+    """The published ``linear_c{i}``: a per-pixel Linear ``proj`` C_in -> D, which :class:`SegFormerHead`
+    applies folded into its fusion (so it has no forward of its own)."""
 
     def __init__(self, in_channels: int, embed_dim: int) -> None:
         super().__init__()
         self.proj = nn.Linear(in_channels, embed_dim)
-
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        n, _, h, w = x.shape
-        return self.proj(x.flatten(2).transpose(1, 2)).transpose(1, 2).reshape(n, -1, h, w)
 
 
 class ConvBNReLU(nn.Module):
@@ -64,11 +61,18 @@ class SegFormerHead(nn.Module):
         fuse: "trans4map" or "segformer", see the module docstring.
 
     Forward:
-        features: L maps, level i of shape (N, C_i, h_i, w_i), level 1 the largest.
+        features: L maps, level i of shape (N, C_i, h_i, w_i), level 1 the largest (any memory layout).
         size: output (h, w); default (h_1, w_1). Single-scale backbones (FAN, all levels at 1/16) pass 1/4
             of the image size here.
         returns: (N, out_channels, h, w). Each level whose size differs from (h, w) is resized bilinearly
         (align_corners=False) after projection; the concatenation order is level L, ..., 1 as in SegFormer.
+
+    The projections, bilinear resizes and the fusion's 1x1 convolution are all linear and act on channels
+    and pixels separately, so ``linear_fuse(cat(resize(linear_ci(x_i))))`` is computed as
+    ``sum_i resize(conv1x1(x_i, W_i P_i, W_i b_i))`` (+ the fusion's bias): W_i is the fusion's block of
+    level i and P_i, b_i its projection. The same result (up to rounding) without the D-channel maps at
+    1/4 of the image, their L * D-channel concatenation and the token transposes; the parameters are the
+    published ones.
     """
 
     def __init__(
@@ -111,11 +115,18 @@ class SegFormerHead(nn.Module):
     def forward(self, features: Sequence[torch.Tensor], size: Sequence[int] | None = None) -> torch.Tensor:
         self._check(features)
         size = tuple(features[0].shape[-2:]) if size is None else (int(size[0]), int(size[1]))
-        projected = []
+        fuse = self.linear_fuse if self.fuse == "trans4map" else self.linear_fuse.conv
+        weight = fuse.weight.flatten(1)  # (F, L * D), the blocks of levels L, ..., 1
+        levels = len(features)
+        fused = None
         for i, x in enumerate(features):
-            y = getattr(self, f"linear_c{i + 1}")(x)
+            # the fusion's block of level i + 1 times the level's projection: one 1x1 conv, then the resize
+            block = weight[:, (levels - 1 - i) * self.embed_dim : (levels - i) * self.embed_dim]
+            proj = getattr(self, f"linear_c{i + 1}").proj
+            y = F.conv2d(x, (block @ proj.weight)[:, :, None, None], block @ proj.bias)
             if tuple(y.shape[-2:]) != size:
                 y = F.interpolate(y, size=size, mode="bilinear", align_corners=False)
-            projected.append(y)
-        x = self.linear_fuse(torch.cat(projected[::-1], dim=1))
-        return x if self.fuse == "trans4map" else self.linear_pred(x)
+            fused = y if fused is None else fused + y
+        if self.fuse == "trans4map":
+            return fused + self.linear_fuse.bias[:, None, None]
+        return self.linear_pred(self.linear_fuse.act(self.linear_fuse.bn(fused)))

@@ -45,6 +45,20 @@ _BLOCK_NORM = partial(nn.LayerNorm, eps=1e-6)  # blocks and stage norms (SegForm
 _EMBED_NORM_EPS = 1e-5  # patch-embedding and spatial-reduction norms (PyTorch default)
 
 
+def tokens_to_map(tokens: torch.Tensor, h: int, w: int) -> torch.Tensor:
+    """Tokens (N, h * w, C) -> map (N, C, h, w), a channels-last view (row-major tokens are NHWC memory).
+
+    The MiT's convolutions (patch embeddings, spatial reduction, depthwise 3x3) run on such views and return
+    channels-last maps, so that neither direction copies (NCHW would need a transpose copy each way).
+    """
+    return tokens.reshape(tokens.shape[0], h, w, tokens.shape[2]).permute(0, 3, 1, 2)
+
+
+def map_to_tokens(x: torch.Tensor) -> torch.Tensor:
+    """Map (N, C, h, w) -> tokens (N, h * w, C) (a view of a channels-last map, a copy otherwise)."""
+    return x.permute(0, 2, 3, 1).reshape(x.shape[0], -1, x.shape[1])
+
+
 class OverlapPatchEmbed(nn.Module):
     """Overlapping patch embedding: strided conv (padding k // 2) then LayerNorm over channels.
 
@@ -60,9 +74,8 @@ class OverlapPatchEmbed(nn.Module):
         self.norm = nn.LayerNorm(embed_dim, eps=_EMBED_NORM_EPS, **dd)
 
     def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, int, int]:
-        x = self.proj(x)
-        h, w = x.shape[-2:]
-        return self.norm(x.flatten(2).transpose(1, 2)), h, w
+        x = self.proj(x.contiguous(memory_format=torch.channels_last))
+        return self.norm(map_to_tokens(x)), x.shape[-2], x.shape[-1]
 
 
 class SpatialReductionAttention(nn.Module):
@@ -100,12 +113,11 @@ class SpatialReductionAttention(nn.Module):
 
     def _reduce(self, x: torch.Tensor, h: int, w: int) -> torch.Tensor:
         """Tokens (N, h * w, C) -> reduced tokens (N, floor(max(h, r) / r) * floor(max(w, r) / r), C)."""
-        n, _, c = x.shape
         r = self.sr_ratio
-        grid = x.transpose(1, 2).reshape(n, c, h, w)
+        grid = tokens_to_map(x, h, w)
         if h < r or w < r:
             grid = F.pad(grid, (0, max(r - w, 0), 0, max(r - h, 0)))
-        return self.norm(self.sr(grid).flatten(2).transpose(1, 2))
+        return self.norm(map_to_tokens(self.sr(grid)))
 
     def forward(self, x: torch.Tensor, h: int, w: int) -> torch.Tensor:
         n, length, c = x.shape
@@ -127,8 +139,7 @@ class DWConv(nn.Module):
         self.dwconv = nn.Conv2d(dim, dim, kernel_size=3, padding=1, groups=dim, **dd)
 
     def forward(self, x: torch.Tensor, h: int, w: int) -> torch.Tensor:
-        n, _, c = x.shape
-        return self.dwconv(x.transpose(1, 2).reshape(n, c, h, w)).flatten(2).transpose(1, 2)
+        return map_to_tokens(self.dwconv(tokens_to_map(x, h, w)))
 
 
 class MixFFN(nn.Module):
@@ -301,8 +312,7 @@ class MixTransformer(ClassifierEnd, nn.Module):
                 tokens = checkpoint(blk, tokens, h, w)
             else:
                 tokens = blk(tokens, h, w)
-        tokens = getattr(self, f"norm{s + 1}")(tokens)
-        return tokens.reshape(x.shape[0], h, w, -1).permute(0, 3, 1, 2).contiguous()
+        return tokens_to_map(getattr(self, f"norm{s + 1}")(tokens), h, w)
 
     def forward_stage(self, x: torch.Tensor, level: int) -> torch.Tensor:
         """Stage ``level`` (0-based) alone: images or the previous stage's (N, C, H', W') map -> stage map.
