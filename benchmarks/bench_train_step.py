@@ -8,7 +8,8 @@ Defaults are the paper's setting: MiT-B2 + BAM, 1 crop of 20 frames at 480x640 i
   memory update (:mod:`t4m.models.memory.published`: upsampling to image size, inlier gather, GRUCell on
   the observed rows), the decoder, the loss on the observed cells, backward and AdamW;
 - ``t4m``: ``Trans4Map.forward`` as ``t4m-train`` runs it (the projection of depth to the map is part of the
-  step), the same loss, backward and AdamW;
+  step), the same loss, backward and t4m's optimiser (``conf/model/optim/paper.yaml``: the same AdamW with
+  the fused kernel);
 
 each in float32, and also under bf16 autocast (Lightning's ``bf16-mixed``) where the device has native bf16
 (``--bf16`` forces it elsewhere, ``--no-bf16`` skips it). Same model, weights and inputs in every mode. Each
@@ -38,10 +39,12 @@ import statistics
 import sys
 import time
 
+import hydra
 import torch
 from workers import interleaved, run_worker  # benchmarks/workers.py, beside this script
 
 import t4m  # noqa: F401  (registers the backbones)
+from t4m.cli.config import model_option
 from t4m.compat.maxh import pixels_to_published_indices
 from t4m.devices import bf16_supported
 from t4m.geometry import smnet_intrinsics
@@ -133,7 +136,10 @@ def worker(args: argparse.Namespace) -> dict[str, object]:
         )
     proj_indices = pixels_to_published_indices(projection.indices, ~projection.inlier)
     inliers, observed = projection.inlier, projection.observed
-    optimizer = torch.optim.AdamW(model.parameters(), lr=6e-5)
+    if args.mode == "t4m":  # t4m-train's optimiser (conf/model/optim/paper.yaml: fused AdamW)
+        optimizer = hydra.utils.instantiate(model_option("optim", "paper")["optimizer"])(model.parameters())
+    else:  # the published train.py: torch.optim.AdamW with the published settings
+        optimizer = torch.optim.AdamW(model.parameters(), lr=6e-5, betas=(0.9, 0.999), weight_decay=1e-3)
     timeline = Timeline(device)
     attach(model, timeline)
     computed: dict[str, str] = {}

@@ -6,6 +6,7 @@ optimizer:
   lr: 6.0e-5
   betas: [0.9, 0.999]
   weight_decay: 1.0e-3
+  fused: true          # the same AdamW, one kernel for all parameters (not ~10 passes per tensor)
 scheduler:
   _target_: t4m.training.schedules.step_decay
   _partial_: true

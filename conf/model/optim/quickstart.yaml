@@ -8,6 +8,7 @@ optimizer:
   lr: 1.0e-3
   betas: [0.9, 0.999]
   weight_decay: 1.0e-3
+  fused: true          # the same AdamW, one kernel for all parameters (not ~10 passes per tensor)
 scheduler:
   _target_: t4m.training.schedules.warmup_cosine
   _partial_: true
