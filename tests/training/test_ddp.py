@@ -33,6 +33,7 @@ def test_ddp_two_cpu_processes_reduce_metrics(tiny_world: Path, tmp_path: Path) 
         timeout=600,
     )
     assert proc.returncode == 0, proc.stderr[-4000:]
+    assert "Grad strides do not match bucket view strides" not in proc.stderr  # no copies into buckets
     records = [json.loads((probe / f"rank{r}.json").read_text()) for r in (0, 1)]
     assert all(r["world_size"] == 2 for r in records)
     assert records[0]["pid"] != records[1]["pid"]

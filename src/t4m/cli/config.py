@@ -14,6 +14,7 @@ from lightning.pytorch.callbacks import LearningRateMonitor
 from omegaconf import DictConfig, OmegaConf
 
 from t4m.training.checkpoints import SafeCheckpointIO
+from t4m.training.precision import resolve_precision
 
 CONFIG_DIR_ENV = "T4M_CONFIG_DIR"
 
@@ -60,7 +61,8 @@ def build_trainer(cfg: DictConfig, callbacks: list[L.Callback], loggers: list[An
     (:class:`~t4m.training.checkpoints.SafeCheckpointIO`). Under SLURM, Lightning takes ranks and nodes
     from SLURM's environment; its auto-requeue is off because :class:`~t4m.training.preemption.Preemption`
     checkpoints and requeues between steps. Without a logger, a ``LearningRateMonitor`` (it needs one)
-    is left out with a warning.
+    is left out with a warning. A bf16 precision falls back to float32 where the device has no native bf16
+    (:func:`~t4m.training.precision.resolve_precision`).
     """
     if not loggers:
         monitors = [c for c in callbacks if isinstance(c, LearningRateMonitor)]
@@ -72,4 +74,9 @@ def build_trainer(cfg: DictConfig, callbacks: list[L.Callback], loggers: list[An
     plugins: list[Any] = [SafeCheckpointIO()]
     if SLURMEnvironment.detect():
         plugins.append(SLURMEnvironment(auto_requeue=False))
-    return hydra.utils.instantiate(cfg.trainer, callbacks=callbacks, logger=loggers or False, plugins=plugins)
+    precision = resolve_precision(
+        cfg.trainer.get("precision", "32-true"), cfg.trainer.get("accelerator", "auto")
+    )
+    return hydra.utils.instantiate(
+        cfg.trainer, callbacks=callbacks, logger=loggers or False, plugins=plugins, precision=precision
+    )

@@ -153,7 +153,7 @@ class EgocentricEncoder(nn.Module):
             if self.pad_multiple > 1:
                 r = self.reductions[i]
                 x = x[..., : math.ceil(height / r), : math.ceil(width / r)]
-            out.append(x.contiguous())
+            out.append(x)  # any layout: the head's convolutions take channels-last maps as they are
         return out
 
     def forward(self, images: torch.Tensor, depth: torch.Tensor | None = None) -> torch.Tensor:
@@ -313,6 +313,7 @@ def build_encoder(
     modality: Literal["rgb", "rgbd"] = "rgb",
     name: str | None = None,
     pretrained_strict: bool = True,
+    torch_compile: bool = False,
     **backbone_kwargs: Any,
 ) -> EgocentricEncoder | RedNetEncoder:
     """Build the egocentric encoder.
@@ -336,6 +337,8 @@ def build_encoder(
         name: alias of ``backbone`` (the field of the generic ``model/backbone=timm`` config); give one.
         pretrained_strict: refuse weights with missing, unexpected or mis-shaped keys (one error listing
             them); False loads what fits and logs what was skipped.
+        torch_compile: compile the encoder's forward with ``torch.compile`` (``nn.Module.compile``: the
+            parameter names stay as they are); the first step takes minutes. See ``conf/trainer/gpu.yaml``.
         **backbone_kwargs: passed to ``timm.create_model`` (for ``rednet``: :class:`RedNetEncoder`).
 
     Returns:
@@ -366,9 +369,10 @@ def build_encoder(
             raise ValueError(
                 "rednet is SMNet's RGB-D encoder: it needs modality='rgbd' (in Hydra: model.modality=rgbd)"
             )
-        return _build_rednet(
+        rednet = _build_rednet(
             pretrained, pretrained_strict, out_channels, drop_path_rate, dict(backbone_kwargs)
         )
+        return _compiled(rednet, torch_compile)
     adapter = backbone_adapter(backbone)
     kwargs = {**dict(adapter.kwargs), **backbone_kwargs}
     net = _create_backbone(backbone, drop_path_rate, kwargs)
@@ -385,4 +389,11 @@ def build_encoder(
     rgbd_pretrained = depth_net is not None and pretrained is not None
     if rgbd_pretrained and load_depth_branch(depth_net, pretrained, pretrained_strict) is None:
         encoder.init_depth_from_rgb()
+    return _compiled(encoder, torch_compile)
+
+
+def _compiled(encoder: nn.Module, torch_compile: bool) -> nn.Module:
+    """``encoder`` with its forward compiled in place (``nn.Module.compile``) when asked."""
+    if torch_compile:
+        encoder.compile()
     return encoder

@@ -1,8 +1,7 @@
-"""Update rules of the allocentric memories: the fused per-cell step of a GRU stack, an LSTM and "replace".
+"""Update rules of the allocentric memories: a GRU stack, an LSTM and "replace", with hand-derived backward.
 
-A rule turns the input-side products ``gi`` of the entries observed at one step (``x W_ih^T + b_ih``, see
-:mod:`t4m.models.memory.scan`) and the entries' previous states into their new states. The equations are
-PyTorch's (and the published code's, which calls ``nn.GRUCell`` / ``nn.LSTMCell``):
+A rule updates the n map rows observed at one step from their features x (n, C) and previous states. The
+equations are PyTorch's (and the published code's, which calls ``nn.GRUCell`` / ``nn.LSTMCell``):
 
 GRU (gate order r, z, n in ``weight_ih`` / ``weight_hh``)::
 
@@ -15,6 +14,17 @@ LSTM (gate order i, f, g, o)::
 
     i, f, o = sigmoid(.), g = tanh(.)   of  W_i* x + b_i* + W_h* h + b_h*
     c' = f * c + i * g,  h' = o * tanh(c')
+
+``rule.bind(product_dtype, state_dtype, workspace)`` gives a kernel with ``forward`` (new states of the rows)
+and ``backward`` (gradients of the rows' features and previous states, the parameters' gradients summed over
+the steps in ``parameter_grads``), written out by hand: a step recomputes its gates from the previous rows
+and the features (nothing of gate size is kept between forward and backward) and runs each product once,
+with no autograd graph (whose slicing backward zero-fills full-size tensors at every step).
+
+Precision: the matrix products run in ``product_dtype`` (the autocast dtype under mixed precision: bf16 or
+fp16 operands, float32 accumulation inside the GEMM) and their results are added up in ``state_dtype``; the
+biases, gate nonlinearities, state updates and parameter gradients stay in ``state_dtype`` (float32, or
+float64 for float64 models).
 """
 
 from __future__ import annotations
@@ -29,6 +39,9 @@ GRU_INIT_RANGE: float = 0.01
 
 States = tuple[Tensor, ...]
 """The per-entry states of one direction: (n, hidden_size) tensors (one per GRU layer; h and c for LSTM)."""
+
+_sigmoid_backward = torch.ops.aten.sigmoid_backward.grad_input  # grad * y * (1 - y), written into grad_input
+_tanh_backward = torch.ops.aten.tanh_backward.grad_input  # grad * (1 - y^2), written into grad_input
 
 
 def _published_init(cell: nn.RNNCellBase) -> nn.RNNCellBase:
@@ -50,23 +63,389 @@ def make_lstm_cell(input_size: int, hidden_size: int) -> nn.LSTMCell:
     return _published_init(nn.LSTMCell(input_size, hidden_size, bias=True))
 
 
-def gru_update(gi: Tensor, h: Tensor, weight_hh: Tensor, bias_hh: Tensor) -> Tensor:
-    """One fused GRU step (equal to ``nn.GRUCell``) from precomputed input-side products.
+class Workspace:
+    """Scratch matrices of up to ``rows`` rows, reused by every step of a recurrence.
+
+    A freshly allocated CPU tensor of tens of MB is mapped page by page on first touch (about as long as a
+    GEMM of that size takes), and the CPU allocator returns such tensors to the system when they are freed;
+    the steps therefore slice the same buffers (n_t <= rows). On CUDA this only saves allocator calls.
 
     Args:
-        gi: (n, 3H) ``x W_ih^T + b_ih``.
-        h: (n, H) previous states.
-        weight_hh: (3H, H); bias_hh: (3H,).
-
-    Returns:
-        (n, H) new states. Autograd keeps h, the r/z gates, ``W_hn h + b_hn`` and n (5H per entry).
+        rows: the most rows any step needs.
+        device: where the buffers live.
     """
-    hidden = h.shape[1]
-    gh_rz = torch.addmm(bias_hh[: 2 * hidden], h, weight_hh[: 2 * hidden].t())
-    gh_n = torch.addmm(bias_hh[2 * hidden :], h, weight_hh[2 * hidden :].t())
-    rz = torch.sigmoid(gi[:, : 2 * hidden] + gh_rz)
-    n = torch.tanh(gi[:, 2 * hidden :] + rz[:, :hidden] * gh_n)
-    return torch.lerp(n, h, rz[:, hidden:])
+
+    def __init__(self, rows: int, device: torch.device) -> None:
+        self.rows = rows
+        self.device = device
+        self._buffers: dict[tuple[object, ...], Tensor] = {}
+
+    def take(self, key: tuple[object, ...], rows: int, cols: int, dtype: torch.dtype) -> Tensor:
+        """A (rows, cols) view of the buffer named ``key``; its contents are whatever was last written."""
+        buffer = self._buffers.get(key)
+        if buffer is None or buffer.shape[1] != cols or buffer.dtype != dtype or buffer.shape[0] < rows:
+            buffer = torch.empty(max(rows, self.rows), cols, dtype=dtype, device=self.device)
+            self._buffers[key] = buffer
+        return buffer[:rows]
+
+
+OPERAND_ALIGN = 32
+"""Columns of the low-precision operand ``[x | 1 | h | 0]`` are padded to a multiple of this (bf16 GEMM
+tiles on AMX / tensor cores work on blocks of 16 or 32)."""
+
+
+def with_ones(x: Tensor) -> Tensor:
+    """``[x | 1]`` (n, C + 1): the features as the kernels take them (the ones column adds the biases in the
+    input-side GEMM, and their gradients come out of the weight-gradient GEMM)."""
+    return torch.cat((x, x.new_ones(x.shape[0], 1)), dim=1)
+
+
+def _affine(weight: Tensor, bias: Tensor) -> Tensor:
+    """(G, C + 1) ``[weight | bias]``, the weights of ``[x | 1]``."""
+    return torch.cat((weight, bias[:, None]), dim=1)
+
+
+class _Kernel:
+    """What every bound rule shares: its dtypes, the workspace, a key prefix for its buffers and the
+    parameter gradients it sums over the steps.
+
+    The features x come with a ones column, ``[x | 1]`` (:func:`with_ones`), and the input-side weights with
+    the bias column, so that one GEMM gives ``x W^T + b``. With products in the states' dtype (float32 /
+    float64) the GEMMs take the features and states as they are. With low-precision products (bf16 / fp16)
+    the features and previous states are copied side by side into one operand ``[x | 1 | h | 0]`` of that
+    dtype and multiplied by the stacked weights ``[W_ih^T; b; W_hh^T; 0]`` in one GEMM (float32 accumulation
+    inside), whose result is converted to the states' dtype. (Every elementwise op here takes operands of
+    one dtype: on the CPU an op mixing dtypes makes converted copies first.)
+    """
+
+    def __init__(
+        self, module: nn.Module, product_dtype: torch.dtype, state_dtype: torch.dtype, ws: Workspace, key: int
+    ) -> None:
+        self.dtype = product_dtype
+        self.state_dtype = state_dtype
+        self.low = product_dtype != state_dtype
+        self.ws = ws
+        self.key = key
+        self.grads: list[Tensor] | None = None
+        self.stacked: Tensor | None = None  # low precision: the (width, G) weights of [x | 1 | h | 0]
+        self.prepare(module)
+
+    def prepare(self, module: nn.Module) -> None:
+        """Read the module's weights in the dtypes the steps use (the products', or the states')."""
+        raise NotImplementedError
+
+    def buffer(self, name: str, rows: int, cols: int, low: bool = False) -> Tensor:
+        """A workspace matrix in the states' dtype (``low``: in the products' dtype)."""
+        return self.ws.take((self.key, name), rows, cols, self.dtype if low else self.state_dtype)
+
+    def stack(self, blocks: Sequence[Tensor]) -> Tensor:
+        """(width, G) low-precision weights: the (rows_i, G) ``blocks`` (``[W_ih^T; b]``, then ``W_hh^T``)
+        stacked, then zero rows up to a multiple of :data:`OPERAND_ALIGN`."""
+        rows = sum(block.shape[0] for block in blocks)
+        pad = blocks[0].new_zeros(-rows % OPERAND_ALIGN, blocks[0].shape[1])
+        return torch.cat((*blocks, pad)).to(self.dtype)
+
+    def operand(self, *parts: Tensor) -> Tensor:
+        """``[x | 1 | h | 0]`` (n, rows of :attr:`stacked`) in the products' dtype."""
+        out = self.buffer("operand", parts[0].shape[0], self.stacked.shape[0], low=True)
+        start = 0
+        for part in parts:
+            out[:, start : start + part.shape[1]].copy_(part)
+            start += part.shape[1]
+        out[:, start:].zero_()
+        return out
+
+    def stacked_product(self, out: Tensor, *parts: Tensor) -> Tensor:
+        """``out`` (n, G) = ``[x | 1 | h | 0] @ stacked``: the products and biases in one low-precision GEMM,
+        converted to the states' dtype."""
+        product = self.buffer("product", out.shape[0], out.shape[1], low=True)
+        return out.copy_(torch.mm(self.operand(*parts), self.stacked, out=product))
+
+    def stacked_backward(self, grad: Tensor) -> Tensor:
+        """From the gradient (n, G) of the last :meth:`stacked_product`: add the stacked weights' gradient to
+        :attr:`grads` and return the operand's gradient (n, width), in the products' dtype."""
+        grad_low = self.buffer("grad_low", *grad.shape, low=True).copy_(grad)
+        operand = self.buffer("operand", grad.shape[0], self.stacked.shape[0], low=True)
+        self.gradients([self.stacked.shape])[0].add_(torch.mm(operand.t(), grad_low))
+        return torch.mm(grad_low, self.stacked.t(), out=self.buffer("grad_operand", *operand.shape, low=True))
+
+    def widened(self, name: str, x: Tensor) -> Tensor:
+        """A workspace copy of the low-precision ``x`` in the states' dtype."""
+        return self.buffer(name, x.shape[0], x.shape[1]).copy_(x)
+
+    def gradients(self, shapes: Sequence[Sequence[int]]) -> list[Tensor]:
+        """The parameter gradients summed over the steps so far (zeros of ``shapes`` the first time)."""
+        if self.grads is None:
+            self.grads = [
+                torch.zeros(*shape, dtype=self.state_dtype, device=self.ws.device) for shape in shapes
+            ]
+        return self.grads
+
+
+class _GRULayerKernel(_Kernel):
+    """One ``nn.GRUCell`` on the observed rows; the gates' pre-activations are laid out (n, 4H) as
+    ``[r | z | n (input side) | n (hidden side)]``: W_ir x + b_ir + W_hr h + b_hr, ..., W_in x + b_in,
+    W_hn h + b_hn (full precision: three GEMMs; low precision: one GEMM of ``[x | 1 | h | 0]``, the n gate's
+    two blocks kept apart by zeros in the stacked weights)."""
+
+    def prepare(self, cell: nn.GRUCell) -> None:
+        """The GRU's weights (stacked in low precision) with the biases: ``[r, z]`` biases summed."""
+        self.cell = cell
+        hidden = self.hidden = cell.hidden_size
+        w_ih, w_hh = cell.weight_ih.detach(), cell.weight_hh.detach()
+        b_ih, b_hh = cell.bias_ih.detach(), cell.bias_hh.detach()
+        rz = b_ih[: 2 * hidden] + b_hh[: 2 * hidden]
+        w_in = _affine(w_ih, torch.cat((rz, b_ih[2 * hidden :])))  # (3H, C + 1)
+        if self.low:
+            inputs = torch.cat((w_in.t(), w_in.new_zeros(w_in.shape[1], hidden)), dim=1)
+            inputs[-1, 3 * hidden :] = b_hh[2 * hidden :]
+            states = w_hh.new_zeros(hidden, 4 * hidden)
+            states[:, : 2 * hidden] = w_hh[: 2 * hidden].t()
+            states[:, 3 * hidden :] = w_hh[2 * hidden :].t()
+            self.stacked = self.stack((inputs, states))
+        else:
+            self.w_in = w_in.to(self.state_dtype)
+            self.w_hh = w_hh.to(self.state_dtype)
+            self.b_hn = b_hh[2 * hidden :].to(self.state_dtype)
+
+    def gates(self, x: Tensor, h: Tensor) -> Tensor:
+        """(n, 4H) activations ``[r | z | n | W_hn h + b_hn]`` of rows with features ``[x | 1]``, states h."""
+        rows, hidden = x.shape[0], self.hidden
+        g = self.buffer("gates", rows, 4 * hidden)
+        if self.low:
+            self.stacked_product(g, x, h)
+        else:
+            torch.mm(x, self.w_in.t(), out=g[:, : 3 * hidden])
+            g[:, : 2 * hidden].addmm_(h, self.w_hh[: 2 * hidden].t())
+            torch.addmm(self.b_hn, h, self.w_hh[2 * hidden :].t(), out=g[:, 3 * hidden :])
+        rz = g[:, : 2 * hidden].sigmoid_()
+        g[:, 2 * hidden : 3 * hidden].addcmul_(rz[:, :hidden], g[:, 3 * hidden :]).tanh_()
+        return g
+
+    def forward(self, x: Tensor, h: Tensor) -> Tensor:
+        """New states (n, H) (a workspace buffer) of rows with features ``[x | 1]`` and states h (n, H)."""
+        g, hidden = self.gates(x, h), self.hidden
+        n, z = g[:, 2 * hidden : 3 * hidden], g[:, hidden : 2 * hidden]
+        return torch.lerp(n, h, z, out=self.buffer("new", x.shape[0], hidden))
+
+    def backward(self, x: Tensor, h: Tensor, grad: Tensor, need_x: bool) -> tuple[Tensor | None, Tensor]:
+        """Gradients of ``[x | 1]`` (products' dtype; None unless ``need_x``) and of h (a workspace buffer)
+        from the gradient of the new states (consumed); the parameters' gradients go to :attr:`grads`."""
+        rows, hidden = x.shape[0], self.hidden
+        g = self.gates(x, h)  # recomputed from the step's rows
+        r, z, n, hn = g.split(hidden, dim=1)
+        d = self.buffer("grad_gates", rows, 4 * hidden)  # gradients of the pre-activations, same layout
+        d_r, d_z, d_n, d_hn = d.split(hidden, dim=1)
+        grad_h = self.buffer("grad_h", rows, hidden)
+        _sigmoid_backward(torch.sub(h, n, out=grad_h).mul_(grad), z, grad_input=d_z)
+        torch.mul(grad, z, out=grad_h)  # along h' = n + z (h - n)
+        _tanh_backward(grad.sub_(grad_h), n, grad_input=d_n)
+        torch.mul(d_n, r, out=d_hn)
+        _sigmoid_backward(hn.mul_(d_n), r, grad_input=d_r)
+        if self.low:
+            grad_operand = self.stacked_backward(d)
+            grad_h.add_(self.widened("grad_h_wide", grad_operand[:, x.shape[1] : x.shape[1] + hidden]))
+            return (grad_operand[:, : x.shape[1]] if need_x else None), grad_h
+        grad_w_in, grad_w_hh, grad_b_hn = self.gradients([self.w_in.shape, self.w_hh.shape, self.b_hn.shape])
+        grad_w_in.addmm_(d[:, : 3 * hidden].t(), x)
+        grad_w_hh[: 2 * hidden].addmm_(d[:, : 2 * hidden].t(), h)
+        grad_w_hh[2 * hidden :].addmm_(d_hn.t(), h)
+        grad_b_hn.add_(d_hn.sum(0))
+        grad_h.addmm_(d[:, : 2 * hidden], self.w_hh[: 2 * hidden]).addmm_(d_hn, self.w_hh[2 * hidden :])
+        if not need_x:
+            return None, grad_h
+        return torch.mm(d[:, : 3 * hidden], self.w_in, out=self.buffer("grad_x", *x.shape)), grad_h
+
+    def parameter_grads(self) -> tuple[Tensor | None, ...]:
+        """Gradients of (weight_ih, weight_hh, bias_ih, bias_hh), or Nones before any backward."""
+        if self.grads is None:
+            return (None, None, None, None)
+        hidden, inputs = self.hidden, self.cell.input_size
+        if self.low:
+            (stacked,) = self.grads
+            w_in, b_hn = stacked[: inputs + 1, : 3 * hidden].t(), stacked[inputs, 3 * hidden :]
+            states = stacked[inputs + 1 : inputs + 1 + hidden]
+            w_hh = torch.cat((states[:, : 2 * hidden], states[:, 3 * hidden :]), dim=1).t()
+        else:
+            w_in, w_hh, b_hn = self.grads
+        b_ih = w_in[:, inputs]
+        return (
+            w_in[:, :inputs].contiguous(),
+            w_hh.contiguous(),
+            b_ih.clone(),
+            torch.cat((b_ih[: 2 * hidden], b_hn)),
+        )
+
+
+class _GRUStackKernel:
+    """L stacked GRU layers: layer 1 reads the features, layer l > 1 the new state of layer l - 1."""
+
+    def __init__(self, layers: Sequence[_GRULayerKernel]) -> None:
+        self.layers = tuple(layers)
+
+    def _input(self, layer: int, new: Tensor) -> Tensor:
+        """``[h' | 1]`` of layer ``layer - 1``'s new states h', the input of layer ``layer`` (workspace)."""
+        out = self.layers[layer].buffer("input", new.shape[0], new.shape[1] + 1)
+        out[:, :-1].copy_(new)
+        out[:, -1].fill_(1.0)
+        return out
+
+    def forward(self, x: Tensor, states: States) -> States:
+        """New states (L tensors (n, H), workspace buffers) of rows with features ``[x | 1]`` (n, C + 1)."""
+        new = []
+        for layer, (kernel, h) in enumerate(zip(self.layers, states, strict=True)):
+            new.append(kernel.forward(x if not new else self._input(layer, new[-1]), h))
+        return tuple(new)
+
+    def backward(
+        self, x: Tensor, states: States, grads: Sequence[Tensor], need_x: bool
+    ) -> tuple[Tensor | None, tuple[Tensor | None, ...]]:
+        """Gradients of ``[x | 1]`` (None unless ``need_x``) and of the previous states from those of the new
+        ones (consumed)."""
+        inputs = [x]
+        for layer, (kernel, h) in enumerate(zip(self.layers[:-1], states[:-1], strict=True)):
+            inputs.append(self._input(layer + 1, kernel.forward(inputs[-1], h)))  # the upper layers' inputs
+        grad_states: list[Tensor | None] = [None] * len(self.layers)
+        grad_x = None
+        for layer in reversed(range(len(self.layers))):
+            kernel = self.layers[layer]
+            grad_x, grad_states[layer] = kernel.backward(
+                inputs[layer], states[layer], grads[layer], need_x or layer > 0
+            )
+            if layer > 0:
+                grad_x = grad_x[:, :-1]  # the ones column's gradient is dropped
+                grads[layer - 1].add_(kernel.widened("grad_x_wide", grad_x) if kernel.low else grad_x)
+        return grad_x, tuple(grad_states)
+
+    def parameter_grads(self) -> tuple[Tensor | None, ...]:
+        """Every layer's (weight_ih, weight_hh, bias_ih, bias_hh) gradients, layer 1 first."""
+        return tuple(g for kernel in self.layers for g in kernel.parameter_grads())
+
+
+class _LSTMKernel(_Kernel):
+    """One ``nn.LSTMCell`` on the observed rows: one (n, 4H) gate matrix, gates i, f, g, o in place."""
+
+    def prepare(self, cell: nn.LSTMCell) -> None:
+        """The LSTM's weights (stacked in low precision), both biases summed."""
+        self.cell = cell
+        self.hidden = cell.hidden_size
+        w_in = _affine(cell.weight_ih.detach(), cell.bias_ih.detach() + cell.bias_hh.detach())  # (4H, C + 1)
+        w_hh = cell.weight_hh.detach()
+        if self.low:
+            self.stacked = self.stack((w_in.t(), w_hh.t()))
+        else:
+            self.w_in, self.w_hh = w_in.to(self.state_dtype), w_hh.to(self.state_dtype)
+
+    def gates(self, x: Tensor, h: Tensor) -> Tensor:
+        """(n, 4H) gates ``[i | f | g | o]`` of rows with features ``[x | 1]`` and states h (n, H)."""
+        rows, hidden = x.shape[0], self.hidden
+        g = self.buffer("gates", rows, 4 * hidden)
+        if self.low:
+            self.stacked_product(g, x, h)
+        else:
+            torch.mm(x, self.w_in.t(), out=g).addmm_(h, self.w_hh.t())
+        g[:, : 2 * hidden].sigmoid_()
+        g[:, 2 * hidden : 3 * hidden].tanh_()
+        g[:, 3 * hidden :].sigmoid_()
+        return g
+
+    def forward(self, x: Tensor, states: States) -> States:
+        """New (h, c), each (n, H) (workspace buffers), from features ``[x | 1]`` and the previous (h, c)."""
+        h, c = states
+        i, f, g, o = self.gates(x, h).split(self.hidden, dim=1)
+        c_new = torch.mul(f, c, out=self.buffer("c", x.shape[0], self.hidden)).addcmul_(i, g)
+        h_new = torch.tanh(c_new, out=self.buffer("h", x.shape[0], self.hidden)).mul_(o)
+        return h_new, c_new
+
+    def backward(
+        self, x: Tensor, states: States, grads: Sequence[Tensor], need_x: bool
+    ) -> tuple[Tensor | None, tuple[Tensor, Tensor]]:
+        """Gradients of ``[x | 1]`` (None unless ``need_x``) and of (h, c) from those of the new (h, c)
+        (consumed)."""
+        h, c = states
+        grad_h, grad_c = grads
+        rows, hidden = x.shape[0], self.hidden
+        _, c_new = self.forward(x, states)  # recomputed from the step's rows
+        i, f, g, o = self.buffer("gates", rows, 4 * hidden).split(hidden, dim=1)
+        d = self.buffer("grad_gates", rows, 4 * hidden)
+        d_i, d_f, d_g, d_o = d.split(hidden, dim=1)
+        tanh_c = torch.tanh(c_new, out=self.buffer("tanh_c", rows, hidden))
+        _sigmoid_backward(torch.mul(grad_h, tanh_c, out=d_o), o, grad_input=d_o)
+        grad_c.add_(_tanh_backward(grad_h.mul_(o), tanh_c, grad_input=grad_h))  # dL/dc'
+        _sigmoid_backward(torch.mul(grad_c, g, out=d_i), i, grad_input=d_i)
+        _tanh_backward(torch.mul(grad_c, i, out=d_g), g, grad_input=d_g)
+        _sigmoid_backward(torch.mul(grad_c, c, out=d_f), f, grad_input=d_f)
+        grad_c_prev = grad_c.mul_(f)
+        if self.low:
+            grad_operand = self.stacked_backward(d)
+            grad_h_prev = self.widened("grad_h", grad_operand[:, x.shape[1] : x.shape[1] + hidden])
+            return (grad_operand[:, : x.shape[1]] if need_x else None), (grad_h_prev, grad_c_prev)
+        grad_w_in, grad_w_hh = self.gradients([self.w_in.shape, self.w_hh.shape])
+        grad_w_in.addmm_(d.t(), x)
+        grad_w_hh.addmm_(d.t(), h)
+        grad_h_prev = torch.mm(d, self.w_hh, out=self.buffer("grad_h", rows, hidden))
+        grad_x = torch.mm(d, self.w_in, out=self.buffer("grad_x", *x.shape)) if need_x else None
+        return grad_x, (grad_h_prev, grad_c_prev)
+
+    def parameter_grads(self) -> tuple[Tensor | None, ...]:
+        """Gradients of (weight_ih, weight_hh, bias_ih, bias_hh), or Nones before any backward."""
+        if self.grads is None:
+            return (None, None, None, None)
+        inputs, hidden = self.cell.input_size, self.hidden
+        if self.low:
+            (stacked,) = self.grads
+            w_in, w_hh = stacked[: inputs + 1].t(), stacked[inputs + 1 : inputs + 1 + hidden].t()
+        else:
+            w_in, w_hh = self.grads
+        bias = w_in[:, inputs]
+        return w_in[:, :inputs].contiguous(), w_hh.contiguous(), bias.clone(), bias.clone()
+
+
+class _ReplaceKernel(_Kernel):
+    """``nn.Linear`` of the features; the previous state is overwritten."""
+
+    def prepare(self, linear: nn.Linear) -> None:
+        """The projection ``[weight | bias]`` (stacked in low precision)."""
+        self.linear = linear
+        weight = _affine(linear.weight.detach(), linear.bias.detach())  # (H, C + 1)
+        if self.low:
+            self.stacked = self.stack((weight.t(),))
+        else:
+            self.weight = weight.to(self.state_dtype)
+
+    def forward(self, x: Tensor, states: States) -> States:
+        """The new state (n, H) = linear(x) (a workspace buffer) from features ``[x | 1]``."""
+        del states
+        out = self.buffer("new", x.shape[0], self.linear.out_features)
+        return (self.stacked_product(out, x) if self.low else torch.mm(x, self.weight.t(), out=out),)
+
+    def backward(
+        self, x: Tensor, states: States, grads: Sequence[Tensor], need_x: bool
+    ) -> tuple[Tensor | None, tuple[None]]:
+        """Gradient of ``[x | 1]`` (None unless ``need_x``); the previous state gets none (overwritten)."""
+        del states
+        (grad,) = grads
+        if self.low:
+            self.operand(x)  # the forward's operand, for the weights' gradient
+            grad_operand = self.stacked_backward(grad)
+            return (grad_operand[:, : x.shape[1]] if need_x else None), (None,)
+        (grad_weight,) = self.gradients([self.weight.shape])
+        grad_weight.addmm_(grad.t(), x)
+        grad_x = torch.mm(grad, self.weight, out=self.buffer("grad_x", *x.shape)) if need_x else None
+        return grad_x, (None,)
+
+    def parameter_grads(self) -> tuple[Tensor | None, ...]:
+        """Gradients of (weight, bias), or Nones before any backward."""
+        if self.grads is None:
+            return (None, None)
+        inputs = self.linear.in_features
+        weight = self.grads[0] if not self.low else self.grads[0][: inputs + 1].t()
+        return weight[:, :inputs].contiguous(), weight[:, inputs].clone()
+
+
+Kernel = _GRUStackKernel | _LSTMKernel | _ReplaceKernel
+"""A rule bound to dtypes and a workspace: ``forward(x, states)``, ``backward(x, states, grads, need_x)``,
+``parameter_grads()`` (aligned with the rule's ``parameters``)."""
 
 
 class GRUStack:
@@ -82,27 +461,15 @@ class GRUStack:
         self.num_states = len(self.cells)
 
     @property
-    def input_weight(self) -> Tensor:
-        """(3H, C) weight of the input-side products computed for all entries at once."""
-        return self.cells[0].weight_ih
-
-    @property
-    def input_bias(self) -> Tensor:
-        """(3H,) bias of the input-side products."""
-        return self.cells[0].bias_ih
-
-    @property
     def parameters(self) -> tuple[Tensor, ...]:
-        """Every tensor the rule's products read (all layers' weights and biases)."""
+        """Every layer's (weight_ih, weight_hh, bias_ih, bias_hh), layer 1 first."""
         return tuple(p for cell in self.cells for p in cell.parameters())
 
-    def step(self, gi: Tensor, states: States) -> States:
-        """New states (L tensors (n, H)) of n entries from their ``gi`` (n, 3H) and previous states."""
-        new = [gru_update(gi, states[0], self.cells[0].weight_hh, self.cells[0].bias_hh)]
-        for cell, h in zip(self.cells[1:], states[1:], strict=True):
-            gi_next = torch.addmm(cell.bias_ih, new[-1], cell.weight_ih.t())
-            new.append(gru_update(gi_next, h, cell.weight_hh, cell.bias_hh))
-        return tuple(new)
+    def bind(self, product_dtype: torch.dtype, state_dtype: torch.dtype, ws: Workspace) -> _GRUStackKernel:
+        """The kernel of this stack with products in ``product_dtype`` and states in ``state_dtype``."""
+        return _GRUStackKernel(
+            [_GRULayerKernel(cell, product_dtype, state_dtype, ws, k) for k, cell in enumerate(self.cells)]
+        )
 
     def output(self, states: States) -> Tensor:
         """The memory of a direction: the last layer's state."""
@@ -122,29 +489,13 @@ class LSTMRule:
         self.num_states = 2
 
     @property
-    def input_weight(self) -> Tensor:
-        """(4H, C) weight of the input-side products."""
-        return self.cell.weight_ih
-
-    @property
-    def input_bias(self) -> Tensor:
-        """(4H,) bias of the input-side products."""
-        return self.cell.bias_ih
-
-    @property
     def parameters(self) -> tuple[Tensor, ...]:
-        """Every tensor the rule's products read."""
+        """(weight_ih, weight_hh, bias_ih, bias_hh)."""
         return tuple(self.cell.parameters())
 
-    def step(self, gi: Tensor, states: States) -> States:
-        """New (h, c), each (n, H), from ``gi`` (n, 4H) and the previous (h, c)."""
-        h, c = states
-        hidden = self.hidden_size
-        gates = gi + torch.addmm(self.cell.bias_hh, h, self.cell.weight_hh.t())
-        ifo = torch.sigmoid(torch.cat((gates[:, : 2 * hidden], gates[:, 3 * hidden :]), dim=1))
-        g = torch.tanh(gates[:, 2 * hidden : 3 * hidden])
-        c_new = ifo[:, hidden : 2 * hidden] * c + ifo[:, :hidden] * g
-        return ifo[:, 2 * hidden :] * torch.tanh(c_new), c_new
+    def bind(self, product_dtype: torch.dtype, state_dtype: torch.dtype, ws: Workspace) -> _LSTMKernel:
+        """The kernel of this cell with products in ``product_dtype`` and states in ``state_dtype``."""
+        return _LSTMKernel(self.cell, product_dtype, state_dtype, ws, 0)
 
     def output(self, states: States) -> Tensor:
         """The memory: h."""
@@ -164,24 +515,13 @@ class ReplaceRule:
         self.num_states = 1
 
     @property
-    def input_weight(self) -> Tensor:
-        """(H, C) weight of the projection."""
-        return self.linear.weight
-
-    @property
-    def input_bias(self) -> Tensor:
-        """(H,) bias of the projection."""
-        return self.linear.bias
-
-    @property
     def parameters(self) -> tuple[Tensor, ...]:
-        """Every tensor the rule's products read."""
+        """(weight, bias)."""
         return tuple(self.linear.parameters())
 
-    def step(self, gi: Tensor, states: States) -> States:
-        """The new state is the projected feature ``gi`` (n, H); the previous state is dropped."""
-        del states
-        return (gi,)
+    def bind(self, product_dtype: torch.dtype, state_dtype: torch.dtype, ws: Workspace) -> _ReplaceKernel:
+        """The kernel of this projection with products in ``product_dtype``."""
+        return _ReplaceKernel(self.linear, product_dtype, state_dtype, ws, 0)
 
     def output(self, states: States) -> Tensor:
         """The memory: the state."""
@@ -189,5 +529,4 @@ class ReplaceRule:
 
 
 Rule = GRUStack | LSTMRule | ReplaceRule
-"""Any update rule: ``input_weight`` / ``input_bias``, ``parameters``, ``num_states``, ``hidden_size``,
-``step``, ``output``."""
+"""Any update rule: ``parameters``, ``num_states``, ``hidden_size``, ``bind``, ``output``."""
