@@ -40,6 +40,8 @@ __all__ = ["LabelProjectionTask", "OfflineFeatureTask", "SegmenterTask", "TopDow
 
 Optimizer = Callable[..., torch.optim.Optimizer]
 Scheduler = Callable[..., torch.optim.lr_scheduler.LRScheduler]
+
+
 def _plain_labels(labels: Sequence[int]) -> list[int]:
     return [int(label) for label in labels]
 
