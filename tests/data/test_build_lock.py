@@ -43,3 +43,30 @@ def test_concurrent_world_builds_end_with_one_complete_world(tmp_path: Path) -> 
     assert dataset_is_complete(root, "tiny", {"train": 2, "val": 1})
     assert check_dataset(root) == []
     assert not list(root.glob(".staging-*"))
+
+
+def test_data_synth_command_takes_the_build_lock(tmp_path: Path) -> None:
+    root = tmp_path / "world"
+    env = {**os.environ, "PYTHONPATH": f"{REPO / 'src'}{os.pathsep}{REPO}", "OMP_NUM_THREADS": "1"}
+    command = [
+        sys.executable,
+        "-m",
+        "t4m.cli.data",
+        "synth",
+        "--root",
+        str(root),
+        "--train",
+        "1",
+        "--val",
+        "1",
+    ]
+    with FileLock(build_lock_path(root)):  # another builder holds the folder
+        proc = subprocess.Popen(command, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        assert proc.stderr is not None
+        while "another process is building" not in (line := proc.stderr.readline()):
+            assert line, "t4m-data synth did not wait for the build lock"
+        assert not root.exists()
+    out, err = proc.communicate(timeout=600)
+    assert proc.returncode == 0, err
+    assert "wrote 2 crops" in out
+    assert dataset_is_complete(root, "tiny", {"train": 1, "val": 1})

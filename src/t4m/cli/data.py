@@ -11,6 +11,8 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
+from t4m.files import build_once
+
 
 def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="t4m-data", description="Build and inspect t4m datasets.")
@@ -148,10 +150,14 @@ def synth(args: argparse.Namespace) -> int:
     }
     if args.test:
         sizes["test"] = args.test
-    if dataset_is_complete(root, args.preset, sizes) and not args.force:
+    built = build_once(
+        root,
+        lambda: not args.force and dataset_is_complete(root, args.preset, sizes),
+        lambda: build_dataset(root, args.preset, sizes=sizes, seed=args.seed, progress=True),
+    )
+    if not built:
         print(f"{root} already holds a complete '{args.preset}' world; pass --force to rebuild it.")
         return 0
-    build_dataset(root, args.preset, sizes=sizes, seed=args.seed, progress=True)
     print(f"wrote {sum(sizes.values())} crops to {root}")
     return 0
 
@@ -171,14 +177,18 @@ def synth_mp3d(args: argparse.Namespace) -> int:
         "seed": args.seed,
         "crop_frames": args.crop_frames,
     }
-    if mp3d_like_is_complete(args.root, **options) and not args.force:
-        print(f"{args.root} already holds this Matterport3D-like folder; pass --force to rewrite it.")
-        return 0
     try:
-        write_mp3d_like(args.root, **options)
+        built = build_once(
+            args.root,
+            lambda: not args.force and mp3d_like_is_complete(args.root, **options),
+            lambda: write_mp3d_like(args.root, **options),
+        )
     except (ValueError, FileExistsError) as err:
         print(f"t4m-data: {err}", file=sys.stderr)
         return 2
+    if not built:
+        print(f"{args.root} already holds this Matterport3D-like folder; pass --force to rewrite it.")
+        return 0
     scenes = args.train + args.val + args.test
     crops = (args.train + args.val) * args.crops_per_env
     print(f"wrote {scenes} scene{'s' * (scenes != 1)} ({crops} crops and a tour each) to {args.root}")

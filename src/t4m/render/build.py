@@ -45,14 +45,7 @@ from typing import Any
 import h5py
 import numpy as np
 import torch
-from rich.progress import (
-    BarColumn,
-    MofNCompleteColumn,
-    Progress,
-    TextColumn,
-    TimeElapsedColumn,
-    TimeRemainingColumn,
-)
+from rich.progress import Progress
 
 from t4m.constants import CAMERA_HEIGHT, MAP_RESOLUTION
 from t4m.data.reference import parse_scene_splits, read_floor_maps, read_scene_splits
@@ -75,6 +68,7 @@ from t4m.layout import (
     write_json,
     write_tour,
 )
+from t4m.progress import progress_bar
 from t4m.render.gtmaps import floor_info, gt_maps
 from t4m.render.matterport import house_files, read_house
 from t4m.render.mesh import MeshFileError, load_semantic_ply
@@ -428,17 +422,6 @@ def _stale_temporaries(out: Path) -> None:
         path.unlink(missing_ok=True)
 
 
-def _progress_bar(enabled: bool) -> Progress:
-    return Progress(
-        TextColumn("[bold]{task.description}"),
-        BarColumn(),
-        MofNCompleteColumn(),
-        TimeElapsedColumn(),
-        TimeRemainingColumn(),
-        disable=not enabled,
-    )
-
-
 def _frames_of(job: _Job) -> int:
     return len(job.tour) if job.split == "test" else job.options.samples * job.options.frames
 
@@ -514,7 +497,7 @@ def build_dataset(
             continue
         render_workers = max(1, available_cores() // max(1, workers))
         jobs.append(_Job(str(source), str(out), env, split, tours[env], floor, options, render_workers))
-    with _progress_bar(progress) as bar:
+    with progress_bar(progress) as bar:
         overall = bar.add_task("scenes", total=len(jobs))
         tasks: dict[str, Any] = {}
 

@@ -19,16 +19,10 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from rich.progress import (
-    BarColumn,
-    MofNCompleteColumn,
-    Progress,
-    TextColumn,
-    TimeElapsedColumn,
-    TimeRemainingColumn,
-)
+from rich.progress import Progress
 
 from t4m.layout import CROPS_DIR, SEMMAP_FILE, SEMMAP_INDEX_FILE, read_semmaps, write_json, write_semmaps
+from t4m.progress import progress_bar
 from t4m.world.presets import WorldPreset, get_preset
 from t4m.world.raycast import render
 from t4m.world.scene import Scene, generate_scene
@@ -300,14 +294,7 @@ def build_dataset(
     if num_threads is not None:
         torch.set_num_threads(num_threads)
     try:
-        with Progress(
-            TextColumn("[bold]{task.description}"),
-            BarColumn(),
-            MofNCompleteColumn(),
-            TimeElapsedColumn(),
-            TimeRemainingColumn(),
-            disable=not progress,
-        ) as bar:
+        with progress_bar(progress) as bar:
             for name, count in sizes.items():
                 _build_split(root, spec, name, count, seed, bar if progress else None, device)
     finally:
