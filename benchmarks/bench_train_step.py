@@ -98,8 +98,9 @@ class Timeline:
             tensor.register_hook(lambda grad: self.mark(name))
 
     def phases(self) -> dict[str, float]:
-        order = ["start", *PHASES]
-        present = [k for k in order if k in self.marks]
+        """Seconds of each phase: from the mark before it in time (the model decides the order, e.g. t4m
+        encodes before it projects) to its own mark; 0 for a phase without a mark."""
+        present = sorted(self.marks, key=self.marks.__getitem__)
         out = {name: 0.0 for name in PHASES}
         for before, after in itertools.pairwise(present):
             out[after] = self.marks[after] - self.marks[before]

@@ -30,7 +30,7 @@ def test_published_maxh_agrees_with_project_to_map() -> None:
     depth = 0.5 + 4.0 * torch.rand(3, 12, 16, generator=generator)
     depth[:, :2] = 0.0
     pose = torch.eye(4).expand(3, 4, 4).clone()
-    pose[:, :3, :3] = torch.diag(torch.tensor([-1.0, -1.0, 1.0]))  # level camera looking along +z (a rotation)
+    pose[:, :3, :3] = torch.diag(torch.tensor([-1.0, -1.0, 1.0]))  # a level camera looking along +z
     pose[:, 1, 3] = 1.25
     intrinsics = smnet_intrinsics(12, 16)
     shift = torch.tensor([-2.0, 0.0, 0.0])

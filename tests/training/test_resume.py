@@ -18,6 +18,13 @@ from t4m.training.callbacks import NonFiniteLossError
 from tests.conftest import CONFIG_DIR, TINY_SIZES
 
 
+def metrics(run_dir: Path) -> str:
+    """The run's ``metrics.json`` without the ``resources/`` measurements (wall-clock times and memory, which
+    no rerun repeats), as canonical text: NaN (the IoU of a class absent from val) equals itself as text."""
+    values = json.loads((run_dir / "metrics.json").read_text())
+    return json.dumps({k: v for k, v in values.items() if not k.startswith("resources/")}, sort_keys=True)
+
+
 def short_run(world: Path, output_dir: Path, *extra: str) -> list[str]:
     """Three epochs of two one-crop batches of two frames (one val batch each) on the tiny world,
     deterministic, on the CPU."""
@@ -77,9 +84,7 @@ def test_sigterm_in_epoch_two_then_resume_equals_uninterrupted(
     assert resumed.keys() == reference.keys()
     different = [k for k in reference if not torch.equal(resumed[k], reference[k])]
     assert not different, f"{len(different)} tensors differ, e.g. {different[:3]}"  # bitwise
-    assert json.loads((out / "metrics.json").read_text()) == json.loads(
-        (uninterrupted / "metrics.json").read_text()
-    )
+    assert metrics(out) == metrics(uninterrupted)
 
 
 def test_seeded_deterministic_runs_give_identical_metrics(
@@ -87,9 +92,7 @@ def test_seeded_deterministic_runs_give_identical_metrics(
 ) -> None:
     again = tmp_path / "again"
     run(short_run(tiny_world, again))
-    assert json.loads((again / "metrics.json").read_text()) == json.loads(
-        (uninterrupted / "metrics.json").read_text()
-    )
+    assert metrics(again) == metrics(uninterrupted)
     first, second = (
         weights(uninterrupted / "checkpoints" / "last.ckpt"),
         weights(again / "checkpoints" / "last.ckpt"),

@@ -111,8 +111,8 @@ class Trans4Map(FrameEncoder):
         self, encoder: nn.Module, memory: nn.Module, decoder: nn.Module, projector: MapProjector
     ) -> None:
         super().__init__(encoder)
-        self.memory = memory
-        self.decoder = decoder
+        self.memory = match_gradient_strides(memory)  # as the encoder's (FrameEncoder)
+        self.decoder = match_gradient_strides(decoder)
         self.projector = projector
 
     @property

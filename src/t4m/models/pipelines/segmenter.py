@@ -13,6 +13,7 @@ from torch import Tensor, nn
 
 from t4m.constants import NUM_CLASSES
 from t4m.geometry import check_shape
+from t4m.models.layout import match_gradient_strides
 from t4m.models.trans4map import FrameEncoder
 
 __all__ = ["Segmenter"]
@@ -36,7 +37,8 @@ class Segmenter(FrameEncoder):
         super().__init__(encoder)
         self.num_classes = num_classes
         self.dropout = nn.Dropout2d(dropout)
-        self.classifier = nn.Conv2d(int(encoder.out_channels), num_classes, kernel_size=1)
+        classifier = nn.Conv2d(int(encoder.out_channels), num_classes, kernel_size=1)
+        self.classifier = match_gradient_strides(classifier)
 
     def forward(self, rgb: Tensor, depth: Tensor | None = None) -> Tensor:
         """Per-pixel class scores of a batch of image sequences.
