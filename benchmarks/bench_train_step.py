@@ -4,9 +4,11 @@ Defaults are the paper's setting: MiT-B2 + BAM, 1 crop of 20 frames at 480x640 i
 2 cm (synthetic frames: a camera turning on the spot in front of a random depth field). Modes:
 
 - ``published``: the published training step: the winners are precomputed (the published maxH files: ranks
-  among the frame's inlier pixels, here projected once before timing), then the encoder, the published
-  memory update (:mod:`t4m.models.memory.published`: upsampling to image size, inlier gather, GRUCell on
-  the observed rows), the decoder, the loss on the observed cells, backward and AdamW;
+  among the frame's inlier pixels, here projected once before timing), then the encoder (t4m's MiT blocks,
+  which skip the published token transposes, and the published SegFormer head,
+  :meth:`~t4m.models.heads.SegFormerHead.forward_published`), the published memory update
+  (:mod:`t4m.models.memory.published`: upsampling to image size, inlier gather, GRUCell on the observed
+  rows), the decoder, the loss on the observed cells, backward and AdamW;
 - ``t4m``: ``Trans4Map.forward`` as ``t4m-train`` runs it (the projection of depth to the map is part of the
   step), the same loss, backward and t4m's optimiser (``conf/model/optim/paper.yaml``: the same AdamW with
   the fused kernel);
@@ -141,6 +143,8 @@ def worker(args: argparse.Namespace) -> dict[str, object]:
         optimizer = hydra.utils.instantiate(model_option("optim", "paper")["optimizer"])(model.parameters())
     else:  # the published train.py: torch.optim.AdamW with the published settings
         optimizer = torch.optim.AdamW(model.parameters(), lr=6e-5, betas=(0.9, 0.999), weight_decay=1e-3)
+        head = model.encoder.head  # the published head: D-channel maps resized, concatenated, fused
+        head.forward = head.forward_published
     timeline = Timeline(device)
     attach(model, timeline)
     computed: dict[str, str] = {}

@@ -167,3 +167,4 @@ def test_head_equals_the_published_project_resize_concatenate_fuse(fuse: str) ->
     if fuse == "segformer":
         expected = head.linear_pred(expected)
     torch.testing.assert_close(head(levels), expected, rtol=1e-10, atol=1e-12)
+    torch.testing.assert_close(head.forward_published(levels, (12, 14)), expected, rtol=1e-10, atol=1e-12)

@@ -130,3 +130,23 @@ class SegFormerHead(nn.Module):
         if self.fuse == "trans4map":
             return fused + self.linear_fuse.bias[:, None, None]
         return self.linear_pred(self.linear_fuse.act(self.linear_fuse.bn(fused)))
+
+    def forward_published(
+        self, features: Sequence[torch.Tensor], size: Sequence[int] | None = None
+    ) -> torch.Tensor:
+        """The head as the published code computes it (the reference of the tests and of the benchmarks'
+        published step): each level's tokens (N, h * w, C_i) through ``linear_c{i}``, back to a D-channel map,
+        resized to ``size``, the L maps concatenated coarsest first and fused. Same arguments, parameters
+        and result (up to rounding) as :meth:`forward`."""
+        self._check(features)
+        size = tuple(features[0].shape[-2:]) if size is None else (int(size[0]), int(size[1]))
+        projected = []
+        for i, x in enumerate(features):
+            n, _, h, w = x.shape
+            tokens = getattr(self, f"linear_c{i + 1}").proj(x.flatten(2).transpose(1, 2))
+            y = tokens.transpose(1, 2).reshape(n, self.embed_dim, h, w)
+            if (h, w) != size:
+                y = F.interpolate(y, size=size, mode="bilinear", align_corners=False)
+            projected.append(y)
+        x = self.linear_fuse(torch.cat(projected[::-1], dim=1))
+        return x if self.fuse == "trans4map" else self.linear_pred(x)
