@@ -10,7 +10,8 @@
 # benchmark: cuDNN picks the fastest convolution algorithms for the fixed crop and map sizes.
 # torch.compile is off: the memory's recurrence is a Python loop over the frames with data-dependent row
 #   counts (graph breaks at every step), so only the encoder compiles: +model.backbone.torch_compile=true
-#   (first step: minutes; measured effect: see the README's Benchmarks section).
+#   (first step: minutes). Its effect has not been measured on a GPU (none was available to the project);
+#   leave it off unless a benchmark on your GPU shows a gain.
 defaults:
   - default
 accelerator: gpu
