@@ -2,12 +2,16 @@
 
 from __future__ import annotations
 
+import shutil
 from pathlib import Path
 
+import h5py
 import pytest
 import torch
 
-from t4m.data.features import FeatureStore, file_digest, read_features, state_digest
+from t4m.data.datamodule import SyntheticWorldDataModule
+from t4m.data.features import FeatureCrops, FeatureStore, file_digest, read_features, state_digest
+from tests.conftest import TINY_SIZES
 
 
 def _frame_file(folder: Path, name: str, content: bytes) -> Path:
@@ -56,3 +60,21 @@ def test_memo_and_half_precision(tmp_path: Path) -> None:
         read_features(entry, 3)
     with pytest.raises(ValueError, match="float32"):
         FeatureStore(tmp_path, "0123", dtype="int8")
+
+
+def test_feature_crops_leave_the_images_unread(tiny_world: Path, tmp_path: Path) -> None:
+    root = tmp_path / "synthetic_tiny"
+    shutil.copytree(tiny_world, root)
+    crops = SyntheticWorldDataModule(
+        root, num_train=TINY_SIZES["train"], num_val=TINY_SIZES["val"], map_size=(100, 100)
+    ).dataset("val")
+    name, reference = crops.names[0], crops[0]
+    stored = torch.randn(reference["depth"].shape[0], 8, 24, 32)
+    store = FeatureStore(tmp_path / "cache", state_digest({"w": torch.ones(1)}))
+    entry = store.ensure(crops.crop_path(name), lambda: stored)
+    with h5py.File(crops.crop_path(name), "r+") as f:  # images unreadable from here on
+        del f["rgb"]
+    sample = FeatureCrops(crops, {n: entry for n in crops.names})[0]
+    assert "rgb" not in sample and torch.equal(sample["features"], stored)
+    for key in ("depth", "pose", "semmap", "observed", "intrinsics", "world_shift"):
+        assert torch.equal(sample[key], reference[key]), key

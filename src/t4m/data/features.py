@@ -213,8 +213,9 @@ class FeatureCrops(Dataset):
     """A crop dataset whose samples carry the stored ``features`` (T, C, h, w) float32 in place of ``rgb``.
 
     Args:
-        crops: a crop dataset with ``names``, ``frames`` and ``crop_path(name)`` (e.g.
-            :class:`t4m.data.smnet.SMNetCrops`); its samples keep depth, pose, maps and precomputed indices.
+        crops: a crop dataset with ``names``, ``crop_path(name)`` and ``read(i, rgb=False)`` (e.g.
+            :class:`t4m.data.smnet.SMNetCrops`); its samples keep depth, pose, maps and precomputed indices,
+            and their images are not read.
         entries: ``{crop name: stored entry path}`` (:meth:`FeatureStore.entry` of each crop file); every
             crop of ``crops`` needs one.
     """
@@ -233,7 +234,6 @@ class FeatureCrops(Dataset):
         return len(self.crops)
 
     def __getitem__(self, i: int) -> dict[str, Any]:
-        sample = dict(self.crops[i])
-        frames = sample.pop("rgb").shape[0]
-        sample["features"] = read_features(self.entries[self.crops.names[i]], frames)
+        sample = dict(self.crops.read(i, rgb=False))
+        sample["features"] = read_features(self.entries[self.crops.names[i]], sample["depth"].shape[0])
         return sample

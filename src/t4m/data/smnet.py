@@ -107,12 +107,16 @@ class SMNetCrops(Dataset):
         return self.root / CROPS_DIR / f"{name}.h5"
 
     def __getitem__(self, i: int) -> dict[str, torch.Tensor | str]:
+        return self.read(i)
+
+    def read(self, i: int, rgb: bool = True) -> dict[str, torch.Tensor | str]:
+        """Sample ``i``; ``rgb=False`` leaves the images unread (and out of the sample)."""
         name = self.names[i]
         path = _require(self.crop_path(name), "crop file")
         t = slice(0, self.frames)
         try:
             with h5py.File(path, "r") as f:
-                frames = read_frames(f, t)
+                frames = read_frames(f, t, rgb=rgb)
                 intrinsics = file_intrinsics(f, *frames["depth"].shape[-2:])
                 shift = np.asarray(f["map_world_shift"], dtype=np.float32) if "map_world_shift" in f else None
             with h5py.File(self.root / SEMMAP_FILE, "r") as f:
@@ -121,9 +125,9 @@ class SMNetCrops(Dataset):
                 observed = np.asarray(masks[self.rows[i]], dtype=bool) if masks is not None else None
         except (OSError, KeyError, ValueError) as err:
             raise DatasetFormatError(f"Cannot read {path}: {err}") from err
-        if self.frames is not None and frames["rgb"].shape[0] < self.frames:
+        if self.frames is not None and frames["depth"].shape[0] < self.frames:
             raise DatasetFormatError(
-                f"{path} holds {frames['rgb'].shape[0]} frames, data.frames asks for {self.frames}."
+                f"{path} holds {frames['depth'].shape[0]} frames, data.frames asks for {self.frames}."
             )
         if shift is not None:
             world_shift = torch.from_numpy(shift)

@@ -51,12 +51,12 @@ def encode_frames(depth: torch.Tensor, pose: torch.Tensor) -> dict[str, np.ndarr
 
 
 def decode_frames(
-    rgb: np.ndarray, depth: np.ndarray, positions: np.ndarray, rotations: np.ndarray
+    rgb: np.ndarray | None, depth: np.ndarray, positions: np.ndarray, rotations: np.ndarray
 ) -> dict[str, torch.Tensor]:
     """The loaders' view of stored per-frame arrays.
 
     Args:
-        rgb: ``(T, H, W, 3)`` uint8.
+        rgb: ``(T, H, W, 3)`` uint8, or None to leave ``rgb`` out.
         depth: ``(T, H, W)`` stored depth in [0, 1].
         positions: ``(T, 3)`` Habitat sensor positions, metres.
         rotations: ``(T, 4)`` Habitat quaternions ``(x, y, z, w)``.
@@ -71,11 +71,10 @@ def decode_frames(
         torch.from_numpy(np.asarray(positions, dtype=np.float64)),
         torch.from_numpy(np.asarray(rotations, dtype=np.float64)),
     )
-    return {
-        "rgb": torch.from_numpy(np.asarray(rgb)).permute(0, 3, 1, 2).contiguous(),
-        "depth": torch.from_numpy(depth),
-        "pose": pose.float(),
-    }
+    out = {"depth": torch.from_numpy(depth), "pose": pose.float()}
+    if rgb is not None:
+        out["rgb"] = torch.from_numpy(np.asarray(rgb)).permute(0, 3, 1, 2).contiguous()
+    return out
 
 
 def as_stored(rgb: torch.Tensor, depth: torch.Tensor, pose: torch.Tensor) -> dict[str, torch.Tensor]:
@@ -92,13 +91,15 @@ def as_stored(rgb: torch.Tensor, depth: torch.Tensor, pose: torch.Tensor) -> dic
     )
 
 
-def read_frames(file: h5py.File, frames: slice = slice(None)) -> dict[str, torch.Tensor]:
+def read_frames(file: h5py.File, frames: slice = slice(None), rgb: bool = True) -> dict[str, torch.Tensor]:
     """Frames ``frames`` of an open crop or tour file (:func:`decode_frames` of its stored datasets).
 
+    ``rgb=False`` leaves the images unread (the two-stage pipeline trains on stored features instead).
+
     Returns:
-        :func:`decode_frames`'s ``rgb``, ``depth`` and ``pose``, plus ``semantic`` (t, H, W) int64 per-pixel
-        labels where the file stores them (the frames' ground truth, written by the procedural world and
-        the mesh renderer).
+        :func:`decode_frames`'s ``rgb`` (unless ``rgb=False``), ``depth`` and ``pose``, plus ``semantic``
+        (t, H, W) int64 per-pixel labels where the file stores them (the frames' ground truth, written by the
+        procedural world and the mesh renderer).
 
     Raises:
         KeyError: a dataset is missing; ValueError: a rotation is not a unit quaternion (beyond
@@ -115,7 +116,8 @@ def read_frames(file: h5py.File, frames: slice = slice(None)) -> dict[str, torch
             f"its pose is not a rotation ({off.size} such frames); `t4m-data check` lists them all."
         )
     positions = file["sensor_positions"][frames]
-    out = decode_frames(file["rgb"][frames], file["depth"][frames], positions, rotations)
+    images = file["rgb"][frames] if rgb else None
+    out = decode_frames(images, file["depth"][frames], positions, rotations)
     if SEMANTIC_KEY in file:
         out[SEMANTIC_KEY] = torch.from_numpy(np.asarray(file[SEMANTIC_KEY][frames], dtype=np.int64))
     return out
