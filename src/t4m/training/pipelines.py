@@ -42,10 +42,6 @@ Optimizer = Callable[..., torch.optim.Optimizer]
 Scheduler = Callable[..., torch.optim.lr_scheduler.LRScheduler]
 
 
-def _plain_labels(labels: Sequence[int]) -> list[int]:
-    return [int(label) for label in labels]
-
-
 def _frames_of(batch: Batch) -> tuple[torch.Tensor, torch.Tensor]:
     return batch["intrinsics"], batch["world_shift"]
 
@@ -82,7 +78,6 @@ class LabelProjectionTask(MapTask):
                     f"seg_gt_proj learns nothing and takes no {name}; keep model.{name} null "
                     "(conf/model/seg_gt_proj.yaml)."
                 )
-        exclude_labels = _plain_labels(exclude_labels)
         net = LabelProjection(projector, num_classes, fusion)
         super().__init__(net, None, None, scheduler_interval, num_classes, exclude_labels)
         self.save_hyperparameters(logger=False, ignore=["projector", "backbone", *FACTORIES])
@@ -123,7 +118,6 @@ class SegmenterTask(MapTask):
         exclude_labels: Sequence[int] = (),
     ) -> None:
         check_modality(backbone, modality)
-        exclude_labels = _plain_labels(exclude_labels)
         net = SegmentThenProject(
             Segmenter(backbone, num_classes), LabelProjection(projector, num_classes, fusion)
         )
@@ -175,7 +169,6 @@ class TopDownSegmentationTask(MapTask):
         exclude_labels: Sequence[int] = (),
     ) -> None:
         check_modality(backbone, modality)
-        exclude_labels = _plain_labels(exclude_labels)
         net = ProjectThenSegment(Segmenter(backbone, num_classes), projector)
         super().__init__(net, optimizer, scheduler, scheduler_interval, num_classes, exclude_labels)
         self.save_hyperparameters(logger=False, ignore=["backbone", "projector", *FACTORIES])
@@ -236,7 +229,6 @@ class OfflineFeatureTask(MapTask):
         if encoder_from is not None:
             load_run_encoder(backbone, encoder_from)
         backbone.requires_grad_(False)
-        exclude_labels = _plain_labels(exclude_labels)
         feature_cache = str(feature_cache)
         decoder = decoder if decoder is not None else MapDecoder(memory.out_channels, num_classes)
         net = Trans4Map(encoder=backbone, memory=memory, decoder=decoder, projector=projector)
