@@ -5,8 +5,10 @@ from __future__ import annotations
 
 import json
 import re
+import shutil
 import subprocess
 import sys
+from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
@@ -15,6 +17,8 @@ import torch
 from t4m.cli.tables import main as tables
 
 NUMBER = re.compile(r"^[+-]?\d+\.\d+%?$")
+SMALL_BACKBONE = "model/backbone=mit_b0"
+NO_CHECKPOINT = ("callbacks.last_checkpoint=null", "+trainer.enable_checkpointing=false")
 
 
 def sweep(experiment: str, root: Path, out: Path, *overrides: str) -> Path:
@@ -52,19 +56,22 @@ def measured(cell: str) -> str:
 
 
 @pytest.fixture(scope="module")
-def runs(mp3d_like: Path, tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+def runs(mp3d_like: Path, tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict[str, Path]]:
     out = tmp_path_factory.mktemp("paper")
-    table1 = sweep("table1_mp3d", mp3d_like, out)
-    return {
+    # MiT-B0 keeps the checkpoints small and the test short (building every row's own backbone is tested
+    # in tests/cli/test_configs.py); Table 2 reads Table 1's checkpoints, so it builds the same models
+    table1 = sweep("table1_mp3d", mp3d_like, out, SMALL_BACKBONE)
+    yield {
         "table1_mp3d": table1,
-        "table2_replica": sweep("table2_replica", mp3d_like, out, f"weights_from={table1}"),
-        "table3_resources": sweep("table3_resources", mp3d_like, out),
-        # the nine rows differ in backbone, pre-training, frames and modality; MiT-B0 keeps the test short
-        # (building every row's own backbone is tested in tests/cli/test_configs.py)
+        "table2_replica": sweep("table2_replica", mp3d_like, out, SMALL_BACKBONE, f"weights_from={table1}"),
+        # Tables 3 and 6 are read from metrics.json alone: no checkpoints (hundreds of MB on a CI disk)
+        "table3_resources": sweep("table3_resources", mp3d_like, out, *NO_CHECKPOINT),
+        # the nine rows differ in backbone, pre-training, frames and modality
         "table6_sources": sweep(
-            "table6_sources", mp3d_like, out, "model/backbone=mit_b0", "callbacks.map_snapshot=null"
+            "table6_sources", mp3d_like, out, SMALL_BACKBONE, "callbacks.map_snapshot=null", *NO_CHECKPOINT
         ),
     }
+    shutil.rmtree(out)  # two dozen checkpoints of large backbones: gone before the rest of the suite runs
 
 
 @pytest.mark.parametrize(
