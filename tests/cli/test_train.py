@@ -94,12 +94,14 @@ trainer=ddp (tests/training/test_ddp.py runs it on two CPU processes)."""
 def test_documented_option_fast_dev_runs_with_the_other_defaults(
     option: str, tiny_world: Path, tmp_path: Path
 ) -> None:
-    if option == "trainer=gpu" and not torch.cuda.is_available():
-        pytest.skip("trainer=gpu needs a CUDA device (it composes in tests/cli/test_configs.py)")
     overrides = tiny_overrides(tiny_world, tmp_path)
     if option.startswith("callbacks="):
         overrides = [o for o in overrides if not o.startswith("callbacks.")]
-    results = train(_compose("train", [*overrides, option]))
+    device = []
+    if option == "trainer=gpu" and not torch.cuda.is_available():
+        # without CUDA the rest of gpu.yaml still runs: bf16-mixed (or its fp32 fallback), benchmark, devices
+        device = ["trainer.accelerator=cpu"]
+    results = train(_compose("train", [*overrides, option, *device]))
     assert 0.0 <= float(results["acc"]) <= 1.0
     assert (tmp_path / "metrics.json").is_file()
 
