@@ -234,6 +234,6 @@ class FeatureCrops(Dataset):
         return len(self.crops)
 
     def __getitem__(self, i: int) -> dict[str, Any]:
-        sample = dict(self.crops.read(i, rgb=False))
+        sample = self.crops.read(i, rgb=False)  # a fresh dict per call
         sample["features"] = read_features(self.entries[self.crops.names[i]], sample["depth"].shape[0])
         return sample
