@@ -5,17 +5,17 @@ A large procedural house is exported in Matterport3D's format (``--levels`` stac
 into triangles of at most ``--max-edge`` metres: over a million triangles by default), read back with the
 Matterport3D readers and rendered along level 0's tour: rgb + depth + labels at ``--height`` x ``--width``.
 
-- ``mesh``: frames per second of the renderer for each process count of ``--workers`` (the scaling);
+- ``mesh``: frames per second of the renderer for each thread count of ``--workers`` (the scaling);
 - ``two casts``: the same with the semantic mesh cast separately, as Habitat's real files need (their
   ``_semantic.ply`` is not the ``.glb``'s triangles);
 - ``ray caster``: the torch ray caster on the same scene's boxes (all torch threads, the ``paper`` preset's
   tiles), ``--raycast-frames`` frames.
 
     python benchmarks/bench_render.py                      # 480 x 640, 3 levels, 5 cm triangles
-    python benchmarks/bench_render.py --workers 1 2 4      # the scaling with processes
+    python benchmarks/bench_render.py --workers 1 2 4      # the scaling with threads
 
 Prints a table and, last, one JSON line (``speedup`` = mesh fps at the most workers / ray-caster fps). Beside
-the wall-clock rate, the CPU seconds per frame (all processes): on a busy machine the wall clock measures the
+the wall-clock rate, the CPU seconds per frame (all threads): on a busy machine the wall clock measures the
 share of the cores the benchmark got, ``cores / cpu_s_per_frame`` what the cores give when idle.
 """
 
@@ -38,9 +38,9 @@ from t4m.world.export import export_matterport
 
 
 def _cpu() -> float:
-    """CPU seconds of this process and of its finished children (the forked render workers)."""
+    """CPU seconds of this process (all its threads)."""
     t = os.times()
-    return t.user + t.system + t.children_user + t.children_system
+    return t.user + t.system
 
 
 def _fps(
@@ -67,7 +67,7 @@ def main() -> None:
         type=int,
         nargs="+",
         default=None,
-        help="process counts to time (default: 1 and all cores)",
+        help="thread counts to time (default: 1 and all cores)",
     )
     parser.add_argument("--raycast-frames", type=int, default=2, help="frames of the ray caster (default: 2)")
     parser.add_argument("--no-two-casts", action="store_true", help="skip the separate-semantic-mesh timing")
@@ -108,7 +108,7 @@ def main() -> None:
     torch.set_num_threads(threads)
 
     print(f"{triangles:,} triangles, {args.height} x {args.width}, rgb + depth + labels, {cores} cores")
-    print(f"{'renderer':<12} {'processes':>9} {'frames/s':>9} {'vs ray caster':>14} {'cpu s/frame':>12}")
+    print(f"{'renderer':<12} {'threads':>9} {'frames/s':>9} {'vs ray caster':>14} {'cpu s/frame':>12}")
     for name, count, fps, cpu_per_frame in rows:
         print(f"{name:<12} {count:>9} {fps:>9.2f} {fps / raycast:>13.1f}x {cpu_per_frame:>12.3f}")
     best = rows[len(workers) - 1]

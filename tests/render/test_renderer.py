@@ -109,3 +109,50 @@ def test_bad_inputs_say_what_is_wrong(mp3d_export) -> None:
         renderer.render(torch.full((1, 4, 4), float("nan")), INTRINSICS, 4, 4)
     with pytest.raises(ValueError, match="height"):
         renderer.render(torch.eye(4)[None], INTRINSICS, 0, 4)
+
+
+def test_image_edges_off_the_tile_grid(mp3d_export) -> None:
+    # 4 x 4 pixel tiles are traced as packets: an image whose sides are not multiples of 4 sees the same rays
+    root, exported = mp3d_export
+    renderer = MeshRenderer(load_house(root, "synth0000").scene(0), workers=2)
+    tour = exported[0].tour[:2]
+    small = renderer.render(tour, INTRINSICS, 13, 18)
+    large = renderer.render(tour, INTRINSICS, 16, 20)
+    for a, b in zip(small, large, strict=True):
+        assert torch.equal(a, b[:, :13, :18])
+
+
+def test_distance_matches_embreex_single_rays(mp3d_export) -> None:
+    # the packet binding (t4m.render.embree) against embreex's own one-ray-at-a-time tracing of the mesh
+    from embreex import rtcore_scene
+    from embreex.mesh_construction import TriangleMesh
+
+    root, exported = mp3d_export
+    appearance = load_house(root, "synth0000").appearance
+    rng = np.random.default_rng(0)
+    origins = exported[0].tour[:, :3, 3].numpy().repeat(50, axis=0).astype(np.float32)
+    directions = rng.normal(size=origins.shape).astype(np.float32)
+    directions[:5] = (0.0, 1.0, 0.0)  # up, some out through open tops: misses
+    origins[:5] = (0.0, 100.0, 0.0)
+    reference = rtcore_scene.EmbreeScene()
+    TriangleMesh(reference, appearance.vertices, appearance.faces)
+    hit = reference.run(origins, directions, output=1)
+    expected = np.where(hit["primID"] >= 0, hit["tfar"], np.inf)
+    scene = MeshScene(
+        "mesh", appearance, SemanticMesh(appearance.vertices, appearance.faces, np.zeros(0)), np.zeros(0)
+    )
+    got = MeshRenderer(scene, workers=2).distance(origins, directions)
+    assert np.isinf(got[:5]).all() and np.isfinite(got[5:]).mean() > 0.9
+    np.testing.assert_allclose(got, expected, rtol=1e-6)
+
+
+def test_missing_embree_library_says_how_to_install(monkeypatch) -> None:
+    import ctypes.util
+
+    from t4m.render import embree
+
+    monkeypatch.setattr(embree, "_library", None)
+    monkeypatch.setattr(embree, "_candidates", lambda: [])
+    monkeypatch.setattr(ctypes.util, "find_library", lambda name: None)
+    with pytest.raises(embree.EmbreeError, match="pip install embreex"):
+        embree.library()

@@ -2,8 +2,7 @@
 
 Rays follow t4m's camera convention (OpenCV, pixel centres at ``(u + 0.5, v + 0.5)``): the ray of pixel
 ``(u, v)`` is ``R @ ((u + 0.5 - cx) / fx, (v + 0.5 - cy) / fy, 1)`` from the camera centre, so the ray
-parameter of a hit is its z-depth along the optical axis. Embree (through ``embreex``) finds the nearest
-triangle of every ray; everything around the queries is vectorised numpy:
+parameter of a hit is its z-depth along the optical axis. Embree finds the nearest triangle of every ray:
 
 - rgb: the base colour at the hit, no lighting (Habitat's flat shading): the texture read bilinearly (texel
   centres at half-integers, wrapping as glTF's default sampler) at the barycentric interpolation of the
@@ -13,28 +12,31 @@ triangle of every ray; everything around the queries is vectorised numpy:
 - object id: the semantic face hit at the pixel centre (the same ray cast against the semantic mesh, or the
   appearance face's own object when both meshes are the same triangles); label: the object's t4m label.
 
-``embreex`` traces one ray at a time and holds the GIL, so all cores are used by forked worker processes
-that share the committed Embree scenes copy-on-write and write their rows into one shared buffer (on systems
-without ``fork`` the renderer runs in-process).
+Tracing and shading run in numba-compiled loops (:mod:`t4m.render.embree`): 4 x 4-pixel tiles are traced as
+packets of 16 rays and shaded at once, in parallel over bands of 4 image rows, on ``workers`` threads. The
+loops are compiled at the first render of a process (a few seconds).
 """
 
 from __future__ import annotations
 
-import mmap
-import multiprocessing
+import functools
 import os
-from collections.abc import Sequence
+from collections.abc import Callable
 from typing import NamedTuple
 
+import numba
 import numpy as np
 import torch
-from embreex import rtcore_scene
-from embreex.mesh_construction import TriangleMesh
 
 from t4m.constants import HABITAT_MAX_DEPTH
+from t4m.render.embree import INVALID_ID, PACKET_WORDS, EmbreeScene, intersect16
 from t4m.render.mesh import AppearanceMesh, MeshScene
 
 __all__ = ["MeshRenderer", "RenderedFrames", "available_cores", "shade"]
+
+# word offsets of the fields of a 16-ray packet (t4m.render.embree)
+_ORG, _TNEAR, _DIR, _TIME, _TFAR, _MASK, _ID, _FLAGS = 0, 48, 64, 112, 128, 144, 160, 176
+_HIT_U, _HIT_V, _PRIM, _GEOM = 240, 256, 272, 288
 
 
 class RenderedFrames(NamedTuple):
@@ -61,50 +63,99 @@ def available_cores() -> int:
         return os.cpu_count() or 1
 
 
-def _embree(vertices: np.ndarray, faces: np.ndarray, robust: bool) -> rtcore_scene.EmbreeScene:
-    scene = rtcore_scene.EmbreeScene(robust=robust)
-    TriangleMesh(scene, np.ascontiguousarray(vertices, np.float32), np.ascontiguousarray(faces, np.int32))
-    probe = np.zeros((1, 3), np.float32)
-    scene.run(probe, probe + np.float32([0, 0, 1]))  # commits the scene (builds the BVH) before any fork
-    return scene
+def _mesh_arrays(mesh: AppearanceMesh) -> tuple[np.ndarray, ...]:
+    """The appearance mesh's shading arrays, in the order the compiled loops take them."""
+    return (
+        np.ascontiguousarray(mesh.face_texture, np.int32),
+        np.ascontiguousarray(mesh.face_uv, np.float32),
+        np.ascontiguousarray(mesh.face_colour, np.uint8),
+        np.ascontiguousarray(mesh.face_flat, np.bool_),
+        np.ascontiguousarray(mesh.texels, np.uint32),
+        np.ascontiguousarray(mesh.texture_offset, np.int64),
+        np.ascontiguousarray(mesh.texture_size, np.int64),
+        np.ascontiguousarray(mesh.texture_factor, np.float32),
+    )
 
 
-def _texels(mesh: AppearanceMesh, index: np.ndarray) -> np.ndarray:
-    """``(n, 3)`` float32 texels at flat indices (one 4-byte gather each)."""
-    return mesh.texels.take(index).view(np.uint8).reshape(-1, 4)[:, :3].astype(np.float32)
+# The helpers below are inlined into the loops (numba's inline="always"): scalars in and out, no array views
+# per pixel, so the loops do arithmetic and memory accesses only.
 
 
-def _bilinear(mesh: AppearanceMesh, texture: np.ndarray, uv: np.ndarray) -> np.ndarray:
-    """``(n, 3)`` float32 colour in [0, 255] of textures ``texture`` ``(n,)`` at ``uv`` ``(n, 2)`` float32."""
-    height = mesh.texture_size[:, 0].take(texture)
-    width = mesh.texture_size[:, 1].take(texture)
-    x = uv[:, 0] * width.astype(np.float32) - np.float32(0.5)
-    y = (np.float32(1.0) - uv[:, 1]) * height.astype(np.float32) - np.float32(0.5)
-    x0, y0 = np.floor(x), np.floor(y)
-    fx, fy = (x - x0)[:, None], (y - y0)[:, None]
-    c0 = np.remainder(x0.astype(np.int64), width)  # glTF's default sampler repeats
-    r0 = np.remainder(y0.astype(np.int64), height)
-    c1 = c0 + 1
-    c1[c1 == width] = 0
-    r1 = r0 + 1
-    r1[r1 == height] = 0
-    offset = mesh.texture_offset.take(texture)
-    top, bottom = offset + r0 * width, offset + r1 * width
-    t00, t01 = _texels(mesh, top + c0), _texels(mesh, top + c1)
-    t10, t11 = _texels(mesh, bottom + c0), _texels(mesh, bottom + c1)
+@numba.njit(nogil=True, inline="always")
+def _to_byte(value: np.float32) -> np.uint8:
+    return np.uint8(min(max(np.rint(value), np.float32(0.0)), np.float32(255.0)))
+
+
+@numba.njit(nogil=True, inline="always")
+def _bilinear(
+    texels: np.ndarray, top: int, bottom: int, c0: int, c1: int, fx: np.float32, fy: np.float32, channel: int
+) -> np.float32:
+    """One channel of the bilinear texel lookup (texels packed as the bytes R, G, B, 0)."""
+    shift = np.uint32(8 * channel)
+    t00 = np.float32((texels[top + c0] >> shift) & np.uint32(255))
+    t01 = np.float32((texels[top + c1] >> shift) & np.uint32(255))
+    t10 = np.float32((texels[bottom + c0] >> shift) & np.uint32(255))
+    t11 = np.float32((texels[bottom + c1] >> shift) & np.uint32(255))
     upper = t00 + fx * (t01 - t00)
     lower = t10 + fx * (t11 - t10)
-    return (upper + fy * (lower - upper)) * np.take(mesh.texture_factor, texture, axis=0)
+    return upper + fy * (lower - upper)
 
 
-def _interpolate(corners: np.ndarray, b1: np.ndarray, b2: np.ndarray) -> np.ndarray:
-    """``(n, c)`` float32 barycentric interpolation of corner values ``(n, 3, c)``."""
-    weight = np.stack([1.0 - b1 - b2, b1, b2], axis=1).astype(np.float32)
-    return np.einsum("nkc,nk->nc", corners, weight)
+@numba.njit(nogil=True, inline="always")
+def _blend(
+    colour: np.ndarray, face: int, channel: int, b0: np.float32, b1: np.float32, b2: np.float32
+) -> np.uint8:
+    value = (
+        np.float32(colour[face, 0, channel]) * b0
+        + np.float32(colour[face, 1, channel]) * b1
+        + np.float32(colour[face, 2, channel]) * b2
+    )
+    return _to_byte(value)
+
+
+@numba.njit(nogil=True, inline="always")
+def _shade_hit(mesh: tuple, face: int, b1: np.float32, b2: np.float32) -> tuple[np.uint8, np.uint8, np.uint8]:
+    """``(r, g, b)`` base colour of a hit of ``face`` at barycentrics ``(b1, b2)`` (module docstring)."""
+    face_texture, face_uv, face_colour, face_flat, texels, offset, size, factor = mesh
+    b0 = np.float32(1.0) - b1 - b2
+    texture = face_texture[face]
+    if texture >= 0:
+        uv_x = face_uv[face, 0, 0] * b0 + face_uv[face, 1, 0] * b1 + face_uv[face, 2, 0] * b2
+        uv_y = face_uv[face, 0, 1] * b0 + face_uv[face, 1, 1] * b1 + face_uv[face, 2, 1] * b2
+        height, width = size[texture, 0], size[texture, 1]
+        x = uv_x * np.float32(width) - np.float32(0.5)
+        y = (np.float32(1.0) - uv_y) * np.float32(height) - np.float32(0.5)
+        x0, y0 = np.floor(x), np.floor(y)
+        fx, fy = x - x0, y - y0
+        c0 = np.int64(x0) % width  # glTF's default sampler repeats
+        r0 = np.int64(y0) % height
+        c1 = 0 if c0 + 1 == width else c0 + 1
+        r1 = 0 if r0 + 1 == height else r0 + 1
+        top, bottom = offset[texture] + r0 * width, offset[texture] + r1 * width
+        return (
+            _to_byte(_bilinear(texels, top, bottom, c0, c1, fx, fy, 0) * factor[texture, 0]),
+            _to_byte(_bilinear(texels, top, bottom, c0, c1, fx, fy, 1) * factor[texture, 1]),
+            _to_byte(_bilinear(texels, top, bottom, c0, c1, fx, fy, 2) * factor[texture, 2]),
+        )
+    if face_flat[face]:
+        return face_colour[face, 0, 0], face_colour[face, 0, 1], face_colour[face, 0, 2]
+    return (
+        _blend(face_colour, face, 0, b0, b1, b2),
+        _blend(face_colour, face, 1, b0, b1, b2),
+        _blend(face_colour, face, 2, b0, b1, b2),
+    )
+
+
+@numba.njit(nogil=True, cache=True)
+def _shade_all(mesh: tuple, face: np.ndarray, b1: np.ndarray, b2: np.ndarray) -> np.ndarray:
+    out = np.empty((len(face), 3), np.uint8)
+    for i in range(len(face)):
+        out[i, 0], out[i, 1], out[i, 2] = _shade_hit(mesh, face[i], b1[i], b2[i])
+    return out
 
 
 def shade(mesh: AppearanceMesh, face: np.ndarray, b1: np.ndarray, b2: np.ndarray) -> np.ndarray:
-    """Base colour of hits.
+    """Base colour of hits (the renderer's own shading, for hits found elsewhere).
 
     Args:
         mesh: the appearance mesh.
@@ -115,19 +166,148 @@ def shade(mesh: AppearanceMesh, face: np.ndarray, b1: np.ndarray, b2: np.ndarray
     Returns:
         ``(n, 3)`` uint8 rgb.
     """
-    corners = np.take(mesh.face_colour, face, axis=0)  # (n, 3, 3) uint8
-    out = np.ascontiguousarray(corners[:, 0])  # faces of one colour need no interpolation
-    texture = mesh.face_texture.take(face)
-    textured = np.flatnonzero(texture >= 0)
-    if textured.size:
-        uv = _interpolate(np.take(mesh.face_uv, face[textured], axis=0), b1[textured], b2[textured])
-        colour = _bilinear(mesh, texture[textured], uv)
-        out[textured] = np.clip(np.rint(colour), 0, 255).astype(np.uint8)
-    blended = np.flatnonzero((texture < 0) & ~mesh.face_flat.take(face))
-    if blended.size:
-        colour = _interpolate(corners[blended].astype(np.float32), b1[blended], b2[blended])
-        out[blended] = np.clip(np.rint(colour), 0, 255).astype(np.uint8)
-    return out
+    face = np.asarray(face, np.int64)
+    if face.size and (face.min() < 0 or face.max() >= mesh.num_faces):
+        raise ValueError(f"faces must lie in [0, {mesh.num_faces}), the mesh's face count")
+    return _shade_all(_mesh_arrays(mesh), face, np.asarray(b1, np.float32), np.asarray(b2, np.float32))
+
+
+@numba.njit(nogil=True, inline="always")
+def _packet() -> tuple[np.ndarray, np.ndarray, np.ndarray, int, int]:
+    """A 64-byte aligned valid mask and ray/hit packet: ``(valid, words as float32, words as int32,
+    valid address, packet address)``."""
+    raw = np.zeros(16 + 16 + PACKET_WORDS, np.int32)
+    start = ((64 - raw.ctypes.data % 64) % 64) // 4
+    words = raw[start + 16 : start + 16 + PACKET_WORDS]
+    valid_at = raw.ctypes.data + 4 * start
+    return raw[start : start + 16], words.view(np.float32), words, valid_at, valid_at + 64
+
+
+@numba.njit(nogil=True, inline="always")
+def _set_ray(floats: np.ndarray, ints: np.ndarray, lane: int, origin: tuple, direction: tuple) -> None:
+    """Lane ``lane`` of a packet: the ray ``origin + t direction``, ``t`` in ``[0, inf)``, not yet hit."""
+    for axis in range(3):
+        floats[_ORG + 16 * axis + lane] = origin[axis]
+        floats[_DIR + 16 * axis + lane] = direction[axis]
+    floats[_TNEAR + lane] = 0.0
+    floats[_TIME + lane] = 0.0
+    floats[_TFAR + lane] = np.inf
+    ints[_MASK + lane] = -1
+    ints[_ID + lane] = 0
+    ints[_FLAGS + lane] = 0
+    ints[_GEOM + lane] = INVALID_ID
+
+
+@numba.njit(nogil=True, inline="always")
+def _rearm(floats: np.ndarray, ints: np.ndarray) -> None:
+    """Reset a traced packet's hits for a second cast of the same rays."""
+    for lane in range(16):
+        floats[_TFAR + lane] = np.inf
+        ints[_GEOM + lane] = INVALID_ID
+
+
+_COHERENT = np.zeros(16, np.int32)
+"""``RTCIntersectArguments`` for camera rays: ``RTC_RAY_QUERY_FLAG_COHERENT``, every feature, no context or
+callbacks (the zeros; the array is longer than the struct of any Embree 4 build)."""
+_COHERENT[:2] = (1, -1)
+
+
+@numba.njit(nogil=True, inline="always")
+def _label_of(object_label: np.ndarray, found: int) -> int:
+    """t4m label of object id ``found``: 0 (void) for -1 and ids without a label."""
+    return object_label[found] if 0 <= found < len(object_label) else 0
+
+
+@functools.cache
+def _kernels() -> tuple[Callable, Callable]:
+    """The compiled tracing loops (they call Embree's ``rtcIntersect16`` and so compile at first use)."""
+    intersect = intersect16()
+
+    @numba.njit(parallel=True, nogil=True)
+    def trace(scene: int, origins: np.ndarray, directions: np.ndarray) -> np.ndarray:
+        count = len(origins)
+        distance = np.empty(count, np.float32)
+        for packet in numba.prange((count + 15) // 16):
+            valid, floats, ints, valid_at, packet_at = _packet()
+            for lane in range(16):
+                ray = min(16 * packet + lane, count - 1)
+                valid[lane] = -1 if 16 * packet + lane < count else 0
+                origin = (origins[ray, 0], origins[ray, 1], origins[ray, 2])
+                _set_ray(
+                    floats, ints, lane, origin, (directions[ray, 0], directions[ray, 1], directions[ray, 2])
+                )
+            intersect(valid_at, scene, packet_at, 0)
+            for lane in range(min(16, count - 16 * packet)):
+                hit = ints[_GEOM + lane] != INVALID_ID
+                distance[16 * packet + lane] = floats[_TFAR + lane] if hit else np.inf
+        return distance
+
+    @numba.njit(parallel=True, nogil=True)
+    def render(
+        scene: int,
+        semantic: int,
+        arguments: int,
+        rotation: np.ndarray,
+        centre: np.ndarray,
+        ray_x: np.ndarray,
+        ray_y: np.ndarray,
+        max_depth: float,
+        mesh: tuple,
+        face_object: np.ndarray,
+        object_label: np.ndarray,
+        rgb: np.ndarray,
+        depth: np.ndarray,
+        objects: np.ndarray,
+        label: np.ndarray,
+    ) -> None:
+        frames, height, width = depth.shape
+        bands = (height + 3) // 4
+        limit = np.float32(max_depth)
+        for job in numba.prange(frames * bands):
+            f, v0 = job // bands, 4 * (job % bands)
+            valid, floats, ints, valid_at, packet_at = _packet()
+            origin = (centre[f, 0], centre[f, 1], centre[f, 2])
+            for u0 in range(0, width, 4):
+                for lane in range(16):
+                    v, u = v0 + lane // 4, u0 + lane % 4
+                    valid[lane] = -1 if v < height and u < width else 0
+                    x, y = ray_x[min(u, width - 1)], ray_y[min(v, height - 1)]
+                    direction = (
+                        x * rotation[f, 0, 0] + y * rotation[f, 0, 1] + rotation[f, 0, 2],
+                        x * rotation[f, 1, 0] + y * rotation[f, 1, 1] + rotation[f, 1, 2],
+                        x * rotation[f, 2, 0] + y * rotation[f, 2, 1] + rotation[f, 2, 2],
+                    )
+                    _set_ray(floats, ints, lane, origin, direction)
+                intersect(valid_at, scene, packet_at, arguments)
+                for lane in range(16):
+                    v, u = v0 + lane // 4, u0 + lane % 4
+                    if v >= height or u >= width:
+                        continue
+                    if ints[_GEOM + lane] == INVALID_ID:
+                        depth[f, v, u] = 0.0
+                        rgb[f, v, u, 0] = rgb[f, v, u, 1] = rgb[f, v, u, 2] = 0
+                        objects[f, v, u] = -1
+                        label[f, v, u] = 0
+                        continue
+                    face = ints[_PRIM + lane]
+                    depth[f, v, u] = min(floats[_TFAR + lane], limit)
+                    colour = _shade_hit(mesh, face, floats[_HIT_U + lane], floats[_HIT_V + lane])
+                    rgb[f, v, u, 0], rgb[f, v, u, 1], rgb[f, v, u, 2] = colour
+                    if semantic == 0:  # the appearance faces carry the objects
+                        objects[f, v, u] = face_object[face]
+                        label[f, v, u] = _label_of(object_label, face_object[face])
+                if semantic != 0:  # the same rays against the semantic mesh
+                    _rearm(floats, ints)
+                    intersect(valid_at, semantic, packet_at, arguments)
+                    for lane in range(16):
+                        v, u = v0 + lane // 4, u0 + lane % 4
+                        if v < height and u < width:
+                            hit = ints[_GEOM + lane] != INVALID_ID
+                            found = face_object[ints[_PRIM + lane]] if hit else -1
+                            objects[f, v, u] = found
+                            label[f, v, u] = _label_of(object_label, found)
+
+    return trace, render
 
 
 class MeshRenderer:
@@ -135,44 +315,49 @@ class MeshRenderer:
 
     Args:
         scene: what to render.
-        workers: processes that trace rays (default: every available core; 1 renders in-process).
-        rows_per_task: image rows traced together (the unit of work shared among the processes).
+        workers: threads that trace and shade (default: every available core).
         robust: Embree's robust (watertight) intersection mode; a little slower.
 
     The renderer is reusable; its Embree scenes are built once, in the constructor.
     """
 
-    def __init__(
-        self, scene: MeshScene, workers: int | None = None, rows_per_task: int = 24, robust: bool = False
-    ) -> None:
+    def __init__(self, scene: MeshScene, workers: int | None = None, robust: bool = False) -> None:
         if workers is not None and (isinstance(workers, bool) or int(workers) < 1):
-            raise ValueError(f"workers must be a positive number of processes or None, got {workers!r}")
+            raise ValueError(f"workers must be a positive number of threads or None, got {workers!r}")
         self.scene = scene
-        self.workers = int(workers) if workers is not None else available_cores()
-        if "fork" not in multiprocessing.get_all_start_methods():
-            self.workers = 1
-        self.rows_per_task = int(rows_per_task)
+        self.workers = min(int(workers or available_cores()), numba.config.NUMBA_NUM_THREADS)
         appearance = scene.appearance
-        self._appearance = _embree(appearance.vertices, appearance.faces, robust)
+        self._appearance = EmbreeScene(appearance.vertices, appearance.faces, robust)
+        self._mesh = _mesh_arrays(appearance)
         if scene.face_object is not None:
             self._semantic = None
-            self._face_object = scene.face_object
+            self._face_object = np.asarray(scene.face_object, np.int64)
         else:
-            self._semantic = _embree(scene.semantic.vertices, scene.semantic.faces, robust)
-            self._face_object = scene.semantic.face_object
-        labels = np.asarray(scene.object_label, dtype=np.int64)
-        self._label = np.concatenate([labels, [0]])  # index -1 (no object) and unknown ids -> void
+            self._semantic = EmbreeScene(scene.semantic.vertices, scene.semantic.faces, robust)
+            self._face_object = np.asarray(scene.semantic.face_object, np.int64)
+        self._label = np.ascontiguousarray(scene.object_label, dtype=np.int64)
+
+    def _threads(self) -> int:
+        previous = numba.get_num_threads()
+        numba.set_num_threads(self.workers)
+        return previous
 
     def distance(self, origins: np.ndarray, directions: np.ndarray) -> np.ndarray:
-        """``(n,)`` float32 ray parameter of the nearest appearance-mesh hit (``inf`` where none), in-process.
+        """``(n,)`` float32 ray parameter of the nearest appearance-mesh hit (``inf`` where none).
 
         Args:
             origins: ``(n, 3)`` metres; directions: ``(n, 3)`` (unit length for metres).
         """
-        hit = self._appearance.run(
-            np.ascontiguousarray(origins, np.float32), np.ascontiguousarray(directions, np.float32), output=1
-        )
-        return np.where(hit["primID"] >= 0, hit["tfar"], np.inf).astype(np.float32)
+        origins = np.ascontiguousarray(origins, np.float32).reshape(-1, 3)
+        directions = np.ascontiguousarray(directions, np.float32).reshape(-1, 3)
+        if origins.shape != directions.shape:
+            raise ValueError(f"origins {origins.shape} and directions {directions.shape} must match")
+        trace, _ = _kernels()
+        previous = self._threads()
+        try:
+            return trace(self._appearance.handle, origins, directions)
+        finally:
+            numba.set_num_threads(previous)
 
     def render(
         self,
@@ -196,98 +381,41 @@ class MeshRenderer:
         """
         pose_np, k = _check_inputs(pose, intrinsics, height, width)
         frames = pose_np.shape[0]
-        layout = _Buffers(frames, height, width)
-        tasks = [
-            (f, v, min(v + self.rows_per_task, height))
-            for f in range(frames)
-            for v in range(0, height, self.rows_per_task)
-        ]
-        args = (pose_np, k, width, float(max_depth), layout)
-        share = max(1, min(self.workers, len(tasks)))
-        if share == 1:
-            self._trace(tasks, *args)
-        else:
-            context = multiprocessing.get_context("fork")
-            children = [
-                context.Process(target=self._trace, args=(tasks[w::share], *args)) for w in range(1, share)
-            ]
-            for child in children:
-                child.start()
-            try:
-                self._trace(tasks[0::share], *args)
-            finally:
-                for child in children:
-                    child.join()
-            failed = [child.exitcode for child in children if child.exitcode != 0]
-            if failed:
-                raise RuntimeError(
-                    f"render worker processes failed (exit codes {failed}); see their errors above"
-                )
-        rgb, depth, objects = layout.arrays()
-        label = self._label[np.where((objects >= 0) & (objects < len(self._label) - 1), objects, -1)]
+        rgb = np.empty((frames, height, width, 3), np.uint8)
+        depth = np.empty((frames, height, width), np.float32)
+        objects = np.empty((frames, height, width), np.int64)
+        label = np.empty((frames, height, width), np.int64)
+        # pixel centres' ray coordinates (x / z, y / z) in the camera frame
+        ray_x = ((np.arange(width) + 0.5 - k[0, 2]) / k[0, 0]).astype(np.float32)
+        ray_y = ((np.arange(height) + 0.5 - k[1, 2]) / k[1, 1]).astype(np.float32)
+        _, render = _kernels()
+        previous = self._threads()
+        try:
+            render(
+                self._appearance.handle,
+                self._semantic.handle if self._semantic is not None else 0,
+                _COHERENT.ctypes.data,
+                np.ascontiguousarray(pose_np[:, :3, :3], np.float32),
+                np.ascontiguousarray(pose_np[:, :3, 3], np.float32),
+                ray_x,
+                ray_y,
+                float(max_depth),
+                self._mesh,
+                self._face_object,
+                self._label,
+                rgb,
+                depth,
+                objects,
+                label,
+            )
+        finally:
+            numba.set_num_threads(previous)
         return RenderedFrames(
-            rgb=torch.from_numpy(rgb.copy()),
-            depth=torch.from_numpy(depth.copy()),
+            rgb=torch.from_numpy(rgb),
+            depth=torch.from_numpy(depth),
             label=torch.from_numpy(label),
-            object_id=torch.from_numpy(objects.astype(np.int64)),
+            object_id=torch.from_numpy(objects),
         )
-
-    def _trace(
-        self,
-        tasks: Sequence[tuple[int, int, int]],
-        pose: np.ndarray,
-        k: np.ndarray,
-        width: int,
-        max_depth: float,
-        layout: _Buffers,
-    ) -> None:
-        """Trace and shade the row blocks ``(frame, v0, v1)`` into the shared buffers."""
-        rgb_out, depth_out, object_out = layout.arrays()
-        u = ((np.arange(width) + 0.5 - k[0, 2]) / k[0, 0]).astype(np.float32)
-        for f, v0, v1 in tasks:
-            v = ((np.arange(v0, v1) + 0.5 - k[1, 2]) / k[1, 1]).astype(np.float32)
-            rotation, centre = pose[f, :3, :3].astype(np.float32), pose[f, :3, 3].astype(np.float32)
-            # rotation @ (u, v, 1) without a matrix product (no BLAS threads in a forked worker)
-            directions = np.tile(u, len(v))[:, None] * rotation[:, 0]
-            directions += np.repeat(v, width)[:, None] * rotation[:, 1]
-            directions += rotation[:, 2]
-            origins = np.broadcast_to(centre, directions.shape)
-            hit = self._appearance.run(origins, directions, output=1)
-            face = hit["primID"]
-            found = face >= 0
-            index = np.flatnonzero(found)
-            # write straight into this block's rows of the shared buffers
-            depth = depth_out[f, v0:v1].reshape(-1)
-            np.minimum(hit["tfar"], np.float32(max_depth), out=depth)
-            depth[~found] = 0.0
-            rgb = rgb_out[f, v0:v1].reshape(-1, 3)
-            rgb[~found] = 0
-            rgb[index] = shade(self.scene.appearance, face[index], hit["u"][index], hit["v"][index])
-            if self._semantic is not None:
-                face = self._semantic.run(origins, directions)
-            objects = object_out[f, v0:v1].reshape(-1)
-            objects[:] = self._face_object.take(np.maximum(face, 0))
-            objects[face < 0] = -1
-
-
-class _Buffers:
-    """rgb, depth and object-id arrays of T frames in one anonymous shared mapping (forked workers write
-    into it, the parent reads it)."""
-
-    def __init__(self, frames: int, height: int, width: int) -> None:
-        self.shape = (frames, height, width)
-        pixels = frames * height * width
-        self.sizes = (pixels * 3, pixels * 4, pixels * 4)
-        self.memory = mmap.mmap(-1, max(1, sum(self.sizes)))
-
-    def arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        rgb_size, depth_size, _ = self.sizes
-        rgb = np.frombuffer(self.memory, np.uint8, rgb_size, 0).reshape(*self.shape, 3)
-        depth = np.frombuffer(self.memory, np.float32, depth_size // 4, rgb_size).reshape(self.shape)
-        objects = np.frombuffer(self.memory, np.int32, depth_size // 4, rgb_size + depth_size).reshape(
-            self.shape
-        )
-        return rgb, depth, objects
 
 
 def _check_inputs(
