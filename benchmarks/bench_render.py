@@ -11,6 +11,9 @@ Matterport3D readers and rendered along level 0's tour: rgb + depth + labels at 
 - ``ray caster``: the torch ray caster on the same scene's boxes (all torch threads, the ``paper`` preset's
   tiles), ``--raycast-frames`` frames.
 
+Every row is the fastest of ``--repeats`` timed runs (the renderer and the ray caster alike), so that a
+moment of contention on a shared machine does not decide the ratio.
+
     python benchmarks/bench_render.py                      # 480 x 640, 3 levels, 5 cm triangles
     python benchmarks/bench_render.py --workers 1 2 4      # the scaling with threads
 
@@ -27,6 +30,7 @@ import json
 import os
 import tempfile
 import time
+from collections.abc import Callable
 
 import torch
 
@@ -43,14 +47,24 @@ def _cpu() -> float:
     return t.user + t.system
 
 
+def _timed(run: Callable[[], object], frames: int, repeats: int) -> tuple[float, float]:
+    """Frames per second and CPU seconds per frame of the fastest of ``repeats`` calls of ``run``."""
+    best = (0.0, 0.0)
+    for _ in range(repeats):
+        start, cpu = time.perf_counter(), _cpu()
+        run()
+        fps = frames / (time.perf_counter() - start)
+        if fps > best[0]:
+            best = (fps, (_cpu() - cpu) / frames)
+    return best
+
+
 def _fps(
-    renderer: MeshRenderer, pose: torch.Tensor, camera: torch.Tensor, size: tuple[int, int]
+    renderer: MeshRenderer, pose: torch.Tensor, camera: torch.Tensor, size: tuple[int, int], repeats: int
 ) -> tuple[float, float]:
-    """Wall-clock frames per second and CPU seconds per frame of rendering ``pose``."""
+    """Frames per second and CPU seconds per frame of rendering ``pose`` (the fastest of ``repeats``)."""
     renderer.render(pose[:1], camera, *size)  # warm-up (first touch of the BVH pages)
-    start, cpu = time.perf_counter(), _cpu()
-    renderer.render(pose, camera, *size)
-    return len(pose) / (time.perf_counter() - start), (_cpu() - cpu) / len(pose)
+    return _timed(lambda: renderer.render(pose, camera, *size), len(pose), repeats)
 
 
 def main() -> None:
@@ -70,6 +84,9 @@ def main() -> None:
         help="thread counts to time (default: 1 and all cores)",
     )
     parser.add_argument("--raycast-frames", type=int, default=2, help="frames of the ray caster (default: 2)")
+    parser.add_argument(
+        "--repeats", type=int, default=3, help="timed runs per row, the fastest is reported (default: 3)"
+    )
     parser.add_argument("--no-two-casts", action="store_true", help="skip the separate-semantic-mesh timing")
     parser.add_argument("--seed", type=int, default=0, help="world seed (default: 0)")
     args = parser.parse_args()
@@ -92,19 +109,22 @@ def main() -> None:
     triangles = house.appearance.num_faces
     rows = []
     for count in workers:
-        rows.append(("mesh", count, *_fps(MeshRenderer(scene, workers=count), pose, camera, size)))
+        rows.append(
+            ("mesh", count, *_fps(MeshRenderer(scene, workers=count), pose, camera, size, args.repeats))
+        )
     if not args.no_two_casts:
         separate = dataclasses.replace(scene, face_object=None)
-        timing = _fps(MeshRenderer(separate, workers=max(workers)), pose, camera, size)
+        timing = _fps(MeshRenderer(separate, workers=max(workers)), pose, camera, size, args.repeats)
         rows.append(("two casts", max(workers), *timing))
     threads = torch.get_num_threads()
     torch.set_num_threads(cores)
     preset = get_preset("paper")
     frames = pose[: args.raycast_frames]
-    start, cpu = time.perf_counter(), _cpu()
-    render(exported[0].scene, frames, camera, *size, tile=preset.tile, pairs_per_chunk=preset.pairs_per_chunk)
-    raycast = len(frames) / (time.perf_counter() - start)
-    rows.append(("ray caster", cores, raycast, (_cpu() - cpu) / len(frames)))
+    options = {"tile": preset.tile, "pairs_per_chunk": preset.pairs_per_chunk}
+    raycast, raycast_cpu = _timed(
+        lambda: render(exported[0].scene, frames, camera, *size, **options), len(frames), args.repeats
+    )
+    rows.append(("ray caster", cores, raycast, raycast_cpu))
     torch.set_num_threads(threads)
 
     print(f"{triangles:,} triangles, {args.height} x {args.width}, rgb + depth + labels, {cores} cores")

@@ -22,13 +22,17 @@ import threading
 from pathlib import Path
 
 import numpy as np
+from llvmlite import ir
+from numba import types
+from numba.extending import intrinsic
 
 __all__ = [
     "INVALID_ID",
     "PACKET_WORDS",
     "EmbreeError",
     "EmbreeScene",
-    "intersect16",
+    "call4",
+    "intersect16_address",
     "library",
 ]
 
@@ -108,8 +112,7 @@ def library() -> ctypes.CDLL:
             "rtcCommitGeometry": ([pointer], None),
             "rtcAttachGeometry": ([pointer, pointer], uint),
             "rtcReleaseGeometry": ([pointer], None),
-            # pointers as 64-bit integers: the compiled loops pass addresses (``array.ctypes.data``)
-            "rtcIntersect16": ([size, size, size, size], None),
+            "rtcIntersect16": ([pointer, pointer, pointer, pointer], None),
         }
         for name, (argtypes, restype) in signatures.items():
             function = getattr(lib, name)
@@ -118,10 +121,31 @@ def library() -> ctypes.CDLL:
         return lib
 
 
-def intersect16() -> ctypes._CFuncPtr:
-    """``rtcIntersect16(valid, scene, rayhit, args)`` with every argument an address (a numba-callable
-    ctypes function)."""
-    return library().rtcIntersect16
+def intersect16_address() -> int:
+    """Address of ``rtcIntersect16(valid, scene, rayhit, args)``, for :func:`call4` in compiled loops."""
+    return int(ctypes.cast(library().rtcIntersect16, ctypes.c_void_p).value)
+
+
+@intrinsic
+def call4(
+    typingctx: object, function: types.Type, a: types.Type, b: types.Type, c: types.Type, d: types.Type
+) -> tuple | None:
+    """Call the C function ``void f(void*, void*, void*, void*)`` at address ``function`` with four addresses,
+    from numba-compiled code. The address is an argument, not a compile-time constant (as a ctypes function
+    would be), so the loops that call Embree can be cached on disk."""
+    operands = (function, a, b, c, d)
+    if not all(isinstance(t, types.Integer) for t in operands):
+        return None
+    signature = types.void(*operands)
+
+    def codegen(context: object, builder: ir.IRBuilder, sig: types.Signature, args: list) -> object:
+        word = ir.IntType(64)
+        values = [context.cast(builder, v, t, types.uint64) for v, t in zip(args, sig.args, strict=True)]
+        pointer = builder.inttoptr(values[0], ir.FunctionType(ir.VoidType(), [word] * 4).as_pointer())
+        builder.call(pointer, values[1:])
+        return context.get_dummy_value()
+
+    return signature, codegen
 
 
 class EmbreeScene:

@@ -19,9 +19,7 @@ loops are compiled at the first render of a process (a few seconds).
 
 from __future__ import annotations
 
-import functools
 import os
-from collections.abc import Callable
 from typing import NamedTuple
 
 import numba
@@ -29,7 +27,7 @@ import numpy as np
 import torch
 
 from t4m.constants import HABITAT_MAX_DEPTH
-from t4m.render.embree import INVALID_ID, PACKET_WORDS, EmbreeScene, intersect16
+from t4m.render.embree import INVALID_ID, PACKET_WORDS, EmbreeScene, call4, intersect16_address
 from t4m.render.mesh import AppearanceMesh, MeshScene
 
 __all__ = ["MeshRenderer", "RenderedFrames", "available_cores", "shade"]
@@ -114,9 +112,21 @@ def _blend(
 
 
 @numba.njit(nogil=True, inline="always")
-def _shade_hit(mesh: tuple, face: int, b1: np.float32, b2: np.float32) -> tuple[np.uint8, np.uint8, np.uint8]:
-    """``(r, g, b)`` base colour of a hit of ``face`` at barycentrics ``(b1, b2)`` (module docstring)."""
-    face_texture, face_uv, face_colour, face_flat, texels, offset, size, factor = mesh
+def _shade_hit(
+    face_texture: np.ndarray,
+    face_uv: np.ndarray,
+    face_colour: np.ndarray,
+    face_flat: np.ndarray,
+    texels: np.ndarray,
+    offset: np.ndarray,
+    size: np.ndarray,
+    factor: np.ndarray,
+    face: int,
+    b1: np.float32,
+    b2: np.float32,
+) -> tuple[np.uint8, np.uint8, np.uint8]:
+    """``(r, g, b)`` base colour of a hit of ``face`` at barycentrics ``(b1, b2)`` (module docstring); the
+    arrays are :func:`_mesh_arrays`'s."""
     b0 = np.float32(1.0) - b1 - b2
     texture = face_texture[face]
     if texture >= 0:
@@ -127,8 +137,9 @@ def _shade_hit(mesh: tuple, face: int, b1: np.float32, b2: np.float32) -> tuple[
         y = (np.float32(1.0) - uv_y) * np.float32(height) - np.float32(0.5)
         x0, y0 = np.floor(x), np.floor(y)
         fx, fy = x - x0, y - y0
-        c0 = np.int64(x0) % width  # glTF's default sampler repeats
-        r0 = np.int64(y0) % height
+        c0, r0 = np.int64(x0), np.int64(y0)
+        if not (0 <= c0 < width and 0 <= r0 < height):  # glTF's default sampler repeats
+            c0, r0 = c0 % width, r0 % height
         c1 = 0 if c0 + 1 == width else c0 + 1
         r1 = 0 if r0 + 1 == height else r0 + 1
         top, bottom = offset[texture] + r0 * width, offset[texture] + r1 * width
@@ -148,9 +159,12 @@ def _shade_hit(mesh: tuple, face: int, b1: np.float32, b2: np.float32) -> tuple[
 
 @numba.njit(nogil=True, cache=True)
 def _shade_all(mesh: tuple, face: np.ndarray, b1: np.ndarray, b2: np.ndarray) -> np.ndarray:
+    face_texture, face_uv, face_colour, face_flat, texels, offset, size, factor = mesh
     out = np.empty((len(face), 3), np.uint8)
     for i in range(len(face)):
-        out[i, 0], out[i, 1], out[i, 2] = _shade_hit(mesh, face[i], b1[i], b2[i])
+        out[i, 0], out[i, 1], out[i, 2] = _shade_hit(
+            face_texture, face_uv, face_colour, face_flat, texels, offset, size, factor, face[i], b1[i], b2[i]
+        )
     return out
 
 
@@ -218,96 +232,93 @@ def _label_of(object_label: np.ndarray, found: int) -> int:
     return object_label[found] if 0 <= found < len(object_label) else 0
 
 
-@functools.cache
-def _kernels() -> tuple[Callable, Callable]:
-    """The compiled tracing loops (they call Embree's ``rtcIntersect16`` and so compile at first use)."""
-    intersect = intersect16()
+@numba.njit(parallel=True, nogil=True, cache=True)
+def _trace(intersect: int, scene: int, origins: np.ndarray, directions: np.ndarray) -> np.ndarray:
+    count = len(origins)
+    distance = np.empty(count, np.float32)
+    for packet in numba.prange((count + 15) // 16):
+        valid, floats, ints, valid_at, packet_at = _packet()
+        for lane in range(16):
+            ray = min(16 * packet + lane, count - 1)
+            valid[lane] = -1 if 16 * packet + lane < count else 0
+            origin = (origins[ray, 0], origins[ray, 1], origins[ray, 2])
+            _set_ray(floats, ints, lane, origin, (directions[ray, 0], directions[ray, 1], directions[ray, 2]))
+        call4(intersect, valid_at, scene, packet_at, 0)
+        for lane in range(min(16, count - 16 * packet)):
+            hit = ints[_GEOM + lane] != INVALID_ID
+            distance[16 * packet + lane] = floats[_TFAR + lane] if hit else np.inf
+    return distance
 
-    @numba.njit(parallel=True, nogil=True)
-    def trace(scene: int, origins: np.ndarray, directions: np.ndarray) -> np.ndarray:
-        count = len(origins)
-        distance = np.empty(count, np.float32)
-        for packet in numba.prange((count + 15) // 16):
-            valid, floats, ints, valid_at, packet_at = _packet()
+
+@numba.njit(parallel=True, nogil=True, cache=True)
+def _render(
+    intersect: int,
+    scene: int,
+    semantic: int,
+    arguments: int,
+    rotation: np.ndarray,
+    centre: np.ndarray,
+    ray_x: np.ndarray,
+    ray_y: np.ndarray,
+    max_depth: float,
+    mesh: tuple,
+    face_object: np.ndarray,
+    object_label: np.ndarray,
+    rgb: np.ndarray,
+    depth: np.ndarray,
+    objects: np.ndarray,
+    label: np.ndarray,
+) -> None:
+    face_texture, face_uv, face_colour, face_flat, texels, offset, size, factor = mesh
+    frames, height, width = depth.shape
+    bands = (height + 3) // 4
+    limit = np.float32(max_depth)
+    for job in numba.prange(frames * bands):
+        f, v0 = job // bands, 4 * (job % bands)
+        valid, floats, ints, valid_at, packet_at = _packet()
+        origin = (centre[f, 0], centre[f, 1], centre[f, 2])
+        for u0 in range(0, width, 4):
             for lane in range(16):
-                ray = min(16 * packet + lane, count - 1)
-                valid[lane] = -1 if 16 * packet + lane < count else 0
-                origin = (origins[ray, 0], origins[ray, 1], origins[ray, 2])
-                _set_ray(
-                    floats, ints, lane, origin, (directions[ray, 0], directions[ray, 1], directions[ray, 2])
+                v, u = v0 + lane // 4, u0 + lane % 4
+                valid[lane] = -1 if v < height and u < width else 0
+                x, y = ray_x[min(u, width - 1)], ray_y[min(v, height - 1)]
+                direction = (
+                    x * rotation[f, 0, 0] + y * rotation[f, 0, 1] + rotation[f, 0, 2],
+                    x * rotation[f, 1, 0] + y * rotation[f, 1, 1] + rotation[f, 1, 2],
+                    x * rotation[f, 2, 0] + y * rotation[f, 2, 1] + rotation[f, 2, 2],
                 )
-            intersect(valid_at, scene, packet_at, 0)
-            for lane in range(min(16, count - 16 * packet)):
-                hit = ints[_GEOM + lane] != INVALID_ID
-                distance[16 * packet + lane] = floats[_TFAR + lane] if hit else np.inf
-        return distance
-
-    @numba.njit(parallel=True, nogil=True)
-    def render(
-        scene: int,
-        semantic: int,
-        arguments: int,
-        rotation: np.ndarray,
-        centre: np.ndarray,
-        ray_x: np.ndarray,
-        ray_y: np.ndarray,
-        max_depth: float,
-        mesh: tuple,
-        face_object: np.ndarray,
-        object_label: np.ndarray,
-        rgb: np.ndarray,
-        depth: np.ndarray,
-        objects: np.ndarray,
-        label: np.ndarray,
-    ) -> None:
-        frames, height, width = depth.shape
-        bands = (height + 3) // 4
-        limit = np.float32(max_depth)
-        for job in numba.prange(frames * bands):
-            f, v0 = job // bands, 4 * (job % bands)
-            valid, floats, ints, valid_at, packet_at = _packet()
-            origin = (centre[f, 0], centre[f, 1], centre[f, 2])
-            for u0 in range(0, width, 4):
+                _set_ray(floats, ints, lane, origin, direction)
+            call4(intersect, valid_at, scene, packet_at, arguments)
+            for lane in range(16):
+                v, u = v0 + lane // 4, u0 + lane % 4
+                if v >= height or u >= width:
+                    continue
+                if ints[_GEOM + lane] == INVALID_ID:
+                    depth[f, v, u] = 0.0
+                    rgb[f, v, u, 0] = rgb[f, v, u, 1] = rgb[f, v, u, 2] = 0
+                    objects[f, v, u] = -1
+                    label[f, v, u] = 0
+                    continue
+                face = ints[_PRIM + lane]
+                depth[f, v, u] = min(floats[_TFAR + lane], limit)
+                b1, b2 = floats[_HIT_U + lane], floats[_HIT_V + lane]
+                colour = _shade_hit(
+                    face_texture, face_uv, face_colour, face_flat, texels, offset, size, factor, face, b1, b2
+                )
+                rgb[f, v, u, 0], rgb[f, v, u, 1], rgb[f, v, u, 2] = colour
+                if semantic == 0:  # the appearance faces carry the objects
+                    objects[f, v, u] = face_object[face]
+                    label[f, v, u] = _label_of(object_label, face_object[face])
+            if semantic != 0:  # the same rays against the semantic mesh
+                _rearm(floats, ints)
+                call4(intersect, valid_at, semantic, packet_at, arguments)
                 for lane in range(16):
                     v, u = v0 + lane // 4, u0 + lane % 4
-                    valid[lane] = -1 if v < height and u < width else 0
-                    x, y = ray_x[min(u, width - 1)], ray_y[min(v, height - 1)]
-                    direction = (
-                        x * rotation[f, 0, 0] + y * rotation[f, 0, 1] + rotation[f, 0, 2],
-                        x * rotation[f, 1, 0] + y * rotation[f, 1, 1] + rotation[f, 1, 2],
-                        x * rotation[f, 2, 0] + y * rotation[f, 2, 1] + rotation[f, 2, 2],
-                    )
-                    _set_ray(floats, ints, lane, origin, direction)
-                intersect(valid_at, scene, packet_at, arguments)
-                for lane in range(16):
-                    v, u = v0 + lane // 4, u0 + lane % 4
-                    if v >= height or u >= width:
-                        continue
-                    if ints[_GEOM + lane] == INVALID_ID:
-                        depth[f, v, u] = 0.0
-                        rgb[f, v, u, 0] = rgb[f, v, u, 1] = rgb[f, v, u, 2] = 0
-                        objects[f, v, u] = -1
-                        label[f, v, u] = 0
-                        continue
-                    face = ints[_PRIM + lane]
-                    depth[f, v, u] = min(floats[_TFAR + lane], limit)
-                    colour = _shade_hit(mesh, face, floats[_HIT_U + lane], floats[_HIT_V + lane])
-                    rgb[f, v, u, 0], rgb[f, v, u, 1], rgb[f, v, u, 2] = colour
-                    if semantic == 0:  # the appearance faces carry the objects
-                        objects[f, v, u] = face_object[face]
-                        label[f, v, u] = _label_of(object_label, face_object[face])
-                if semantic != 0:  # the same rays against the semantic mesh
-                    _rearm(floats, ints)
-                    intersect(valid_at, semantic, packet_at, arguments)
-                    for lane in range(16):
-                        v, u = v0 + lane // 4, u0 + lane % 4
-                        if v < height and u < width:
-                            hit = ints[_GEOM + lane] != INVALID_ID
-                            found = face_object[ints[_PRIM + lane]] if hit else -1
-                            objects[f, v, u] = found
-                            label[f, v, u] = _label_of(object_label, found)
-
-    return trace, render
+                    if v < height and u < width:
+                        hit = ints[_GEOM + lane] != INVALID_ID
+                        found = face_object[ints[_PRIM + lane]] if hit else -1
+                        objects[f, v, u] = found
+                        label[f, v, u] = _label_of(object_label, found)
 
 
 class MeshRenderer:
@@ -352,10 +363,9 @@ class MeshRenderer:
         directions = np.ascontiguousarray(directions, np.float32).reshape(-1, 3)
         if origins.shape != directions.shape:
             raise ValueError(f"origins {origins.shape} and directions {directions.shape} must match")
-        trace, _ = _kernels()
         previous = self._threads()
         try:
-            return trace(self._appearance.handle, origins, directions)
+            return _trace(intersect16_address(), self._appearance.handle, origins, directions)
         finally:
             numba.set_num_threads(previous)
 
@@ -388,10 +398,10 @@ class MeshRenderer:
         # pixel centres' ray coordinates (x / z, y / z) in the camera frame
         ray_x = ((np.arange(width) + 0.5 - k[0, 2]) / k[0, 0]).astype(np.float32)
         ray_y = ((np.arange(height) + 0.5 - k[1, 2]) / k[1, 1]).astype(np.float32)
-        _, render = _kernels()
         previous = self._threads()
         try:
-            render(
+            _render(
+                intersect16_address(),
                 self._appearance.handle,
                 self._semantic.handle if self._semantic is not None else 0,
                 _COHERENT.ctypes.data,
