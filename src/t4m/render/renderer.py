@@ -19,7 +19,9 @@ loops are compiled at the first render of a process (a few seconds).
 
 from __future__ import annotations
 
+import contextlib
 import os
+from collections.abc import Iterator
 from typing import NamedTuple
 
 import numba
@@ -347,11 +349,17 @@ class MeshRenderer:
             self._semantic = EmbreeScene(scene.semantic.vertices, scene.semantic.faces, robust)
             self._face_object = np.asarray(scene.semantic.face_object, np.int64)
         self._label = np.ascontiguousarray(scene.object_label, dtype=np.int64)
+        self._intersect = intersect16_address()
 
-    def _threads(self) -> int:
+    @contextlib.contextmanager
+    def _threads(self) -> Iterator[None]:
+        """numba's loops run on :attr:`workers` threads inside the block (the caller's count after it)."""
         previous = numba.get_num_threads()
         numba.set_num_threads(self.workers)
-        return previous
+        try:
+            yield
+        finally:
+            numba.set_num_threads(previous)
 
     def distance(self, origins: np.ndarray, directions: np.ndarray) -> np.ndarray:
         """``(n,)`` float32 ray parameter of the nearest appearance-mesh hit (``inf`` where none).
@@ -363,11 +371,8 @@ class MeshRenderer:
         directions = np.ascontiguousarray(directions, np.float32).reshape(-1, 3)
         if origins.shape != directions.shape:
             raise ValueError(f"origins {origins.shape} and directions {directions.shape} must match")
-        previous = self._threads()
-        try:
-            return _trace(intersect16_address(), self._appearance.handle, origins, directions)
-        finally:
-            numba.set_num_threads(previous)
+        with self._threads():
+            return _trace(self._intersect, self._appearance.handle, origins, directions)
 
     def render(
         self,
@@ -398,10 +403,9 @@ class MeshRenderer:
         # pixel centres' ray coordinates (x / z, y / z) in the camera frame
         ray_x = ((np.arange(width) + 0.5 - k[0, 2]) / k[0, 0]).astype(np.float32)
         ray_y = ((np.arange(height) + 0.5 - k[1, 2]) / k[1, 1]).astype(np.float32)
-        previous = self._threads()
-        try:
+        with self._threads():
             _render(
-                intersect16_address(),
+                self._intersect,
                 self._appearance.handle,
                 self._semantic.handle if self._semantic is not None else 0,
                 _COHERENT.ctypes.data,
@@ -418,8 +422,6 @@ class MeshRenderer:
                 objects,
                 label,
             )
-        finally:
-            numba.set_num_threads(previous)
         return RenderedFrames(
             rgb=torch.from_numpy(rgb),
             depth=torch.from_numpy(depth),
