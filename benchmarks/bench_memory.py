@@ -16,13 +16,16 @@ the device has native bf16 (``--bf16`` forces it elsewhere, ``--no-bf16`` skips 
 trains in float32: the ratios that answer "how much faster than what I would otherwise run" are against
 ``published`` in float32; ``published`` under autocast is shown beside them.
 
-Each measurement runs in a fresh subprocess: one untimed warm-up step, then one timed step; the modes take
-turns, ``--repeats`` rounds of them (so that a change of load on a shared machine hits every mode alike), and
-each mode reports its median round. Peak memory = ``ru_maxrss`` at the end minus ``ru_maxrss``
+Each measurement runs in a fresh subprocess: ``--warmup`` untimed steps (2), then one timed step; the modes
+take turns, ``--repeats`` rounds of them (so that a change of load on a shared machine hits every mode alike),
+and each mode reports its median round. t4m's modes keep freed host memory for reuse, as ``t4m-train`` does
+(:mod:`t4m.host_memory`), the published modes run with the allocator's defaults, as the published code does;
+``--keep-freed-memory all`` times the published modes with t4m's setting too (like for like), ``none`` every
+mode with the defaults. Peak memory = ``ru_maxrss`` at the end minus ``ru_maxrss``
 after setup (inputs and modules built), i.e. the extra resident memory forward + backward needed; on CUDA,
 ``torch.cuda.max_memory_allocated`` minus the allocation after setup. FLOPs are counted with
-``torch.utils.flop_counter.FlopCounterMode`` during the (untimed) warm-up run; the achieved fraction of the
-machine's matrix-multiply peak uses the best float32 (bf16) ``torch.mm`` GFLOP/s measured here.
+``torch.utils.flop_counter.FlopCounterMode`` during the first (untimed) warm-up step; the achieved fraction of
+the machine's matrix-multiply peak uses the best float32 (bf16) ``torch.mm`` GFLOP/s measured here.
 
     python benchmarks/bench_memory.py            # everything (several minutes on 2 CPU cores)
     python benchmarks/bench_memory.py --quick    # fewer points for the scaling table
@@ -49,7 +52,13 @@ import time
 from pathlib import Path
 
 import torch
-from workers import interleaved, run_worker  # benchmarks/workers.py, beside this script
+from workers import (  # benchmarks/workers.py, beside this script
+    add_run_options,
+    interleaved,
+    run_worker,
+    set_up_allocator,
+    worker_options,
+)
 
 from t4m.compat.maxh import pixels_to_published_indices
 from t4m.devices import bf16_supported
@@ -101,6 +110,7 @@ def worker(args: argparse.Namespace) -> dict[str, float]:
         return mm_flop(a_shape, b_shape)
 
     device = torch.device(args.device)
+    kept = set_up_allocator(args, published=args.mode == "published")
     if device.type == "cpu":
         limit_address_space()
     torch.manual_seed(0)
@@ -130,6 +140,8 @@ def worker(args: argparse.Namespace) -> dict[str, float]:
     counter = FlopCounterMode(display=False)
     with counter:
         step()  # warm-up, untimed
+    for _ in range(args.warmup - 1):
+        step()
     times = []
     for _ in range(args.steps):
         start = time.perf_counter()
@@ -139,6 +151,7 @@ def worker(args: argparse.Namespace) -> dict[str, float]:
         "seconds": statistics.median(times),
         "peak_bytes": max(peak_bytes(device) - base, 0),
         "flops": float(counter.get_total_flops()),
+        "keeps_freed_memory": kept,
         **computed,
     }
 
@@ -184,7 +197,7 @@ def measure(
     cmd = [
         sys.executable, __file__, "--worker", "--mode", mode, "--frames", str(frames), "--map", str(side),
         "--memory", args.memory, "--observed", str(args.observed), "--steps", "1",
-        "--device", args.device, "--bf16" if bf16 else "--no-bf16",
+        "--device", args.device, "--bf16" if bf16 else "--no-bf16", *worker_options(args),
     ]  # fmt: skip
     name = label(mode, bf16)
     result = run_worker(cmd, f"{name} T={frames} map={side}")
@@ -243,6 +256,7 @@ def main() -> None:
         help="also time published and fast under bf16 autocast (default: where the device has native bf16)",
     )
     parser.add_argument("--quick", action="store_true", help="fewer points in the scaling table")
+    add_run_options(parser)
     parser.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
     parser.add_argument("--steps", type=int, default=1, help=argparse.SUPPRESS)  # timed steps of a worker
     parser.add_argument("--mode", default="fast", choices=MODES, help=argparse.SUPPRESS)
@@ -256,7 +270,8 @@ def main() -> None:
     print(
         f"memory {args.memory} + decoder, T={args.frames}, map {args.map}x{args.map}, features 64x120x160, "
         f"image 480x640, hidden 256, {args.observed:.0%} of the cells observed per frame, {args.repeats} "
-        f"rounds, device {device}, {torch.get_num_threads()} threads, bf16 runs: {with_bf16}",
+        f"rounds, device {device}, {torch.get_num_threads()} threads, bf16 runs: {with_bf16}, {args.warmup} "
+        f"warm-up steps, freed host memory kept by: {args.keep_freed_memory}",
         flush=True,
     )
     peaks = {False: gemm_peak_gflops(device, torch.float32)}
@@ -337,6 +352,8 @@ def main() -> None:
         "bf16_gemm_peak_fraction": peak_fraction("fast_bf16", True) if with_bf16 else None,
         "published_gemm_peak_fraction": peak_fraction("published", False),
         "extrapolated_from_frames": extrapolated or None,
+        "keep_freed_memory": args.keep_freed_memory,
+        "modes_keeping_freed_memory": [k for k, r in results.items() if r and r["keeps_freed_memory"]],
         "speedup_vs_published": ratio("published", "fast", "seconds"),
         "bf16_speedup_vs_published": ratio("published", "fast_bf16", "seconds"),
         "bf16_speedup_vs_published_bf16": ratio("published_bf16", "fast_bf16", "seconds"),

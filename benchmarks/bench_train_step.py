@@ -15,8 +15,11 @@ Defaults are the paper's setting: MiT-B2 + BAM, 1 crop of 20 frames at 480x640 i
 
 each in float32, and also under bf16 autocast (Lightning's ``bf16-mixed``) where the device has native bf16
 (``--bf16`` forces it elsewhere, ``--no-bf16`` skips it). Same model, weights and inputs in every mode. Each
-measurement runs in a fresh subprocess (one untimed warm-up step, in which AdamW creates its state, then one
-timed step); the modes take turns, ``--repeats`` rounds of them, and each reports its median round.
+measurement runs in a fresh subprocess (``--warmup`` untimed steps, 2 by default, in the first of which AdamW
+creates its state, then one timed step); the modes take turns, ``--repeats`` rounds of them, and each reports
+its median round. t4m's modes keep freed host memory for reuse, as ``t4m-train`` does
+(:mod:`t4m.host_memory`), the published modes run with the allocator's defaults, as the published code does;
+``--keep-freed-memory all`` gives the published modes t4m's setting too (like for like), ``none`` no mode.
 
     python benchmarks/bench_train_step.py --frames 4            # the issue's CPU comparison (T = 4)
     python benchmarks/bench_train_step.py                       # paper size (T = 20)
@@ -43,7 +46,13 @@ import time
 
 import hydra
 import torch
-from workers import interleaved, run_worker  # benchmarks/workers.py, beside this script
+from workers import (  # benchmarks/workers.py, beside this script
+    add_run_options,
+    interleaved,
+    run_worker,
+    set_up_allocator,
+    worker_options,
+)
 
 import t4m  # noqa: F401  (registers the backbones)
 from t4m.cli.config import model_option
@@ -129,6 +138,7 @@ def attach(model: Trans4Map, timeline: Timeline) -> None:
 def worker(args: argparse.Namespace) -> dict[str, object]:
     """One measurement in this (fresh) process."""
     device = torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    kept = set_up_allocator(args, published=args.mode == "published")
     torch.manual_seed(0)
     model = build_trans4map(args.backbone, args.memory, (args.map, args.map), args.resolution).to(device)
     inputs = synthetic_inputs(args, device)
@@ -188,7 +198,8 @@ def worker(args: argparse.Namespace) -> dict[str, object]:
         torch.cuda.synchronize(device)
         torch.cuda.reset_peak_memory_stats(device)
     base = torch.cuda.memory_allocated(device) if device.type == "cuda" else peak()
-    step()  # warm-up (AdamW creates its state here)
+    for _ in range(args.warmup):  # untimed (AdamW creates its state in the first)
+        step()
     runs = [step() for _ in range(args.steps)]
     totals = [sum(r.values()) for r in runs]
     median = totals.index(statistics.median_high(totals))  # the median step, with its phases
@@ -198,6 +209,7 @@ def worker(args: argparse.Namespace) -> dict[str, object]:
         "peak_bytes": max(peak() - base, 0),
         "process_peak_bytes": peak(),
         "params_m": sum(p.numel() for p in model.parameters()) / 1e6,
+        "keeps_freed_memory": kept,
         **computed,
     }
 
@@ -209,6 +221,7 @@ def label(mode: str, bf16: bool) -> str:
 def measure(mode: str, bf16: bool, args: argparse.Namespace) -> dict | None:
     """Run one measurement in a fresh subprocess; None if it failed (e.g. out of memory)."""
     cmd = [sys.executable, __file__, "--worker", "--mode", mode, "--bf16" if bf16 else "--no-bf16"]
+    cmd += worker_options(args)
     for key in ("backbone", "memory", "batch", "frames", "height", "width", "map", "resolution"):
         cmd += [f"--{key}", str(getattr(args, key))]
     result = run_worker(cmd, label(mode, bf16))
@@ -246,6 +259,7 @@ def main() -> None:
         default=None,
         help="also time both modes under bf16 autocast (default: where the device has native bf16)",
     )
+    add_run_options(parser)
     parser.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
     parser.add_argument("--steps", type=int, default=1, help=argparse.SUPPRESS)  # timed steps of a worker
     parser.add_argument("--mode", default="t4m", choices=MODES, help=argparse.SUPPRESS)
@@ -260,7 +274,8 @@ def main() -> None:
     print(
         f"{args.backbone} + {args.memory}, batch {args.batch} x {args.frames} frames of "
         f"{args.height}x{args.width}, map {args.map}x{args.map} at {args.resolution} m, {args.repeats} "
-        f"rounds, device {name}, {torch.get_num_threads()} threads, bf16 runs: {with_bf16}",
+        f"rounds, device {name}, {torch.get_num_threads()} threads, bf16 runs: {with_bf16}, {args.warmup} "
+        f"warm-up steps, freed host memory kept by: {args.keep_freed_memory}",
         flush=True,
     )
     runs = [(mode, False) for mode in MODES] + ([(mode, True) for mode in MODES] if with_bf16 else [])
@@ -299,6 +314,8 @@ def main() -> None:
         "image": [args.height, args.width],
         "map": args.map,
         "params_m": next((round(r["params_m"], 2) for r in results.values() if r is not None), None),
+        "keep_freed_memory": args.keep_freed_memory,
+        "modes_keeping_freed_memory": [k for k, r in results.items() if r and r["keeps_freed_memory"]],
         "published_seconds": get("published", "seconds"),
         "t4m_seconds": get("t4m", "seconds"),
         "published_bf16_seconds": get("published_bf16", "seconds"),

@@ -3,10 +3,53 @@ own), the modes taking turns."""
 
 from __future__ import annotations
 
+import argparse
 import json
 import statistics
 import subprocess
 from collections.abc import Callable, Sequence
+
+from t4m.host_memory import keep_freed_memory
+
+KEEP_FREED_MEMORY = ("t4m", "all", "none")
+"""Which modes run with freed host memory kept for reuse (:mod:`t4m.host_memory`, as ``t4m-train`` runs)."""
+
+
+def _steps(text: str) -> int:
+    value = int(text)
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"needs at least 1 step, got {value}")
+    return value
+
+
+def add_run_options(parser: argparse.ArgumentParser) -> None:
+    """The options every benchmark shares: warm-up steps, the host allocator of the modes."""
+    parser.add_argument(
+        "--warmup",
+        type=_steps,
+        default=2,
+        help="untimed steps before the timed one in every mode (default 2)",
+    )
+    parser.add_argument(
+        "--keep-freed-memory",
+        choices=KEEP_FREED_MEMORY,
+        default="t4m",
+        help="which modes keep freed host memory for reuse (t4m.host_memory: t4m-train does, the published "
+        "code does not): t4m's modes (default), all (the published modes too: like for like), none",
+    )
+
+
+def worker_options(args: argparse.Namespace) -> list[str]:
+    """The shared options, passed on to a worker subprocess."""
+    return ["--warmup", str(args.warmup), "--keep-freed-memory", args.keep_freed_memory]
+
+
+def set_up_allocator(args: argparse.Namespace, published: bool) -> bool:
+    """In a worker: keep freed host memory if ``--keep-freed-memory`` says so for its mode (published or
+    t4m's); whether it is kept."""
+    if args.keep_freed_memory == "all" or (args.keep_freed_memory == "t4m" and not published):
+        return keep_freed_memory()
+    return False
 
 
 def run_worker(cmd: list[str], name: str) -> dict | None:

@@ -8,6 +8,7 @@ defaults:
 
 task_name: eval
 seed: 9876
+keep_freed_memory: true   # freed host memory stays with the process for the next step (no page faults; glibc)
 ckpt_path: ???
 split: val
 # Take the data config stored in the checkpoint (true) or the one composed here (false).

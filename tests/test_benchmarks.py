@@ -9,6 +9,7 @@ import sys
 from pathlib import Path
 
 from tests.conftest import REPO
+from tests.test_host_memory import GLIBC
 
 
 def run_benchmark(script: str, args: list[str], tmp_path: Path) -> dict:
@@ -26,7 +27,7 @@ def run_benchmark(script: str, args: list[str], tmp_path: Path) -> dict:
 
 
 def test_bench_memory_against_published(tmp_path: Path) -> None:
-    args = ["--frames", "4", "--map", "12", "--repeats", "1", "--quick", "--bf16"]  # quick: T = 4 only
+    args = ["--frames", "4", "--map", "12", "--repeats", "1", "--quick", "--bf16", "--warmup", "1"]  # T = 4
     result = run_benchmark("bench_memory.py", args, tmp_path)
     for key in (
         "published_seconds",
@@ -42,13 +43,19 @@ def test_bench_memory_against_published(tmp_path: Path) -> None:
         "published_bf16": "bfloat16",
         "fast_bf16": "bfloat16",
     }
+    kept = ["fast", "checkpoint", "fast_bf16"] if GLIBC else []  # as t4m-train runs
+    assert result["modes_keeping_freed_memory"] == kept
 
 
 def test_bench_train_step_against_published(tmp_path: Path) -> None:
     args = ["--backbone", "mit_b0", "--frames", "2", "--height", "32", "--width", "48", "--map", "12"]
     result = run_benchmark(
-        "bench_train_step.py", [*args, "--resolution", "0.1", "--repeats", "1", "--bf16"], tmp_path
+        "bench_train_step.py",
+        [*args, "--resolution", "0.1", "--repeats", "1", "--bf16", "--keep-freed-memory", "all"],
+        tmp_path,
     )
+    kept = ["published", "t4m", "published_bf16", "t4m_bf16"] if GLIBC else []
+    assert result["modes_keeping_freed_memory"] == kept
     assert result["speedup_vs_published"] > 0 and result["bf16_speedup_vs_published"] > 0
     assert result["logits_dtype"] == {
         "published": "float32",

@@ -13,6 +13,7 @@ from lightning.fabric.plugins.environments import SLURMEnvironment
 from lightning.pytorch.callbacks import LearningRateMonitor
 from omegaconf import DictConfig, OmegaConf
 
+from t4m.host_memory import keep_freed_memory
 from t4m.training.checkpoints import SafeCheckpointIO
 from t4m.training.precision import resolve_precision
 
@@ -45,6 +46,14 @@ def model_option(
         raise FileNotFoundError(f"no config {path}: {group} options are the yaml files in {path.parent}")
     tree = OmegaConf.create({"model": {"modality": modality, group: OmegaConf.load(path)}})
     return OmegaConf.to_container(tree.model[group], resolve=True)
+
+
+def configure_host(cfg: DictConfig) -> None:
+    """The run's process-wide settings: with ``keep_freed_memory`` (default true), freed host memory stays
+    with the process for the next step instead of being mapped again page by page
+    (:func:`t4m.host_memory.keep_freed_memory`; nothing changes on C libraries other than glibc)."""
+    if cfg.get("keep_freed_memory", True) and keep_freed_memory():
+        log.debug("freed host memory is kept for reuse (glibc malloc: no mmap, no trimming)")
 
 
 def instantiate_group(cfg: DictConfig | None) -> list[Any]:

@@ -22,7 +22,7 @@ import torch
 from omegaconf import DictConfig, OmegaConf
 from rich.console import Console
 
-from t4m.cli.config import build_trainer, config_dir
+from t4m.cli.config import build_trainer, config_dir, configure_host
 from t4m.compat.formats import read_t4m_checkpoint
 from t4m.constants import CLASS_NAMES
 from t4m.evaluation import evaluate_tours, floor_tours, format_floor_rich, has_whole_floor, resolve_device
@@ -60,6 +60,7 @@ def evaluate(cfg: DictConfig) -> dict[str, Any]:
     Crop mode returns :meth:`MapMetrics.compute <t4m.metrics.MapMetrics.compute>`'s dict; whole-floor mode
     returns :func:`t4m.evaluation.evaluate_tours`'s (the same keys plus ``mbf1``, ``bf1``, ``scenes``).
     """
+    configure_host(cfg)
     checkpoint = load_checkpoint(cfg.ckpt_path)
     run_cfg = OmegaConf.create(checkpoint[CONFIG_KEY])
     model_cfg = run_cfg.model

@@ -23,7 +23,7 @@ from lightning.pytorch.utilities.exceptions import SIGTERMException
 from omegaconf import DictConfig, OmegaConf
 from rich.console import Console
 
-from t4m.cli.config import build_trainer, config_dir, instantiate_group
+from t4m.cli.config import build_trainer, config_dir, configure_host, instantiate_group
 from t4m.compat.formats import read_t4m_checkpoint
 from t4m.constants import CLASS_NAMES
 from t4m.evaluation import evaluate_tours, flatten_floor_metrics, floor_tours, has_whole_floor
@@ -52,6 +52,7 @@ def train(cfg: DictConfig) -> dict[str, Any]:
     ``test=true`` and the training resources under ``resources/``, see
     :class:`~t4m.training.resources.ResourceMonitor`) into the run folder for ``t4m-tables``.
     """
+    configure_host(cfg)
     L.seed_everything(cfg.seed, workers=True)
     output_dir = Path(cfg.paths.output_dir)
     ckpt_path = resume_checkpoint(cfg.get("ckpt_path"), output_dir)
