@@ -174,7 +174,10 @@ class _Kernel:
         return self.buffer(name, x.shape[0], x.shape[1]).copy_(x)
 
     def gradients(self, shapes: Sequence[Sequence[int]]) -> list[Tensor]:
-        """The parameter gradients summed over the steps so far (zeros of ``shapes`` the first time)."""
+        """The parameter gradients summed over the steps so far (zeros of ``shapes`` the first time).
+
+        The weights' gradients are summed transposed, (inputs, G) = ``inputs^T @ grad``: the layout in which
+        these long products (n rows summed into a small matrix) run fastest (up to 1.9x on the CPU)."""
         if self.grads is None:
             self.grads = [
                 torch.zeros(*shape, dtype=self.state_dtype, device=self.ws.device) for shape in shapes
@@ -246,10 +249,12 @@ class _GRULayerKernel(_Kernel):
             grad_operand = self.stacked_backward(d)
             grad_h.add_(self.widened("grad_h_wide", grad_operand[:, x.shape[1] : x.shape[1] + hidden]))
             return (grad_operand[:, : x.shape[1]] if need_x else None), grad_h
-        grad_w_in, grad_w_hh, grad_b_hn = self.gradients([self.w_in.shape, self.w_hh.shape, self.b_hn.shape])
-        grad_w_in.addmm_(d[:, : 3 * hidden].t(), x)
-        grad_w_hh[: 2 * hidden].addmm_(d[:, : 2 * hidden].t(), h)
-        grad_w_hh[2 * hidden :].addmm_(d_hn.t(), h)
+        grad_w_in, grad_w_hh, grad_b_hn = self.gradients(  # transposed: (C + 1, 3H), (H, 3H)
+            [self.w_in.t().shape, self.w_hh.t().shape, self.b_hn.shape]
+        )
+        grad_w_in.addmm_(x.t(), d[:, : 3 * hidden])
+        grad_w_hh[:, : 2 * hidden].addmm_(h.t(), d[:, : 2 * hidden])
+        grad_w_hh[:, 2 * hidden :].addmm_(h.t(), d_hn)
         grad_b_hn.add_(d_hn.sum(0))
         grad_h.addmm_(d[:, : 2 * hidden], self.w_hh[: 2 * hidden]).addmm_(d_hn, self.w_hh[2 * hidden :])
         if not need_x:
@@ -267,7 +272,7 @@ class _GRULayerKernel(_Kernel):
             states = stacked[inputs + 1 : inputs + 1 + hidden]
             w_hh = torch.cat((states[:, : 2 * hidden], states[:, 3 * hidden :]), dim=1).t()
         else:
-            w_in, w_hh, b_hn = self.grads
+            w_in, w_hh, b_hn = self.grads[0].t(), self.grads[1].t(), self.grads[2]
         b_ih = w_in[:, inputs]
         return (
             w_in[:, :inputs].contiguous(),
@@ -380,9 +385,9 @@ class _LSTMKernel(_Kernel):
             grad_operand = self.stacked_backward(d)
             grad_h_prev = self.widened("grad_h", grad_operand[:, x.shape[1] : x.shape[1] + hidden])
             return (grad_operand[:, : x.shape[1]] if need_x else None), (grad_h_prev, grad_c_prev)
-        grad_w_in, grad_w_hh = self.gradients([self.w_in.shape, self.w_hh.shape])
-        grad_w_in.addmm_(d.t(), x)
-        grad_w_hh.addmm_(d.t(), h)
+        grad_w_in, grad_w_hh = self.gradients([self.w_in.t().shape, self.w_hh.t().shape])  # transposed
+        grad_w_in.addmm_(x.t(), d)
+        grad_w_hh.addmm_(h.t(), d)
         grad_h_prev = torch.mm(d, self.w_hh, out=self.buffer("grad_h", rows, hidden))
         grad_x = torch.mm(d, self.w_in, out=self.buffer("grad_x", *x.shape)) if need_x else None
         return grad_x, (grad_h_prev, grad_c_prev)
@@ -396,7 +401,7 @@ class _LSTMKernel(_Kernel):
             (stacked,) = self.grads
             w_in, w_hh = stacked[: inputs + 1].t(), stacked[inputs + 1 : inputs + 1 + hidden].t()
         else:
-            w_in, w_hh = self.grads
+            w_in, w_hh = self.grads[0].t(), self.grads[1].t()
         bias = w_in[:, inputs]
         return w_in[:, :inputs].contiguous(), w_hh.contiguous(), bias.clone(), bias.clone()
 
@@ -429,8 +434,8 @@ class _ReplaceKernel(_Kernel):
             self.operand(x)  # the forward's operand, for the weights' gradient
             grad_operand = self.stacked_backward(grad)
             return (grad_operand[:, : x.shape[1]] if need_x else None), (None,)
-        (grad_weight,) = self.gradients([self.weight.shape])
-        grad_weight.addmm_(grad.t(), x)
+        (grad_weight,) = self.gradients([self.weight.t().shape])  # transposed: (C + 1, H)
+        grad_weight.addmm_(x.t(), grad)
         grad_x = torch.mm(grad, self.weight, out=self.buffer("grad_x", *x.shape)) if need_x else None
         return grad_x, (None,)
 
@@ -439,7 +444,7 @@ class _ReplaceKernel(_Kernel):
         if self.grads is None:
             return (None, None)
         inputs = self.linear.in_features
-        weight = self.grads[0] if not self.low else self.grads[0][: inputs + 1].t()
+        weight = self.grads[0][: inputs + 1].t()  # either layout is transposed, (C + 1 [+ pad], H)
         return weight[:, :inputs].contiguous(), weight[:, inputs].clone()
 
 
