@@ -54,6 +54,7 @@ from pathlib import Path
 import torch
 from workers import (  # benchmarks/workers.py, beside this script
     add_run_options,
+    allocator_summary,
     interleaved,
     run_worker,
     set_up_allocator,
@@ -352,8 +353,7 @@ def main() -> None:
         "bf16_gemm_peak_fraction": peak_fraction("fast_bf16", True) if with_bf16 else None,
         "published_gemm_peak_fraction": peak_fraction("published", False),
         "extrapolated_from_frames": extrapolated or None,
-        "keep_freed_memory": args.keep_freed_memory,
-        "modes_keeping_freed_memory": [k for k, r in results.items() if r and r["keeps_freed_memory"]],
+        **allocator_summary(args, results),
         "speedup_vs_published": ratio("published", "fast", "seconds"),
         "bf16_speedup_vs_published": ratio("published", "fast_bf16", "seconds"),
         "bf16_speedup_vs_published_bf16": ratio("published_bf16", "fast_bf16", "seconds"),

@@ -48,6 +48,7 @@ import hydra
 import torch
 from workers import (  # benchmarks/workers.py, beside this script
     add_run_options,
+    allocator_summary,
     interleaved,
     run_worker,
     set_up_allocator,
@@ -314,8 +315,7 @@ def main() -> None:
         "image": [args.height, args.width],
         "map": args.map,
         "params_m": next((round(r["params_m"], 2) for r in results.values() if r is not None), None),
-        "keep_freed_memory": args.keep_freed_memory,
-        "modes_keeping_freed_memory": [k for k, r in results.items() if r and r["keeps_freed_memory"]],
+        **allocator_summary(args, results),
         "published_seconds": get("published", "seconds"),
         "t4m_seconds": get("t4m", "seconds"),
         "published_bf16_seconds": get("published_bf16", "seconds"),

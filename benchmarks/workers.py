@@ -52,6 +52,14 @@ def set_up_allocator(args: argparse.Namespace, published: bool) -> bool:
     return False
 
 
+def allocator_summary(args: argparse.Namespace, results: dict[str, dict | None]) -> dict[str, object]:
+    """The JSON line's record of the allocator: the policy, and the modes whose workers kept freed memory."""
+    return {
+        "keep_freed_memory": args.keep_freed_memory,
+        "modes_keeping_freed_memory": [k for k, r in results.items() if r and r["keeps_freed_memory"]],
+    }
+
+
 def run_worker(cmd: list[str], name: str) -> dict | None:
     """Run ``cmd``; its last stdout line parsed as JSON, or None (with the error's last line printed) if it
     failed, e.g. out of memory."""
