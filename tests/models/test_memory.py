@@ -292,6 +292,62 @@ def test_low_precision_products_follow_full_precision(name):
         assert ((g - e).norm() / e.norm()) < 1e-5
 
 
+@pytest.mark.parametrize("products", [None, torch.float32])
+@pytest.mark.parametrize("name", ["bam", "gru_2cells", "lstm", "replace"])
+def test_rows_of_the_zero_initial_state_skip_hidden_products(name, products):
+    # initial=None lets the kernels skip the hidden-side products of first observations; given zero states
+    # they run on every row: same states and gradients (float32 products: the bf16 code path's GEMM split)
+    features, indices, image_size, map_size = make_inputs(steps=4, seed=23)
+    memory = build_memory(name, in_channels=5, hidden_size=8).double()
+    for param in memory.parameters():
+        nn.init.normal_(param, std=0.5)
+    features.requires_grad_(True)
+    params = [features, *memory.parameters()]
+    rows = indices.shape[0] * indices.shape[2]
+
+    def run(initial):
+        observed = gather_observed(features, indices, image_size)
+        directions = memory.directions()
+        start = None if initial is None else scan_module.zero_states(directions, rows, features)
+        states = scan(directions, observed, rows, start, products=products)
+        return memory.finish(directions, states, indices.shape[0], map_size)
+
+    skipping, reference = run(None), run("zeros")
+    weights = torch.randn_like(reference)
+    got = torch.autograd.grad((skipping * weights).sum(), params)
+    expected = torch.autograd.grad((reference * weights).sum(), params)
+    tolerance = 1e-12 if products is None else 1e-6  # float32 products: the split GEMMs round differently
+    assert ((skipping - reference).norm() / reference.norm()) < tolerance
+    for g, e in zip(got, expected, strict=True):
+        assert ((g - e).norm() / e.norm()) < tolerance
+
+
+def test_first_observations_come_last_in_each_direction():
+    cells = (torch.tensor([4, 1, 2]), torch.tensor([2, 3, 4]), torch.tensor([0, 3]))
+    forward, backward = scan_module._step_rows(
+        [scan_module.Direction(_Rule(), reverse=False), scan_module.Direction(_Rule(), reverse=True)],
+        cells,
+        num_rows=5,
+        zero_initial=True,
+    )
+    assert [(s.rows.tolist(), s.kept) for s in forward] == [([4, 1, 2], 0), ([2, 4, 3], 2), ([3, 0], 1)]
+    assert [(s.rows.tolist(), s.kept) for s in backward] == [([4, 2, 1], 2), ([3, 2, 4], 1), ([0, 3], 0)]
+    for steps in (forward, backward):
+        for step, frame in zip(steps, cells, strict=True):
+            if step.take is not None:
+                assert torch.equal(frame[step.take], step.rows) and torch.equal(step.rows[step.back], frame)
+    lstm = scan_module.Direction(_Rule(skips=False), reverse=False)
+    (kept,) = scan_module._step_rows([lstm], cells, num_rows=5, zero_initial=True)
+    assert [s.kept for s in kept] == [3, 3, 2] and all(s.take is None for s in kept)
+
+
+class _Rule:
+    """Just what the plan reads of a rule."""
+
+    def __init__(self, skips: bool = True) -> None:
+        self.skips_zero_states = skips
+
+
 def test_bf16_memory_and_decoder_logits_match_float32():
     # the benchmark's inputs at a small size: 64-channel features at 1/4 of the image, a quarter of the
     # cells seen per frame, hidden 256, BAM + decoder with the published initialisation

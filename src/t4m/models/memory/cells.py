@@ -21,6 +21,12 @@ the steps in ``parameter_grads``), written out by hand: a step recomputes its ga
 and the features (nothing of gate size is kept between forward and backward) and runs each product once,
 with no autograd graph (whose slicing backward zero-fills full-size tensors at every step).
 
+Rows whose previous state is zero (cells observed for the first time, from a zero initial state) skip the
+hidden-side products: a kernel of a rule with ``skips_zero_states`` takes the n rows' features and only the
+first m <= n rows' previous states, the last n - m rows' states being zero. Their hidden-side products are
+``0 @ W_hh^T = 0`` (and add nothing to the weights' gradients), so only the biases remain; the GRU's
+hidden-side GEMMs, the larger part of a step (H = 256 against C = 64 inputs), then run on m rows.
+
 Precision: the matrix products run in ``product_dtype`` (the autocast dtype under mixed precision: bf16 or
 fp16 operands, float32 accumulation inside the GEMM) and their results are added up in ``state_dtype``; the
 biases, gate nonlinearities, state updates and parameter gradients stay in ``state_dtype`` (float32, or
@@ -145,29 +151,54 @@ class _Kernel:
         pad = blocks[0].new_zeros(-rows % OPERAND_ALIGN, blocks[0].shape[1])
         return torch.cat((*blocks, pad)).to(self.dtype)
 
-    def operand(self, *parts: Tensor) -> Tensor:
-        """``[x | 1 | h | 0]`` (n, rows of :attr:`stacked`) in the products' dtype."""
-        out = self.buffer("operand", parts[0].shape[0], self.stacked.shape[0], low=True)
-        start = 0
-        for part in parts:
-            out[:, start : start + part.shape[1]].copy_(part)
-            start += part.shape[1]
+    def operand(self, x: Tensor, *states: Tensor) -> Tensor:
+        """``[x | 1 | h | 0]`` (n, rows of :attr:`stacked`) in the products' dtype, of features ``[x | 1]``
+        (n rows) and previous states (m rows each; the state columns of the last n - m rows are not written:
+        :meth:`stacked_product` reads only their feature columns)."""
+        out = self.buffer("operand", x.shape[0], self.stacked.shape[0], low=True)
+        out[:, : x.shape[1]].copy_(x)
+        start = x.shape[1]
+        for state in states:
+            out[: state.shape[0], start : start + state.shape[1]].copy_(state)
+            start += state.shape[1]
         out[:, start:].zero_()
         return out
 
-    def stacked_product(self, out: Tensor, *parts: Tensor) -> Tensor:
-        """``out`` (n, G) = ``[x | 1 | h | 0] @ stacked``: the products and biases in one low-precision GEMM,
-        converted to the states' dtype."""
+    def stacked_product(self, out: Tensor, x: Tensor, *states: Tensor) -> Tensor:
+        """``out`` (n, G) = ``[x | 1 | h | 0] @ stacked``: the products and biases in one low-precision GEMM
+        (for the last n - m rows, whose states are zero, ``[x | 1] @ stacked[:C + 1]``), converted to the
+        states' dtype."""
         product = self.buffer("product", out.shape[0], out.shape[1], low=True)
-        return out.copy_(torch.mm(self.operand(*parts), self.stacked, out=product))
+        operand = self.operand(x, *states)
+        kept, width = _rows_with_state(x, states), self.aligned(x.shape[1])
+        torch.mm(operand[:kept], self.stacked, out=product[:kept])
+        if kept < x.shape[0]:
+            operand[kept:, x.shape[1] : width].zero_()
+            torch.mm(operand[kept:, :width], self.stacked[:width], out=product[kept:])
+        return out.copy_(product)
 
-    def stacked_backward(self, grad: Tensor) -> Tensor:
-        """From the gradient (n, G) of the last :meth:`stacked_product`: add the stacked weights' gradient to
-        :attr:`grads` and return the operand's gradient (n, width), in the products' dtype."""
+    def aligned(self, width: int) -> int:
+        """The first ``width`` columns of the operand, rounded up to a multiple of :data:`OPERAND_ALIGN`:
+        the columns a GEMM of the feature columns alone takes (torch's CPU bf16 GEMM reads a column slice's
+        operand up to such a multiple, so the columns past ``width`` are zeroed, not left to the slice)."""
+        return min(-(-width // OPERAND_ALIGN) * OPERAND_ALIGN, self.stacked.shape[0])
+
+    def stacked_backward(self, grad: Tensor, width: int, kept: int) -> Tensor:
+        """From the gradient (n, G) of the last :meth:`stacked_product` (features of ``width`` columns, states
+        of ``kept`` rows): add the stacked weights' gradient to :attr:`grads` and return the operand's
+        gradient (n, width of :attr:`stacked`; for the last n - kept rows only the features' columns), in the
+        products' dtype."""
+        width = self.aligned(width)
         grad_low = self.buffer("grad_low", *grad.shape, low=True).copy_(grad)
         operand = self.buffer("operand", grad.shape[0], self.stacked.shape[0], low=True)
-        self.gradients([self.stacked.shape])[0].add_(torch.mm(operand.t(), grad_low))
-        return torch.mm(grad_low, self.stacked.t(), out=self.buffer("grad_operand", *operand.shape, low=True))
+        (summed,) = self.gradients([self.stacked.shape])
+        out = self.buffer("grad_operand", *operand.shape, low=True)
+        summed.add_(torch.mm(operand[:kept].t(), grad_low[:kept]))
+        torch.mm(grad_low[:kept], self.stacked.t(), out=out[:kept])
+        if kept < grad.shape[0]:
+            summed[:width].add_(torch.mm(operand[kept:, :width].t(), grad_low[kept:]))
+            torch.mm(grad_low[kept:], self.stacked[:width].t(), out=out[kept:, :width])
+        return out
 
     def widened(self, name: str, x: Tensor) -> Tensor:
         """A workspace copy of the low-precision ``x`` in the states' dtype."""
@@ -183,6 +214,11 @@ class _Kernel:
                 torch.zeros(*shape, dtype=self.state_dtype, device=self.ws.device) for shape in shapes
             ]
         return self.grads
+
+
+def _rows_with_state(x: Tensor, states: Sequence[Tensor]) -> int:
+    """m: the rows of ``x`` (the first ones) given a previous state; all of them when there is none."""
+    return states[0].shape[0] if states else x.shape[0]
 
 
 class _GRULayerKernel(_Kernel):
@@ -212,51 +248,63 @@ class _GRULayerKernel(_Kernel):
             self.b_hn = b_hh[2 * hidden :].to(self.state_dtype)
 
     def gates(self, x: Tensor, h: Tensor) -> Tensor:
-        """(n, 4H) activations ``[r | z | n | W_hn h + b_hn]`` of rows with features ``[x | 1]``, states h."""
-        rows, hidden = x.shape[0], self.hidden
+        """(n, 4H) activations ``[r | z | n | W_hn h + b_hn]`` of rows with features ``[x | 1]`` (n rows) and
+        states h (the first m rows; the others' are zero)."""
+        rows, hidden, kept = x.shape[0], self.hidden, h.shape[0]
         g = self.buffer("gates", rows, 4 * hidden)
         if self.low:
             self.stacked_product(g, x, h)
         else:
             torch.mm(x, self.w_in.t(), out=g[:, : 3 * hidden])
-            g[:, : 2 * hidden].addmm_(h, self.w_hh[: 2 * hidden].t())
-            torch.addmm(self.b_hn, h, self.w_hh[2 * hidden :].t(), out=g[:, 3 * hidden :])
+            g[:kept, : 2 * hidden].addmm_(h, self.w_hh[: 2 * hidden].t())
+            torch.addmm(self.b_hn, h, self.w_hh[2 * hidden :].t(), out=g[:kept, 3 * hidden :])
+            g[kept:, 3 * hidden :].copy_(self.b_hn.expand(rows - kept, hidden))
         rz = g[:, : 2 * hidden].sigmoid_()
         g[:, 2 * hidden : 3 * hidden].addcmul_(rz[:, :hidden], g[:, 3 * hidden :]).tanh_()
         return g
 
     def forward(self, x: Tensor, h: Tensor) -> Tensor:
-        """New states (n, H) (a workspace buffer) of rows with features ``[x | 1]`` and states h (n, H)."""
-        g, hidden = self.gates(x, h), self.hidden
+        """New states (n, H) (a workspace buffer) of rows with features ``[x | 1]`` (n rows) and states h
+        (m, H): the last n - m rows' states are zero, their new states ``(1 - z) n``."""
+        g, hidden, kept = self.gates(x, h), self.hidden, h.shape[0]
         n, z = g[:, 2 * hidden : 3 * hidden], g[:, hidden : 2 * hidden]
-        return torch.lerp(n, h, z, out=self.buffer("new", x.shape[0], hidden))
+        new = self.buffer("new", x.shape[0], hidden)
+        torch.lerp(n[:kept], h, z[:kept], out=new[:kept])
+        torch.addcmul(n[kept:], z[kept:], n[kept:], value=-1, out=new[kept:])
+        return new
 
     def backward(self, x: Tensor, h: Tensor, grad: Tensor, need_x: bool) -> tuple[Tensor | None, Tensor]:
-        """Gradients of ``[x | 1]`` (products' dtype; None unless ``need_x``) and of h (a workspace buffer)
-        from the gradient of the new states (consumed); the parameters' gradients go to :attr:`grads`."""
-        rows, hidden = x.shape[0], self.hidden
+        """Gradients of ``[x | 1]`` (n rows, products' dtype; None unless ``need_x``) and of h (m rows, a
+        workspace buffer) from the gradient (n, H) of the new states (consumed); the parameters' gradients go
+        to :attr:`grads`."""
+        rows, hidden, kept, width = x.shape[0], self.hidden, h.shape[0], x.shape[1]
         g = self.gates(x, h)  # recomputed from the step's rows
         r, z, n, hn = g.split(hidden, dim=1)
         d = self.buffer("grad_gates", rows, 4 * hidden)  # gradients of the pre-activations, same layout
         d_r, d_z, d_n, d_hn = d.split(hidden, dim=1)
         grad_h = self.buffer("grad_h", rows, hidden)
-        _sigmoid_backward(torch.sub(h, n, out=grad_h).mul_(grad), z, grad_input=d_z)
+        torch.sub(h, n[:kept], out=grad_h[:kept])
+        torch.neg(n[kept:], out=grad_h[kept:])  # h - n where h = 0
+        _sigmoid_backward(grad_h.mul_(grad), z, grad_input=d_z)
         torch.mul(grad, z, out=grad_h)  # along h' = n + z (h - n)
         _tanh_backward(grad.sub_(grad_h), n, grad_input=d_n)
         torch.mul(d_n, r, out=d_hn)
         _sigmoid_backward(hn.mul_(d_n), r, grad_input=d_r)
+        grad_h = grad_h[:kept]
         if self.low:
-            grad_operand = self.stacked_backward(d)
-            grad_h.add_(self.widened("grad_h_wide", grad_operand[:, x.shape[1] : x.shape[1] + hidden]))
-            return (grad_operand[:, : x.shape[1]] if need_x else None), grad_h
+            grad_operand = self.stacked_backward(d, width, kept)
+            grad_h.add_(self.widened("grad_h_wide", grad_operand[:kept, width : width + hidden]))
+            return (grad_operand[:, :width] if need_x else None), grad_h
         grad_w_in, grad_w_hh, grad_b_hn = self.gradients(  # transposed: (C + 1, 3H), (H, 3H)
             [self.w_in.t().shape, self.w_hh.t().shape, self.b_hn.shape]
         )
         grad_w_in.addmm_(x.t(), d[:, : 3 * hidden])
-        grad_w_hh[:, : 2 * hidden].addmm_(h.t(), d[:, : 2 * hidden])
-        grad_w_hh[:, 2 * hidden :].addmm_(h.t(), d_hn)
+        grad_w_hh[:, : 2 * hidden].addmm_(h.t(), d[:kept, : 2 * hidden])
+        grad_w_hh[:, 2 * hidden :].addmm_(h.t(), d_hn[:kept])
         grad_b_hn.add_(d_hn.sum(0))
-        grad_h.addmm_(d[:, : 2 * hidden], self.w_hh[: 2 * hidden]).addmm_(d_hn, self.w_hh[2 * hidden :])
+        grad_h.addmm_(d[:kept, : 2 * hidden], self.w_hh[: 2 * hidden]).addmm_(
+            d_hn[:kept], self.w_hh[2 * hidden :]
+        )
         if not need_x:
             return None, grad_h
         return torch.mm(d[:, : 3 * hidden], self.w_in, out=self.buffer("grad_x", *x.shape)), grad_h
@@ -382,7 +430,7 @@ class _LSTMKernel(_Kernel):
         _sigmoid_backward(torch.mul(grad_c, c, out=d_f), f, grad_input=d_f)
         grad_c_prev = grad_c.mul_(f)
         if self.low:
-            grad_operand = self.stacked_backward(d)
+            grad_operand = self.stacked_backward(d, x.shape[1], rows)
             grad_h_prev = self.widened("grad_h", grad_operand[:, x.shape[1] : x.shape[1] + hidden])
             return (grad_operand[:, : x.shape[1]] if need_x else None), (grad_h_prev, grad_c_prev)
         grad_w_in, grad_w_hh = self.gradients([self.w_in.t().shape, self.w_hh.t().shape])  # transposed
@@ -432,7 +480,7 @@ class _ReplaceKernel(_Kernel):
         (grad,) = grads
         if self.low:
             self.operand(x)  # the forward's operand, for the weights' gradient
-            grad_operand = self.stacked_backward(grad)
+            grad_operand = self.stacked_backward(grad, x.shape[1], x.shape[0])
             return (grad_operand[:, : x.shape[1]] if need_x else None), (None,)
         (grad_weight,) = self.gradients([self.weight.t().shape])  # transposed: (C + 1, H)
         grad_weight.addmm_(x.t(), grad)
@@ -464,6 +512,7 @@ class GRUStack:
         self.cells = tuple(cells)
         self.hidden_size = self.cells[0].hidden_size
         self.num_states = len(self.cells)
+        self.skips_zero_states = True
 
     @property
     def parameters(self) -> tuple[Tensor, ...]:
@@ -492,6 +541,7 @@ class LSTMRule:
         self.cell = cell
         self.hidden_size = cell.hidden_size
         self.num_states = 2
+        self.skips_zero_states = False  # the kernel takes a previous (h, c) for every row
 
     @property
     def parameters(self) -> tuple[Tensor, ...]:
@@ -518,6 +568,7 @@ class ReplaceRule:
         self.linear = linear
         self.hidden_size = linear.out_features
         self.num_states = 1
+        self.skips_zero_states = True  # the previous state is not read at all
 
     @property
     def parameters(self) -> tuple[Tensor, ...]:
@@ -534,4 +585,5 @@ class ReplaceRule:
 
 
 Rule = GRUStack | LSTMRule | ReplaceRule
-"""Any update rule: ``parameters``, ``num_states``, ``hidden_size``, ``bind``, ``output``."""
+"""Any update rule: ``parameters``, ``num_states``, ``hidden_size``, ``skips_zero_states`` (its kernels take
+previous states for the first m of n rows only, the others' being zero), ``bind``, ``output``."""

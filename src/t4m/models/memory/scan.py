@@ -12,6 +12,12 @@ The input-side products are computed per step rather than for all K entries at o
 (D, K, 3H) product tensor is 1.9 GB (the two directions read different frames at every step, so they share
 no GEMM).
 
+From a zero initial state, the rows a direction observes for the first time still hold zero: a step puts
+them last and its kernel skips their hidden-side products (``rule.skips_zero_states``,
+:mod:`t4m.models.memory.cells`) and keeps no previous rows for them. Every cell a direction observes is
+first observed once, so the saving is the distinct observed cells' share of all observations (a fifth for
+20 frames that each see a random quarter of the map).
+
 Gradients come from :class:`_MaskedRecurrence`, a hand-written backward that keeps one full-map gradient
 buffer per state and otherwise only the n_t rows of each step (its previous states); each step's gates are
 recomputed from those rows by the kernel, which also writes out their gradients. Memory: one (n_t, H)
@@ -112,7 +118,14 @@ def scan(
 
     def run(first: int, last: int, values: Tensor, cells: Tensor, *flat: Tensor) -> tuple[Tensor, ...]:
         new = _run_steps(
-            directions, _regroup(flat, sizes), values, cells, observed.counts, first, last, products
+            directions,
+            _regroup(flat, sizes),
+            values,
+            cells,
+            observed.counts,
+            (first, last),
+            products,
+            zero_initial=initial is None,
         )
         return _flatten(new)
 
@@ -155,11 +168,56 @@ def _regroup(flat: Sequence[Tensor], sizes: Sequence[int]) -> list[States]:
     return out
 
 
+class _StepRows(NamedTuple):
+    """The map rows one step of one direction updates, in the order its kernel takes them.
+
+    Attributes:
+        rows: (n,) map rows; those with a previous state first.
+        kept: m, how many rows' previous states are read (the others hold the zero initial state).
+        take: (n,) positions of ``rows`` among the frame's entries; None when in the frame's own order.
+        back: (n,) the inverse permutation of ``take`` (where each entry went); None with ``take``.
+    """
+
+    rows: Tensor
+    kept: int
+    take: Tensor | None
+    back: Tensor | None
+
+
+def _step_rows(
+    directions: Sequence[Direction], cells: Sequence[Tensor], num_rows: int, zero_initial: bool
+) -> tuple[tuple[_StepRows, ...], ...]:
+    """Per direction and frame, the rows of its step: from a zero initial state, with a rule that
+    ``skips_zero_states``, the rows the direction has not observed before last; else the frame's order."""
+    out = []
+    for direction in directions:
+        if not (zero_initial and direction.rule.skips_zero_states):
+            out.append(tuple(_StepRows(c, len(c), None, None) for c in cells))
+            continue
+        seen = torch.zeros(num_rows, dtype=torch.bool, device=cells[0].device)
+        fresh = [None] * len(cells)
+        for t in reversed(range(len(cells))) if direction.reverse else range(len(cells)):
+            fresh[t] = ~seen[cells[t]]
+            seen[cells[t]] = True
+        counts = torch.stack([f.sum() for f in fresh]).tolist() if cells else []
+        steps = []
+        for c, f, count in zip(cells, fresh, counts, strict=True):
+            if count == 0:
+                steps.append(_StepRows(c, len(c), None, None))
+                continue
+            take = torch.argsort(f.to(torch.uint8), stable=True)  # rows seen before, then the new ones
+            steps.append(_StepRows(c[take], len(c) - count, take, torch.argsort(take)))
+        out.append(tuple(steps))
+    return tuple(out)
+
+
 class _Plan(NamedTuple):
-    """What steps first..last-1 of every direction read: per frame, the entries' map rows; the dtypes."""
+    """What steps first..last-1 of every direction read: per frame, the entries' map rows and each
+    direction's order of them; the dtypes."""
 
     directions: Sequence[Direction]
     cells: tuple[Tensor, ...]
+    step_rows: tuple[tuple[_StepRows, ...], ...]
     steps: int
     first: int
     last: int
@@ -186,11 +244,27 @@ class _Plan(NamedTuple):
         return [d.rule.bind(self.product_dtype, self.state_dtype, ws) for d in self.directions]
 
     def kept_rows(self) -> list[int]:
-        """Per direction, the rows its steps update in total (each step keeps its previous rows)."""
+        """Per direction, the previous rows its steps read in total (each step keeps them)."""
         total = [0] * len(self.directions)
         for d, t in self.order():
-            total[d] += len(self.cells[t])
+            total[d] += self.step_rows[d][t].kept
         return total
+
+    def features(self, pieces: Sequence[Tensor], ws: Workspace, d: int, t: int) -> Tensor:
+        """The features ``[x | 1]`` of direction d's step at frame t, in its rows' order."""
+        return _reorder(pieces[t], self.step_rows[d][t].take, ws, "x")
+
+    def frame_order(self, grad: Tensor, ws: Workspace, d: int, t: int) -> Tensor:
+        """A gradient of direction d's step at frame t in the frame's order of its entries (a gather by the
+        inverse permutation: on the CPU faster than scattering with ``index_add_``, above all in bf16)."""
+        return _reorder(grad, self.step_rows[d][t].back, ws, "grad_x")
+
+
+def _reorder(x: Tensor, order: Tensor | None, ws: Workspace, name: str) -> Tensor:
+    """``x[order]`` in the workspace matrix ``name``; ``x`` itself when ``order`` is None."""
+    if order is None:
+        return x
+    return torch.index_select(x, 0, order, out=ws.take((name,), len(order), x.shape[1], x.dtype))
 
 
 def _advance(
@@ -209,14 +283,14 @@ def _advance(
     offsets = [0] * len(states)
     with torch.autocast(device_type=values.device.type, enabled=False):
         for d, t in plan.order():
-            rows = plan.cells[t]
-            n, start = len(rows), offsets[d]
+            rows, m = plan.step_rows[d][t][:2]
             previous = tuple(
-                torch.index_select(s, 0, rows, out=_rows_buffer(kept, ws, d, j, start, n, s))
+                torch.index_select(s, 0, rows[:m], out=_rows_buffer(kept, ws, d, j, offsets[d], m, s))
                 for j, s in enumerate(states[d])
             )
-            offsets[d] += n
-            for state, updated in zip(states[d], kernels[d].forward(pieces[t], previous), strict=True):
+            offsets[d] += m
+            updates = kernels[d].forward(plan.features(pieces, ws, d, t), previous)
+            for state, updated in zip(states[d], updates, strict=True):
                 state.index_copy_(0, rows, updated)
     return states, [k for group in kept for k in group]
 
@@ -269,22 +343,23 @@ class _MaskedRecurrence(torch.autograd.Function):
         offsets = plan.kept_rows()
         with torch.autocast(device_type=values.device.type, enabled=False):
             for d, t in reversed(plan.order()):
-                rows = plan.cells[t]
-                n = len(rows)
-                offsets[d] -= n
-                previous = tuple(k[offsets[d] : offsets[d] + n] for k in kept[d])
+                rows, m = plan.step_rows[d][t][:2]
+                offsets[d] -= m
+                previous = tuple(k[offsets[d] : offsets[d] + m] for k in kept[d])
                 grad_new = tuple(
-                    torch.index_select(b, 0, rows, out=ws.take(("grad", j), n, b.shape[1], b.dtype))
+                    torch.index_select(b, 0, rows, out=ws.take(("grad", j), len(rows), b.shape[1], b.dtype))
                     for j, b in enumerate(buffers[d])
                 )
-                grad_x, grad_previous = kernels[d].backward(pieces[t], previous, grad_new, need_values)
+                x = plan.features(pieces, ws, d, t)
+                grad_x, grad_previous = kernels[d].backward(x, previous, grad_new, need_values)
                 if grad_x is not None:
-                    grad_pieces[t].add_(grad_x)
+                    grad_pieces[t].add_(plan.frame_order(grad_x, ws, d, t))
                 for b, g in zip(buffers[d], grad_previous, strict=True):  # the step's rows are unique
                     if g is None:  # the step overwrote the state
                         b.index_fill_(0, rows, 0.0)
-                    else:
-                        b.index_copy_(0, rows, g)
+                        continue
+                    b.index_copy_(0, rows[:m], g)
+                    b.index_fill_(0, rows[m:], 0.0)  # rows of the zero initial state: nothing to pass on
         grad_params = [g for kernel in kernels for g in kernel.parameter_grads()]
         return (None, grad_values, *_flatten(buffers), *grad_params)
 
@@ -295,17 +370,19 @@ def _run_steps(
     values: Tensor,
     cells: Tensor,
     counts: Sequence[int],
-    first: int,
-    last: int,
+    span: tuple[int, int],
     product_dtype: torch.dtype,
+    zero_initial: bool,
 ) -> list[States]:
-    """Steps first..last-1 of every direction; returns new state tensors (the inputs are not modified)."""
+    """Steps first..last-1 (``span``) of every direction; returns new state tensors (the inputs are not
+    modified). ``zero_initial``: the scan started from zero states (rows not observed yet still hold them)."""
+    per_frame = tuple(cells.split(list(counts)))
     plan = _Plan(
         directions,
-        tuple(cells.split(list(counts))),
+        per_frame,
+        _step_rows(directions, per_frame, states[0][0].shape[0], zero_initial),
         len(counts),
-        first,
-        last,
+        *span,
         tuple(len(g) for g in states),
         product_dtype,
         states[0][0].dtype,
