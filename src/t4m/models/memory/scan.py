@@ -191,7 +191,7 @@ def _step_rows(
     ``skips_zero_states``, the rows the direction has not observed before last; else the frame's order."""
     out = []
     for direction in directions:
-        if not (zero_initial and direction.rule.skips_zero_states):
+        if not (cells and zero_initial and direction.rule.skips_zero_states):
             out.append(tuple(_StepRows(c, len(c), None, None) for c in cells))
             continue
         seen = torch.zeros(num_rows, dtype=torch.bool, device=cells[0].device)
@@ -199,7 +199,7 @@ def _step_rows(
         for t in reversed(range(len(cells))) if direction.reverse else range(len(cells)):
             fresh[t] = ~seen[cells[t]]
             seen[cells[t]] = True
-        counts = torch.stack([f.sum() for f in fresh]).tolist() if cells else []
+        counts = torch.stack([f.sum() for f in fresh]).tolist()
         steps = []
         for c, f, count in zip(cells, fresh, counts, strict=True):
             if count == 0:
