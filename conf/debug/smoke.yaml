@@ -18,7 +18,6 @@ data:
   num_workers: 0
 trainer:
   max_epochs: 1
-  max_time: null
   limit_train_batches: 1
   limit_val_batches: 1
   num_sanity_val_steps: 0

@@ -4,4 +4,6 @@ defaults:
 accelerator: cpu
 devices: 1
 max_epochs: 6
-max_time: "00:00:13:30"
+# No time cap: a cap would stop slower machines before the schedule ends (a different result, with the
+# learning rate not annealed); trainer.max_time="00:00:15:00" sets one.
+max_time: null
