@@ -6,12 +6,14 @@ import pytest
 import torch
 import torch.nn.functional as F
 from torch import nn
+from torch.utils._python_dispatch import TorchDispatchMode
 
 from t4m.compat.maxh import pixels_to_published_indices
 from t4m.models.decoder import MapDecoder
 from t4m.models.memory import MEMORIES, build_memory, list_memories, register_memory
 from t4m.models.memory import scan as scan_module
 from t4m.models.memory.bam import BidirectionalMemory
+from t4m.models.memory.cells import MIN_ROW_STEP, padded_rows
 from t4m.models.memory.gru import GRUMemory
 from t4m.models.memory.published import published_memory
 from t4m.models.memory.sampling import gather_observed, pixel_to_grid, sample_pixels
@@ -320,6 +322,48 @@ def test_rows_of_the_zero_initial_state_skip_hidden_products(name, products):
     assert ((skipping - reference).norm() / reference.norm()) < tolerance
     for g, e in zip(got, expected, strict=True):
         assert ((g - e).norm() / e.norm()) < tolerance
+
+
+def test_padded_rows_bound_the_count_of_distinct_gemm_shapes():
+    padded = [padded_rows(rows) for rows in range(1, 20_001)]
+    assert padded_rows(0) == 0
+    assert all(rows <= p < rows + max(MIN_ROW_STEP, rows / 8) for rows, p in enumerate(padded, start=1))
+    assert padded == sorted(padded) and all(padded_rows(p) == p for p in padded)
+    for octave in range(7, 14):  # at most 8 padded counts per power of two
+        assert len({p for p in padded if 2**octave <= p < 2 ** (octave + 1)}) <= 8
+
+
+class _GemmShapes(TorchDispatchMode):
+    """Records the operand shapes of every bf16 matrix product run inside it."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.dims: set[int] = set()
+
+    def __torch_dispatch__(self, func, types, args=(), kwargs=None):
+        if func.__name__.split(".")[0] in ("mm", "addmm"):
+            for arg in args:
+                if isinstance(arg, torch.Tensor) and arg.dtype == torch.bfloat16:
+                    self.dims.update(arg.shape)
+        return func(*args, **(kwargs or {}))
+
+
+@pytest.mark.parametrize("name", ["bam", "gru_2cells", "lstm", "replace"])
+def test_bf16_products_run_on_padded_row_counts(name):
+    # oneDNN caches a primitive per GEMM shape: the steps' row counts (a few hundred, each step its own) come
+    # padded, so every dimension of a bf16 product is a padded count (the column counts here: 16, 32, 64)
+    features, indices, image_size, map_size = make_inputs(steps=4, map_size=(20, 30), seed=29)
+    features = features.float().requires_grad_(True)
+    memory = build_memory(name, in_channels=5, hidden_size=16)
+    shapes = _GemmShapes()
+    with shapes:
+        observed = gather_observed(features, indices, image_size)
+        directions = memory.directions()
+        states = scan(directions, observed, indices.shape[0] * indices.shape[2], products=torch.bfloat16)
+        memory.finish(directions, states, indices.shape[0], map_size).sum().backward()
+    assert any(d > 128 for d in shapes.dims), sorted(shapes.dims)  # the rows ran through bf16 products
+    assert all(padded_rows(d) == d for d in shapes.dims), sorted(shapes.dims)
+    assert torch.isfinite(features.grad).all()
 
 
 def test_first_observations_come_last_in_each_direction():

@@ -99,6 +99,32 @@ OPERAND_ALIGN = 32
 """Columns of the low-precision operand ``[x | 1 | h | 0]`` are padded to a multiple of this (bf16 GEMM
 tiles on AMX / tensor cores work on blocks of 16 or 32)."""
 
+ROW_STEP_BITS = 3
+"""Low-precision GEMMs run on row counts rounded up to one of ``2**ROW_STEP_BITS`` values per power of two."""
+
+MIN_ROW_STEP = 16
+"""The finest row step of :func:`padded_rows` (row counts below 128)."""
+
+
+def padded_rows(rows: int) -> int:
+    """``rows`` rounded up to a multiple of ``2**(floor(log2 rows) - 3)`` (at least :data:`MIN_ROW_STEP`):
+    fewer than 12.5 % (or 16) extra rows and at most 8 distinct counts per power of two.
+
+    Why: on the CPU, oneDNN builds a GEMM primitive per operand shape and caches up to 1024 of them (each
+    with its scratch memory); the memory's row counts change with every step, so unpadded low-precision
+    products fill that cache with shapes met once (3.7 GB resident after the default run's 480 steps, against
+    1.5 GB in float32, whose GEMMs do not go through it), while padded ones reuse a few hundred."""
+    if rows == 0:
+        return 0
+    step = max(MIN_ROW_STEP, 1 << max(rows.bit_length() - 1 - ROW_STEP_BITS, 0))
+    return -(-rows // step) * step
+
+
+def row_capacity(rows: int) -> int:
+    """Rows a workspace needs for steps of up to ``rows`` rows in two padded segments (:func:`padded_rows`
+    of the rows with a previous state and of the others)."""
+    return rows + (rows >> ROW_STEP_BITS) + 2 * MIN_ROW_STEP
+
 
 def with_ones(x: Tensor) -> Tensor:
     """``[x | 1]`` (n, C + 1): the features as the kernels take them (the ones column adds the biases in the
@@ -151,31 +177,52 @@ class _Kernel:
         pad = blocks[0].new_zeros(-rows % OPERAND_ALIGN, blocks[0].shape[1])
         return torch.cat((*blocks, pad)).to(self.dtype)
 
+    def segments(self, rows: int, kept: int) -> tuple[int, int]:
+        """Operand rows of the two segments of a low-precision step of ``rows`` rows, the first ``kept`` of
+        them with a previous state: on the CPU (:func:`padded_rows` of kept, of rows - kept), else (kept,
+        rows - kept) (CUDA's GEMMs keep no per-shape state)."""
+        if self.ws.device.type != "cpu":
+            return kept, rows - kept
+        return padded_rows(kept), padded_rows(rows - kept)
+
     def operand(self, x: Tensor, *states: Tensor) -> Tensor:
-        """``[x | 1 | h | 0]`` (n, rows of :attr:`stacked`) in the products' dtype, of features ``[x | 1]``
-        (n rows) and previous states (m rows each; the state columns of the last n - m rows are not written:
-        :meth:`stacked_product` reads only their feature columns)."""
-        out = self.buffer("operand", x.shape[0], self.stacked.shape[0], low=True)
-        out[:, : x.shape[1]].copy_(x)
-        start = x.shape[1]
+        """``[x | 1 | h | 0]`` in the products' dtype, in two segments of padded rows (:meth:`segments`): the
+        m rows with previous states (m rows each) from row 0, the n - m others from row ``padded_rows(m)``
+        (their state columns are not written: :meth:`stacked_product` reads only their feature columns),
+        every padding row zero. ``x``: features ``[x | 1]`` (n rows)."""
+        rows, width, kept = x.shape[0], x.shape[1], _rows_with_state(x, states)
+        first, second = self.segments(rows, kept)
+        out = self.buffer("operand", first + second, self.stacked.shape[0], low=True)
+        out[:kept, :width].copy_(x[:kept])
+        start = width
         for state in states:
-            out[: state.shape[0], start : start + state.shape[1]].copy_(state)
+            out[:kept, start : start + state.shape[1]].copy_(state)
             start += state.shape[1]
-        out[:, start:].zero_()
+        out[:kept, start:].zero_()
+        out[kept:first].zero_()
+        if second:
+            fresh = out[first:, : self.aligned(width)]
+            fresh[: rows - kept, :width].copy_(x[kept:])
+            fresh[: rows - kept, width:].zero_()
+            fresh[rows - kept :].zero_()
         return out
 
     def stacked_product(self, out: Tensor, x: Tensor, *states: Tensor) -> Tensor:
         """``out`` (n, G) = ``[x | 1 | h | 0] @ stacked``: the products and biases in one low-precision GEMM
-        (for the last n - m rows, whose states are zero, ``[x | 1] @ stacked[:C + 1]``), converted to the
-        states' dtype."""
-        product = self.buffer("product", out.shape[0], out.shape[1], low=True)
+        per segment of :meth:`operand` (for the n - m rows whose states are zero,
+        ``[x | 1] @ stacked[:C + 1]``), converted to the states' dtype."""
+        rows, kept = x.shape[0], _rows_with_state(x, states)
+        first, second = self.segments(rows, kept)
+        product = self.buffer("product", first + second, out.shape[1], low=True)
         operand = self.operand(x, *states)
-        kept, width = _rows_with_state(x, states), self.aligned(x.shape[1])
-        torch.mm(operand[:kept], self.stacked, out=product[:kept])
-        if kept < x.shape[0]:
-            operand[kept:, x.shape[1] : width].zero_()
-            torch.mm(operand[kept:, :width], self.stacked[:width], out=product[kept:])
-        return out.copy_(product)
+        if first:
+            torch.mm(operand[:first], self.stacked, out=product[:first])
+        if second:
+            width = self.aligned(x.shape[1])
+            torch.mm(operand[first:, :width], self.stacked[:width], out=product[first:])
+        out[:kept].copy_(product[:kept])
+        out[kept:].copy_(product[first : first + rows - kept])
+        return out
 
     def aligned(self, width: int) -> int:
         """The first ``width`` columns of the operand, rounded up to a multiple of :data:`OPERAND_ALIGN`:
@@ -183,22 +230,39 @@ class _Kernel:
         operand up to such a multiple, so the columns past ``width`` are zeroed, not left to the slice)."""
         return min(-(-width // OPERAND_ALIGN) * OPERAND_ALIGN, self.stacked.shape[0])
 
-    def stacked_backward(self, grad: Tensor, width: int, kept: int) -> Tensor:
+    def stacked_backward(
+        self, grad: Tensor, width: int, kept: int, need_x: bool
+    ) -> tuple[Tensor | None, Tensor]:
         """From the gradient (n, G) of the last :meth:`stacked_product` (features of ``width`` columns, states
-        of ``kept`` rows): add the stacked weights' gradient to :attr:`grads` and return the operand's
-        gradient (n, width of :attr:`stacked`; for the last n - kept rows only the features' columns), in the
-        products' dtype."""
-        width = self.aligned(width)
-        grad_low = self.buffer("grad_low", *grad.shape, low=True).copy_(grad)
-        operand = self.buffer("operand", grad.shape[0], self.stacked.shape[0], low=True)
+        of ``kept`` rows): add the stacked weights' gradient to :attr:`grads` and return, in the products'
+        dtype, the gradients of the features ``[x | 1]`` (n, width; None unless ``need_x``) and of the state
+        columns (kept, columns of :attr:`stacked` past ``width``)."""
+        rows = grad.shape[0]
+        first, second = self.segments(rows, kept)
+        columns = self.aligned(width)
+        grad_low = self.buffer("grad_low", first + second, grad.shape[1], low=True)
+        grad_low[:kept].copy_(grad[:kept])
+        grad_low[kept:first].zero_()
+        grad_low[first : first + rows - kept].copy_(grad[kept:])
+        grad_low[first + rows - kept :].zero_()
+        operand = self.buffer("operand", first + second, self.stacked.shape[0], low=True)
         (summed,) = self.gradients([self.stacked.shape])
         out = self.buffer("grad_operand", *operand.shape, low=True)
-        summed.add_(torch.mm(operand[:kept].t(), grad_low[:kept]))
-        torch.mm(grad_low[:kept], self.stacked.t(), out=out[:kept])
-        if kept < grad.shape[0]:
-            summed[:width].add_(torch.mm(operand[kept:, :width].t(), grad_low[kept:]))
-            torch.mm(grad_low[kept:], self.stacked[:width].t(), out=out[kept:, :width])
-        return out
+        if first:
+            summed.add_(torch.mm(operand[:first].t(), grad_low[:first]))
+            torch.mm(grad_low[:first], self.stacked.t(), out=out[:first])
+        if second:
+            summed[:columns].add_(torch.mm(operand[first:, :columns].t(), grad_low[first:]))
+            torch.mm(grad_low[first:], self.stacked[:columns].t(), out=out[first:, :columns])
+        grad_states = out[:kept, width:]
+        if not need_x:
+            return None, grad_states
+        if not second:
+            return out[:rows, :width], grad_states
+        grad_x = self.buffer("grad_x_low", rows, width, low=True)
+        grad_x[:kept].copy_(out[:kept, :width])
+        grad_x[kept:].copy_(out[first : first + rows - kept, :width])
+        return grad_x, grad_states
 
     def widened(self, name: str, x: Tensor) -> Tensor:
         """A workspace copy of the low-precision ``x`` in the states' dtype."""
@@ -292,9 +356,9 @@ class _GRULayerKernel(_Kernel):
         _sigmoid_backward(hn.mul_(d_n), r, grad_input=d_r)
         grad_h = grad_h[:kept]
         if self.low:
-            grad_operand = self.stacked_backward(d, width, kept)
-            grad_h.add_(self.widened("grad_h_wide", grad_operand[:kept, width : width + hidden]))
-            return (grad_operand[:, :width] if need_x else None), grad_h
+            grad_x, grad_states = self.stacked_backward(d, width, kept, need_x)
+            grad_h.add_(self.widened("grad_h_wide", grad_states[:, :hidden]))
+            return grad_x, grad_h
         grad_w_in, grad_w_hh, grad_b_hn = self.gradients(  # transposed: (C + 1, 3H), (H, 3H)
             [self.w_in.t().shape, self.w_hh.t().shape, self.b_hn.shape]
         )
@@ -430,9 +494,8 @@ class _LSTMKernel(_Kernel):
         _sigmoid_backward(torch.mul(grad_c, c, out=d_f), f, grad_input=d_f)
         grad_c_prev = grad_c.mul_(f)
         if self.low:
-            grad_operand = self.stacked_backward(d, x.shape[1], rows)
-            grad_h_prev = self.widened("grad_h", grad_operand[:, x.shape[1] : x.shape[1] + hidden])
-            return (grad_operand[:, : x.shape[1]] if need_x else None), (grad_h_prev, grad_c_prev)
+            grad_x, grad_states = self.stacked_backward(d, x.shape[1], rows, need_x)
+            return grad_x, (self.widened("grad_h", grad_states[:, :hidden]), grad_c_prev)
         grad_w_in, grad_w_hh = self.gradients([self.w_in.t().shape, self.w_hh.t().shape])  # transposed
         grad_w_in.addmm_(x.t(), d)
         grad_w_hh.addmm_(h.t(), d)
@@ -480,8 +543,8 @@ class _ReplaceKernel(_Kernel):
         (grad,) = grads
         if self.low:
             self.operand(x)  # the forward's operand, for the weights' gradient
-            grad_operand = self.stacked_backward(grad, x.shape[1], x.shape[0])
-            return (grad_operand[:, : x.shape[1]] if need_x else None), (None,)
+            grad_x, _ = self.stacked_backward(grad, x.shape[1], x.shape[0], need_x)
+            return grad_x, (None,)
         (grad_weight,) = self.gradients([self.weight.t().shape])  # transposed: (C + 1, H)
         grad_weight.addmm_(x.t(), grad)
         grad_x = torch.mm(grad, self.weight, out=self.buffer("grad_x", *x.shape)) if need_x else None
