@@ -79,11 +79,14 @@ class Workspace:
     Args:
         rows: the most rows any step needs.
         device: where the buffers live.
+        pad_rows: whether the low-precision products run on padded row counts (:func:`padded_rows`; the
+            buffers then hold :func:`row_capacity` rows).
     """
 
-    def __init__(self, rows: int, device: torch.device) -> None:
-        self.rows = rows
+    def __init__(self, rows: int, device: torch.device, pad_rows: bool = False) -> None:
+        self.rows = row_capacity(rows) if pad_rows else rows
         self.device = device
+        self.pad_rows = pad_rows
         self._buffers: dict[tuple[object, ...], Tensor] = {}
 
     def take(self, key: tuple[object, ...], rows: int, cols: int, dtype: torch.dtype) -> Tensor:
@@ -179,9 +182,9 @@ class _Kernel:
 
     def segments(self, rows: int, kept: int) -> tuple[int, int]:
         """Operand rows of the two segments of a low-precision step of ``rows`` rows, the first ``kept`` of
-        them with a previous state: on the CPU (:func:`padded_rows` of kept, of rows - kept), else (kept,
-        rows - kept) (CUDA's GEMMs keep no per-shape state)."""
-        if self.ws.device.type != "cpu":
+        them with a previous state: (:func:`padded_rows` of kept, of rows - kept) when the workspace pads
+        rows, else (kept, rows - kept)."""
+        if not self.ws.pad_rows:
             return kept, rows - kept
         return padded_rows(kept), padded_rows(rows - kept)
 

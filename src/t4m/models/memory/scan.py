@@ -45,7 +45,7 @@ from torch.autograd.function import once_differentiable
 from torch.utils.checkpoint import checkpoint as torch_checkpoint
 
 from t4m.devices import bf16_supported
-from t4m.models.memory.cells import Kernel, Rule, States, Workspace, row_capacity, with_ones
+from t4m.models.memory.cells import Kernel, Rule, States, Workspace, with_ones
 from t4m.models.memory.sampling import ObservedFeatures
 
 
@@ -236,11 +236,11 @@ class _Plan(NamedTuple):
         return out
 
     def workspace(self, device: torch.device) -> Workspace:
-        """Scratch buffers for the plan's steps (the largest frame's rows; with low-precision products on the
-        CPU, room for their padded rows)."""
+        """Scratch buffers for the plan's steps (the largest frame's rows). Low-precision products on the CPU
+        run on padded row counts (oneDNN keeps state per GEMM shape; CUDA's GEMMs keep none)."""
         rows = max((len(c) for c in self.cells), default=0)
-        pads = self.product_dtype != self.state_dtype and device.type == "cpu"
-        return Workspace(row_capacity(rows) if pads else rows, device)
+        pad_rows = self.product_dtype != self.state_dtype and device.type == "cpu"
+        return Workspace(rows, device, pad_rows)
 
     def kernels(self, ws: Workspace) -> list[Kernel]:
         """Every direction's rule bound to the plan's dtypes; they share ``ws`` (the steps run one by one)."""
