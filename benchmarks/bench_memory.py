@@ -6,9 +6,11 @@ hidden 256, about a quarter of the cells observed per frame, memory ``bam``, the
 - ``published``: what the published Trans4Map ``memory_update`` does, step by step
   (:mod:`t4m.models.memory.published`): upsample the frame's features to 480 x 640 (bilinear,
   ``align_corners=True``), keep the inlier pixels, gather the winners, ``nn.GRUCell`` on the observed rows
-  only, write them back; the backward direction the same over t = T-1..0; concatenate, 1x1 fuse. The inlier
-  mask of a frame holds its winners and 30 % of the other pixels;
-- ``fast``: t4m's memory (winners read straight from the 1/4 features, one hand-written recurrence);
+  only, write them back; the backward direction the same over t = T-1..0; concatenate, 1x1 fuse; the
+  decoder with ``nn.Conv2d``'s direct convolutions. The inlier mask of a frame holds its winners and 30 % of
+  the other pixels;
+- ``fast``: t4m's memory (winners read straight from the 1/4 features, one hand-written recurrence) and
+  decoder (its 7 x 7 convolution by tiled FFT on the CPU in float32, :mod:`t4m.models.fft_conv`);
 - ``checkpoint``: the fast path with ``checkpoint=True`` (recurrence recomputed in segments in backward);
 
 each in float32, and ``published`` and ``fast`` also under bf16 autocast (Lightning's ``bf16-mixed``) where
@@ -116,7 +118,8 @@ def worker(args: argparse.Namespace) -> dict[str, float]:
         limit_address_space()
     torch.manual_seed(0)
     memory = build_memory(args.memory, in_channels=64, hidden_size=256, checkpoint=args.mode == "checkpoint")
-    decoder = MapDecoder(memory.out_channels)
+    # the published decoder: nn.Conv2d's direct convolutions; t4m's: the 7 x 7 one by FFT on the CPU
+    decoder = MapDecoder(memory.out_channels, conv_algorithm="direct" if args.mode == "published" else "auto")
     memory, decoder = memory.to(device), decoder.to(device)
     features, indices, proj_indices, inliers = make_inputs(args.frames, args.map, args.observed, device)
     map_size = (args.map, args.map)

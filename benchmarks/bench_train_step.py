@@ -8,9 +8,11 @@ Defaults are the paper's setting: MiT-B2 + BAM, 1 crop of 20 frames at 480x640 i
   which skip the published token transposes, and the published SegFormer head,
   :meth:`~t4m.models.heads.SegFormerHead.forward_published`), the published memory update
   (:mod:`t4m.models.memory.published`: upsampling to image size, inlier gather, GRUCell on the observed
-  rows), the decoder, the loss on the observed cells, backward and AdamW;
+  rows), the decoder (``nn.Conv2d``'s direct convolutions), the loss on the observed cells, backward and
+  AdamW;
 - ``t4m``: ``Trans4Map.forward`` as ``t4m-train`` runs it (the projection of depth to the map is part of the
-  step), the same loss, backward and t4m's optimiser (``conf/model/optim/paper.yaml``: the same AdamW with
+  step; the decoder's 7 x 7 convolution by tiled FFT on the CPU in float32, :mod:`t4m.models.fft_conv`), the
+  same loss, backward and t4m's optimiser (``conf/model/optim/paper.yaml``: the same AdamW with
   the fused kernel);
 
 each in float32, and also under bf16 autocast (Lightning's ``bf16-mixed``) where the device has native bf16
@@ -141,7 +143,14 @@ def worker(args: argparse.Namespace) -> dict[str, object]:
     device = torch.device("cuda" if torch.cuda.is_available() else "cpu")
     kept = set_up_allocator(args, published=args.mode == "published")
     torch.manual_seed(0)
-    model = build_trans4map(args.backbone, args.memory, (args.map, args.map), args.resolution).to(device)
+    published = args.mode == "published"  # the published decoder: nn.Conv2d's direct convolutions
+    model = build_trans4map(
+        args.backbone,
+        args.memory,
+        (args.map, args.map),
+        args.resolution,
+        decoder_kwargs={"conv_algorithm": "direct" if published else "auto"},
+    ).to(device)
     inputs = synthetic_inputs(args, device)
     map_size = (args.map, args.map)
     with torch.no_grad():  # the published step reads these from its precomputed files

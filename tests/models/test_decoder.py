@@ -47,3 +47,18 @@ def test_forward_keeps_spatial_size(size):
 def test_rejects_wrong_channels():
     with pytest.raises(ValueError, match=r"\(B, 256, Hm, Wm\)"):
         MapDecoder()(torch.randn(1, 64, 5, 5))
+
+
+def test_fft_and_direct_convolutions_decode_alike():
+    torch.manual_seed(0)
+    fft, direct = MapDecoder(32, 5), MapDecoder(32, 5, conv_algorithm="direct")
+    direct.load_state_dict(fft.state_dict())
+    assert fft.layer[0].uses_fft(torch.zeros(1, 32, 8, 8)) and not direct.layer[0].uses_fft(torch.zeros(1))
+    memory = torch.randn(2, 32, 30, 27, requires_grad=True)
+    out, expected = fft(memory), direct(memory)
+    torch.testing.assert_close(out, expected, rtol=1e-4, atol=1e-5)
+    grad = torch.randn(out.shape)
+    got = torch.autograd.grad(out, (memory, fft.layer[0].weight), grad)
+    want = torch.autograd.grad(expected, (memory, direct.layer[0].weight), grad)
+    for g, w in zip(got, want, strict=True):  # sums over all cells: relative to the largest entry
+        assert (g - w).abs().max() < 1e-5 * w.abs().max()

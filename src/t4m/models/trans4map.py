@@ -325,6 +325,7 @@ def build_trans4map(
     hidden_size: int = HIDDEN_SIZE,
     ceiling_margin: float = CEILING_MARGIN,
     modality: str = "rgb",
+    decoder_kwargs: Mapping[str, object] | None = None,
 ) -> Trans4Map:
     """Build a Trans4Map from plain keyword arguments (the entry point of the Hydra model configs).
 
@@ -343,6 +344,8 @@ def build_trans4map(
         hidden_size: channels of the memory state.
         ceiling_margin: metres above the camera beyond which points are ceiling outliers.
         modality: "rgb" or "rgbd" (a depth branch in the encoder, fed the normalised depth).
+        decoder_kwargs: extra keyword arguments of :class:`~t4m.models.decoder.MapDecoder` (e.g.
+            ``conv_algorithm="direct"``).
     """
     encoder = build_encoder(
         backbone,
@@ -353,6 +356,6 @@ def build_trans4map(
         **dict(encoder_kwargs or {}),
     )
     mem = build_memory(memory, in_channels=ego_channels, hidden_size=hidden_size, **dict(memory_kwargs or {}))
-    decoder = MapDecoder(mem.out_channels, num_classes)
+    decoder = MapDecoder(mem.out_channels, num_classes, **dict(decoder_kwargs or {}))
     projector = MapProjector(tuple(int(s) for s in map_size), resolution, ceiling_margin)
     return Trans4Map(encoder, mem, decoder, projector)
