@@ -22,6 +22,8 @@ real products).
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from dataclasses import dataclass
 from typing import Literal
 
 import torch
@@ -62,22 +64,13 @@ def _check(x: Tensor, weight: Tensor) -> None:
         )
 
 
+CHUNK_CHANNELS = 32
+"""Input channels transformed and multiplied at a time: bounds the working memory."""
+
+
 def _grid(size: int, valid: int) -> int:
     """Tiles needed along a side of ``size`` cells when each gives ``valid`` outputs."""
     return -(-size // valid)
-
-
-def _to_bins(spectrum: Tensor) -> Tensor:
-    """(B, C, ty, tx, f, fh) complex -> (f * fh, B * ty * tx, 2C) real: per bin, [real | imaginary] rows."""
-    b, c, ty, tx, f, fh = spectrum.shape
-    parts = torch.view_as_real(spectrum).permute(4, 5, 0, 2, 3, 6, 1)  # f, fh, B, ty, tx, 2, C
-    return parts.reshape(f * fh, b * ty * tx, 2 * c)
-
-
-def _from_bins(rows: Tensor, b: int, ty: int, tx: int, f: int, fh: int, order: tuple[int, ...]) -> Tensor:
-    """(f * fh, B * ty * tx, 2C) [real | imaginary] -> complex (f, fh, B, ty, tx, C) permuted by ``order``."""
-    parts = rows.reshape(f, fh, b, ty, tx, 2, rows.shape[-1] // 2).movedim(5, -1).permute(*order, 6)
-    return torch.view_as_complex(parts.contiguous())
 
 
 def choose_tile(batch: int, height: int, width: int, k: int) -> int:
@@ -92,98 +85,152 @@ def choose_tile(batch: int, height: int, width: int, k: int) -> int:
     return min((tile for tile in TILES if tile > k), key=work, default=2 * k)
 
 
-def _input_bins(x: Tensor, k: int, tile: int, ty: int, tx: int) -> Tensor:
-    """Spectra of the overlapping input tiles of x (B, C, H, W): (bins, B * ty * tx, 2C)."""
-    valid, pad = tile - k + 1, k // 2
-    h, w = x.shape[-2:]
-    padded = F.pad(x, (pad, tx * valid + k - 1 - w - pad, pad, ty * valid + k - 1 - h - pad))
-    tiles = padded.unfold(2, tile, valid).unfold(3, tile, valid)  # B, C, ty, tx, tile, tile
-    return _to_bins(torch.fft.rfft2(tiles.contiguous()))
+def _chunks(channels: int) -> list[slice]:
+    return [slice(i, min(i + CHUNK_CHANNELS, channels)) for i in range(0, channels, CHUNK_CHANNELS)]
 
 
-def _dft_basis(k: int, tile: int, dtype: torch.dtype, device: torch.device) -> tuple[Tensor, Tensor]:
-    """cos and sin of the 2-D DFT phase between the k x k kernel lags and the tile's half-spectrum bins:
-    two (tile * (tile // 2 + 1), k * k) matrices, computed in float64."""
-    lags = torch.arange(k, dtype=torch.float64)
-    rows = torch.arange(tile, dtype=torch.float64)
-    cols = torch.arange(tile // 2 + 1, dtype=torch.float64)
-    phase = torch.outer(rows, lags)[:, None, :, None] + torch.outer(cols, lags)[None, :, None, :]
-    phase = (2 * torch.pi / tile) * phase.reshape(-1, k * k)  # bins, k * k
-    return phase.cos().to(device, dtype), phase.sin().to(device, dtype)
+@dataclass(frozen=True)
+class _Tiling:
+    """How a (B, C, H, W) map is cut into tiles for a k x k kernel; ``cos`` / ``sin``: the DFT basis between
+    the kernel's lags and the bins ((bins, k * k) each)."""
 
+    batch: int
+    height: int
+    width: int
+    k: int
+    tile: int
+    cos: Tensor
+    sin: Tensor
 
-def _weight_block(weight: Tensor, tile: int) -> Tensor:
-    """weight (C_out, C_in, k, k) -> (bins, 2 C_in, 2 C_out): [[Wr, -Wi], [Wi, Wr]] per bin, so that
-    [Xr | Xi] @ block = [real | imaginary] of X * conj(W) (the cross-correlation's product).
+    @classmethod
+    def of(cls, x: Tensor, k: int, tile: int) -> _Tiling:
+        lags = torch.arange(k, dtype=torch.float64)
+        rows = torch.arange(tile, dtype=torch.float64)
+        cols = torch.arange(tile // 2 + 1, dtype=torch.float64)
+        phase = torch.outer(rows, lags)[:, None, :, None] + torch.outer(cols, lags)[None, :, None, :]
+        phase = (2 * torch.pi / tile) * phase.reshape(-1, k * k)  # bins, k * k
+        cos, sin = phase.cos().to(x.device, x.dtype), phase.sin().to(x.device, x.dtype)
+        return cls(x.shape[0], x.shape[2], x.shape[3], k, tile, cos, sin)
 
-    The spectrum of the k x k kernel at the tile's bins is a matrix product with the DFT basis (k * k terms
-    per bin), straight into the bins-first layout the products need.
-    """
-    c_out, c_in, k, _ = weight.shape
-    cos, sin = _dft_basis(k, tile, weight.dtype, weight.device)
-    lags = weight.permute(2, 3, 1, 0).reshape(k * k, c_in * c_out)
-    real = (cos @ lags).view(-1, c_in, c_out)
-    imag = (sin @ lags).view(-1, c_in, c_out)  # -Im(W): the DFT's phase is negative
-    return torch.cat([torch.cat([real, imag], -1), torch.cat([imag.neg(), real], -1)], -2)
+    @property
+    def valid(self) -> int:
+        """Output cells a tile side."""
+        return self.tile - self.k + 1
 
+    @property
+    def grid(self) -> tuple[int, int]:
+        """(ty, tx) tiles."""
+        return _grid(self.height, self.valid), _grid(self.width, self.valid)
 
-def _kernel_from_bins(real: Tensor, imag: Tensor, k: int, tile: int) -> Tensor:
-    """The first k x k lags of the real signals whose half spectra are real + i imag (bins, C_out, C_in):
-    (C_out, C_in, k, k); the inverse DFT at only those lags, as a matrix product."""
-    cos, sin = _dft_basis(k, tile, real.dtype, real.device)
-    fh = tile // 2 + 1
-    # bins of the half spectrum stand for themselves and their mirror, except the columns 0 and tile / 2
-    twice = torch.full((tile, fh), 2.0, dtype=real.dtype, device=real.device)
-    twice[:, 0] = 1.0
-    if tile % 2 == 0:
-        twice[:, -1] = 1.0
-    weights = twice.reshape(-1, 1) / tile**2
-    bins, c_out, c_in = real.shape
-    lags = (cos * weights).mT @ real.reshape(bins, -1) - (sin * weights).mT @ imag.reshape(bins, -1)
-    return lags.view(k, k, c_out, c_in).permute(2, 3, 0, 1).contiguous()
+    @property
+    def half(self) -> int:
+        """Columns of a tile's half spectrum."""
+        return self.tile // 2 + 1
+
+    def input_tiles(self, x: Tensor) -> Tensor:
+        """(B, c, H, W) -> the overlapping zero-padded input tiles (B, c, ty, tx, tile, tile) (a view)."""
+        (ty, tx), valid, pad = self.grid, self.valid, self.k // 2
+        right, bottom = (
+            tx * valid + self.k - 1 - self.width - pad,
+            ty * valid + self.k - 1 - self.height - pad,
+        )
+        padded = F.pad(x, (pad, right, pad, bottom))
+        return padded.unfold(2, self.tile, valid).unfold(3, self.tile, valid)
+
+    def output_tiles(self, y: Tensor) -> Tensor:
+        """(B, c, H, W) -> the tiles' valid output regions (B, c, ty, tx, valid, valid)."""
+        (ty, tx), valid = self.grid, self.valid
+        y = F.pad(y, (0, tx * valid - self.width, 0, ty * valid - self.height))
+        return y.reshape(y.shape[0], y.shape[1], ty, valid, tx, valid).permute(0, 1, 2, 4, 3, 5)
+
+    def bins(self, x: Tensor, tiles_of: Callable[[Tensor], Tensor]) -> Tensor:
+        """Spectra of ``tiles_of`` x's channels, zero-padded to tile x tile: (bins, B * ty * tx, 2C), per bin
+        [real | imaginary] rows; computed :data:`CHUNK_CHANNELS` channels at a time."""
+        (ty, tx), c = self.grid, x.shape[1]
+        out = x.new_empty(self.tile * self.half, self.batch * ty * tx, 2 * c)
+        parts = out.view(self.tile, self.half, self.batch, ty, tx, 2, c)
+        for chunk in _chunks(c):
+            spectrum = torch.fft.rfft2(tiles_of(x[:, chunk]), s=(self.tile, self.tile))
+            parts[..., chunk].copy_(torch.view_as_real(spectrum).permute(4, 5, 0, 2, 3, 6, 1))
+        return out
+
+    def spectra(self, rows: Tensor, order: tuple[int, ...]) -> Tensor:
+        """(bins, B * ty * tx, 2c) [real | imaginary] -> complex (tile, half, B, ty, tx, c) permuted by
+        ``order``."""
+        (ty, tx), c = self.grid, rows.shape[-1] // 2
+        parts = rows.view(self.tile, self.half, self.batch, ty, tx, 2, c).movedim(5, -1).permute(*order, 6)
+        return torch.view_as_complex(parts.contiguous())
+
+    def weight_block(self, weight: Tensor) -> Tensor:
+        """weight (C_out, C_in, k, k) -> (bins, 2 C_in, 2 C_out): [[Wr, -Wi], [Wi, Wr]] per bin, so that
+        [Xr | Xi] @ block = [real | imaginary] of X * conj(W) (the cross-correlation's product). The kernel's
+        spectrum at the bins is a matrix product with the DFT basis (k * k terms a bin), straight into the
+        bins-first layout the products need."""
+        c_out, c_in = weight.shape[:2]
+        lags = weight.permute(2, 3, 1, 0).reshape(self.k**2, c_in * c_out)
+        real = (self.cos @ lags).view(-1, c_in, c_out)
+        imag = (self.sin @ lags).view(-1, c_in, c_out)  # -Im(W): the DFT's phase is negative
+        return torch.cat([torch.cat([real, imag], -1), torch.cat([imag.neg(), real], -1)], -2)
+
+    def kernel(self, real: Tensor, imag: Tensor) -> Tensor:
+        """The first k x k lags of the real signals whose half spectra are real + i imag (bins, c_out, c_in):
+        (c_out, c_in, k, k); the inverse DFT at only those lags, as a matrix product."""
+        # a bin of the half spectrum stands for itself and its mirror, except in the columns 0 and tile / 2
+        twice = torch.full((self.tile, self.half), 2.0, dtype=real.dtype, device=real.device)
+        twice[:, 0] = 1.0
+        if self.tile % 2 == 0:
+            twice[:, -1] = 1.0
+        scale = twice.reshape(-1, 1) / self.tile**2
+        bins, c_out, c_in = real.shape
+        lags = (self.cos * scale).mT @ real.reshape(bins, -1) - (self.sin * scale).mT @ imag.reshape(bins, -1)
+        return lags.view(self.k, self.k, c_out, c_in).permute(2, 3, 0, 1)
 
 
 class _TiledFFTConv(torch.autograd.Function):
+    """Forward and backward by tiles, :data:`CHUNK_CHANNELS` input channels at a time: only the output side's
+    spectra (bins, tiles, 2 C_out) are held whole."""
+
     @staticmethod
     def forward(ctx: FunctionCtx, x: Tensor, weight: Tensor, tile: int) -> Tensor:  # type: ignore[override]
-        b, _, h, w = x.shape
-        c_out, k = weight.shape[0], weight.shape[-1]
-        valid = tile - k + 1
-        ty, tx = _grid(h, valid), _grid(w, valid)
-        rows = torch.bmm(_input_bins(x, k, tile, ty, tx), _weight_block(weight, tile))  # bins, M, 2 C_out
-        spectrum = _from_bins(rows, b, ty, tx, tile, tile // 2 + 1, (2, 5, 3, 4, 0, 1))
-        tiles = torch.fft.irfft2(spectrum, s=(tile, tile))[..., :valid, :valid]  # B, C_out, ty, tx, v, v
-        out = tiles.permute(0, 1, 2, 4, 3, 5).reshape(b, c_out, ty * valid, tx * valid)
+        tiling = _Tiling.of(x, weight.shape[-1], tile)
+        (ty, tx), valid = tiling.grid, tiling.valid
+        rows = x.new_zeros(tile * tiling.half, x.shape[0] * ty * tx, 2 * weight.shape[0])
+        for chunk in _chunks(x.shape[1]):  # sum over the input channels of X * conj(W)
+            inputs = tiling.bins(x[:, chunk], tiling.input_tiles)  # bins, M, 2c
+            rows.baddbmm_(inputs, tiling.weight_block(weight[:, chunk]))
+        spectrum = tiling.spectra(rows, (2, 5, 3, 4, 0, 1))  # B, C_out, ty, tx, tile, half
+        del rows
+        tiles = torch.fft.irfft2(spectrum, s=(tile, tile))[..., :valid, :valid]
+        out = tiles.permute(0, 1, 2, 4, 3, 5).reshape(*x.shape[:1], -1, ty * valid, tx * valid)
         ctx.save_for_backward(x, weight)
         ctx.tile = tile  # type: ignore[attr-defined]
-        return out[:, :, :h, :w].contiguous()
+        return out[..., : x.shape[2], : x.shape[3]].contiguous()
 
     @staticmethod
     @once_differentiable
     def backward(ctx: FunctionCtx, grad: Tensor) -> tuple[Tensor, Tensor, None]:  # type: ignore[override]
         x, weight = ctx.saved_tensors  # type: ignore[attr-defined]
-        tile: int = ctx.tile  # type: ignore[attr-defined]
-        b, c_in, h, w = x.shape
-        c_out, k = weight.shape[0], weight.shape[-1]
-        valid, pad, fh = tile - k + 1, k // 2, tile // 2 + 1
-        ty, tx = _grid(h, valid), _grid(w, valid)
-        # the output gradient cut into the tiles' valid regions, zero-padded to tile x tile
-        grad = F.pad(grad, (0, tx * valid - w, 0, ty * valid - h))
-        grad = grad.reshape(b, c_out, ty, valid, tx, valid).permute(0, 1, 2, 4, 3, 5)
-        grad_rows = _to_bins(torch.fft.rfft2(grad, s=(tile, tile)))  # bins, M, 2 C_out
-        # input gradient: G * W per bin (the adjoint of X * conj(W)), i.e. [Gr | Gi] @ block^T; the
-        # tiles' tile x tile results overlap by k - 1 cells and are summed (overlap-add)
-        block = _weight_block(weight, tile)
-        spectrum = _from_bins(torch.bmm(grad_rows, block.mT), b, ty, tx, tile, fh, (2, 5, 0, 1, 3, 4))
-        tiles = torch.fft.irfft2(spectrum, s=(tile, tile), dim=(2, 3))  # B, C_in, tile, tile, ty, tx
+        tiling = _Tiling.of(x, weight.shape[-1], ctx.tile)  # type: ignore[attr-defined]
+        (ty, tx), valid, tile, k = tiling.grid, tiling.valid, tiling.tile, tiling.k
+        b, _, h, w = x.shape
+        c_out = weight.shape[0]
+        grads = tiling.bins(grad, tiling.output_tiles)  # bins, M, 2 C_out
+        grad_x, grad_w = x.new_empty(x.shape), weight.new_empty(weight.shape)
         size = (ty * valid + k - 1, tx * valid + k - 1)
-        grad_x = F.fold(tiles.reshape(b, c_in * tile * tile, ty * tx), size, tile, stride=valid)
-        grad_x = grad_x[:, :, pad : pad + h, pad : pad + w]
-        # weight gradient: sum over tiles of X * conj(G), whose first k x k lags are the kernel's
-        products = torch.bmm(grad_rows.mT, _input_bins(x, k, tile, ty, tx))  # bins, 2 C_out, 2 C_in
-        gr_xr, gr_xi = products[:, :c_out, :c_in], products[:, :c_out, c_in:]
-        gi_xr, gi_xi = products[:, c_out:, :c_in], products[:, c_out:, c_in:]
-        grad_w = _kernel_from_bins(gr_xr + gi_xi, gr_xi - gi_xr, k, tile)
+        for chunk in _chunks(x.shape[1]):
+            # weight gradient: the tiles' sum of X * conj(G), whose first k x k lags are the kernel's
+            inputs = tiling.bins(x[:, chunk], tiling.input_tiles)  # bins, M, 2c
+            c = inputs.shape[-1] // 2
+            products = torch.bmm(grads.mT, inputs)  # bins, 2 C_out, 2c: [[Gr'Xr, Gr'Xi], [Gi'Xr, Gi'Xi]]
+            real = products[:, :c_out, :c] + products[:, c_out:, c:]
+            imag = products[:, :c_out, c:] - products[:, c_out:, :c]
+            grad_w[:, chunk] = tiling.kernel(real, imag)
+            # input gradient: G * W per bin (the adjoint of X * conj(W)), i.e. [Gr | Gi] @ block^T; the
+            # tiles' tile x tile results overlap by k - 1 cells and are summed (overlap-add, F.fold)
+            rows = torch.bmm(grads, tiling.weight_block(weight[:, chunk]).mT)  # bins, M, 2c
+            tiles = torch.fft.irfft2(tiling.spectra(rows, (2, 5, 0, 1, 3, 4)), s=(tile, tile), dim=(2, 3))
+            summed = F.fold(tiles.reshape(b, -1, ty * tx), size, tile, stride=valid)  # B, c, size
+            grad_x[:, chunk] = summed[:, :, k // 2 : k // 2 + h, k // 2 : k // 2 + w]
         return grad_x, grad_w, None
 
 
