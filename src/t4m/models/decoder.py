@@ -29,9 +29,9 @@ class MapDecoder(nn.Module):
     ``obj_layer``: conv3x3 48->48, BN, ReLU; conv1x1 48->num_classes with bias. Spatial size is preserved.
 
     The 7 x 7 convolution, the largest product of a CPU training step (49 x in_channels x 128
-    multiply-adds per cell), runs by tiled FFT on the CPU in float32 (``conv_algorithm="auto"``: the same
-    convolution to float rounding, about 12 times fewer operations); ``"direct"`` keeps ``nn.Conv2d``'s,
-    as the published code.
+    multiply-adds per cell), runs by tiled FFT in float32 on the CPU (``conv_algorithm="auto"``: the same
+    convolution to float rounding, about 12 times fewer operations; under autocast too, except on CPUs with
+    AMX); ``"direct"`` keeps ``nn.Conv2d``'s, as the published code.
 
     Args:
         in_channels: channels of the memory.

@@ -31,6 +31,8 @@ import torch.nn.functional as F
 from torch import Tensor, nn
 from torch.autograd.function import FunctionCtx, once_differentiable
 
+from t4m.devices import cpu_has_matrix_tiles
+
 Algorithm = Literal["auto", "fft", "direct"]
 ALGORITHMS: tuple[str, ...] = ("auto", "fft", "direct")
 
@@ -42,6 +44,9 @@ WEIGHT_WORK_ROWS = 100
 """Per frequency bin, the kernel's transforms, their inverse and the product block cost about as much as this
 many tiles' rows of the products (measured on 2 CPU cores: 100 x 100 maps, batch 2, run fastest on 16-cell
 tiles, 250 x 250 maps on 24-cell ones)."""
+
+CHUNK_CHANNELS = 32
+"""Input channels transformed and multiplied at a time: bounds the working memory."""
 
 MIN_FFT_KERNEL = 5
 """``auto`` uses the FFT for kernels at least this wide (for 3 x 3 kernels the transforms cost more than
@@ -62,10 +67,6 @@ def _check(x: Tensor, weight: Tensor) -> None:
             f"fft_conv2d runs in float32 or float64 with x and weight of one dtype, got {x.dtype} and "
             f"{weight.dtype}; cast them (under autocast, FFTConv2d casts to float32 itself)"
         )
-
-
-CHUNK_CHANNELS = 32
-"""Input channels transformed and multiplied at a time: bounds the working memory."""
 
 
 def _grid(size: int, valid: int) -> int:
@@ -260,11 +261,13 @@ class FFTConv2d(nn.Conv2d):
     with large kernels by tiled FFT (:func:`fft_conv2d`) where that is faster.
 
     Args:
-        algorithm: ``auto`` (default): the FFT for float32 inputs on the CPU when the kernel is at least
-            :data:`MIN_FFT_KERNEL` wide, the direct convolution otherwise: under autocast (bf16 products
-            are fast on the CPUs that support them) and on GPUs, whose libraries pick their own algorithm
-            (cuDNN's include FFT tiling). ``fft``: always the FFT (inputs cast to float32 under autocast).
-            ``direct``: always ``nn.Conv2d``'s convolution (the published code's).
+        algorithm: ``auto`` (default): on the CPU, the FFT when the kernel is at least
+            :data:`MIN_FFT_KERNEL` wide, for float32 inputs and under autocast too (in float32: the FFT's 12
+            times fewer operations beat bf16 products, 2-3 times faster than float32 with AVX512-BF16),
+            except under autocast on CPUs with AMX, whose bf16 convolutions are faster still; the direct
+            convolution otherwise, and on GPUs, whose libraries pick their own algorithm (cuDNN's include
+            FFT tiling). ``fft``: always the FFT. ``direct``: always ``nn.Conv2d``'s convolution (the
+            published code's).
         The other arguments are ``nn.Conv2d``'s; the FFT needs stride 1, dilation 1, groups 1, an odd square
         kernel, padding k // 2 and zero padding.
     """
@@ -296,13 +299,11 @@ class FFTConv2d(nn.Conv2d):
         """Whether :meth:`forward` on ``x`` runs the FFT."""
         if self.algorithm != "auto":
             return self.algorithm == "fft"
-        return (
-            self.fft_capable
-            and self.kernel_size[0] >= MIN_FFT_KERNEL
-            and x.device.type == "cpu"
-            and x.dtype == torch.float32
-            and not torch.is_autocast_enabled("cpu")
-        )
+        if not self.fft_capable or self.kernel_size[0] < MIN_FFT_KERNEL or x.device.type != "cpu":
+            return False
+        if torch.is_autocast_enabled("cpu"):
+            return not cpu_has_matrix_tiles()
+        return x.dtype == torch.float32
 
     def forward(self, x: Tensor) -> Tensor:
         """(B, C_in, H, W) -> (B, C_out, H, W)."""
