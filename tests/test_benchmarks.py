@@ -47,6 +47,15 @@ def test_bench_memory_against_published(tmp_path: Path) -> None:
     assert result["modes_keeping_freed_memory"] == kept
 
 
+def test_bench_decoder_against_the_direct_convolution(tmp_path: Path) -> None:
+    args = ["--map", "12", "--channels", "16", "--repeats", "1", "--warmup", "1", "--bf16"]
+    result = run_benchmark("bench_decoder.py", args, tmp_path)
+    assert set(result["seconds"]) == {"direct", "auto", "direct_bf16", "auto_bf16"}
+    assert result["uses_fft"]["auto"] and not result["uses_fft"]["direct"]
+    assert not result["uses_fft"]["auto_bf16"]  # bf16 products under autocast
+    assert result["speedup"] > 0 and result["bf16_speedup"] > 0 and result["speedup_vs_bf16_direct"] > 0
+
+
 def test_bench_train_step_against_published(tmp_path: Path) -> None:
     args = ["--backbone", "mit_b0", "--frames", "2", "--height", "32", "--width", "48", "--map", "12"]
     result = run_benchmark(

@@ -19,9 +19,3 @@ def bf16_supported(device: torch.device | str) -> bool:
         native = torch.cpu._is_avx512_bf16_supported() or torch.cpu._is_amx_tile_supported()
         return torch.backends.mkldnn.is_available() and native
     return True
-
-
-def cpu_has_matrix_tiles() -> bool:
-    """Whether this CPU has AMX matrix tiles: bf16 products there run about 5 times faster than float32
-    (1460 against 306 GFLOP/s measured on 2 Xeon cores), against 2-3 times with AVX512-BF16 alone."""
-    return torch.backends.mkldnn.is_available() and torch.cpu._is_amx_tile_supported()

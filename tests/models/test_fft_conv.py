@@ -7,7 +7,6 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from t4m.devices import cpu_has_matrix_tiles
 from t4m.models.fft_conv import FFTConv2d, choose_tile, fft_conv2d
 
 
@@ -84,8 +83,8 @@ def test_module_keeps_conv2d_parameters_and_picks_the_fft_where_it_pays():
     x = torch.randn(1, 4, 12, 12)
     assert conv.uses_fft(x)
     assert not conv.uses_fft(x.double())
-    with torch.autocast("cpu", dtype=torch.bfloat16):  # in float32, unless AMX makes bf16 products faster
-        assert conv.uses_fft(x) == (not cpu_has_matrix_tiles())
+    with torch.autocast("cpu", dtype=torch.bfloat16):
+        assert not conv.uses_fft(x)  # bf16 products: the direct convolution
     assert not FFTConv2d(4, 3, 3, padding=1).uses_fft(x)  # 3 x 3: the transforms cost more than they save
     assert not FFTConv2d(4, 3, 7, padding=0).uses_fft(x)  # not 'same': nn.Conv2d's
     assert not FFTConv2d(4, 3, 7, padding=3, algorithm="direct").uses_fft(x)
@@ -94,7 +93,7 @@ def test_module_keeps_conv2d_parameters_and_picks_the_fft_where_it_pays():
     assert relative_error(conv(x), direct(x)) < 1e-5
 
 
-def test_fft_under_autocast_runs_in_float32():
+def test_forced_fft_under_autocast_runs_in_float32():
     conv = FFTConv2d(4, 3, 5, padding=2, algorithm="fft")
     x = torch.randn(2, 4, 9, 10)
     with torch.autocast("cpu", dtype=torch.bfloat16):

@@ -30,8 +30,8 @@ class MapDecoder(nn.Module):
 
     The 7 x 7 convolution, the largest product of a CPU training step (49 x in_channels x 128
     multiply-adds per cell), runs by tiled FFT in float32 on the CPU (``conv_algorithm="auto"``: the same
-    convolution to float rounding, about 12 times fewer operations; under autocast too, except on CPUs with
-    AMX); ``"direct"`` keeps ``nn.Conv2d``'s, as the published code.
+    convolution to float rounding, about 12 times fewer operations; under autocast the bf16 direct one);
+    ``"direct"`` keeps ``nn.Conv2d``'s, as the published code.
 
     Args:
         in_channels: channels of the memory.

@@ -31,8 +31,6 @@ import torch.nn.functional as F
 from torch import Tensor, nn
 from torch.autograd.function import FunctionCtx, once_differentiable
 
-from t4m.devices import cpu_has_matrix_tiles
-
 Algorithm = Literal["auto", "fft", "direct"]
 ALGORITHMS: tuple[str, ...] = ("auto", "fft", "direct")
 
@@ -261,13 +259,12 @@ class FFTConv2d(nn.Conv2d):
     with large kernels by tiled FFT (:func:`fft_conv2d`) where that is faster.
 
     Args:
-        algorithm: ``auto`` (default): on the CPU, the FFT when the kernel is at least
-            :data:`MIN_FFT_KERNEL` wide, for float32 inputs and under autocast too (in float32: the FFT's 12
-            times fewer operations beat bf16 products, 2-3 times faster than float32 with AVX512-BF16),
-            except under autocast on CPUs with AMX, whose bf16 convolutions are faster still; the direct
-            convolution otherwise, and on GPUs, whose libraries pick their own algorithm (cuDNN's include
-            FFT tiling). ``fft``: always the FFT. ``direct``: always ``nn.Conv2d``'s convolution (the
-            published code's).
+        algorithm: ``auto`` (default): the FFT for float32 inputs on the CPU when the kernel is at least
+            :data:`MIN_FFT_KERNEL` wide; the direct convolution under autocast (bf16 products: on 2 EPYC
+            cores without AMX, the decoder took 0.73 s direct against 0.83 s by FFT at the CPU default's
+            maps, 2.31 against 2.09 s at the paper's; with AMX bf16 is faster still) and on GPUs, whose
+            libraries pick their own algorithm (cuDNN's include FFT tiling). ``fft``: always the FFT (in
+            float32 under autocast). ``direct``: always ``nn.Conv2d``'s convolution (the published code's).
         The other arguments are ``nn.Conv2d``'s; the FFT needs stride 1, dilation 1, groups 1, an odd square
         kernel, padding k // 2 and zero padding.
     """
@@ -299,11 +296,13 @@ class FFTConv2d(nn.Conv2d):
         """Whether :meth:`forward` on ``x`` runs the FFT."""
         if self.algorithm != "auto":
             return self.algorithm == "fft"
-        if not self.fft_capable or self.kernel_size[0] < MIN_FFT_KERNEL or x.device.type != "cpu":
-            return False
-        if torch.is_autocast_enabled("cpu"):
-            return not cpu_has_matrix_tiles()
-        return x.dtype == torch.float32
+        return (
+            self.fft_capable
+            and self.kernel_size[0] >= MIN_FFT_KERNEL
+            and x.device.type == "cpu"
+            and x.dtype == torch.float32
+            and not torch.is_autocast_enabled("cpu")
+        )
 
     def forward(self, x: Tensor) -> Tensor:
         """(B, C_in, H, W) -> (B, C_out, H, W)."""
