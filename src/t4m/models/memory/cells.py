@@ -50,6 +50,16 @@ _sigmoid_backward = torch.ops.aten.sigmoid_backward.grad_input  # grad * y * (1 
 _tanh_backward = torch.ops.aten.tanh_backward.grad_input  # grad * (1 - y^2), written into grad_input
 
 
+def _tanh(x: Tensor, out: Tensor) -> Tensor:
+    """``out`` = tanh(x) (``out`` may be ``x``). On the CPU as 2 sigmoid(2x) - 1: PyTorch's vectorised CPU
+    sigmoid runs about 4x faster than its tanh (2 EPYC cores: 2.5 against 10 ms for 15625 x 256 float32
+    values, the multiply-adds included), at an absolute error of at most 2e-7 in float32 (tanh's: 3e-8);
+    elsewhere ``torch.tanh``."""
+    if x.device.type != "cpu":
+        return torch.tanh(x, out=out)
+    return torch.mul(x, 2.0, out=out).sigmoid_().mul_(2.0).sub_(1.0)
+
+
 def _published_init(cell: nn.RNNCellBase) -> nn.RNNCellBase:
     """Weights and ``bias_ih`` ~ U(-0.01, 0.01), ``bias_hh`` = 0, as in the published SMNet/Trans4Map code."""
     with torch.no_grad():
@@ -327,7 +337,8 @@ class _GRULayerKernel(_Kernel):
             torch.addmm(self.b_hn, h, self.w_hh[2 * hidden :].t(), out=g[:kept, 3 * hidden :])
             g[kept:, 3 * hidden :].copy_(self.b_hn.expand(rows - kept, hidden))
         rz = g[:, : 2 * hidden].sigmoid_()
-        g[:, 2 * hidden : 3 * hidden].addcmul_(rz[:, :hidden], g[:, 3 * hidden :]).tanh_()
+        n = g[:, 2 * hidden : 3 * hidden].addcmul_(rz[:, :hidden], g[:, 3 * hidden :])
+        _tanh(n, out=n)
         return g
 
     def forward(self, x: Tensor, h: Tensor) -> Tensor:
@@ -465,7 +476,8 @@ class _LSTMKernel(_Kernel):
         else:
             torch.mm(x, self.w_in.t(), out=g).addmm_(h, self.w_hh.t())
         g[:, : 2 * hidden].sigmoid_()
-        g[:, 2 * hidden : 3 * hidden].tanh_()
+        cell_input = g[:, 2 * hidden : 3 * hidden]
+        _tanh(cell_input, out=cell_input)
         g[:, 3 * hidden :].sigmoid_()
         return g
 
@@ -474,7 +486,7 @@ class _LSTMKernel(_Kernel):
         h, c = states
         i, f, g, o = self.gates(x, h).split(self.hidden, dim=1)
         c_new = torch.mul(f, c, out=self.buffer("c", x.shape[0], self.hidden)).addcmul_(i, g)
-        h_new = torch.tanh(c_new, out=self.buffer("h", x.shape[0], self.hidden)).mul_(o)
+        h_new = _tanh(c_new, out=self.buffer("h", x.shape[0], self.hidden)).mul_(o)
         return h_new, c_new
 
     def backward(
@@ -489,7 +501,7 @@ class _LSTMKernel(_Kernel):
         i, f, g, o = self.buffer("gates", rows, 4 * hidden).split(hidden, dim=1)
         d = self.buffer("grad_gates", rows, 4 * hidden)
         d_i, d_f, d_g, d_o = d.split(hidden, dim=1)
-        tanh_c = torch.tanh(c_new, out=self.buffer("tanh_c", rows, hidden))
+        tanh_c = _tanh(c_new, out=self.buffer("tanh_c", rows, hidden))
         _sigmoid_backward(torch.mul(grad_h, tanh_c, out=d_o), o, grad_input=d_o)
         grad_c.add_(_tanh_backward(grad_h.mul_(o), tanh_c, grad_input=grad_h))  # dL/dc'
         _sigmoid_backward(torch.mul(grad_c, g, out=d_i), i, grad_input=d_i)
