@@ -366,6 +366,32 @@ def test_bf16_products_run_on_padded_row_counts(name):
     assert torch.isfinite(features.grad).all()
 
 
+@pytest.mark.parametrize("name", ["gru", "lstm"])
+def test_bf16_products_do_the_float32_products_work(name):
+    # a step's bf16 product runs one GEMM per piece of the gates over just the operand blocks feeding it
+    # (a GRU's n gate: input side from x, hidden side from h), so it does the float32 products' work; with
+    # C + 1 = H = 64 (no column padding) only the padded rows add some (under 12.5 % + 16 rows a segment;
+    # the stacked GEMM with zero blocks, t4m's earlier bf16 product, did 1.4x the float32 work here)
+    from torch.utils.flop_counter import FlopCounterMode, mm_flop
+
+    def in_place(self_shape, a_shape, b_shape, *args, **kwargs) -> int:  # float32 products: addmm_
+        return mm_flop(a_shape, b_shape)
+
+    features, indices, image_size, _ = make_inputs(batch=1, steps=4, channels=63, map_size=(64, 64), seed=37)
+    features = features.float().requires_grad_(True)
+    memory = build_memory(name, in_channels=63, hidden_size=64)
+    flops = {}
+    for products in (torch.float32, torch.bfloat16):
+        counter = FlopCounterMode(display=False, custom_mapping={torch.ops.aten.addmm_: in_place})
+        with counter:
+            observed = gather_observed(features, indices, image_size)
+            directions = memory.directions()
+            states = scan(directions, observed, indices.shape[2], products=products)
+            sum(s.sum() for group in states for s in group).backward()
+        flops[products] = counter.get_total_flops()
+    assert flops[torch.float32] <= flops[torch.bfloat16] < 1.1 * flops[torch.float32]
+
+
 def test_first_observations_come_last_in_each_direction():
     cells = (torch.tensor([4, 1, 2]), torch.tensor([2, 3, 4]), torch.tensor([0, 3]))
     forward, backward = scan_module._step_rows(

@@ -35,6 +35,7 @@ float64 for float64 models).
 
 from __future__ import annotations
 
+import itertools
 from collections.abc import Sequence
 
 import torch
@@ -157,10 +158,13 @@ class _Kernel:
     The features x come with a ones column, ``[x | 1]`` (:func:`with_ones`), and the input-side weights with
     the bias column, so that one GEMM gives ``x W^T + b``. With products in the states' dtype (float32 /
     float64) the GEMMs take the features and states as they are. With low-precision products (bf16 / fp16)
-    the features and previous states are copied side by side into one operand ``[x | 1 | h | 0]`` of that
-    dtype and multiplied by the stacked weights ``[W_ih^T; b; W_hh^T; 0]`` in one GEMM (float32 accumulation
-    inside), whose result is converted to the states' dtype. (Every elementwise op here takes operands of
-    one dtype: on the CPU an op mixing dtypes makes converted copies first.)
+    the features and previous states are copied side by side into one operand ``[x | 1 | 0 | h | 0]`` of
+    that dtype (each block padded to :data:`OPERAND_ALIGN` columns) and multiplied by the stacked weights
+    ``[W_ih^T; b; 0; W_hh^T; 0]`` (:meth:`stack`): the features feed one span of the G output columns, the
+    states another, and each piece of the outputs is one GEMM over the operand blocks that feed it (float32
+    accumulation inside), so no product of a zero block runs; the results are converted to the states'
+    dtype. (Every elementwise op here takes operands of one dtype: on the CPU an op mixing dtypes makes
+    converted copies first.)
     """
 
     def __init__(
@@ -172,23 +176,49 @@ class _Kernel:
         self.ws = ws
         self.key = key
         self.grads: list[Tensor] | None = None
-        self.stacked: Tensor | None = None  # low precision: the (width, G) weights of [x | 1 | h | 0]
+        self.grad_shapes: list[torch.Size] = []  # of the gradients summed over the steps (set by prepare)
+        self.stacked: Tensor | None = None  # low precision: the (width, G) weights of the operand
+        self.feature_cols = 0  # low precision: operand columns of the features (padded)
+        self.feature_span = (0, 0)  # low precision: the output columns the features feed
+        self.pieces: list[tuple[slice, slice]] = []  # (output columns, operand rows) of each forward GEMM
+        self.blocks: list[tuple[slice, slice]] = []  # (operand rows, output columns) of each operand block
         self.prepare(module)
 
     def prepare(self, module: nn.Module) -> None:
-        """Read the module's weights in the dtypes the steps use (the products', or the states')."""
+        """Read the module's weights in the dtypes the steps use (the products', or the states'), and set
+        :attr:`grad_shapes`."""
         raise NotImplementedError
 
     def buffer(self, name: str, rows: int, cols: int, low: bool = False) -> Tensor:
         """A workspace matrix in the states' dtype (``low``: in the products' dtype)."""
         return self.ws.take((self.key, name), rows, cols, self.dtype if low else self.state_dtype)
 
-    def stack(self, blocks: Sequence[Tensor]) -> Tensor:
-        """(width, G) low-precision weights: the (rows_i, G) ``blocks`` (``[W_ih^T; b]``, then ``W_hh^T``)
-        stacked, then zero rows up to a multiple of :data:`OPERAND_ALIGN`."""
-        rows = sum(block.shape[0] for block in blocks)
-        pad = blocks[0].new_zeros(-rows % OPERAND_ALIGN, blocks[0].shape[1])
-        return torch.cat((*blocks, pad)).to(self.dtype)
+    def stack(
+        self, features: Tensor, feature_span: tuple[int, int], states: Tensor | None = None,
+        state_span: tuple[int, int] = (0, 0),
+    ) -> None:  # fmt: skip
+        """Set :attr:`stacked` (low precision) from the transposed weights of the features ``[x | 1]``
+        (C + 1, columns of ``feature_span``) and of the states (H, columns of ``state_span``), and the GEMMs
+        the products and their gradients run (:attr:`pieces`, :attr:`blocks`). The two spans must overlap or
+        touch (a GRU's: [0, 3H) and [H, 4H)); the features' and states' blocks each end in zero rows up to a
+        multiple of :data:`OPERAND_ALIGN`."""
+        align = _aligned(features.shape[0])
+        rows = align if states is None else align + _aligned(states.shape[0])
+        stacked = features.new_zeros(rows, max(feature_span[1], state_span[1]))
+        stacked[: features.shape[0], slice(*feature_span)] = features
+        blocks = [(slice(0, align), slice(*feature_span))]
+        if states is not None:
+            stacked[align : align + states.shape[0], slice(*state_span)] = states
+            blocks.append((slice(align, rows), slice(*state_span)))
+        if states is not None and feature_span == state_span:  # the whole operand feeds every column
+            blocks = [(slice(0, rows), slice(*feature_span))]
+        self.stacked = stacked.to(self.dtype)
+        self.feature_cols, self.feature_span, self.blocks = align, feature_span, blocks
+        edges = sorted({edge for _, cols in blocks for edge in (cols.start, cols.stop)})
+        self.pieces = []
+        for lo, hi in itertools.pairwise(edges):  # the blocks feeding [lo, hi) are adjacent operand rows
+            fed = [inputs for inputs, cols in blocks if cols.start <= lo and hi <= cols.stop]
+            self.pieces.append((slice(lo, hi), slice(fed[0].start, fed[-1].stop)))
 
     def segments(self, rows: int, kept: int) -> tuple[int, int]:
         """Operand rows of the two segments of a low-precision step of ``rows`` rows, the first ``kept`` of
@@ -199,75 +229,77 @@ class _Kernel:
         return padded_rows(kept), padded_rows(rows - kept)
 
     def operand(self, x: Tensor, *states: Tensor) -> Tensor:
-        """``[x | 1 | h | 0]`` in the products' dtype, in two segments of padded rows (:meth:`segments`): the
-        m rows with previous states (m rows each) from row 0, the n - m others from row ``padded_rows(m)``
-        (their state columns are not written: :meth:`stacked_product` reads only their feature columns),
-        every padding row zero. ``x``: features ``[x | 1]`` (n rows)."""
+        """``[x | 1 | 0 | h | 0]`` in the products' dtype, in two segments of padded rows (:meth:`segments`):
+        the m rows with previous states (m rows each) from row 0, the n - m others from row
+        ``padded_rows(m)`` (only their feature columns are written: :meth:`product` reads only those), every
+        padding row and column zero. ``x``: features ``[x | 1]`` (n rows)."""
         rows, width, kept = x.shape[0], x.shape[1], _rows_with_state(x, states)
         first, second = self.segments(rows, kept)
         out = self.buffer("operand", first + second, self.stacked.shape[0], low=True)
         out[:kept, :width].copy_(x[:kept])
-        start = width
+        out[:kept, width : self.feature_cols].zero_()
+        start = self.feature_cols
         for state in states:
             out[:kept, start : start + state.shape[1]].copy_(state)
             start += state.shape[1]
         out[:kept, start:].zero_()
         out[kept:first].zero_()
         if second:
-            fresh = out[first:, : self.aligned(width)]
+            fresh = out[first:, : self.feature_cols]
             fresh[: rows - kept, :width].copy_(x[kept:])
             fresh[: rows - kept, width:].zero_()
             fresh[rows - kept :].zero_()
         return out
 
-    def stacked_product(self, out: Tensor, x: Tensor, *states: Tensor) -> Tensor:
-        """``out`` (n, G) = ``[x | 1 | h | 0] @ stacked``: the products and biases in one low-precision GEMM
-        per segment of :meth:`operand` (for the n - m rows whose states are zero,
-        ``[x | 1] @ stacked[:C + 1]``), converted to the states' dtype."""
+    def product(self, out: Tensor, x: Tensor, *states: Tensor) -> Tensor:
+        """``out`` (n, G) = the operand ``[x | 1 | 0 | h | 0]`` (:meth:`operand`) times :attr:`stacked`: one
+        low-precision GEMM per piece of :attr:`pieces` for the m rows with states, one over the feature
+        columns for the n - m others (whose columns outside the features' span are set to zero), converted
+        to the states' dtype."""
         rows, kept = x.shape[0], _rows_with_state(x, states)
         first, second = self.segments(rows, kept)
         product = self.buffer("product", first + second, out.shape[1], low=True)
         operand = self.operand(x, *states)
         if first:
-            torch.mm(operand[:first], self.stacked, out=product[:first])
-        if second:
-            width = self.aligned(x.shape[1])
-            torch.mm(operand[first:, :width], self.stacked[:width], out=product[first:])
+            for cols, inputs in self.pieces:
+                torch.mm(operand[:first, inputs], self.stacked[inputs, cols], out=product[:first, cols])
         out[:kept].copy_(product[:kept])
-        out[kept:].copy_(product[first : first + rows - kept])
+        if rows > kept:
+            span, fresh = slice(*self.feature_span), slice(first, first + rows - kept)
+            features = slice(0, self.feature_cols)
+            torch.mm(operand[first:, features], self.stacked[features, span], out=product[first:, span])
+            out[kept:, : span.start].zero_()
+            out[kept:, span.stop :].zero_()
+            out[kept:, span].copy_(product[fresh, span])
         return out
 
-    def aligned(self, width: int) -> int:
-        """The first ``width`` columns of the operand, rounded up to a multiple of :data:`OPERAND_ALIGN`:
-        the columns a GEMM of the feature columns alone takes (torch's CPU bf16 GEMM reads a column slice's
-        operand up to such a multiple, so the columns past ``width`` are zeroed, not left to the slice)."""
-        return min(-(-width // OPERAND_ALIGN) * OPERAND_ALIGN, self.stacked.shape[0])
-
-    def stacked_backward(
+    def product_backward(
         self, grad: Tensor, width: int, kept: int, need_x: bool
     ) -> tuple[Tensor | None, Tensor]:
-        """From the gradient (n, G) of the last :meth:`stacked_product` (features of ``width`` columns, states
-        of ``kept`` rows): add the stacked weights' gradient to :attr:`grads` and return, in the products'
-        dtype, the gradients of the features ``[x | 1]`` (n, width; None unless ``need_x``) and of the state
-        columns (kept, columns of :attr:`stacked` past ``width``)."""
+        """From the gradient (n, G) of the last :meth:`product` (features of ``width`` columns, states of
+        ``kept`` rows): add the stacked weights' gradient to the first of :attr:`grads` and return, in the
+        products' dtype, the gradients of the features ``[x | 1]`` (n, width; None unless ``need_x``) and of
+        the state columns (kept, columns of :attr:`stacked` past the features')."""
         rows = grad.shape[0]
         first, second = self.segments(rows, kept)
-        columns = self.aligned(width)
         grad_low = self.buffer("grad_low", first + second, grad.shape[1], low=True)
         grad_low[:kept].copy_(grad[:kept])
         grad_low[kept:first].zero_()
         grad_low[first : first + rows - kept].copy_(grad[kept:])
         grad_low[first + rows - kept :].zero_()
         operand = self.buffer("operand", first + second, self.stacked.shape[0], low=True)
-        (summed,) = self.gradients([self.stacked.shape])
+        summed = self.gradients()[0]
         out = self.buffer("grad_operand", *operand.shape, low=True)
         if first:
-            summed.add_(torch.mm(operand[:first].t(), grad_low[:first]))
-            torch.mm(grad_low[:first], self.stacked.t(), out=out[:first])
+            for cols, inputs in self.pieces:
+                summed[inputs, cols].add_(torch.mm(operand[:first, inputs].t(), grad_low[:first, cols]))
+            for inputs, cols in self.blocks:
+                torch.mm(grad_low[:first, cols], self.stacked[inputs, cols].t(), out=out[:first, inputs])
         if second:
-            summed[:columns].add_(torch.mm(operand[first:, :columns].t(), grad_low[first:]))
-            torch.mm(grad_low[first:], self.stacked[:columns].t(), out=out[first:, :columns])
-        grad_states = out[:kept, width:]
+            span, features = slice(*self.feature_span), slice(0, self.feature_cols)
+            summed[features, span].add_(torch.mm(operand[first:, features].t(), grad_low[first:, span]))
+            torch.mm(grad_low[first:, span], self.stacked[features, span].t(), out=out[first:, features])
+        grad_states = out[:kept, self.feature_cols :]
         if not need_x:
             return None, grad_states
         if not second:
@@ -281,16 +313,21 @@ class _Kernel:
         """A workspace copy of the low-precision ``x`` in the states' dtype."""
         return self.buffer(name, x.shape[0], x.shape[1]).copy_(x)
 
-    def gradients(self, shapes: Sequence[Sequence[int]]) -> list[Tensor]:
-        """The parameter gradients summed over the steps so far (zeros of ``shapes`` the first time).
+    def gradients(self) -> list[Tensor]:
+        """The parameter gradients summed over the steps so far (zeros of :attr:`grad_shapes` the first
+        time).
 
         The weights' gradients are summed transposed, (inputs, G) = ``inputs^T @ grad``: the layout in which
         these long products (n rows summed into a small matrix) run fastest (up to 1.9x on the CPU)."""
         if self.grads is None:
-            self.grads = [
-                torch.zeros(*shape, dtype=self.state_dtype, device=self.ws.device) for shape in shapes
-            ]
+            device, dtype = self.ws.device, self.state_dtype
+            self.grads = [torch.zeros(*shape, dtype=dtype, device=device) for shape in self.grad_shapes]
         return self.grads
+
+
+def _aligned(columns: int) -> int:
+    """``columns`` rounded up to a multiple of :data:`OPERAND_ALIGN`."""
+    return -(-columns // OPERAND_ALIGN) * OPERAND_ALIGN
 
 
 def _rows_with_state(x: Tensor, states: Sequence[Tensor]) -> int:
@@ -300,44 +337,43 @@ def _rows_with_state(x: Tensor, states: Sequence[Tensor]) -> int:
 
 class _GRULayerKernel(_Kernel):
     """One ``nn.GRUCell`` on the observed rows; the gates' pre-activations are laid out (n, 4H) as
-    ``[r | z | n (input side) | n (hidden side)]``: W_ir x + b_ir + W_hr h + b_hr, ..., W_in x + b_in,
-    W_hn h + b_hn (full precision: three GEMMs; low precision: one GEMM of ``[x | 1 | h | 0]``, the n gate's
-    two blocks kept apart by zeros in the stacked weights)."""
+    ``[n (input side) | r | z | n (hidden side)]``: W_in x + b_in, W_ir x + b_ir + W_hr h + b_hr, ...,
+    W_hn h + b_hn. The features feed the first 3H columns and the states the last 3H, each a contiguous
+    block: full precision runs one GEMM of x and one of h (added into the r and z columns); low precision
+    the three pieces of :meth:`_Kernel.product` (n from x, r and z from ``[x | 1 | 0 | h]``, W_hn h from h),
+    with b_hn added in the states' dtype."""
 
     def prepare(self, cell: nn.GRUCell) -> None:
         """The GRU's weights (stacked in low precision) with the biases: ``[r, z]`` biases summed."""
         self.cell = cell
         hidden = self.hidden = cell.hidden_size
-        w_ih, w_hh = cell.weight_ih.detach(), cell.weight_hh.detach()
+        w_ih, w_hh = cell.weight_ih.detach(), cell.weight_hh.detach()  # gates r, z, n
         b_ih, b_hh = cell.bias_ih.detach(), cell.bias_hh.detach()
-        rz = b_ih[: 2 * hidden] + b_hh[: 2 * hidden]
-        w_in = _affine(w_ih, torch.cat((rz, b_ih[2 * hidden :])))  # (3H, C + 1)
+        bias = torch.cat((b_ih[: 2 * hidden] + b_hh[: 2 * hidden], b_ih[2 * hidden :]))
+        w_in = _input_order(_affine(w_ih, bias), hidden)  # (3H, C + 1), gates n, r, z
+        self.b_hn = b_hh[2 * hidden :].to(self.state_dtype)
         if self.low:
-            inputs = torch.cat((w_in.t(), w_in.new_zeros(w_in.shape[1], hidden)), dim=1)
-            inputs[-1, 3 * hidden :] = b_hh[2 * hidden :]
-            states = w_hh.new_zeros(hidden, 4 * hidden)
-            states[:, : 2 * hidden] = w_hh[: 2 * hidden].t()
-            states[:, 3 * hidden :] = w_hh[2 * hidden :].t()
-            self.stacked = self.stack((inputs, states))
+            self.stack(w_in.t(), (0, 3 * hidden), w_hh.t(), (hidden, 4 * hidden))
+            self.grad_shapes = [self.stacked.shape, self.b_hn.shape]
         else:
             self.w_in = w_in.to(self.state_dtype)
             self.w_hh = w_hh.to(self.state_dtype)
-            self.b_hn = b_hh[2 * hidden :].to(self.state_dtype)
+            self.grad_shapes = [self.w_in.t().shape, self.w_hh.t().shape, self.b_hn.shape]  # transposed
 
     def gates(self, x: Tensor, h: Tensor) -> Tensor:
-        """(n, 4H) activations ``[r | z | n | W_hn h + b_hn]`` of rows with features ``[x | 1]`` (n rows) and
+        """(n, 4H) activations ``[n | r | z | W_hn h + b_hn]`` of rows with features ``[x | 1]`` (n rows) and
         states h (the first m rows; the others' are zero)."""
         rows, hidden, kept = x.shape[0], self.hidden, h.shape[0]
         g = self.buffer("gates", rows, 4 * hidden)
         if self.low:
-            self.stacked_product(g, x, h)
+            self.product(g, x, h)
+            g[:, 3 * hidden :].add_(self.b_hn)
         else:
             torch.mm(x, self.w_in.t(), out=g[:, : 3 * hidden])
-            g[:kept, : 2 * hidden].addmm_(h, self.w_hh[: 2 * hidden].t())
-            torch.addmm(self.b_hn, h, self.w_hh[2 * hidden :].t(), out=g[:kept, 3 * hidden :])
-            g[kept:, 3 * hidden :].copy_(self.b_hn.expand(rows - kept, hidden))
-        rz = g[:, : 2 * hidden].sigmoid_()
-        n = g[:, 2 * hidden : 3 * hidden].addcmul_(rz[:, :hidden], g[:, 3 * hidden :])
+            g[:, 3 * hidden :].copy_(self.b_hn.expand(rows, hidden))
+            g[:kept, hidden:].addmm_(h, self.w_hh.t())
+        rz = g[:, hidden : 3 * hidden].sigmoid_()
+        n = g[:, :hidden].addcmul_(rz[:, :hidden], g[:, 3 * hidden :])
         _tanh(n, out=n)
         return g
 
@@ -345,7 +381,7 @@ class _GRULayerKernel(_Kernel):
         """New states (n, H) (a workspace buffer) of rows with features ``[x | 1]`` (n rows) and states h
         (m, H): the last n - m rows' states are zero, their new states ``(1 - z) n``."""
         g, hidden, kept = self.gates(x, h), self.hidden, h.shape[0]
-        n, z = g[:, 2 * hidden : 3 * hidden], g[:, hidden : 2 * hidden]
+        n, z = g[:, :hidden], g[:, 2 * hidden : 3 * hidden]
         new = self.buffer("new", x.shape[0], hidden)
         torch.lerp(n[:kept], h, z[:kept], out=new[:kept])
         torch.addcmul(n[kept:], z[kept:], n[kept:], value=-1, out=new[kept:])
@@ -357,9 +393,9 @@ class _GRULayerKernel(_Kernel):
         to :attr:`grads`."""
         rows, hidden, kept, width = x.shape[0], self.hidden, h.shape[0], x.shape[1]
         g = self.gates(x, h)  # recomputed from the step's rows
-        r, z, n, hn = g.split(hidden, dim=1)
+        n, r, z, hn = g.split(hidden, dim=1)
         d = self.buffer("grad_gates", rows, 4 * hidden)  # gradients of the pre-activations, same layout
-        d_r, d_z, d_n, d_hn = d.split(hidden, dim=1)
+        d_n, d_r, d_z, d_hn = d.split(hidden, dim=1)
         grad_h = self.buffer("grad_h", rows, hidden)
         torch.sub(h, n[:kept], out=grad_h[:kept])
         torch.neg(n[kept:], out=grad_h[kept:])  # h - n where h = 0
@@ -369,20 +405,15 @@ class _GRULayerKernel(_Kernel):
         torch.mul(d_n, r, out=d_hn)
         _sigmoid_backward(hn.mul_(d_n), r, grad_input=d_r)
         grad_h = grad_h[:kept]
+        self.gradients()[-1].add_(d_hn.sum(0))  # b_hn's
         if self.low:
-            grad_x, grad_states = self.stacked_backward(d, width, kept, need_x)
+            grad_x, grad_states = self.product_backward(d, width, kept, need_x)
             grad_h.add_(self.widened("grad_h_wide", grad_states[:, :hidden]))
             return grad_x, grad_h
-        grad_w_in, grad_w_hh, grad_b_hn = self.gradients(  # transposed: (C + 1, 3H), (H, 3H)
-            [self.w_in.t().shape, self.w_hh.t().shape, self.b_hn.shape]
-        )
+        grad_w_in, grad_w_hh, _ = self.gradients()  # transposed: (C + 1, 3H), (H, 3H)
         grad_w_in.addmm_(x.t(), d[:, : 3 * hidden])
-        grad_w_hh[:, : 2 * hidden].addmm_(h.t(), d[:kept, : 2 * hidden])
-        grad_w_hh[:, 2 * hidden :].addmm_(h.t(), d_hn[:kept])
-        grad_b_hn.add_(d_hn.sum(0))
-        grad_h.addmm_(d[:kept, : 2 * hidden], self.w_hh[: 2 * hidden]).addmm_(
-            d_hn[:kept], self.w_hh[2 * hidden :]
-        )
+        grad_w_hh.addmm_(h.t(), d[:kept, hidden:])
+        grad_h.addmm_(d[:kept, hidden:], self.w_hh)
         if not need_x:
             return None, grad_h
         return torch.mm(d[:, : 3 * hidden], self.w_in, out=self.buffer("grad_x", *x.shape)), grad_h
@@ -393,12 +424,12 @@ class _GRULayerKernel(_Kernel):
             return (None, None, None, None)
         hidden, inputs = self.hidden, self.cell.input_size
         if self.low:
-            (stacked,) = self.grads
-            w_in, b_hn = stacked[: inputs + 1, : 3 * hidden].t(), stacked[inputs, 3 * hidden :]
-            states = stacked[inputs + 1 : inputs + 1 + hidden]
-            w_hh = torch.cat((states[:, : 2 * hidden], states[:, 3 * hidden :]), dim=1).t()
+            stacked, b_hn = self.grads
+            w_in = stacked[: inputs + 1, : 3 * hidden].t()
+            w_hh = stacked[self.feature_cols : self.feature_cols + hidden, hidden:].t()
         else:
             w_in, w_hh, b_hn = self.grads[0].t(), self.grads[1].t(), self.grads[2]
+        w_in = _input_order(w_in, hidden, inverse=True)  # gates r, z, n
         b_ih = w_in[:, inputs]
         return (
             w_in[:, :inputs].contiguous(),
@@ -406,6 +437,12 @@ class _GRULayerKernel(_Kernel):
             b_ih.clone(),
             torch.cat((b_ih[: 2 * hidden], b_hn)),
         )
+
+
+def _input_order(rows: Tensor, hidden: int, inverse: bool = False) -> Tensor:
+    """The (3H, ...) rows of a GRU's input-side gates r, z, n reordered to n, r, z (``inverse``: back)."""
+    first = 2 * hidden if not inverse else hidden
+    return torch.cat((rows[first:], rows[:first]))
 
 
 class _GRUStackKernel:
@@ -462,17 +499,20 @@ class _LSTMKernel(_Kernel):
         self.hidden = cell.hidden_size
         w_in = _affine(cell.weight_ih.detach(), cell.bias_ih.detach() + cell.bias_hh.detach())  # (4H, C + 1)
         w_hh = cell.weight_hh.detach()
+        gates = 4 * self.hidden
         if self.low:
-            self.stacked = self.stack((w_in.t(), w_hh.t()))
+            self.stack(w_in.t(), (0, gates), w_hh.t(), (0, gates))
+            self.grad_shapes = [self.stacked.shape]
         else:
             self.w_in, self.w_hh = w_in.to(self.state_dtype), w_hh.to(self.state_dtype)
+            self.grad_shapes = [self.w_in.t().shape, self.w_hh.t().shape]  # transposed
 
     def gates(self, x: Tensor, h: Tensor) -> Tensor:
         """(n, 4H) gates ``[i | f | g | o]`` of rows with features ``[x | 1]`` and states h (n, H)."""
         rows, hidden = x.shape[0], self.hidden
         g = self.buffer("gates", rows, 4 * hidden)
         if self.low:
-            self.stacked_product(g, x, h)
+            self.product(g, x, h)
         else:
             torch.mm(x, self.w_in.t(), out=g).addmm_(h, self.w_hh.t())
         g[:, : 2 * hidden].sigmoid_()
@@ -509,9 +549,9 @@ class _LSTMKernel(_Kernel):
         _sigmoid_backward(torch.mul(grad_c, c, out=d_f), f, grad_input=d_f)
         grad_c_prev = grad_c.mul_(f)
         if self.low:
-            grad_x, grad_states = self.stacked_backward(d, x.shape[1], rows, need_x)
+            grad_x, grad_states = self.product_backward(d, x.shape[1], rows, need_x)
             return grad_x, (self.widened("grad_h", grad_states[:, :hidden]), grad_c_prev)
-        grad_w_in, grad_w_hh = self.gradients([self.w_in.t().shape, self.w_hh.t().shape])  # transposed
+        grad_w_in, grad_w_hh = self.gradients()
         grad_w_in.addmm_(x.t(), d)
         grad_w_hh.addmm_(h.t(), d)
         grad_h_prev = torch.mm(d, self.w_hh, out=self.buffer("grad_h", rows, hidden))
@@ -525,7 +565,8 @@ class _LSTMKernel(_Kernel):
         inputs, hidden = self.cell.input_size, self.hidden
         if self.low:
             (stacked,) = self.grads
-            w_in, w_hh = stacked[: inputs + 1].t(), stacked[inputs + 1 : inputs + 1 + hidden].t()
+            w_in = stacked[: inputs + 1].t()
+            w_hh = stacked[self.feature_cols : self.feature_cols + hidden].t()
         else:
             w_in, w_hh = self.grads[0].t(), self.grads[1].t()
         bias = w_in[:, inputs]
@@ -540,15 +581,17 @@ class _ReplaceKernel(_Kernel):
         self.linear = linear
         weight = _affine(linear.weight.detach(), linear.bias.detach())  # (H, C + 1)
         if self.low:
-            self.stacked = self.stack((weight.t(),))
+            self.stack(weight.t(), (0, weight.shape[0]))
+            self.grad_shapes = [self.stacked.shape]
         else:
             self.weight = weight.to(self.state_dtype)
+            self.grad_shapes = [self.weight.t().shape]  # transposed: (C + 1, H)
 
     def forward(self, x: Tensor, states: States) -> States:
         """The new state (n, H) = linear(x) (a workspace buffer) from features ``[x | 1]``."""
         del states
         out = self.buffer("new", x.shape[0], self.linear.out_features)
-        return (self.stacked_product(out, x) if self.low else torch.mm(x, self.weight.t(), out=out),)
+        return (self.product(out, x) if self.low else torch.mm(x, self.weight.t(), out=out),)
 
     def backward(
         self, x: Tensor, states: States, grads: Sequence[Tensor], need_x: bool
@@ -558,9 +601,9 @@ class _ReplaceKernel(_Kernel):
         (grad,) = grads
         if self.low:
             self.operand(x)  # the forward's operand, for the weights' gradient
-            grad_x, _ = self.stacked_backward(grad, x.shape[1], x.shape[0], need_x)
+            grad_x, _ = self.product_backward(grad, x.shape[1], x.shape[0], need_x)
             return grad_x, (None,)
-        (grad_weight,) = self.gradients([self.weight.t().shape])  # transposed: (C + 1, H)
+        (grad_weight,) = self.gradients()
         grad_weight.addmm_(x.t(), grad)
         grad_x = torch.mm(grad, self.weight, out=self.buffer("grad_x", *x.shape)) if need_x else None
         return grad_x, (None,)
