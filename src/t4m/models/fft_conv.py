@@ -22,6 +22,7 @@ real products).
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Literal
@@ -171,17 +172,23 @@ class _Tiling:
         imag = (self.sin @ lags).view(-1, c_in, c_out)  # -Im(W): the DFT's phase is negative
         return torch.cat([torch.cat([real, imag], -1), torch.cat([imag.neg(), real], -1)], -2)
 
-    def kernel(self, real: Tensor, imag: Tensor) -> Tensor:
-        """The first k x k lags of the real signals whose half spectra are real + i imag (bins, c_out, c_in):
-        (c_out, c_in, k, k); the inverse DFT at only those lags, as a matrix product."""
-        # a bin of the half spectrum stands for itself and its mirror, except in the columns 0 and tile / 2
-        twice = torch.full((self.tile, self.half), 2.0, dtype=real.dtype, device=real.device)
+    @functools.cached_property
+    def inverse_basis(self) -> tuple[Tensor, Tensor]:
+        """(k * k, bins) cosines and sines of the inverse DFT at the kernel's lags, with the half spectrum's
+        weights: a bin stands for itself and its mirror, except in the columns 0 and tile / 2."""
+        twice = torch.full((self.tile, self.half), 2.0, dtype=self.cos.dtype, device=self.cos.device)
         twice[:, 0] = 1.0
         if self.tile % 2 == 0:
             twice[:, -1] = 1.0
         scale = twice.reshape(-1, 1) / self.tile**2
+        return (self.cos * scale).mT, (self.sin * scale).mT
+
+    def kernel(self, real: Tensor, imag: Tensor) -> Tensor:
+        """The first k x k lags of the real signals whose half spectra are real + i imag (bins, c_out, c_in):
+        (c_out, c_in, k, k); the inverse DFT at only those lags, as a matrix product."""
+        cos, sin = self.inverse_basis
         bins, c_out, c_in = real.shape
-        lags = (self.cos * scale).mT @ real.reshape(bins, -1) - (self.sin * scale).mT @ imag.reshape(bins, -1)
+        lags = cos @ real.reshape(bins, -1) - sin @ imag.reshape(bins, -1)
         return lags.view(self.k, self.k, c_out, c_in).permute(2, 3, 0, 1)
 
 
