@@ -28,6 +28,7 @@ import statistics
 import time
 
 import torch
+from workers import label  # benchmarks/workers.py, beside this script
 
 from t4m.devices import bf16_supported
 from t4m.host_memory import keep_freed_memory
@@ -59,14 +60,11 @@ def main() -> None:
 
     uses_fft: dict[str, bool] = {}
 
-    def name(algorithm: str, bf16: bool) -> str:
-        return f"{algorithm}_bf16" if bf16 else algorithm
-
     def step(algorithm: str, bf16: bool) -> float:
         start = time.perf_counter()
         with torch.autocast(device.type, dtype=torch.bfloat16, enabled=bf16):
             logits = decoders[algorithm](memory)
-            uses_fft[name(algorithm, bf16)] = decoders[algorithm].layer[0].uses_fft(memory)
+            uses_fft[label(algorithm, bf16)] = decoders[algorithm].layer[0].uses_fft(memory)
         logits.float().square().mean().backward()
         if device.type == "cuda":
             torch.cuda.synchronize(device)
@@ -80,11 +78,11 @@ def main() -> None:
     for mode in modes:
         for _ in range(args.warmup):
             step(*mode)
-    times: dict[str, list[float]] = {name(*mode): [] for mode in modes}
+    times: dict[str, list[float]] = {label(*mode): [] for mode in modes}
     for _ in range(args.repeats):
         for mode in modes:
-            times[name(*mode)].append(step(*mode))
-            print(f"  {name(*mode):<12} {times[name(*mode)][-1]:7.3f} s", flush=True)
+            times[label(*mode)].append(step(*mode))
+            print(f"  {label(*mode):<12} {times[label(*mode)][-1]:7.3f} s", flush=True)
     seconds = {key: round(statistics.median(values), 4) for key, values in times.items()}
     print("\n| mode | median time (s) |\n|---|---|")
     for key, value in seconds.items():

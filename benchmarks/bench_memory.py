@@ -58,6 +58,7 @@ from workers import (  # benchmarks/workers.py, beside this script
     add_run_options,
     allocator_summary,
     interleaved,
+    label,
     run_worker,
     set_up_allocator,
     worker_options,
@@ -188,10 +189,6 @@ def gemm_peak_gflops(device: torch.device, dtype: torch.dtype) -> float:
             torch.cuda.synchronize(device)
         best = max(best, 2 * m * k * n * reps / (time.perf_counter() - start) / 1e9)
     return best
-
-
-def label(mode: str, bf16: bool) -> str:
-    return f"{mode}_bf16" if bf16 else mode
 
 
 def measure(

@@ -52,6 +52,7 @@ from workers import (  # benchmarks/workers.py, beside this script
     add_run_options,
     allocator_summary,
     interleaved,
+    label,
     run_worker,
     set_up_allocator,
     worker_options,
@@ -222,10 +223,6 @@ def worker(args: argparse.Namespace) -> dict[str, object]:
         "keeps_freed_memory": kept,
         **computed,
     }
-
-
-def label(mode: str, bf16: bool) -> str:
-    return f"{mode}_bf16" if bf16 else mode
 
 
 def measure(mode: str, bf16: bool, args: argparse.Namespace) -> dict | None:

@@ -15,6 +15,11 @@ KEEP_FREED_MEMORY = ("t4m", "all", "none")
 """Which modes run with freed host memory kept for reuse (:mod:`t4m.host_memory`, as ``t4m-train`` runs)."""
 
 
+def label(mode: str, bf16: bool) -> str:
+    """A mode's name in the tables and JSON lines: ``<mode>`` or, under bf16 autocast, ``<mode>_bf16``."""
+    return f"{mode}_bf16" if bf16 else mode
+
+
 def _steps(text: str) -> int:
     value = int(text)
     if value < 1:

@@ -179,7 +179,7 @@ class _Kernel:
         self.grad_shapes: list[torch.Size] = []  # of the gradients summed over the steps (set by prepare)
         self.stacked: Tensor | None = None  # low precision: the (width, G) weights of the operand
         self.feature_cols = 0  # low precision: operand columns of the features (padded)
-        self.feature_span = (0, 0)  # low precision: the output columns the features feed
+        self.feature_span = slice(0, 0)  # low precision: the output columns the features feed
         self.pieces: list[tuple[slice, slice]] = []  # (output columns, operand rows) of each forward GEMM
         self.blocks: list[tuple[slice, slice]] = []  # (operand rows, output columns) of each operand block
         self.prepare(module)
@@ -213,7 +213,7 @@ class _Kernel:
         if states is not None and feature_span == state_span:  # the whole operand feeds every column
             blocks = [(slice(0, rows), slice(*feature_span))]
         self.stacked = stacked.to(self.dtype)
-        self.feature_cols, self.feature_span, self.blocks = align, feature_span, blocks
+        self.feature_cols, self.feature_span, self.blocks = align, slice(*feature_span), blocks
         edges = sorted({edge for _, cols in blocks for edge in (cols.start, cols.stop)})
         self.pieces = []
         for lo, hi in itertools.pairwise(edges):  # the blocks feeding [lo, hi) are adjacent operand rows
@@ -265,7 +265,7 @@ class _Kernel:
                 torch.mm(operand[:first, inputs], self.stacked[inputs, cols], out=product[:first, cols])
         out[:kept].copy_(product[:kept])
         if rows > kept:
-            span, fresh = slice(*self.feature_span), slice(first, first + rows - kept)
+            span, fresh = self.feature_span, slice(first, first + rows - kept)
             features = slice(0, self.feature_cols)
             torch.mm(operand[first:, features], self.stacked[features, span], out=product[first:, span])
             out[kept:, : span.start].zero_()
@@ -296,7 +296,7 @@ class _Kernel:
             for inputs, cols in self.blocks:
                 torch.mm(grad_low[:first, cols], self.stacked[inputs, cols].t(), out=out[:first, inputs])
         if second:
-            span, features = slice(*self.feature_span), slice(0, self.feature_cols)
+            span, features = self.feature_span, slice(0, self.feature_cols)
             summed[features, span].add_(torch.mm(operand[first:, features].t(), grad_low[first:, span]))
             torch.mm(grad_low[first:, span], self.stacked[features, span].t(), out=out[first:, features])
         grad_states = out[:kept, self.feature_cols :]
