@@ -39,6 +39,7 @@ import itertools
 from collections.abc import Sequence
 
 import torch
+import torch.nn.functional as F
 from torch import Tensor, nn
 
 GRU_INIT_RANGE: float = 0.01
@@ -112,6 +113,12 @@ class Workspace:
 OPERAND_ALIGN = 32
 """Columns of the low-precision operand ``[x | 1 | h | 0]`` are padded to a multiple of this (bf16 GEMM
 tiles on AMX / tensor cores work on blocks of 16 or 32)."""
+
+GRAD_X_ALIGN = 8
+"""Full-precision products of the features' gradient run on this many columns at a time (``[x | 1]``'s
+C + 1 padded with zero weights): on the CPU a float32 GEMM with N = 65 output columns runs at about 2/3
+the speed of one with N = 72 (2 EPYC cores: 22 against 16 ms for 15625 x 768 rows), the padded one doing
+11 % more multiply-adds."""
 
 ROW_STEP_BITS = 3
 """Low-precision GEMMs run on row counts rounded up to one of ``2**ROW_STEP_BITS`` values per power of two."""
@@ -309,6 +316,12 @@ class _Kernel:
         grad_x[kept:].copy_(out[first : first + rows - kept, :width])
         return grad_x, grad_states
 
+    def input_gradient(self, grad: Tensor, weight: Tensor, width: int) -> Tensor:
+        """Full precision: the features' gradient (n, ``width``) = ``grad`` (n, G) @ ``weight`` (G, width
+        padded by :func:`_padded_columns`), a view of a workspace matrix."""
+        out = self.buffer("grad_x", grad.shape[0], weight.shape[1])
+        return torch.mm(grad, weight, out=out)[:, :width]
+
     def widened(self, name: str, x: Tensor) -> Tensor:
         """A workspace copy of the low-precision ``x`` in the states' dtype."""
         return self.buffer(name, x.shape[0], x.shape[1]).copy_(x)
@@ -325,9 +338,14 @@ class _Kernel:
         return self.grads
 
 
-def _aligned(columns: int) -> int:
-    """``columns`` rounded up to a multiple of :data:`OPERAND_ALIGN`."""
-    return -(-columns // OPERAND_ALIGN) * OPERAND_ALIGN
+def _aligned(columns: int, align: int = OPERAND_ALIGN) -> int:
+    """``columns`` rounded up to a multiple of ``align``."""
+    return -(-columns // align) * align
+
+
+def _padded_columns(weight: Tensor) -> Tensor:
+    """``weight`` (G, width) with zero columns appended up to a multiple of :data:`GRAD_X_ALIGN`."""
+    return F.pad(weight, (0, _aligned(weight.shape[1], GRAD_X_ALIGN) - weight.shape[1]))
 
 
 def _rows_with_state(x: Tensor, states: Sequence[Tensor]) -> int:
@@ -357,6 +375,7 @@ class _GRULayerKernel(_Kernel):
             self.grad_shapes = [self.stacked.shape, self.b_hn.shape]
         else:
             self.w_in = w_in.to(self.state_dtype)
+            self.w_in_grad = _padded_columns(self.w_in)
             self.w_hh = w_hh.to(self.state_dtype)
             self.grad_shapes = [self.w_in.t().shape, self.w_hh.t().shape, self.b_hn.shape]  # transposed
 
@@ -416,7 +435,7 @@ class _GRULayerKernel(_Kernel):
         grad_h.addmm_(d[:kept, hidden:], self.w_hh)
         if not need_x:
             return None, grad_h
-        return torch.mm(d[:, : 3 * hidden], self.w_in, out=self.buffer("grad_x", *x.shape)), grad_h
+        return self.input_gradient(d[:, : 3 * hidden], self.w_in_grad, width), grad_h
 
     def parameter_grads(self) -> tuple[Tensor | None, ...]:
         """Gradients of (weight_ih, weight_hh, bias_ih, bias_hh), or Nones before any backward."""
@@ -505,6 +524,7 @@ class _LSTMKernel(_Kernel):
             self.grad_shapes = [self.stacked.shape]
         else:
             self.w_in, self.w_hh = w_in.to(self.state_dtype), w_hh.to(self.state_dtype)
+            self.w_in_grad = _padded_columns(self.w_in)
             self.grad_shapes = [self.w_in.t().shape, self.w_hh.t().shape]  # transposed
 
     def gates(self, x: Tensor, h: Tensor) -> Tensor:
@@ -555,7 +575,7 @@ class _LSTMKernel(_Kernel):
         grad_w_in.addmm_(x.t(), d)
         grad_w_hh.addmm_(h.t(), d)
         grad_h_prev = torch.mm(d, self.w_hh, out=self.buffer("grad_h", rows, hidden))
-        grad_x = torch.mm(d, self.w_in, out=self.buffer("grad_x", *x.shape)) if need_x else None
+        grad_x = self.input_gradient(d, self.w_in_grad, x.shape[1]) if need_x else None
         return grad_x, (grad_h_prev, grad_c_prev)
 
     def parameter_grads(self) -> tuple[Tensor | None, ...]:
@@ -585,6 +605,7 @@ class _ReplaceKernel(_Kernel):
             self.grad_shapes = [self.stacked.shape]
         else:
             self.weight = weight.to(self.state_dtype)
+            self.weight_grad = _padded_columns(self.weight)
             self.grad_shapes = [self.weight.t().shape]  # transposed: (C + 1, H)
 
     def forward(self, x: Tensor, states: States) -> States:
@@ -605,7 +626,7 @@ class _ReplaceKernel(_Kernel):
             return grad_x, (None,)
         (grad_weight,) = self.gradients()
         grad_weight.addmm_(x.t(), grad)
-        grad_x = torch.mm(grad, self.weight, out=self.buffer("grad_x", *x.shape)) if need_x else None
+        grad_x = self.input_gradient(grad, self.weight_grad, x.shape[1]) if need_x else None
         return grad_x, (None,)
 
     def parameter_grads(self) -> tuple[Tensor | None, ...]:
