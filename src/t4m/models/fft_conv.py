@@ -14,16 +14,17 @@ the small libraries that offer one compute it) would hold one spectrum per (outp
 map size (128 x 256 x 256 x 129 complex values: 8.6 GB); tiles keep it at most 32 x 17 bins (140 MB).
 
 Layout: a map (B, C, H, W) is cut into ty x tx overlapping tiles of ``tile`` cells a side whose valid outputs
-(``tile - k + 1`` a side) cover the output map without overlap. Each of the tile x (tile // 2 + 1) frequency
-bins is one real matrix product over the tiles: the complex product as
-[Xr | Xi] @ [[Wr, -Wi], [Wi, Wr]] (real and imaginary parts side by side: one ``torch.bmm`` for all four
-real products).
+(``tile - k + 1`` a side) cover the output map without overlap. The tiles are transformed bins-first and
+channels-last, so that each of the tile x (tile // 2 + 1) frequency bins is one contiguous (tiles, C) complex
+matrix, and each bin's product is one real matrix product over the tiles on the interleaved real view of
+the spectra (per channel [real, imaginary]; the complex weights as 2 x 2 real blocks [[Wr, Wi], [-Wi, Wr]]):
+one ``torch.bmm`` for all bins and all four real products, without copies between the transforms and the
+products (PyTorch's complex ``bmm`` on the CPU copies every matrix it multiplies).
 """
 
 from __future__ import annotations
 
 import functools
-from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Literal
 
@@ -44,8 +45,9 @@ WEIGHT_WORK_ROWS = 100
 many tiles' rows of the products (measured on 2 CPU cores: 100 x 100 maps, batch 2, run fastest on 16-cell
 tiles, 250 x 250 maps on 24-cell ones)."""
 
-CHUNK_CHANNELS = 32
-"""Input channels transformed and multiplied at a time: bounds the working memory."""
+CHUNK_CHANNELS = 64
+"""Input channels transformed and multiplied at a time: bounds the working memory (the chunk's weight
+blocks: 41 MB at the paper's maps)."""
 
 MIN_FFT_KERNEL = 5
 """``auto`` uses the FFT for kernels at least this wide (for 3 x 3 kernels the transforms cost more than
@@ -89,10 +91,27 @@ def _chunks(channels: int) -> list[slice]:
     return [slice(i, min(i + CHUNK_CHANNELS, channels)) for i in range(0, channels, CHUNK_CHANNELS)]
 
 
+def _block(real: Tensor, imag: Tensor) -> Tensor:
+    """The real (bins, 2p, 2q) matrices of the complex (bins, p, q) A = real + i imag that multiply
+    interleaved spectra: ``view_as_real(X) @ block = view_as_real(X @ A)`` for X (bins, n, p) complex, i.e.
+    rows (2a, 2a + 1) and columns (2b, 2b + 1) hold [[Ar, Ai], [-Ai, Ar]]."""
+    bins, p, q = real.shape
+    out = real.new_empty(bins, p, 2, q, 2)
+    out[:, :, 0, :, 0] = real
+    out[:, :, 1, :, 1] = real
+    out[:, :, 0, :, 1] = imag
+    torch.neg(imag, out=out[:, :, 1, :, 0])
+    return out.view(bins, 2 * p, 2 * q)
+
+
 @dataclass(frozen=True)
 class _Tiling:
     """How a (B, C, H, W) map is cut into tiles for a k x k kernel; ``cos`` / ``sin``: the DFT basis between
-    the kernel's lags and the bins ((bins, k * k) each)."""
+    the kernel's lags and the bins ((bins, k * k) each).
+
+    Tiles are laid out bins-first and channels-last, (tile, tile, B, ty, tx, C), and their spectra
+    (tile, half, B, ty, tx, C) complex, contiguous: per bin one (B * ty * tx, C) matrix, so that the
+    transforms write straight into the layout the products read, with no permuting copies between them."""
 
     batch: int
     height: int
@@ -103,14 +122,15 @@ class _Tiling:
     sin: Tensor
 
     @classmethod
-    def of(cls, x: Tensor, k: int, tile: int) -> _Tiling:
+    def of(cls, shape: torch.Size, k: int, tile: int, like: Tensor) -> _Tiling:
+        """The tiling of (B, C, H, W) maps of ``shape``, its DFT basis on ``like``'s device and dtype."""
         lags = torch.arange(k, dtype=torch.float64)
         rows = torch.arange(tile, dtype=torch.float64)
         cols = torch.arange(tile // 2 + 1, dtype=torch.float64)
         phase = torch.outer(rows, lags)[:, None, :, None] + torch.outer(cols, lags)[None, :, None, :]
         phase = (2 * torch.pi / tile) * phase.reshape(-1, k * k)  # bins, k * k
-        cos, sin = phase.cos().to(x.device, x.dtype), phase.sin().to(x.device, x.dtype)
-        return cls(x.shape[0], x.shape[2], x.shape[3], k, tile, cos, sin)
+        cos, sin = phase.cos().to(like.device, like.dtype), phase.sin().to(like.device, like.dtype)
+        return cls(shape[0], shape[2], shape[3], k, tile, cos, sin)
 
     @property
     def valid(self) -> int:
@@ -127,50 +147,52 @@ class _Tiling:
         """Columns of a tile's half spectrum."""
         return self.tile // 2 + 1
 
+    @property
+    def rows(self) -> int:
+        """Tiles of the batch, B * ty * tx: the rows of each bin's product."""
+        return self.batch * self.grid[0] * self.grid[1]
+
     def input_tiles(self, x: Tensor) -> Tensor:
-        """(B, c, H, W) -> the overlapping zero-padded input tiles (B, c, ty, tx, tile, tile) (a view)."""
+        """(B, C, H, W) -> the overlapping zero-padded input tiles (tile, tile, B, ty, tx, C) (a view of the
+        padded map, channels last)."""
         (ty, tx), valid, pad = self.grid, self.valid, self.k // 2
         right, bottom = (
             tx * valid + self.k - 1 - self.width - pad,
             ty * valid + self.k - 1 - self.height - pad,
         )
-        padded = F.pad(x, (pad, right, pad, bottom))
-        return padded.unfold(2, self.tile, valid).unfold(3, self.tile, valid)
+        padded = F.pad(x.permute(0, 2, 3, 1), (0, 0, pad, right, pad, bottom))  # B, H', W', C
+        tiles = padded.unfold(1, self.tile, valid).unfold(2, self.tile, valid)  # B, ty, tx, C, tile, tile
+        return tiles.permute(4, 5, 0, 1, 2, 3)
 
     def output_tiles(self, y: Tensor) -> Tensor:
-        """(B, c, H, W) -> the tiles' valid output regions (B, c, ty, tx, valid, valid)."""
+        """(B, C, H, W) -> the tiles' valid output regions (valid, valid, B, ty, tx, C) (a view of the
+        zero-padded map, channels last)."""
         (ty, tx), valid = self.grid, self.valid
-        y = F.pad(y, (0, tx * valid - self.width, 0, ty * valid - self.height))
-        return y.reshape(y.shape[0], y.shape[1], ty, valid, tx, valid).permute(0, 1, 2, 4, 3, 5)
+        padded = F.pad(y.permute(0, 2, 3, 1), (0, 0, 0, tx * valid - self.width, 0, ty * valid - self.height))
+        return padded.reshape(self.batch, ty, valid, tx, valid, y.shape[1]).permute(2, 4, 0, 1, 3, 5)
 
-    def bins(self, x: Tensor, tiles_of: Callable[[Tensor], Tensor]) -> Tensor:
-        """Spectra of ``tiles_of`` x's channels, zero-padded to tile x tile: (bins, B * ty * tx, 2C), per bin
-        [real | imaginary] rows; computed :data:`CHUNK_CHANNELS` channels at a time."""
-        (ty, tx), c = self.grid, x.shape[1]
-        out = x.new_empty(self.tile * self.half, self.batch * ty * tx, 2 * c)
-        parts = out.view(self.tile, self.half, self.batch, ty, tx, 2, c)
-        for chunk in _chunks(c):
-            spectrum = torch.fft.rfft2(tiles_of(x[:, chunk]), s=(self.tile, self.tile))
-            parts[..., chunk].copy_(torch.view_as_real(spectrum).permute(4, 5, 0, 2, 3, 6, 1))
-        return out
+    def spectra(self, tiles: Tensor) -> Tensor:
+        """Half spectra of ``tiles`` (t, t', B, ty, tx, c), zero-padded to tile x tile, as interleaved real
+        matrices: (bins, B * ty * tx, 2c), [real, imaginary] per channel."""
+        shape = (self.tile, self.half, *tiles.shape[2:])
+        out = tiles.new_empty(shape, dtype=tiles.dtype.to_complex())
+        torch.fft.rfft2(tiles, s=(self.tile, self.tile), dim=(0, 1), out=out)
+        return torch.view_as_real(out).view(self.tile * self.half, self.rows, 2 * tiles.shape[-1])
 
-    def spectra(self, rows: Tensor, order: tuple[int, ...]) -> Tensor:
-        """(bins, B * ty * tx, 2c) [real | imaginary] -> complex (tile, half, B, ty, tx, c) permuted by
-        ``order``."""
+    def signals(self, rows: Tensor) -> Tensor:
+        """Interleaved spectra (bins, B * ty * tx, 2c) -> their tile x tile signals (tile, tile, B, ty, tx,
+        c)."""
         (ty, tx), c = self.grid, rows.shape[-1] // 2
-        parts = rows.view(self.tile, self.half, self.batch, ty, tx, 2, c).movedim(5, -1).permute(*order, 6)
-        return torch.view_as_complex(parts.contiguous())
+        spectrum = torch.view_as_complex(rows.view(self.tile, self.half, self.batch, ty, tx, c, 2))
+        return torch.fft.irfft2(spectrum, s=(self.tile, self.tile), dim=(0, 1))
 
-    def weight_block(self, weight: Tensor) -> Tensor:
-        """weight (C_out, C_in, k, k) -> (bins, 2 C_in, 2 C_out): [[Wr, -Wi], [Wi, Wr]] per bin, so that
-        [Xr | Xi] @ block = [real | imaginary] of X * conj(W) (the cross-correlation's product). The kernel's
-        spectrum at the bins is a matrix product with the DFT basis (k * k terms a bin), straight into the
-        bins-first layout the products need."""
+    def weight_spectrum(self, weight: Tensor) -> tuple[Tensor, Tensor]:
+        """weight (C_out, C_in, k, k) -> real and imaginary parts (bins, C_in, C_out) of conj(W), the kernel's
+        conjugate spectrum at the bins (X * conj(W) is the cross-correlation's product): a matrix product
+        with the DFT basis (k * k terms a bin), straight into the bins-first layout."""
         c_out, c_in = weight.shape[:2]
         lags = weight.permute(2, 3, 1, 0).reshape(self.k**2, c_in * c_out)
-        real = (self.cos @ lags).view(-1, c_in, c_out)
-        imag = (self.sin @ lags).view(-1, c_in, c_out)  # -Im(W): the DFT's phase is negative
-        return torch.cat([torch.cat([real, imag], -1), torch.cat([imag.neg(), real], -1)], -2)
+        return (self.cos @ lags).view(-1, c_in, c_out), (self.sin @ lags).view(-1, c_in, c_out)
 
     @functools.cached_property
     def inverse_basis(self) -> tuple[Tensor, Tensor]:
@@ -191,53 +213,69 @@ class _Tiling:
         lags = cos @ real.reshape(bins, -1) - sin @ imag.reshape(bins, -1)
         return lags.view(self.k, self.k, c_out, c_in).permute(2, 3, 0, 1)
 
+    def outputs(self, rows: Tensor) -> Tensor:
+        """The output spectra (bins, B * ty * tx, 2 C_out) -> the map (B, C_out, H, W), channels last."""
+        (ty, tx), valid = self.grid, self.valid
+        tiles = self.signals(rows)[:valid, :valid]  # valid, valid, B, ty, tx, C
+        out = tiles.permute(2, 5, 3, 0, 4, 1).reshape(self.batch, tiles.shape[-1], ty * valid, tx * valid)
+        return out[..., : self.height, : self.width].contiguous()
+
+    def overlap_add(self, tiles: Tensor, out: Tensor) -> None:
+        """Add the tile x tile signals (tile, tile, B, ty, tx, c) at their places in ``out`` (B, rows, cols,
+        c) (at least ty * valid + tile rows, tx * valid + tile columns): neighbouring tiles overlap by
+        k - 1 cells, so the tiles go in as blocks of valid x valid lags, each block one strided add."""
+        (ty, tx), valid, tile = self.grid, self.valid, self.tile
+        for u in range(0, tile, valid):
+            for v in range(0, tile, valid):
+                rows, cols = min(valid, tile - u), min(valid, tile - v)
+                place = out[:, u : u + ty * valid, v : v + tx * valid].unflatten(1, (ty, valid))
+                place = place.unflatten(3, (tx, valid))[:, :, :rows, :, :cols]  # B, ty, rows, tx, cols, c
+                place.add_(tiles[u : u + rows, v : v + cols].permute(2, 3, 0, 4, 1, 5))
+
 
 class _TiledFFTConv(torch.autograd.Function):
-    """Forward and backward by tiles, :data:`CHUNK_CHANNELS` input channels at a time: only the output side's
-    spectra (bins, tiles, 2 C_out) are held whole."""
+    """Forward and backward by tiles, :data:`CHUNK_CHANNELS` input channels at a time: the output side's
+    spectra (bins, tiles, 2 C_out) are held whole, and the input's, transformed once in forward, are kept
+    for the weight gradient (in place of the input itself)."""
 
     @staticmethod
     def forward(ctx: FunctionCtx, x: Tensor, weight: Tensor, tile: int) -> Tensor:  # type: ignore[override]
-        tiling = _Tiling.of(x, weight.shape[-1], tile)
-        (ty, tx), valid = tiling.grid, tiling.valid
-        rows = x.new_zeros(tile * tiling.half, x.shape[0] * ty * tx, 2 * weight.shape[0])
+        tiling = _Tiling.of(x.shape, weight.shape[-1], tile, x)
+        rows = x.new_zeros(tile * tiling.half, tiling.rows, 2 * weight.shape[0])
+        tiles = tiling.input_tiles(x)
+        kept = []
         for chunk in _chunks(x.shape[1]):  # sum over the input channels of X * conj(W)
-            inputs = tiling.bins(x[:, chunk], tiling.input_tiles)  # bins, M, 2c
-            rows.baddbmm_(inputs, tiling.weight_block(weight[:, chunk]))
-        spectrum = tiling.spectra(rows, (2, 5, 3, 4, 0, 1))  # B, C_out, ty, tx, tile, half
-        del rows
-        tiles = torch.fft.irfft2(spectrum, s=(tile, tile))[..., :valid, :valid]
-        out = tiles.permute(0, 1, 2, 4, 3, 5).reshape(*x.shape[:1], -1, ty * valid, tx * valid)
-        ctx.save_for_backward(x, weight)
-        ctx.tile = tile  # type: ignore[attr-defined]
-        return out[..., : x.shape[2], : x.shape[3]].contiguous()
+            inputs = tiling.spectra(tiles[..., chunk])  # bins, M, 2c
+            rows.baddbmm_(inputs, _block(*tiling.weight_spectrum(weight[:, chunk])))
+            kept.append(inputs)
+        ctx.save_for_backward(weight, *kept)
+        ctx.tile, ctx.x_shape = tile, x.shape  # type: ignore[attr-defined]
+        return tiling.outputs(rows)
 
     @staticmethod
     @once_differentiable
     def backward(ctx: FunctionCtx, grad: Tensor) -> tuple[Tensor, Tensor, None]:  # type: ignore[override]
-        x, weight = ctx.saved_tensors  # type: ignore[attr-defined]
-        tiling = _Tiling.of(x, weight.shape[-1], ctx.tile)  # type: ignore[attr-defined]
-        (ty, tx), valid, tile, k = tiling.grid, tiling.valid, tiling.tile, tiling.k
-        b, _, h, w = x.shape
-        c_out = weight.shape[0]
-        grads = tiling.bins(grad, tiling.output_tiles)  # bins, M, 2 C_out
-        grad_x, grad_w = x.new_empty(x.shape), weight.new_empty(weight.shape)
-        size = (ty * valid + k - 1, tx * valid + k - 1)
-        for chunk in _chunks(x.shape[1]):
-            # weight gradient: the tiles' sum of X * conj(G), whose first k x k lags are the kernel's
-            inputs = tiling.bins(x[:, chunk], tiling.input_tiles)  # bins, M, 2c
+        weight, *kept = ctx.saved_tensors  # type: ignore[attr-defined]
+        b, c_in, h, w = ctx.x_shape  # type: ignore[attr-defined]
+        tiling = _Tiling.of(ctx.x_shape, weight.shape[-1], ctx.tile, grad)  # type: ignore[attr-defined]
+        (ty, tx), valid, k, c_out = tiling.grid, tiling.valid, tiling.k, weight.shape[0]
+        grads = tiling.spectra(tiling.output_tiles(grad))  # bins, M, 2 C_out
+        grad_w = weight.new_empty(weight.shape)
+        summed = grad.new_zeros(b, ty * valid + ctx.tile, tx * valid + ctx.tile, c_in)  # type: ignore[attr-defined]
+        for chunk, inputs in zip(_chunks(c_in), kept, strict=True):
+            # weight gradient: the tiles' sum of conj(G) X, whose first k x k lags are the kernel's
             c = inputs.shape[-1] // 2
-            products = torch.bmm(grads.mT, inputs)  # bins, 2 C_out, 2c: [[Gr'Xr, Gr'Xi], [Gi'Xr, Gi'Xi]]
-            real = products[:, :c_out, :c] + products[:, c_out:, c:]
-            imag = products[:, :c_out, c:] - products[:, c_out:, :c]
+            products = torch.bmm(grads.mT, inputs).view(-1, c_out, 2, c, 2)  # [[GrXr, GrXi], [GiXr, GiXi]]
+            real = products[:, :, 0, :, 0] + products[:, :, 1, :, 1]
+            imag = products[:, :, 0, :, 1] - products[:, :, 1, :, 0]
             grad_w[:, chunk] = tiling.kernel(real, imag)
-            # input gradient: G * W per bin (the adjoint of X * conj(W)), i.e. [Gr | Gi] @ block^T; the
-            # tiles' tile x tile results overlap by k - 1 cells and are summed (overlap-add, F.fold)
-            rows = torch.bmm(grads, tiling.weight_block(weight[:, chunk]).mT)  # bins, M, 2c
-            tiles = torch.fft.irfft2(tiling.spectra(rows, (2, 5, 0, 1, 3, 4)), s=(tile, tile), dim=(2, 3))
-            summed = F.fold(tiles.reshape(b, -1, ty * tx), size, tile, stride=valid)  # B, c, size
-            grad_x[:, chunk] = summed[:, :, k // 2 : k // 2 + h, k // 2 : k // 2 + w]
-        return grad_x, grad_w, None
+            # input gradient: G * W per bin (the adjoint of X * conj(W)); the tiles' tile x tile results
+            # overlap by k - 1 cells and are summed (overlap-add)
+            real, imag = tiling.weight_spectrum(weight[:, chunk])
+            rows = torch.bmm(grads, _block(real.mT, imag.mT.neg()))  # bins, M, 2c
+            tiling.overlap_add(tiling.signals(rows), summed[..., chunk])
+        grad_x = summed[:, k // 2 : k // 2 + h, k // 2 : k // 2 + w].permute(0, 3, 1, 2)
+        return grad_x.contiguous(memory_format=torch.channels_last), grad_w, None
 
 
 def fft_conv2d(x: Tensor, weight: Tensor, bias: Tensor | None = None, tile: int | None = None) -> Tensor:
