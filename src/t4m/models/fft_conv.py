@@ -45,7 +45,7 @@ WEIGHT_WORK_ROWS = 100
 many tiles' rows of the products (measured on 2 CPU cores: 100 x 100 maps, batch 2, run fastest on 16-cell
 tiles, 250 x 250 maps on 24-cell ones)."""
 
-CHUNK_CHANNELS = 64
+CHUNK_CHANNELS = 32
 """Input channels transformed and multiplied at a time: bounds the working memory (the chunk's weight
 blocks: 41 MB at the paper's maps)."""
 
@@ -234,36 +234,35 @@ class _Tiling:
 
 
 class _TiledFFTConv(torch.autograd.Function):
-    """Forward and backward by tiles, :data:`CHUNK_CHANNELS` input channels at a time: the output side's
-    spectra (bins, tiles, 2 C_out) are held whole, and the input's, transformed once in forward, are kept
-    for the weight gradient (in place of the input itself)."""
+    """Forward and backward by tiles, :data:`CHUNK_CHANNELS` input channels at a time: only the output side's
+    spectra (bins, tiles, 2 C_out) are held whole (the input's are transformed again for the weight
+    gradient: keeping them would double the working memory for about 5 % of the time)."""
 
     @staticmethod
     def forward(ctx: FunctionCtx, x: Tensor, weight: Tensor, tile: int) -> Tensor:  # type: ignore[override]
         tiling = _Tiling.of(x.shape, weight.shape[-1], tile, x)
         rows = x.new_zeros(tile * tiling.half, tiling.rows, 2 * weight.shape[0])
-        tiles = tiling.input_tiles(x)
-        kept = []
         for chunk in _chunks(x.shape[1]):  # sum over the input channels of X * conj(W)
-            inputs = tiling.spectra(tiles[..., chunk])  # bins, M, 2c
+            inputs = tiling.spectra(tiling.input_tiles(x[:, chunk]))  # bins, M, 2c
             rows.baddbmm_(inputs, _block(*tiling.weight_spectrum(weight[:, chunk])))
-            kept.append(inputs)
-        ctx.save_for_backward(weight, *kept)
-        ctx.tile, ctx.x_shape = tile, x.shape  # type: ignore[attr-defined]
+        del inputs
+        ctx.save_for_backward(x, weight)
+        ctx.tile = tile  # type: ignore[attr-defined]
         return tiling.outputs(rows)
 
     @staticmethod
     @once_differentiable
     def backward(ctx: FunctionCtx, grad: Tensor) -> tuple[Tensor, Tensor, None]:  # type: ignore[override]
-        weight, *kept = ctx.saved_tensors  # type: ignore[attr-defined]
-        b, c_in, h, w = ctx.x_shape  # type: ignore[attr-defined]
-        tiling = _Tiling.of(ctx.x_shape, weight.shape[-1], ctx.tile, grad)  # type: ignore[attr-defined]
+        x, weight = ctx.saved_tensors  # type: ignore[attr-defined]
+        b, c_in, h, w = x.shape
+        tiling = _Tiling.of(x.shape, weight.shape[-1], ctx.tile, x)  # type: ignore[attr-defined]
         (ty, tx), valid, k, c_out = tiling.grid, tiling.valid, tiling.k, weight.shape[0]
         grads = tiling.spectra(tiling.output_tiles(grad))  # bins, M, 2 C_out
         grad_w = weight.new_empty(weight.shape)
-        summed = grad.new_zeros(b, ty * valid + ctx.tile, tx * valid + ctx.tile, c_in)  # type: ignore[attr-defined]
-        for chunk, inputs in zip(_chunks(c_in), kept, strict=True):
+        grad_x = x.new_empty(b, h, w, c_in)  # channels last
+        for chunk in _chunks(c_in):
             # weight gradient: the tiles' sum of conj(G) X, whose first k x k lags are the kernel's
+            inputs = tiling.spectra(tiling.input_tiles(x[:, chunk]))  # bins, M, 2c
             c = inputs.shape[-1] // 2
             products = torch.bmm(grads.mT, inputs).view(-1, c_out, 2, c, 2)  # [[GrXr, GrXi], [GiXr, GiXi]]
             real = products[:, :, 0, :, 0] + products[:, :, 1, :, 1]
@@ -273,9 +272,10 @@ class _TiledFFTConv(torch.autograd.Function):
             # overlap by k - 1 cells and are summed (overlap-add)
             real, imag = tiling.weight_spectrum(weight[:, chunk])
             rows = torch.bmm(grads, _block(real.mT, imag.mT.neg()))  # bins, M, 2c
-            tiling.overlap_add(tiling.signals(rows), summed[..., chunk])
-        grad_x = summed[:, k // 2 : k // 2 + h, k // 2 : k // 2 + w].permute(0, 3, 1, 2)
-        return grad_x.contiguous(memory_format=torch.channels_last), grad_w, None
+            summed = x.new_zeros(b, ty * valid + tiling.tile, tx * valid + tiling.tile, c)
+            tiling.overlap_add(tiling.signals(rows), summed)
+            grad_x[..., chunk] = summed[:, k // 2 : k // 2 + h, k // 2 : k // 2 + w]
+        return grad_x.permute(0, 3, 1, 2), grad_w, None
 
 
 def fft_conv2d(x: Tensor, weight: Tensor, bias: Tensor | None = None, tile: int | None = None) -> Tensor:
