@@ -46,8 +46,8 @@ many tiles' rows of the products (measured on 2 CPU cores: 100 x 100 maps, batch
 tiles, 250 x 250 maps on 24-cell ones)."""
 
 CHUNK_CHANNELS = 32
-"""Input channels transformed and multiplied at a time: bounds the working memory (the chunk's weight
-blocks: 41 MB at the paper's maps)."""
+"""Input channels transformed and multiplied at a time: bounds the working memory (a chunk's weight
+blocks: 20 MB at the paper's maps)."""
 
 MIN_FFT_KERNEL = 5
 """``auto`` uses the FFT for kernels at least this wide (for 3 x 3 kernels the transforms cost more than
