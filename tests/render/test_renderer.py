@@ -87,7 +87,9 @@ def test_bilinear_texel_lookup(tmp_path) -> None:
     out = MeshRenderer(scene, workers=1).render(torch.eye(4)[None], camera, 2, 2)
     # the four pixels see the centres of the four texels; image y runs down, texture v up: rows swap
     assert out.rgb[0].tolist() == texture[::-1].tolist()
-    assert out.depth.tolist() == [[[2.0, 2.0], [2.0, 2.0]]] and out.label.unique().tolist() == [3]
+    # the ray caster's float32 intersection: 2.0 or one ulp off it, depending on the CPU (Zen 3: 1.9999999)
+    torch.testing.assert_close(out.depth, torch.full((1, 2, 2), 2.0), rtol=2e-7, atol=0.0)
+    assert out.label.unique().tolist() == [3]
 
 
 def test_replica_scene_matches_the_ray_caster(replica_export) -> None:
