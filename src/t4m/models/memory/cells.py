@@ -115,10 +115,10 @@ OPERAND_ALIGN = 32
 tiles on AMX / tensor cores work on blocks of 16 or 32)."""
 
 GRAD_X_ALIGN = 8
-"""Full-precision products of the features' gradient run on this many columns at a time (``[x | 1]``'s
-C + 1 padded with zero weights): on the CPU a float32 GEMM with N = 65 output columns runs at about 2/3
-the speed of one with N = 72 (2 EPYC cores: 22 against 16 ms for 15625 x 768 rows), the padded one doing
-11 % more multiply-adds."""
+"""The full-precision product of the features' gradient runs on output columns padded to a multiple of this
+(``[x | 1]``'s C + 1 columns, zero weights beyond them): on the CPU a float32 GEMM with N = 65 output
+columns runs at about 2/3 the speed of one with N = 72 (2 EPYC Zen 3 cores: 22 against 16 ms for
+15625 x 768 rows), although the padded one does 11 % more multiply-adds."""
 
 ROW_STEP_BITS = 3
 """Low-precision GEMMs run on row counts rounded up to one of ``2**ROW_STEP_BITS`` values per power of two."""
