@@ -27,7 +27,8 @@ mode with the defaults. Peak memory = ``ru_maxrss`` at the end minus ``ru_maxrss
 after setup (inputs and modules built), i.e. the extra resident memory forward + backward needed; on CUDA,
 ``torch.cuda.max_memory_allocated`` minus the allocation after setup. FLOPs are counted with
 ``torch.utils.flop_counter.FlopCounterMode`` during the first (untimed) warm-up step; the achieved fraction of
-the machine's matrix-multiply peak uses the best float32 (bf16) ``torch.mm`` GFLOP/s measured here.
+the machine's matrix-multiply peak uses the best float32 (bf16) ``torch.mm`` GFLOP/s measured here (bf16
+only where it is native: an emulated peak would take minutes to measure and mean nothing).
 
     python benchmarks/bench_memory.py            # everything (several minutes on 2 CPU cores)
     python benchmarks/bench_memory.py --quick    # fewer points for the scaling table
@@ -276,7 +277,7 @@ def main() -> None:
         flush=True,
     )
     peaks = {False: gemm_peak_gflops(device, torch.float32)}
-    if with_bf16:
+    if with_bf16 and bf16_supported(device):  # emulated bf16 (forced by --bf16): no peak worth minutes
         peaks[True] = gemm_peak_gflops(device, torch.bfloat16)
     print(", ".join(f"{'bf16' if k else 'float32'} GEMM peak {v:.1f} GFLOP/s" for k, v in peaks.items()))
     runs = [(mode, False) for mode in MODES] + ([(mode, True) for mode in BF16_MODES] if with_bf16 else [])
@@ -299,9 +300,10 @@ def main() -> None:
             print(f"| {label(mode, bf16)} | failed | | | | |")
             continue
         rate = r["flops"] / r["seconds"] / 1e9
+        fraction = f"{100 * rate / peaks[bf16]:.1f}" if bf16 in peaks else "-"
         print(
             f"| {label(mode, bf16)} | {r['seconds']:.2f} | {r['peak_bytes'] / 2**20:.0f} | "
-            f"{r['flops'] / 1e9:.1f} | {rate:.1f} | {100 * rate / peaks[bf16]:.1f} |"
+            f"{r['flops'] / 1e9:.1f} | {rate:.1f} | {fraction} |"
         )
 
     frames_points = (4, args.frames) if args.quick else (4, 10, 20, 40)
@@ -329,7 +331,9 @@ def main() -> None:
 
     def peak_fraction(name: str, bf16: bool) -> float | None:
         r = results.get(name)
-        return None if r is None else round(r["flops"] / r["seconds"] / 1e9 / peaks[bf16], 4)
+        if r is None or bf16 not in peaks:
+            return None
+        return round(r["flops"] / r["seconds"] / 1e9 / peaks[bf16], 4)
 
     summary = {
         "memory": args.memory,
@@ -338,7 +342,7 @@ def main() -> None:
         "frames": args.frames,
         "map": args.map,
         "gemm_peak_gflops": round(peaks[False], 1),
-        "bf16_gemm_peak_gflops": round(peaks[True], 1) if with_bf16 else None,
+        "bf16_gemm_peak_gflops": round(peaks[True], 1) if True in peaks else None,
         "published_seconds": get("published", "seconds"),
         "fast_seconds": get("fast", "seconds"),
         "checkpoint_seconds": get("checkpoint", "seconds"),
