@@ -122,15 +122,15 @@ class _Tiling:
     sin: Tensor
 
     @classmethod
-    def of(cls, shape: torch.Size, k: int, tile: int, like: Tensor) -> _Tiling:
-        """The tiling of (B, C, H, W) maps of ``shape``, its DFT basis on ``like``'s device and dtype."""
+    def of(cls, x: Tensor, k: int, tile: int) -> _Tiling:
+        """The tiling of (B, C, H, W) maps shaped like ``x``, its DFT basis on ``x``'s device and dtype."""
         lags = torch.arange(k, dtype=torch.float64)
         rows = torch.arange(tile, dtype=torch.float64)
         cols = torch.arange(tile // 2 + 1, dtype=torch.float64)
         phase = torch.outer(rows, lags)[:, None, :, None] + torch.outer(cols, lags)[None, :, None, :]
         phase = (2 * torch.pi / tile) * phase.reshape(-1, k * k)  # bins, k * k
-        cos, sin = phase.cos().to(like.device, like.dtype), phase.sin().to(like.device, like.dtype)
-        return cls(shape[0], shape[2], shape[3], k, tile, cos, sin)
+        cos, sin = phase.cos().to(x.device, x.dtype), phase.sin().to(x.device, x.dtype)
+        return cls(x.shape[0], x.shape[2], x.shape[3], k, tile, cos, sin)
 
     @property
     def valid(self) -> int:
@@ -240,7 +240,7 @@ class _TiledFFTConv(torch.autograd.Function):
 
     @staticmethod
     def forward(ctx: FunctionCtx, x: Tensor, weight: Tensor, tile: int) -> Tensor:  # type: ignore[override]
-        tiling = _Tiling.of(x.shape, weight.shape[-1], tile, x)
+        tiling = _Tiling.of(x, weight.shape[-1], tile)
         rows = x.new_zeros(tile * tiling.half, tiling.rows, 2 * weight.shape[0])
         for chunk in _chunks(x.shape[1]):  # sum over the input channels of X * conj(W)
             inputs = tiling.spectra(tiling.input_tiles(x[:, chunk]))  # bins, M, 2c
@@ -255,7 +255,7 @@ class _TiledFFTConv(torch.autograd.Function):
     def backward(ctx: FunctionCtx, grad: Tensor) -> tuple[Tensor, Tensor, None]:  # type: ignore[override]
         x, weight = ctx.saved_tensors  # type: ignore[attr-defined]
         b, c_in, h, w = x.shape
-        tiling = _Tiling.of(x.shape, weight.shape[-1], ctx.tile, x)  # type: ignore[attr-defined]
+        tiling = _Tiling.of(x, weight.shape[-1], ctx.tile)  # type: ignore[attr-defined]
         (ty, tx), valid, k, c_out = tiling.grid, tiling.valid, tiling.k, weight.shape[0]
         grads = tiling.spectra(tiling.output_tiles(grad))  # bins, M, 2 C_out
         grad_w = weight.new_empty(weight.shape)
