@@ -324,6 +324,48 @@ def test_rows_of_the_zero_initial_state_skip_hidden_products(name, products):
         assert ((g - e).norm() / e.norm()) < tolerance
 
 
+@pytest.mark.parametrize("products", [None, torch.float32])
+@pytest.mark.parametrize("name", ["bam", "gru_2cells", "lstm", "replace"])
+def test_saved_gates_give_the_recomputed_gradients_bit_for_bit(name, products, monkeypatch):
+    # budgets for no step, every step and one step and a half; a retained graph's second backward reads the
+    # saved gates again (float32 products: the bf16 code path, whose backward rebuilds its operand)
+    features, indices, image_size, map_size = make_inputs(steps=4, seed=29)
+    memory = build_memory(name, in_channels=5, hidden_size=8).double()
+    for param in memory.parameters():
+        nn.init.normal_(param, std=0.5)
+    features.requires_grad_(True)
+    params = [features, *memory.parameters()]
+    rows = indices.shape[0] * indices.shape[2]
+    counts, step_bytes = [], []
+    saved_steps = scan_module._Plan.saved_steps
+
+    def counted(plan, kernels, ws):
+        step_bytes.append(ws.rows * kernels[-1].saved_columns() * features.element_size())
+        counts.append(saved_steps(plan, kernels, ws))
+        return counts[-1]
+
+    monkeypatch.setattr(scan_module._Plan, "saved_steps", counted)
+
+    def run(budget):
+        observed = gather_observed(features, indices, image_size)
+        directions = memory.directions()
+        states = scan(directions, observed, rows, products=products, saved_gates_bytes=budget)
+        return memory.finish(directions, states, indices.shape[0], map_size)
+
+    reference = run(0)
+    weights = torch.randn_like(reference)
+    expected = torch.autograd.grad((reference * weights).sum(), params)
+    for budget in (10**9, None):
+        out = run(int(1.5 * step_bytes[-1]) if budget is None else budget)
+        assert torch.equal(out, reference)
+        loss = (out * weights).sum()
+        for _ in range(2):
+            got = torch.autograd.grad(loss, params, retain_graph=True)
+            assert all(torch.equal(g, e) for g, e in zip(got, expected, strict=True))
+    steps = 4 * len(memory.directions())  # every frame is seen by one of the batch's episodes
+    assert counts == ([0, 0, 0] if name == "replace" else [0, steps, 1])  # replace recomputes nothing
+
+
 def test_padded_rows_bound_the_count_of_distinct_gemm_shapes():
     padded = [padded_rows(rows) for rows in range(1, 20_001)]
     assert padded_rows(0) == 0

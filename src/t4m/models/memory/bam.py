@@ -8,7 +8,7 @@ from typing import ClassVar
 from torch import Tensor, nn
 
 from t4m.constants import EGO_CHANNELS, HIDDEN_SIZE
-from t4m.models.memory.base import AllocentricMemory
+from t4m.models.memory.base import SAVED_GATES_MIB, AllocentricMemory
 from t4m.models.memory.cells import GRUStack, make_gru_cell
 from t4m.models.memory.registry import register_memory
 from t4m.models.memory.scan import Direction
@@ -109,6 +109,7 @@ class BidirectionalMemory(BiGRU):
         out_channels: int | None = None,
         checkpoint: bool = False,
         segment_steps: int | None = None,
+        saved_gates_mib: float = SAVED_GATES_MIB,
     ) -> None:
         self.fused_channels = out_channels  # read by build_head() while the base constructor builds
-        super().__init__(in_channels, hidden_size, checkpoint, segment_steps)
+        super().__init__(in_channels, hidden_size, checkpoint, segment_steps, saved_gates_mib)

@@ -12,6 +12,10 @@ from t4m.models.memory.cells import States
 from t4m.models.memory.sampling import gather_observed
 from t4m.models.memory.scan import Direction, scan
 
+SAVED_GATES_MIB: float = 512.0
+"""Default memory for saved gates: 8 of the 40 steps of a BAM forward at paper size (T = 20, a quarter of
+250 x 250 cells per frame), a third of the recurrence's other training memory there."""
+
 
 def check_map_size(indices: Tensor, map_size: tuple[int, int]) -> None:
     """Raise ValueError unless ``indices`` (B, T, Hm * Wm) has Hm * Wm cells for ``map_size`` (Hm, Wm)."""
@@ -45,6 +49,9 @@ class AllocentricMemory(nn.Module, abc.ABC):
         checkpoint: recompute the recurrence in segments during backward (bounded training memory).
         segment_steps: steps per checkpoint segment (default: the memory-optimal one for the coverage,
             :func:`~t4m.models.memory.scan.default_segment_steps`).
+        saved_gates_mib: MiB in which the last steps of a training forward keep their gates for backward,
+            which then skips recomputing them (:func:`~t4m.models.memory.scan.scan`; about 60 ms saved per
+            64 MiB at paper size on two CPU cores); 0 recomputes every step. Ignored with ``checkpoint``.
     """
 
     out_channels: int
@@ -55,16 +62,20 @@ class AllocentricMemory(nn.Module, abc.ABC):
         hidden_size: int = HIDDEN_SIZE,
         checkpoint: bool = False,
         segment_steps: int | None = None,
+        saved_gates_mib: float = SAVED_GATES_MIB,
     ) -> None:
         super().__init__()
         if in_channels < 1 or hidden_size < 1:
             raise ValueError(f"in_channels and hidden_size must be >= 1, got {in_channels}, {hidden_size}")
         if segment_steps is not None and segment_steps < 1:
             raise ValueError(f"segment_steps must be None or >= 1, got {segment_steps}")
+        if not saved_gates_mib >= 0:
+            raise ValueError(f"saved_gates_mib must be >= 0 (MiB; 0 saves none), got {saved_gates_mib}")
         self.in_channels = in_channels
         self.hidden_size = hidden_size
         self.checkpoint = checkpoint
         self.segment_steps = segment_steps
+        self.saved_gates_mib = saved_gates_mib
         self.build()
 
     @abc.abstractmethod
@@ -107,6 +118,7 @@ class AllocentricMemory(nn.Module, abc.ABC):
             indices.shape[0] * indices.shape[2],
             checkpoint=self.checkpoint,
             segment_steps=self.segment_steps,
+            saved_gates_bytes=int(self.saved_gates_mib * 2**20),
         )
         return self.finish(directions, states, indices.shape[0], map_size)
 

@@ -18,8 +18,10 @@ LSTM (gate order i, f, g, o)::
 ``rule.bind(product_dtype, state_dtype, workspace)`` gives a kernel with ``forward`` (new states of the rows)
 and ``backward`` (gradients of the rows' features and previous states, the parameters' gradients summed over
 the steps in ``parameter_grads``), written out by hand: a step recomputes its gates from the previous rows
-and the features (nothing of gate size is kept between forward and backward) and runs each product once,
-with no autograd graph (whose slicing backward zero-fills full-size tensors at every step).
+and the features and runs each product once, with no autograd graph (whose slicing backward zero-fills
+full-size tensors at every step). A scan may instead keep the gates of a step's forward for its backward
+(``kernel.save()``, within a memory budget): ``backward(..., saved)`` then skips the recomputation, with the
+same values to the bit.
 
 Rows whose previous state is zero (cells observed for the first time, from a zero initial state) skip the
 hidden-side products: a kernel of a rule with ``skips_zero_states`` takes the n rows' features and only the
@@ -108,6 +110,15 @@ class Workspace:
             buffer = torch.empty(max(rows, self.rows), cols, dtype=dtype, device=self.device)
             self._buffers[key] = buffer
         return buffer[:rows]
+
+    def release(self, key: tuple[object, ...]) -> Tensor:
+        """Take the whole buffer named ``key`` out of the workspace, contents intact (the next :meth:`take`
+        of ``key`` allocates a new one)."""
+        return self._buffers.pop(key)
+
+    def put(self, key: tuple[object, ...], buffer: Tensor) -> None:
+        """Make ``buffer`` (one :meth:`release` gave, of any workspace) the buffer named ``key``."""
+        self._buffers[key] = buffer
 
 
 OPERAND_ALIGN = 32
@@ -199,6 +210,34 @@ class _Kernel:
     def buffer(self, name: str, rows: int, cols: int, low: bool = False) -> Tensor:
         """A workspace matrix in the states' dtype (``low``: in the products' dtype)."""
         return self.ws.take((self.key, name), rows, cols, self.dtype if low else self.state_dtype)
+
+    def release(self, *names: str) -> tuple[Tensor, ...]:
+        """This kernel's whole workspace buffers ``names``, taken out of the workspace
+        (:meth:`Workspace.release`)."""
+        return tuple(self.ws.release((self.key, name)) for name in names)
+
+    def restore(self, names: Sequence[str], buffers: Sequence[Tensor]) -> None:
+        """Put released ``buffers`` back as this kernel's workspace buffers ``names``."""
+        for name, buffer in zip(names, buffers, strict=True):
+            self.ws.put((self.key, name), buffer)
+
+    saved_names: tuple[str, ...] = ()
+    """The workspace buffers of a forward step that its backward would otherwise recompute."""
+
+    def saved_columns(self) -> int:
+        """Columns (states' dtype) per workspace row of the buffers :meth:`save` keeps."""
+        return 0
+
+    def save(self) -> tuple[Tensor, ...]:
+        """The last forward step's :attr:`saved_names` buffers, taken out of the workspace for that step's
+        backward (:meth:`restore_saved`)."""
+        return self.release(*self.saved_names)
+
+    def restore_saved(self, buffers: Sequence[Tensor]) -> None:
+        """Put a step's :meth:`save` back into the workspace: its ``backward(..., recompute=False)`` then
+        reads them instead of recomputing them, without writing to them (:meth:`save` takes them out again:
+        a retained graph's next backward reads them once more)."""
+        self.restore(self.saved_names, buffers)
 
     def stack(
         self, features: Tensor, feature_span: tuple[int, int], states: Tensor | None = None,
@@ -379,6 +418,12 @@ class _GRULayerKernel(_Kernel):
             self.w_hh = w_hh.to(self.state_dtype)
             self.grad_shapes = [self.w_in.t().shape, self.w_hh.t().shape, self.b_hn.shape]  # transposed
 
+    saved_names = ("gates",)
+
+    def saved_columns(self) -> int:
+        """The (n, 4H) gates."""
+        return 4 * self.hidden
+
     def gates(self, x: Tensor, h: Tensor) -> Tensor:
         """(n, 4H) activations ``[n | r | z | W_hn h + b_hn]`` of rows with features ``[x | 1]`` (n rows) and
         states h (the first m rows; the others' are zero)."""
@@ -406,12 +451,20 @@ class _GRULayerKernel(_Kernel):
         torch.addcmul(n[kept:], z[kept:], n[kept:], value=-1, out=new[kept:])
         return new
 
-    def backward(self, x: Tensor, h: Tensor, grad: Tensor, need_x: bool) -> tuple[Tensor | None, Tensor]:
+    def backward(
+        self, x: Tensor, h: Tensor, grad: Tensor, need_x: bool, recompute: bool = True
+    ) -> tuple[Tensor | None, Tensor]:
         """Gradients of ``[x | 1]`` (n rows, products' dtype; None unless ``need_x``) and of h (m rows, a
         workspace buffer) from the gradient (n, H) of the new states (consumed); the parameters' gradients go
-        to :attr:`grads`."""
+        to :attr:`grads`. ``recompute=False``: the step's forward gates are in the workspace
+        (:meth:`restore_saved`)."""
         rows, hidden, kept, width = x.shape[0], self.hidden, h.shape[0], x.shape[1]
-        g = self.gates(x, h)  # recomputed from the step's rows
+        if recompute:
+            g = self.gates(x, h)  # recomputed from the step's rows
+        else:
+            g = self.buffer("gates", rows, 4 * hidden)
+            if self.low:
+                self.operand(x, h)  # the forward's operand, for the products' gradients
         n, r, z, hn = g.split(hidden, dim=1)
         d = self.buffer("grad_gates", rows, 4 * hidden)  # gradients of the pre-activations, same layout
         d_n, d_r, d_z, d_hn = d.split(hidden, dim=1)
@@ -422,7 +475,7 @@ class _GRULayerKernel(_Kernel):
         torch.mul(grad, z, out=grad_h)  # along h' = n + z (h - n)
         _tanh_backward(grad.sub_(grad_h), n, grad_input=d_n)
         torch.mul(d_n, r, out=d_hn)
-        _sigmoid_backward(hn.mul_(d_n), r, grad_input=d_r)
+        _sigmoid_backward(torch.mul(hn, d_n, out=d_r), r, grad_input=d_r)  # the gates stay as they are
         grad_h = grad_h[:kept]
         self.gradients()[-1].add_(d_hn.sum(0))  # b_hn's
         if self.low:
@@ -484,20 +537,42 @@ class _GRUStackKernel:
             new.append(kernel.forward(x if not new else self._input(layer, new[-1]), h))
         return tuple(new)
 
+    def saved_columns(self) -> int:
+        """Every layer's gates and the upper layers' inputs ``[h' | 1]``, per row."""
+        upper = sum(kernel.cell.input_size + 1 for kernel in self.layers[1:])
+        return sum(kernel.saved_columns() for kernel in self.layers) + upper
+
+    def save(self) -> tuple[Tensor, ...]:
+        """The last forward step's gates of every layer, then the upper layers' inputs (workspace buffers)."""
+        gates = [b for kernel in self.layers for b in kernel.save()]
+        return (*gates, *(b for kernel in self.layers[1:] for b in kernel.release("input")))
+
+    def restore_saved(self, buffers: Sequence[Tensor]) -> None:
+        """Put a step's :meth:`save` back into the workspace."""
+        layers = len(self.layers)
+        for kernel, gates in zip(self.layers, buffers[:layers], strict=True):
+            kernel.restore_saved((gates,))
+        for kernel, upper_input in zip(self.layers[1:], buffers[layers:], strict=True):
+            kernel.restore(("input",), (upper_input,))
+
     def backward(
-        self, x: Tensor, states: States, grads: Sequence[Tensor], need_x: bool
+        self, x: Tensor, states: States, grads: Sequence[Tensor], need_x: bool, recompute: bool = True
     ) -> tuple[Tensor | None, tuple[Tensor | None, ...]]:
         """Gradients of ``[x | 1]`` (None unless ``need_x``) and of the previous states from those of the new
-        ones (consumed)."""
+        ones (consumed). ``recompute=False``: the step's :meth:`save` is in the workspace."""
         inputs = [x]
         for layer, (kernel, h) in enumerate(zip(self.layers[:-1], states[:-1], strict=True)):
-            inputs.append(self._input(layer + 1, kernel.forward(inputs[-1], h)))  # the upper layers' inputs
+            upper = self.layers[layer + 1]
+            if recompute:  # the upper layers' inputs
+                inputs.append(self._input(layer + 1, kernel.forward(inputs[-1], h)))
+            else:
+                inputs.append(upper.buffer("input", x.shape[0], upper.cell.input_size + 1))
         grad_states: list[Tensor | None] = [None] * len(self.layers)
         grad_x = None
         for layer in reversed(range(len(self.layers))):
             kernel = self.layers[layer]
             grad_x, grad_states[layer] = kernel.backward(
-                inputs[layer], states[layer], grads[layer], need_x or layer > 0
+                inputs[layer], states[layer], grads[layer], need_x or layer > 0, recompute
             )
             if layer > 0:
                 grad_x = grad_x[:, :-1]  # the ones column's gradient is dropped
@@ -527,6 +602,12 @@ class _LSTMKernel(_Kernel):
             self.w_in_grad = _padded_columns(self.w_in)
             self.grad_shapes = [self.w_in.t().shape, self.w_hh.t().shape]  # transposed
 
+    saved_names = ("gates", "c")
+
+    def saved_columns(self) -> int:
+        """The (n, 4H) gates and the (n, H) new cell state."""
+        return 5 * self.hidden
+
     def gates(self, x: Tensor, h: Tensor) -> Tensor:
         """(n, 4H) gates ``[i | f | g | o]`` of rows with features ``[x | 1]`` and states h (n, H)."""
         rows, hidden = x.shape[0], self.hidden
@@ -550,14 +631,20 @@ class _LSTMKernel(_Kernel):
         return h_new, c_new
 
     def backward(
-        self, x: Tensor, states: States, grads: Sequence[Tensor], need_x: bool
+        self, x: Tensor, states: States, grads: Sequence[Tensor], need_x: bool, recompute: bool = True
     ) -> tuple[Tensor | None, tuple[Tensor, Tensor]]:
         """Gradients of ``[x | 1]`` (None unless ``need_x``) and of (h, c) from those of the new (h, c)
-        (consumed)."""
+        (consumed). ``recompute=False``: the step's gates and new c are in the workspace
+        (:meth:`restore_saved`)."""
         h, c = states
         grad_h, grad_c = grads
         rows, hidden = x.shape[0], self.hidden
-        _, c_new = self.forward(x, states)  # recomputed from the step's rows
+        if recompute:
+            _, c_new = self.forward(x, states)  # recomputed from the step's rows
+        else:
+            c_new = self.buffer("c", rows, hidden)
+            if self.low:
+                self.operand(x, h)  # the forward's operand, for the products' gradients
         i, f, g, o = self.buffer("gates", rows, 4 * hidden).split(hidden, dim=1)
         d = self.buffer("grad_gates", rows, 4 * hidden)
         d_i, d_f, d_g, d_o = d.split(hidden, dim=1)
@@ -615,9 +702,10 @@ class _ReplaceKernel(_Kernel):
         return (self.product(out, x) if self.low else torch.mm(x, self.weight.t(), out=out),)
 
     def backward(
-        self, x: Tensor, states: States, grads: Sequence[Tensor], need_x: bool
+        self, x: Tensor, states: States, grads: Sequence[Tensor], need_x: bool, recompute: bool = True
     ) -> tuple[Tensor | None, tuple[None]]:
-        """Gradient of ``[x | 1]`` (None unless ``need_x``); the previous state gets none (overwritten)."""
+        """Gradient of ``[x | 1]`` (None unless ``need_x``); the previous state gets none (overwritten). It
+        recomputes nothing of size (n, H) (``recompute`` is ignored; :meth:`save` keeps nothing)."""
         del states
         (grad,) = grads
         if self.low:
@@ -639,8 +727,9 @@ class _ReplaceKernel(_Kernel):
 
 
 Kernel = _GRUStackKernel | _LSTMKernel | _ReplaceKernel
-"""A rule bound to dtypes and a workspace: ``forward(x, states)``, ``backward(x, states, grads, need_x)``,
-``parameter_grads()`` (aligned with the rule's ``parameters``)."""
+"""A rule bound to dtypes and a workspace: ``forward(x, states)``, ``backward(x, states, grads, need_x,
+recompute)``, ``parameter_grads()`` (aligned with the rule's ``parameters``), and ``saved_columns()``,
+``save()``, ``restore_saved(buffers)`` (a forward step's buffers kept for its backward)."""
 
 
 class GRUStack:

@@ -24,6 +24,7 @@ from torch import Tensor, nn
 
 from t4m.constants import EGO_CHANNELS, HIDDEN_SIZE
 from t4m.models.memory.bam import BiGRU
+from t4m.models.memory.base import SAVED_GATES_MIB
 from t4m.models.memory.registry import register_memory
 
 GMLP_WINDOW: int = 7
@@ -94,7 +95,7 @@ class BiGRUGMLP(BiGRU):
     Args:
         ffn_channels: gMLP width F (default 4H = 2 x the 2H concatenation).
         window: side k of the gMLP token-mixing window, in cells.
-        in_channels, hidden_size, checkpoint, segment_steps: as in
+        in_channels, hidden_size, checkpoint, segment_steps, saved_gates_mib: as in
             :class:`~t4m.models.memory.base.AllocentricMemory`.
     """
 
@@ -106,10 +107,11 @@ class BiGRUGMLP(BiGRU):
         window: int = GMLP_WINDOW,
         checkpoint: bool = False,
         segment_steps: int | None = None,
+        saved_gates_mib: float = SAVED_GATES_MIB,
     ) -> None:
         self.ffn_channels = ffn_channels  # read by build_head() while the base constructor builds
         self.window = window
-        super().__init__(in_channels, hidden_size, checkpoint, segment_steps)
+        super().__init__(in_channels, hidden_size, checkpoint, segment_steps, saved_gates_mib)
 
     def build_head(self) -> None:
         """``gmlp`` on the 2H concatenation, then the fusion of :class:`~t4m.models.memory.bam.BiGRU`."""

@@ -23,13 +23,20 @@ buffer per state and otherwise only the n_t rows of each step (its previous stat
 recomputed from those rows by the kernel, which also writes out their gradients. Memory: one (n_t, H)
 tensor per state and step instead of autograd's gate activations, and no map-size tensor per step.
 
+Within ``saved_gates_bytes`` the last steps of the forward keep their gates instead (``kernel.save()``:
+(n_t, 4H) per GRU layer, four times a step's previous rows): they are the first steps of the backward,
+which reads them instead of recomputing them, the same values to the bit. Recomputing a GRU step's gates is
+about a fifth of its forward + backward time (both GEMMs of the gates again), so each 64 MB of saved gates
+at paper size (15 600 rows) saves about 60 ms on two CPU cores.
+
 Mixed precision: under ``torch.autocast`` (Lightning's ``bf16-mixed`` / ``16-mixed``) the matrix products
 run in the autocast dtype (float32 accumulation inside the GEMMs), while the map states, the gates'
 nonlinearities, the state updates and the parameters' gradients stay in float32.
 
 With ``checkpoint=True`` (and gradients enabled) the steps run in segments under
 ``torch.utils.checkpoint``: only the full-map states at segment boundaries are kept, each segment is run
-again during backward; peak memory is about (T / s) full-map states plus the rows of one segment of s steps.
+again during backward; peak memory is about (T / s) full-map states plus the rows of one segment of s steps
+(and no gates are saved).
 """
 
 from __future__ import annotations
@@ -89,6 +96,7 @@ def scan(
     checkpoint: bool = False,
     segment_steps: int | None = None,
     products: torch.dtype | None = None,
+    saved_gates_bytes: int = 0,
 ) -> list[States]:
     """Run every direction's masked recurrence over the frames of ``observed``.
 
@@ -101,6 +109,8 @@ def scan(
         segment_steps: steps per checkpoint segment (default: :func:`default_segment_steps`).
         products: dtype of the matrix products (default: :func:`product_dtype`, the autocast dtype under
             autocast, else the states' dtype).
+        saved_gates_bytes: memory the last forward steps may keep their gates in for backward (which then
+            skips recomputing them); 0 recomputes every step's. Ignored with ``checkpoint``.
 
     Returns:
         Each direction's final states, ``num_states`` tensors (num_rows, H); rows never observed keep their
@@ -126,6 +136,7 @@ def scan(
             (first, last),
             products,
             zero_initial=initial is None,
+            saved_gates_bytes=0 if checkpoint else saved_gates_bytes,
         )
         return _flatten(new)
 
@@ -224,6 +235,7 @@ class _Plan(NamedTuple):
     sizes: tuple[int, ...]
     product_dtype: torch.dtype
     state_dtype: torch.dtype
+    saved_gates_bytes: int
 
     def order(self) -> list[tuple[int, int]]:
         """(direction, frame) of every non-empty step, in execution order."""
@@ -245,6 +257,19 @@ class _Plan(NamedTuple):
     def kernels(self, ws: Workspace) -> list[Kernel]:
         """Every direction's rule bound to the plan's dtypes; they share ``ws`` (the steps run one by one)."""
         return [d.rule.bind(self.product_dtype, self.state_dtype, ws) for d in self.directions]
+
+    def saved_steps(self, kernels: Sequence[Kernel], ws: Workspace) -> int:
+        """How many of the last steps of :meth:`order` save their gates (``kernel.save()``: whole workspace
+        buffers of ``ws.rows`` rows) within :attr:`saved_gates_bytes`."""
+        itemsize = torch.empty((), dtype=self.state_dtype).element_size()
+        budget, count = self.saved_gates_bytes, 0
+        for d, _ in reversed(self.order()):
+            cost = ws.rows * kernels[d].saved_columns() * itemsize
+            if cost == 0 or cost > budget:
+                break
+            budget -= cost
+            count += 1
+        return count
 
     def kept_rows(self) -> list[int]:
         """Per direction, the previous rows its steps read in total (each step keeps them)."""
@@ -272,9 +297,10 @@ def _reorder(x: Tensor, order: Tensor | None, ws: Workspace, name: str) -> Tenso
 
 def _advance(
     plan: _Plan, values: Tensor, states: Sequence[States], keep: bool
-) -> tuple[list[States], list[Tensor]]:
+) -> tuple[list[States], list[Tensor], list[tuple[Tensor, ...]]]:
     """Run the plan's steps on clones of ``states`` (no autograd); with ``keep``, also return the previous
-    rows of every step, stacked in step order: one (rows, H) tensor per direction and state."""
+    rows of every step, stacked in step order (one (rows, H) tensor per direction and state), and the saved
+    gates of the last :meth:`_Plan.saved_steps` steps (``kernel.save()`` of each, in step order)."""
     states = [tuple(s.clone() for s in group) for group in states]
     pieces = values.split([len(c) for c in plan.cells])
     ws = plan.workspace(values.device)
@@ -284,8 +310,11 @@ def _advance(
         for group, rows in zip(states, plan.kept_rows(), strict=True)
     ]
     offsets = [0] * len(states)
+    order = plan.order()
+    first_saved = len(order) - plan.saved_steps(kernels, ws) if keep else len(order)
+    saved = []
     with torch.autocast(device_type=values.device.type, enabled=False):
-        for d, t in plan.order():
+        for i, (d, t) in enumerate(order):
             rows, m = plan.step_rows[d][t][:2]
             previous = tuple(
                 torch.index_select(s, 0, rows[:m], out=_rows_buffer(kept, ws, d, j, offsets[d], m, s))
@@ -295,7 +324,9 @@ def _advance(
             updates = kernels[d].forward(plan.features(pieces, ws, d, t), previous)
             for state, updated in zip(states[d], updates, strict=True):
                 state.index_copy_(0, rows, updated)
-    return states, [k for group in kept for k in group]
+            if i >= first_saved:
+                saved.append(kernels[d].save())
+    return states, [k for group in kept for k in group], saved
 
 
 def _rows_buffer(
@@ -313,7 +344,8 @@ class _MaskedRecurrence(torch.autograd.Function):
     Forward runs without autograd and updates the (cloned) states in place; it keeps only each step's
     previous rows (n_t, H) of the observed cells. Backward walks the steps in reverse with one full-map
     gradient buffer per state, updated in place: the gradient reaching a step's new rows is read out of
-    the buffer, the rule's kernel recomputes the step's gates from its n_t rows and returns the gradients
+    the buffer, the rule's kernel recomputes the step's gates from its n_t rows (or reads the ones the
+    forward saved) and returns the gradients
     of the rows' features and previous states (written over those rows of the buffer: the step overwrote
     the rows, so nothing else reaches their previous values) and of the parameters (summed over the steps).
     Nothing per step is of map size, unlike autograd through in-place ``index_copy_`` (a full-map clone per
@@ -323,19 +355,23 @@ class _MaskedRecurrence(torch.autograd.Function):
     @staticmethod
     def forward(ctx, plan: _Plan, values: Tensor, *tensors: Tensor) -> tuple[Tensor, ...]:  # type: ignore[override]
         num_flat = sum(plan.sizes)
-        states, kept = _advance(plan, values, _regroup(tensors[:num_flat], plan.sizes), keep=True)
+        states, kept, saved = _advance(plan, values, _regroup(tensors[:num_flat], plan.sizes), keep=True)
         ctx.plan = plan
-        ctx.save_for_backward(
-            values, *kept
-        )  # saved tensors, so that checkpointing can drop and recompute them
+        ctx.saved_sizes = [len(buffers) for buffers in saved]
+        # saved tensors, so that checkpointing can drop and recompute them
+        ctx.save_for_backward(values, *kept, *(b for buffers in saved for b in buffers))
         return _flatten(states)
 
     @staticmethod
     @once_differentiable
     def backward(ctx, *grads: Tensor) -> tuple[Tensor | None, ...]:  # type: ignore[override]
         plan: _Plan = ctx.plan
-        values, *kept_flat = ctx.saved_tensors
-        kept = _regroup(kept_flat, plan.sizes)
+        values, *rest = ctx.saved_tensors
+        num_kept = sum(plan.sizes)
+        kept = _regroup(rest[:num_kept], plan.sizes)
+        saved = _regroup(rest[num_kept:], ctx.saved_sizes)  # of the last len(saved) steps
+        order = plan.order()
+        first_saved = len(order) - len(saved)
         buffers = _regroup([g.clone() for g in grads], plan.sizes)
         pieces = values.split([len(c) for c in plan.cells])
         need_values = ctx.needs_input_grad[1]
@@ -345,7 +381,8 @@ class _MaskedRecurrence(torch.autograd.Function):
         kernels = plan.kernels(ws)
         offsets = plan.kept_rows()
         with torch.autocast(device_type=values.device.type, enabled=False):
-            for d, t in reversed(plan.order()):
+            for i in reversed(range(len(order))):
+                d, t = order[i]
                 rows, m = plan.step_rows[d][t][:2]
                 offsets[d] -= m
                 previous = tuple(k[offsets[d] : offsets[d] + m] for k in kept[d])
@@ -354,7 +391,12 @@ class _MaskedRecurrence(torch.autograd.Function):
                     for j, b in enumerate(buffers[d])
                 )
                 x = plan.features(pieces, ws, d, t)
-                grad_x, grad_previous = kernels[d].backward(x, previous, grad_new, need_values)
+                recompute = i < first_saved
+                if not recompute:
+                    kernels[d].restore_saved(saved.pop())
+                grad_x, grad_previous = kernels[d].backward(x, previous, grad_new, need_values, recompute)
+                if not recompute:
+                    kernels[d].save()  # kept as saved, for a retained graph's next backward
                 if grad_x is not None:
                     grad_pieces[t].add_(plan.frame_order(grad_x, ws, d, t))
                 for b, g in zip(buffers[d], grad_previous, strict=True):  # the step's rows are unique
@@ -376,9 +418,11 @@ def _run_steps(
     span: tuple[int, int],
     product_dtype: torch.dtype,
     zero_initial: bool,
+    saved_gates_bytes: int,
 ) -> list[States]:
     """Steps first..last-1 (``span``) of every direction; returns new state tensors (the inputs are not
-    modified). ``zero_initial``: the scan started from zero states (rows not observed yet still hold them)."""
+    modified). ``zero_initial``: the scan started from zero states (rows not observed yet still hold them);
+    ``saved_gates_bytes``: :func:`scan`'s."""
     per_frame = tuple(cells.split(list(counts)))
     plan = _Plan(
         directions,
@@ -389,6 +433,7 @@ def _run_steps(
         tuple(len(g) for g in states),
         product_dtype,
         states[0][0].dtype,
+        saved_gates_bytes,
     )
     params = [p for d in directions for p in d.rule.parameters]
     flat_states = _flatten(states)
