@@ -10,7 +10,9 @@ hidden 256, about a quarter of the cells observed per frame, memory ``bam``, the
   decoder with ``nn.Conv2d``'s direct convolutions. The inlier mask of a frame holds its winners and 30 % of
   the other pixels;
 - ``fast``: t4m's memory (winners read straight from the 1/4 features, one hand-written recurrence) and
-  decoder (its 7 x 7 convolution by tiled FFT on the CPU in float32, :mod:`t4m.models.fft_conv`);
+  decoder (its 7 x 7 convolution by tiled FFT on the CPU in float32, :mod:`t4m.models.fft_conv`); with
+  ``--saved-gates-mib M`` its last forward steps keep their gates in up to M MiB for backward, which then
+  skips recomputing them (default 0, t4m's default: every step's recomputed);
 - ``checkpoint``: the fast path with ``checkpoint=True`` (recurrence recomputed in segments in backward);
 
 each in float32, and ``published`` and ``fast`` also under bf16 autocast (Lightning's ``bf16-mixed``) where
@@ -119,7 +121,13 @@ def worker(args: argparse.Namespace) -> dict[str, float]:
     if device.type == "cpu":
         limit_address_space()
     torch.manual_seed(0)
-    memory = build_memory(args.memory, in_channels=64, hidden_size=256, checkpoint=args.mode == "checkpoint")
+    memory = build_memory(
+        args.memory,
+        in_channels=64,
+        hidden_size=256,
+        checkpoint=args.mode == "checkpoint",
+        saved_gates_mib=args.saved_gates_mib if args.mode == "fast" else 0.0,
+    )
     # the published decoder: nn.Conv2d's direct convolutions; t4m's: the 7 x 7 one by FFT on the CPU
     decoder = MapDecoder(memory.out_channels, conv_algorithm="direct" if args.mode == "published" else "auto")
     memory, decoder = memory.to(device), decoder.to(device)
@@ -199,6 +207,7 @@ def measure(
     cmd = [
         sys.executable, __file__, "--worker", "--mode", mode, "--frames", str(frames), "--map", str(side),
         "--memory", args.memory, "--observed", str(args.observed), "--steps", "1",
+        "--saved-gates-mib", str(args.saved_gates_mib),
         "--device", args.device, "--bf16" if bf16 else "--no-bf16", *worker_options(args),
     ]  # fmt: skip
     name = label(mode, bf16)
@@ -258,6 +267,12 @@ def main() -> None:
         help="also time published and fast under bf16 autocast (default: where the device has native bf16)",
     )
     parser.add_argument("--quick", action="store_true", help="fewer points in the scaling table")
+    parser.add_argument(
+        "--saved-gates-mib",
+        type=float,
+        default=0.0,
+        help="MiB in which fast's last forward steps keep their gates for backward (default 0: none)",
+    )
     add_run_options(parser)
     parser.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
     parser.add_argument("--steps", type=int, default=1, help=argparse.SUPPRESS)  # timed steps of a worker
@@ -273,7 +288,8 @@ def main() -> None:
         f"memory {args.memory} + decoder, T={args.frames}, map {args.map}x{args.map}, features 64x120x160, "
         f"image 480x640, hidden 256, {args.observed:.0%} of the cells observed per frame, {args.repeats} "
         f"rounds, device {device}, {torch.get_num_threads()} threads, bf16 runs: {with_bf16}, {args.warmup} "
-        f"warm-up steps, freed host memory kept by: {args.keep_freed_memory}",
+        f"warm-up steps, freed host memory kept by: {args.keep_freed_memory}, fast's saved gates: "
+        f"{args.saved_gates_mib:g} MiB",
         flush=True,
     )
     peaks = {False: gemm_peak_gflops(device, torch.float32)}
@@ -340,6 +356,7 @@ def main() -> None:
         "device": str(device),
         "threads": torch.get_num_threads(),
         "frames": args.frames,
+        "saved_gates_mib": args.saved_gates_mib,
         "map": args.map,
         "gemm_peak_gflops": round(peaks[False], 1),
         "bf16_gemm_peak_gflops": round(peaks[True], 1) if True in peaks else None,

@@ -47,6 +47,15 @@ def test_bench_memory_against_published(tmp_path: Path) -> None:
     assert result["modes_keeping_freed_memory"] == kept
 
 
+def test_bench_memory_saved_gates_skip_the_recomputed_products(tmp_path: Path) -> None:
+    args = ["--worker", "--mode", "fast", "--frames", "4", "--map", "12", "--warmup", "1", "--no-bf16"]
+    (tmp_path / "none").mkdir()
+    (tmp_path / "all").mkdir()
+    recomputed = run_benchmark("bench_memory.py", args, tmp_path / "none")
+    saved = run_benchmark("bench_memory.py", [*args, "--saved-gates-mib", "64"], tmp_path / "all")
+    assert saved["flops"] < recomputed["flops"]  # the GEMMs of every step's gates run once, not twice
+
+
 def test_bench_decoder_against_the_direct_convolution(tmp_path: Path) -> None:
     args = ["--map", "12", "--channels", "16", "--repeats", "1", "--warmup", "1", "--bf16"]
     result = run_benchmark("bench_decoder.py", args, tmp_path)

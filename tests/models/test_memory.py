@@ -366,6 +366,21 @@ def test_saved_gates_give_the_recomputed_gradients_bit_for_bit(name, products, m
     assert counts == ([0, 0, 0] if name == "replace" else [0, steps, 1])  # replace recomputes nothing
 
 
+@pytest.mark.parametrize("name", ["bam", "gru_2cells", "bigru_gmlp_conv"])
+def test_memories_take_a_saved_gates_budget(name):
+    features, indices, image_size, map_size = make_inputs(seed=31)
+    features.requires_grad_(True)
+    results = []
+    for mib in (0.0, 1.0):
+        torch.manual_seed(0)
+        memory = build_memory(name, in_channels=5, hidden_size=8, saved_gates_mib=mib).double()
+        out = memory(features, indices, image_size, map_size)
+        results.append((out, *torch.autograd.grad(out.square().sum(), [features, *memory.parameters()])))
+    assert all(torch.equal(a, b) for a, b in zip(*results, strict=True))
+    with pytest.raises(ValueError, match="saved_gates_mib"):
+        build_memory(name, in_channels=5, hidden_size=8, saved_gates_mib=-1)
+
+
 def test_padded_rows_bound_the_count_of_distinct_gemm_shapes():
     padded = [padded_rows(rows) for rows in range(1, 20_001)]
     assert padded_rows(0) == 0

@@ -4,4 +4,4 @@ name: gru_2cells
 in_channels: 64
 hidden_size: 256
 checkpoint: false
-saved_gates_mib: 512   # the last forward steps keep their gates for backward (no recomputation; 0: none)
+saved_gates_mib: 0   # MiB the last forward steps may keep their gates in: backward skips recomputing them

@@ -12,9 +12,10 @@ from t4m.models.memory.cells import States
 from t4m.models.memory.sampling import gather_observed
 from t4m.models.memory.scan import Direction, scan
 
-SAVED_GATES_MIB: float = 512.0
-"""Default memory for saved gates: 8 of the 40 steps of a BAM forward at paper size (T = 20, a quarter of
-250 x 250 cells per frame), a third of the recurrence's other training memory there."""
+SAVED_GATES_MIB: float = 0.0
+"""Default memory for saved gates: none, every step's gates are recomputed in backward (the lean default: at
+paper size, BAM with T = 20 and a quarter of 250 x 250 cells per frame, each 64 MiB saves one of 40 steps'
+recomputation, a fifth of that step's time, while the whole memory + decoder step peaks at about 1.6 GB)."""
 
 
 def check_map_size(indices: Tensor, map_size: tuple[int, int]) -> None:
@@ -50,8 +51,9 @@ class AllocentricMemory(nn.Module, abc.ABC):
         segment_steps: steps per checkpoint segment (default: the memory-optimal one for the coverage,
             :func:`~t4m.models.memory.scan.default_segment_steps`).
         saved_gates_mib: MiB in which the last steps of a training forward keep their gates for backward,
-            which then skips recomputing them (:func:`~t4m.models.memory.scan.scan`; about 60 ms saved per
-            64 MiB at paper size on two CPU cores); 0 recomputes every step. Ignored with ``checkpoint``.
+            which then skips recomputing them (:func:`~t4m.models.memory.scan.scan`; at paper size 64 MiB a
+            step, about 60 ms saved each on two CPU cores); 0 recomputes every step. Ignored with
+            ``checkpoint``.
     """
 
     out_channels: int

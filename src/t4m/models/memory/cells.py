@@ -235,8 +235,7 @@ class _Kernel:
 
     def restore_saved(self, buffers: Sequence[Tensor]) -> None:
         """Put a step's :meth:`save` back into the workspace: its ``backward(..., recompute=False)`` then
-        reads them instead of recomputing them, without writing to them (:meth:`save` takes them out again:
-        a retained graph's next backward reads them once more)."""
+        reads them instead of recomputing them, and the next steps reuse them as scratch."""
         self.restore(self.saved_names, buffers)
 
     def stack(
@@ -475,7 +474,7 @@ class _GRULayerKernel(_Kernel):
         torch.mul(grad, z, out=grad_h)  # along h' = n + z (h - n)
         _tanh_backward(grad.sub_(grad_h), n, grad_input=d_n)
         torch.mul(d_n, r, out=d_hn)
-        _sigmoid_backward(torch.mul(hn, d_n, out=d_r), r, grad_input=d_r)  # the gates stay as they are
+        _sigmoid_backward(hn.mul_(d_n), r, grad_input=d_r)
         grad_h = grad_h[:kept]
         self.gradients()[-1].add_(d_hn.sum(0))  # b_hn's
         if self.low:

@@ -357,21 +357,19 @@ class _MaskedRecurrence(torch.autograd.Function):
         num_flat = sum(plan.sizes)
         states, kept, saved = _advance(plan, values, _regroup(tensors[:num_flat], plan.sizes), keep=True)
         ctx.plan = plan
-        ctx.saved_sizes = [len(buffers) for buffers in saved]
-        # saved tensors, so that checkpointing can drop and recompute them
-        ctx.save_for_backward(values, *kept, *(b for buffers in saved for b in buffers))
+        ctx.saved_gates = saved  # the forward's scratch, not saved tensors: backward frees them as it goes
+        ctx.save_for_backward(values, *kept)  # saved tensors: checkpointing can drop and recompute them
         return _flatten(states)
 
     @staticmethod
     @once_differentiable
     def backward(ctx, *grads: Tensor) -> tuple[Tensor | None, ...]:  # type: ignore[override]
         plan: _Plan = ctx.plan
-        values, *rest = ctx.saved_tensors
-        num_kept = sum(plan.sizes)
-        kept = _regroup(rest[:num_kept], plan.sizes)
-        saved = _regroup(rest[num_kept:], ctx.saved_sizes)  # of the last len(saved) steps
+        values, *kept_flat = ctx.saved_tensors
+        kept = _regroup(kept_flat, plan.sizes)
+        saved, ctx.saved_gates = ctx.saved_gates, []  # used up: a retained graph's next backward recomputes
         order = plan.order()
-        first_saved = len(order) - len(saved)
+        first_saved = len(order) - len(saved)  # the last len(saved) steps saved their gates
         buffers = _regroup([g.clone() for g in grads], plan.sizes)
         pieces = values.split([len(c) for c in plan.cells])
         need_values = ctx.needs_input_grad[1]
@@ -393,10 +391,8 @@ class _MaskedRecurrence(torch.autograd.Function):
                 x = plan.features(pieces, ws, d, t)
                 recompute = i < first_saved
                 if not recompute:
-                    kernels[d].restore_saved(saved.pop())
+                    kernels[d].restore_saved(saved.pop())  # the workspace's buffers from now on
                 grad_x, grad_previous = kernels[d].backward(x, previous, grad_new, need_values, recompute)
-                if not recompute:
-                    kernels[d].save()  # kept as saved, for a retained graph's next backward
                 if grad_x is not None:
                     grad_pieces[t].add_(plan.frame_order(grad_x, ws, d, t))
                 for b, g in zip(buffers[d], grad_previous, strict=True):  # the step's rows are unique
