@@ -52,7 +52,7 @@ class AllocentricMemory(nn.Module, abc.ABC):
             :func:`~t4m.models.memory.scan.default_segment_steps`).
         saved_gates_mib: MiB in which the last steps of a training forward keep their gates for backward,
             which then skips recomputing them (:func:`~t4m.models.memory.scan.scan`; at paper size 64 MiB a
-            step, about 60 ms saved each on two CPU cores); 0 recomputes every step. Ignored with
+            step, about 50 ms saved each on two CPU cores); 0 recomputes every step. Ignored with
             ``checkpoint``.
     """
 

@@ -20,8 +20,8 @@ and ``backward`` (gradients of the rows' features and previous states, the param
 the steps in ``parameter_grads``), written out by hand: a step recomputes its gates from the previous rows
 and the features and runs each product once, with no autograd graph (whose slicing backward zero-fills
 full-size tensors at every step). A scan may instead keep the gates of a step's forward for its backward
-(``kernel.save()``, within a memory budget): ``backward(..., saved)`` then skips the recomputation, with the
-same values to the bit.
+(``kernel.save()``, within a memory budget): ``backward(..., recompute=False)`` then skips recomputing,
+with the same values to the bit.
 
 Rows whose previous state is zero (cells observed for the first time, from a zero initial state) skip the
 hidden-side products: a kernel of a rule with ``skips_zero_states`` takes the n rows' features and only the
