@@ -72,6 +72,27 @@ def make_inputs(batch=2, steps=3, channels=5, feat=(9, 13), image=(34, 50), map_
 # ----------------------------------------------------------------------------------------------- registry
 
 
+def double_scan(name: str, seed: int, steps: int = 3):
+    """A float64 memory with large random weights on :func:`make_inputs`: the memory, the gradients' leaves
+    (features first, then the parameters) and ``run(zero_start=False, **scan_kwargs)``, the map states'
+    (B, C, h, w) output of a scan (``zero_start``: explicit zero initial states instead of ``None``)."""
+    features, indices, image_size, map_size = make_inputs(steps=steps, seed=seed)
+    memory = build_memory(name, in_channels=5, hidden_size=8).double()
+    for param in memory.parameters():
+        nn.init.normal_(param, std=0.5)
+    features.requires_grad_(True)
+    rows = indices.shape[0] * indices.shape[2]
+
+    def run(zero_start: bool = False, **scan_kwargs) -> torch.Tensor:
+        observed = gather_observed(features, indices, image_size)
+        directions = memory.directions()
+        start = scan_module.zero_states(directions, rows, features) if zero_start else None
+        states = scan(directions, observed, rows, start, **scan_kwargs)
+        return memory.finish(directions, states, indices.shape[0], map_size)
+
+    return memory, [features, *memory.parameters()], run
+
+
 def test_registry_lists_gru_and_bam():
     assert {"gru", "bam"} <= set(list_memories())
     assert MEMORIES["gru"] is GRUMemory
@@ -271,20 +292,8 @@ def test_mixed_precision_keeps_full_precision_states(name):
 @pytest.mark.parametrize("name", ["bam", "gru_2cells", "lstm", "replace"])
 def test_low_precision_products_follow_full_precision(name):
     # float32 products on float64 states take the mixed-precision code path with almost no rounding
-    features, indices, image_size, map_size = make_inputs(seed=17)
-    memory = build_memory(name, in_channels=5, hidden_size=8).double()
-    for param in memory.parameters():
-        nn.init.normal_(param, std=0.5)
-    features.requires_grad_(True)
-    params = [features, *memory.parameters()]
-
-    def run(products):
-        observed = gather_observed(features, indices, image_size)
-        directions = memory.directions()
-        states = scan(directions, observed, indices.shape[0] * indices.shape[2], products=products)
-        return memory.finish(directions, states, indices.shape[0], map_size)
-
-    reference, low = run(None), run(torch.float32)
+    _, params, run = double_scan(name, seed=17)
+    reference, low = run(products=None), run(products=torch.float32)
     weights = torch.randn_like(reference)
     expected = torch.autograd.grad((reference * weights).sum(), params)
     got = torch.autograd.grad((low * weights).sum(), params)
@@ -299,22 +308,8 @@ def test_low_precision_products_follow_full_precision(name):
 def test_rows_of_the_zero_initial_state_skip_hidden_products(name, products):
     # initial=None lets the kernels skip the hidden-side products of first observations; given zero states
     # they run on every row: same states and gradients (float32 products: the bf16 code path's GEMM split)
-    features, indices, image_size, map_size = make_inputs(steps=4, seed=23)
-    memory = build_memory(name, in_channels=5, hidden_size=8).double()
-    for param in memory.parameters():
-        nn.init.normal_(param, std=0.5)
-    features.requires_grad_(True)
-    params = [features, *memory.parameters()]
-    rows = indices.shape[0] * indices.shape[2]
-
-    def run(initial):
-        observed = gather_observed(features, indices, image_size)
-        directions = memory.directions()
-        start = None if initial is None else scan_module.zero_states(directions, rows, features)
-        states = scan(directions, observed, rows, start, products=products)
-        return memory.finish(directions, states, indices.shape[0], map_size)
-
-    skipping, reference = run(None), run("zeros")
+    _, params, run = double_scan(name, seed=23, steps=4)
+    skipping, reference = run(products=products), run(zero_start=True, products=products)
     weights = torch.randn_like(reference)
     got = torch.autograd.grad((skipping * weights).sum(), params)
     expected = torch.autograd.grad((reference * weights).sum(), params)
@@ -329,34 +324,22 @@ def test_rows_of_the_zero_initial_state_skip_hidden_products(name, products):
 def test_saved_gates_give_the_recomputed_gradients_bit_for_bit(name, products, monkeypatch):
     # budgets for no step, every step and one step and a half; a retained graph's second backward reads the
     # saved gates again (float32 products: the bf16 code path, whose backward rebuilds its operand)
-    features, indices, image_size, map_size = make_inputs(steps=4, seed=29)
-    memory = build_memory(name, in_channels=5, hidden_size=8).double()
-    for param in memory.parameters():
-        nn.init.normal_(param, std=0.5)
-    features.requires_grad_(True)
-    params = [features, *memory.parameters()]
-    rows = indices.shape[0] * indices.shape[2]
+    memory, params, run = double_scan(name, seed=29, steps=4)
     counts, step_bytes = [], []
     saved_steps = scan_module._Plan.saved_steps
 
     def counted(plan, kernels, ws):
-        step_bytes.append(ws.rows * kernels[-1].saved_columns() * features.element_size())
+        step_bytes.append(ws.rows * kernels[-1].saved_columns() * params[0].element_size())
         counts.append(saved_steps(plan, kernels, ws))
         return counts[-1]
 
     monkeypatch.setattr(scan_module._Plan, "saved_steps", counted)
-
-    def run(budget):
-        observed = gather_observed(features, indices, image_size)
-        directions = memory.directions()
-        states = scan(directions, observed, rows, products=products, saved_gates_bytes=budget)
-        return memory.finish(directions, states, indices.shape[0], map_size)
-
-    reference = run(0)
+    reference = run(products=products, saved_gates_bytes=0)
     weights = torch.randn_like(reference)
     expected = torch.autograd.grad((reference * weights).sum(), params)
     for budget in (10**9, None):
-        out = run(int(1.5 * step_bytes[-1]) if budget is None else budget)
+        budget = int(1.5 * step_bytes[-1]) if budget is None else budget
+        out = run(products=products, saved_gates_bytes=budget)
         assert torch.equal(out, reference)
         loss = (out * weights).sum()
         for _ in range(2):
