@@ -14,6 +14,10 @@ Defaults are the paper's setting: MiT-B2 + BAM, 1 crop of 20 frames at 480x640 i
   step; the decoder's 7 x 7 convolution by tiled FFT on the CPU in float32, :mod:`t4m.models.fft_conv`), the
   same loss, backward and t4m's optimiser (``conf/model/optim/paper.yaml``: the same AdamW with
   the fused kernel);
+- ``t4m_compiled`` (with ``--compile``): ``t4m`` with the encoder compiled by ``torch.compile``, as
+  ``model.backbone.torch_compile=true`` builds it (the memory's recurrence stays eager:
+  ``conf/trainer/gpu.yaml``); ``first_step_seconds`` in the JSON line gives each mode's first warm-up step,
+  which for this mode includes compiling the encoder's forward and backward;
 
 each in float32, and also under bf16 autocast (Lightning's ``bf16-mixed``) where the device has native bf16
 (``--bf16`` forces it elsewhere, ``--no-bf16`` skips it). Same model, weights and inputs in every mode. Each
@@ -24,6 +28,7 @@ its median round. t4m's modes keep freed host memory for reuse, as ``t4m-train``
 ``--keep-freed-memory all`` gives the published modes t4m's setting too (like for like), ``none`` no mode.
 
     python benchmarks/bench_train_step.py --frames 4            # the issue's CPU comparison (T = 4)
+    python benchmarks/bench_train_step.py --frames 4 --compile  # and the compiled encoder beside it
     python benchmarks/bench_train_step.py                       # paper size (T = 20)
     python benchmarks/bench_train_step.py --backbone mit_b0 --frames 4 --height 96 --width 128 \\
         --map 100 --resolution 0.05                             # the tiny CPU preset
@@ -31,8 +36,9 @@ its median round. t4m's modes keep freed host memory for reuse, as ``t4m-train``
 Prints where the time goes (projection, encoder, memory, decoder + loss, their backward passes, the
 optimiser), a table and, last, one JSON line: ``speedup_vs_published`` = published / t4m (float32),
 ``bf16_speedup_vs_published`` = published (float32) / t4m (bf16), ``bf16_speedup_vs_published_bf16`` =
-published (bf16) / t4m (bf16), ``peak_memory_ratio`` = t4m / published extra memory of the step. Peak
-memory: the resident memory the step adds to the built model and inputs (``ru_maxrss`` growth; on CUDA,
+published (bf16) / t4m (bf16), ``compile_speedup`` = t4m / t4m_compiled (float32; ``compile_bf16_speedup``
+the same under bf16), ``peak_memory_ratio`` = t4m / published extra memory of the step. Peak memory: the
+resident memory the step adds to the built model and inputs (``ru_maxrss`` growth; on CUDA,
 ``max_memory_allocated`` growth), and the process peak.
 """
 
@@ -67,7 +73,7 @@ from t4m.models.memory.published import published_memory
 from t4m.models.trans4map import Trans4Map, build_trans4map
 from t4m.training.module import observed_cross_entropy
 
-MODES = ("published", "t4m")
+MODES = ("published", "t4m", "t4m_compiled")
 PHASES = (
     "projection", "encoder", "memory", "decoder_loss",
     "decoder_backward", "memory_backward", "encoder_backward", "optimizer",
@@ -150,6 +156,7 @@ def worker(args: argparse.Namespace) -> dict[str, object]:
         args.memory,
         (args.map, args.map),
         args.resolution,
+        encoder_kwargs={"torch_compile": args.mode == "t4m_compiled"},
         decoder_kwargs={"conv_algorithm": "direct" if published else "auto"},
     ).to(device)
     inputs = synthetic_inputs(args, device)
@@ -160,7 +167,7 @@ def worker(args: argparse.Namespace) -> dict[str, object]:
         )
     proj_indices = pixels_to_published_indices(projection.indices, ~projection.inlier)
     inliers, observed = projection.inlier, projection.observed
-    if args.mode == "t4m":  # t4m-train's optimiser (conf/model/optim/paper.yaml: fused AdamW)
+    if not published:  # t4m-train's optimiser (conf/model/optim/paper.yaml: fused AdamW)
         optimizer = hydra.utils.instantiate(model_option("optim", "paper")["optimizer"])(model.parameters())
     else:  # the published train.py: torch.optim.AdamW with the published settings
         optimizer = torch.optim.AdamW(model.parameters(), lr=6e-5, betas=(0.9, 0.999), weight_decay=1e-3)
@@ -174,7 +181,7 @@ def worker(args: argparse.Namespace) -> dict[str, object]:
         timeline.marks.clear()
         timeline.mark("start")
         with torch.autocast(device.type, dtype=torch.bfloat16, enabled=args.bf16):
-            if args.mode == "t4m":
+            if not published:
                 out = model(
                     inputs["rgb"],
                     inputs["depth"],
@@ -209,13 +216,15 @@ def worker(args: argparse.Namespace) -> dict[str, object]:
         torch.cuda.synchronize(device)
         torch.cuda.reset_peak_memory_stats(device)
     base = torch.cuda.memory_allocated(device) if device.type == "cuda" else peak()
-    for _ in range(args.warmup):  # untimed (AdamW creates its state in the first)
+    first_step = sum(step().values())  # untimed, as the other warm-up steps (AdamW creates its state)
+    for _ in range(args.warmup - 1):
         step()
     runs = [step() for _ in range(args.steps)]
     totals = [sum(r.values()) for r in runs]
     median = totals.index(statistics.median_high(totals))  # the median step, with its phases
     return {
         "seconds": totals[median],
+        "first_step_seconds": first_step,
         "phases": runs[median],
         "peak_bytes": max(peak() - base, 0),
         "process_peak_bytes": peak(),
@@ -266,6 +275,11 @@ def main() -> None:
         default=None,
         help="also time both modes under bf16 autocast (default: where the device has native bf16)",
     )
+    parser.add_argument(
+        "--compile",
+        action="store_true",
+        help="also time t4m_compiled: t4m with its encoder compiled by torch.compile (first step: minutes)",
+    )
     add_run_options(parser)
     parser.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
     parser.add_argument("--steps", type=int, default=1, help=argparse.SUPPRESS)  # timed steps of a worker
@@ -282,10 +296,11 @@ def main() -> None:
         f"{args.backbone} + {args.memory}, batch {args.batch} x {args.frames} frames of "
         f"{args.height}x{args.width}, map {args.map}x{args.map} at {args.resolution} m, {args.repeats} "
         f"rounds, device {name}, {torch.get_num_threads()} threads, bf16 runs: {with_bf16}, {args.warmup} "
-        f"warm-up steps, freed host memory kept by: {args.keep_freed_memory}",
+        f"warm-up steps, freed host memory kept by: {args.keep_freed_memory}, t4m_compiled: {args.compile}",
         flush=True,
     )
-    runs = [(mode, False) for mode in MODES] + ([(mode, True) for mode in MODES] if with_bf16 else [])
+    modes = MODES if args.compile else MODES[:2]
+    runs = [(mode, False) for mode in modes] + ([(mode, True) for mode in modes] if with_bf16 else [])
     results = interleaved(
         [label(mode, bf16) for mode, bf16 in runs],
         lambda name: measure(name.removesuffix("_bf16"), name.endswith("_bf16"), args),
@@ -326,6 +341,8 @@ def main() -> None:
         "t4m_seconds": get("t4m", "seconds"),
         "published_bf16_seconds": get("published_bf16", "seconds"),
         "bf16_seconds": get("t4m_bf16", "seconds"),
+        "compiled_seconds": get("t4m_compiled", "seconds"),
+        "compiled_bf16_seconds": get("t4m_compiled_bf16", "seconds"),
         "published_peak_mib": get("published", "peak_bytes", 2**20, 1),
         "t4m_peak_mib": get("t4m", "peak_bytes", 2**20, 1),
         "bf16_peak_mib": get("t4m_bf16", "peak_bytes", 2**20, 1),
@@ -334,7 +351,10 @@ def main() -> None:
         "speedup_vs_published": ratio("published", "t4m", "seconds"),
         "bf16_speedup_vs_published": ratio("published", "t4m_bf16", "seconds"),
         "bf16_speedup_vs_published_bf16": ratio("published_bf16", "t4m_bf16", "seconds"),
+        "compile_speedup": ratio("t4m", "t4m_compiled", "seconds"),
+        "compile_bf16_speedup": ratio("t4m_bf16", "t4m_compiled_bf16", "seconds"),
         "peak_memory_ratio": ratio("t4m", "published", "peak_bytes"),
+        "first_step_seconds": {k: round(results[k]["first_step_seconds"], 2) for k in done},
         "phases": {k: {p: round(v, 3) for p, v in results[k]["phases"].items()} for k in done},
         "logits_dtype": {k: results[k]["logits_dtype"] for k in done},
     }

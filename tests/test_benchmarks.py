@@ -11,14 +11,18 @@ from pathlib import Path
 from tests.conftest import REPO
 from tests.test_host_memory import GLIBC
 
+TINY_STEP = ["--backbone", "mit_b0", "--frames", "2", "--height", "32", "--width", "48", "--map", "12"]
+TINY_STEP += ["--resolution", "0.1", "--repeats", "1"]  # bench_train_step.py at test size
 
-def run_benchmark(script: str, args: list[str], tmp_path: Path) -> dict:
-    """Run a benchmark where ``import pytest`` fails (as after ``pip install -e .``); its JSON line."""
+
+def run_benchmark(script: str, args: list[str], tmp_path: Path, env: dict[str, str] | None = None) -> dict:
+    """Run a benchmark where ``import pytest`` fails (as after ``pip install -e .``), with ``env`` added to
+    the environment; its JSON line."""
     blocker = tmp_path / "no_pytest"
     blocker.mkdir()
     (blocker / "pytest.py").write_text("raise ImportError('pytest is not installed')\n")
     path = os.pathsep.join(p for p in (str(blocker), os.environ.get("PYTHONPATH", "")) if p)
-    env = {**os.environ, "PYTHONPATH": path, "OMP_NUM_THREADS": "1"}
+    env = {**os.environ, "PYTHONPATH": path, "OMP_NUM_THREADS": "1", **(env or {})}
     cmd = [sys.executable, str(REPO / "benchmarks" / script), *args]
     proc = subprocess.run(cmd, cwd=tmp_path, env=env, capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0, proc.stderr[-3000:]
@@ -66,12 +70,8 @@ def test_bench_decoder_against_the_direct_convolution(tmp_path: Path) -> None:
 
 
 def test_bench_train_step_against_published(tmp_path: Path) -> None:
-    args = ["--backbone", "mit_b0", "--frames", "2", "--height", "32", "--width", "48", "--map", "12"]
-    result = run_benchmark(
-        "bench_train_step.py",
-        [*args, "--resolution", "0.1", "--repeats", "1", "--bf16", "--keep-freed-memory", "all"],
-        tmp_path,
-    )
+    args = [*TINY_STEP, "--bf16", "--keep-freed-memory", "all"]
+    result = run_benchmark("bench_train_step.py", args, tmp_path)
     kept = ["published", "t4m", "published_bf16", "t4m_bf16"] if GLIBC else []
     assert result["modes_keeping_freed_memory"] == kept
     assert result["speedup_vs_published"] > 0 and result["bf16_speedup_vs_published"] > 0
@@ -83,3 +83,13 @@ def test_bench_train_step_against_published(tmp_path: Path) -> None:
     }
     for phases in result["phases"].values():
         assert phases["encoder"] > 0 and phases["memory"] > 0 and phases["optimizer"] > 0
+
+
+def test_bench_train_step_times_the_compiled_encoder_beside_t4m(tmp_path: Path) -> None:
+    # TORCH_COMPILE_DISABLE: the mode and its report without minutes of compiling (the compiled encoder
+    # itself: tests/models/test_encoder.py)
+    args = [*TINY_STEP, "--no-bf16", "--compile"]
+    result = run_benchmark("bench_train_step.py", args, tmp_path, env={"TORCH_COMPILE_DISABLE": "1"})
+    assert set(result["first_step_seconds"]) == {"published", "t4m", "t4m_compiled"}
+    assert result["compiled_seconds"] > 0 and result["compile_speedup"] > 0
+    assert result["compiled_bf16_seconds"] is None and result["compile_bf16_speedup"] is None
