@@ -11,7 +11,8 @@
 # torch.compile is off: the memory's recurrence is a Python loop over the frames with data-dependent row
 #   counts (graph breaks at every step), so only the encoder compiles: +model.backbone.torch_compile=true
 #   (first step: minutes). Its effect has not been measured on a GPU (none was available to the project);
-#   leave it off unless a benchmark on your GPU shows a gain.
+#   on a 2-core CPU it made the MiT-B2 step 8 % slower and its first step took 137 s (README, "Benchmarks").
+#   Leave it off unless `bench_train_step.py --compile` on your GPU shows a gain.
 defaults:
   - default
 accelerator: gpu
