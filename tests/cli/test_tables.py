@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import csv
 import json
 from pathlib import Path
 
@@ -170,3 +171,37 @@ def test_paper_table_from_experiment_spec(tmp_path: Path, capsys) -> None:
     # --metrics bypasses the paper table
     assert main([str(tmp_path), "--metrics", "miou"]) == 0
     assert "Table 5" not in capsys.readouterr().out
+
+
+def test_mean_over_a_seed_sweep(tmp_path, capsys):
+    # two precisions over seeds 1-3: per precision the mean and sample sd; a seed left unfinished
+    runs = {
+        "0": (["trainer.precision=32-true", "seed=1"], {"acc": 0.50, "miou": 0.10}),
+        "1": (["trainer.precision=32-true", "seed=2"], {"acc": 0.60, "miou": 0.14}),
+        "2": (["trainer.precision=32-true", "seed=3"], {"acc": 0.70, "miou": 0.18}),
+        "3": (["trainer.precision=bf16-mixed", "seed=1"], {"acc": 0.55, "miou": 0.12}),
+        "4": (["trainer.precision=bf16-mixed", "seed=2"], {"acc": 0.65, "miou": None}),
+        "5": (["trainer.precision=bf16-mixed", "seed=3"], None),
+    }
+    for job, (overrides, metrics) in runs.items():
+        (tmp_path / job / ".hydra").mkdir(parents=True)
+        (tmp_path / job / ".hydra" / "overrides.yaml").write_text("".join(f"- {o}\n" for o in overrides))
+        if metrics is not None:
+            (tmp_path / job / "metrics.json").write_text(json.dumps(metrics))
+    assert main([str(tmp_path), "--mean-over", "seed", "--metrics", "acc,miou"]) == 0
+    lines = table_lines(capsys.readouterr().out)
+    assert lines[0] == ["trainer.precision", "seed", "runs", "Acc", "Acc sd", "mIoU", "mIoU sd"]
+    assert lines[2] == ["32-true", "1, 2, 3", "3", "60.00", "10.00", "14.00", "4.00"]
+    assert lines[3] == ["bf16-mixed", "1, 2, 3", "2 of 3", "60.00", "7.07", "12.00", "—"]  # one mIoU: no sd
+    assert main([str(tmp_path), "--mean-over", "seed", "--format", "csv"]) == 0
+    header, first, _ = csv.reader(capsys.readouterr().out.strip().splitlines())
+    assert len(header) == len(first) and first[1] == "1, 2, 3"  # CSV columns line up
+
+
+def test_mean_over_an_unswept_key_is_an_error(tmp_path, capsys):
+    write_multirun(tmp_path)
+    assert main([str(tmp_path), "--mean-over", "+seed"]) == 0  # either spelling of a swept key
+    with pytest.raises(SystemExit) as raised:
+        main([str(tmp_path), "--mean-over", "trainer.precision"])
+    assert raised.value.code == 2
+    assert "not an override key" in capsys.readouterr().err

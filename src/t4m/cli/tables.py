@@ -21,6 +21,14 @@ the paper's rows in its order, each measured value beside the paper's (:mod:`t4m
 A ``config`` column shows the run's value at that dotted key (through ``labels`` when given), a ``metric``
 column the value in ``metrics.json`` (in percent unless ``percent: false``, then with ``decimals``,
 default 1). ``--format md|csv|latex`` picks the output (CSV puts the paper's values in their own columns).
+
+``--mean-over KEY`` (e.g. ``seed``) pools the runs that differ only in the override ``KEY``: one row per
+setting, with the finished runs' count, the mean of every metric and its sample standard deviation (``sd``,
+over runs). Short runs move by points from seed to seed, so comparisons (``trainer.precision=32-true`` against
+``bf16-mixed``, two memories) are read from their means over several seeds::
+
+    t4m-train -m trainer.precision=32-true,bf16-mixed seed=1,2,3,4
+    t4m-tables logs/train/multiruns/<date> --mean-over seed
 """
 
 from __future__ import annotations
@@ -28,6 +36,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import statistics
 import sys
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -226,6 +235,44 @@ def multirun_table(runs: Sequence[Run], metrics: Sequence[str] = DEFAULT_METRICS
     return PaperTable("", [header(c) for c in columns], [c in metrics for c in columns], rows)
 
 
+def _same_key(a: str, b: str) -> bool:
+    """Override keys naming the same config key (``+seed`` / ``seed``)."""
+    return a.lstrip("+") == b.lstrip("+")
+
+
+def _override(run: Run, key: str) -> str:
+    """The run's value of the override ``key`` (either spelling, :func:`_same_key`), "—" when not given."""
+    return next((value for k, value in run.overrides.items() if _same_key(k, key)), MISSING)
+
+
+def mean_table(runs: Sequence[Run], key: str, metrics: Sequence[str] = DEFAULT_METRICS) -> PaperTable:
+    """Runs pooled over the override ``key``: one row per setting of the other overrides (first-seen order)
+    with ``key``'s values, the finished runs ("n", or "n of m" when some are unfinished) and, per metric,
+    the mean and sample standard deviation over the finished runs, in percent ("—" where undefined)."""
+    groups: dict[frozenset[tuple[str, str]], list[Run]] = {}
+    for run in runs:
+        rest = frozenset((k, v) for k, v in run.overrides.items() if not _same_key(k, key))
+        groups.setdefault(rest, []).append(run)
+    other_keys = list(dict.fromkeys(k for run in runs for k in run.overrides if not _same_key(k, key)))
+    rows: list[list[str | Cell]] = []
+    for rest, members in groups.items():
+        given = dict(rest)
+        finished = [run for run in members if run.metrics]
+        count = str(len(finished)) + ("" if len(finished) == len(members) else f" of {len(members)}")
+        values = [_override(run, key) for run in members]
+        row: list[str | Cell] = [*(given.get(k, MISSING) for k in other_keys), ", ".join(values), count]
+        for metric in metrics:
+            pooled = [_percent(run.metrics.get(metric)) for run in finished]
+            pooled = [value for value in pooled if value is not None]
+            row.append(Cell(statistics.fmean(pooled) if pooled else None, None))
+            row.append(Cell(statistics.stdev(pooled) if len(pooled) > 1 else None, None))
+        rows.append(row)
+    metric_headers = [name for metric in metrics for name in (header(metric), f"{header(metric)} sd")]
+    headers = [*other_keys, key, "runs", *metric_headers]
+    flags = [False] * (len(other_keys) + 2) + [True] * len(metric_headers)
+    return PaperTable("", headers, flags, rows)
+
+
 def _percent(value: float | None) -> float | None:
     return None if value is None or math.isnan(value) else 100.0 * value
 
@@ -301,6 +348,12 @@ def build_parser() -> argparse.ArgumentParser:
         help="order rows by a metric (highest first), an override key or 'run' (ascending)",
     )
     parser.add_argument("--reverse", action="store_true", help="flip the order given by --sort")
+    parser.add_argument(
+        "--mean-over",
+        metavar="KEY",
+        help="pool the runs that differ only in the override KEY (e.g. seed): per setting, the mean and "
+        "sample standard deviation of every metric; bypasses an experiment's paper table",
+    )
     parser.add_argument("--output", metavar="FILE", type=Path, help="also write the table to FILE")
     return parser
 
@@ -334,14 +387,24 @@ def main(argv: Sequence[str] | None = None) -> int:
                 f"--sort {args.sort!r} is neither 'run', an override key nor a metric key of these runs"
             )
         runs = sort_runs(runs, args.sort, reverse=args.reverse)
-    spec = table_spec(runs) if args.metrics is None else None
+    if args.mean_over is not None and not any(
+        _same_key(key, args.mean_over) for run in runs for key in run.overrides
+    ):
+        parser.error(
+            f"--mean-over {args.mean_over!r} is not an override key of these runs: sweep it, e.g. "
+            f"t4m-train -m {args.mean_over}=1,2,3"
+        )
+    spec = table_spec(runs) if args.metrics is None and args.mean_over is None else None
     finished = [run for run in runs if run.metrics]
     for key in metrics if spec is None else ():
         if finished and not any(key in run.metrics for run in finished):
             print(f"t4m-tables: warning: no run has metric {key!r}", file=sys.stderr)
-    table = render(
-        paper_table(runs, spec) if spec is not None else multirun_table(runs, metrics), args.format
-    )
+    if spec is not None:
+        table = render(paper_table(runs, spec), args.format)
+    elif args.mean_over is not None:
+        table = render(mean_table(runs, args.mean_over, metrics), args.format)
+    else:
+        table = render(multirun_table(runs, metrics), args.format)
     print(table)
     if args.output is not None:
         args.output.parent.mkdir(parents=True, exist_ok=True)
