@@ -322,8 +322,9 @@ def test_rows_of_the_zero_initial_state_skip_hidden_products(name, products):
 @pytest.mark.parametrize("products", [None, torch.float32])
 @pytest.mark.parametrize("name", ["bam", "gru_2cells", "lstm", "replace"])
 def test_saved_gates_give_the_recomputed_gradients_bit_for_bit(name, products, monkeypatch):
-    # budgets for no step, every step and one step and a half; a retained graph's second backward reads the
-    # saved gates again (float32 products: the bf16 code path, whose backward rebuilds its operand)
+    # budgets for no step, every step and one step and a half; a retained graph's second backward, the first
+    # having used the saved gates up, recomputes them (float32 products: the bf16 code path, whose backward
+    # rebuilds its operand)
     memory, params, run = double_scan(name, seed=29, steps=4)
     counts, step_bytes = [], []
     saved_steps = scan_module._Plan.saved_steps
