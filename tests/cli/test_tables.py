@@ -196,6 +196,7 @@ def test_mean_over_a_seed_sweep(tmp_path, capsys):
     assert main([str(tmp_path), "--mean-over", "seed", "--format", "csv"]) == 0
     header, first, _ = csv.reader(capsys.readouterr().out.strip().splitlines())
     assert len(header) == len(first) and first[1] == "1, 2, 3"  # CSV columns line up
+    assert not any(name.endswith("(paper)") for name in header)  # no paper values: no paper columns
 
 
 def test_mean_over_an_unswept_key_is_an_error(tmp_path, capsys):

@@ -350,22 +350,27 @@ def _md(table: PaperTable) -> str:
 
 
 def _csv(table: PaperTable) -> str:
+    """CSV: a metric column with any paper value gets a "(paper)" twin column holding them."""
     out = io.StringIO()
     writer = csv.writer(out, lineterminator="\n")
+    twins = [
+        metric and any(isinstance(row[i], Cell) and row[i].paper is not None for row in table.rows)
+        for i, metric in enumerate(table.metric_columns)
+    ]
     header: list[str] = []
-    for name, metric in zip(table.headers, table.metric_columns, strict=True):
-        header += [name, f"{name} (paper)"] if metric else [name]
+    for name, twin in zip(table.headers, twins, strict=True):
+        header += [name, f"{name} (paper)"] if twin else [name]
     writer.writerow(header)
     for row in table.rows:
         line: list[str] = []
-        for cell in row:
+        for cell, twin in zip(row, twins, strict=True):
             if isinstance(cell, Cell):
-                line += [
-                    "" if cell.measured is None else cell.text(cell.measured),
-                    "" if cell.paper is None else cell.text(cell.paper),
-                ]
+                line.append("" if cell.measured is None else cell.text(cell.measured))
+                paper = "" if cell.paper is None else cell.text(cell.paper)
             else:
                 line.append(cell)
+                paper = ""
+            line += [paper] if twin else []
         writer.writerow(line)
     return out.getvalue().rstrip("\n")
 
