@@ -329,9 +329,9 @@ def test_saved_gates_give_the_recomputed_gradients_bit_for_bit(name, products, m
     counts, step_bytes = [], []
     saved_steps = scan_module._Plan.saved_steps
 
-    def counted(plan, kernels, ws):
+    def counted(plan, order, kernels, ws):
         step_bytes.append(ws.rows * kernels[-1].saved_columns() * params[0].element_size())
-        counts.append(saved_steps(plan, kernels, ws))
+        counts.append(saved_steps(plan, order, kernels, ws))
         return counts[-1]
 
     monkeypatch.setattr(scan_module._Plan, "saved_steps", counted)

@@ -561,10 +561,10 @@ class _GRUStackKernel:
         ones (consumed). ``recompute=False``: the step's :meth:`save` is in the workspace."""
         inputs = [x]
         for layer, (kernel, h) in enumerate(zip(self.layers[:-1], states[:-1], strict=True)):
-            upper = self.layers[layer + 1]
             if recompute:  # the upper layers' inputs
                 inputs.append(self._input(layer + 1, kernel.forward(inputs[-1], h)))
             else:
+                upper = self.layers[layer + 1]
                 inputs.append(upper.buffer("input", x.shape[0], upper.cell.input_size + 1))
         grad_states: list[Tensor | None] = [None] * len(self.layers)
         grad_x = None

@@ -258,13 +258,12 @@ class _Plan(NamedTuple):
         """Every direction's rule bound to the plan's dtypes; they share ``ws`` (the steps run one by one)."""
         return [d.rule.bind(self.product_dtype, self.state_dtype, ws) for d in self.directions]
 
-    def saved_steps(self, kernels: Sequence[Kernel], ws: Workspace) -> int:
-        """How many of the last steps of :meth:`order` save their gates (``kernel.save()``: whole workspace
-        buffers of ``ws.rows`` rows) within :attr:`saved_gates_bytes`."""
-        itemsize = torch.empty((), dtype=self.state_dtype).element_size()
+    def saved_steps(self, order: Sequence[tuple[int, int]], kernels: Sequence[Kernel], ws: Workspace) -> int:
+        """How many of the last steps of ``order`` (:meth:`order`'s) save their gates (``kernel.save()``:
+        whole workspace buffers of ``ws.rows`` rows) within :attr:`saved_gates_bytes`."""
         budget, count = self.saved_gates_bytes, 0
-        for d, _ in reversed(self.order()):
-            cost = ws.rows * kernels[d].saved_columns() * itemsize
+        for d, _ in reversed(order):
+            cost = ws.rows * kernels[d].saved_columns() * self.state_dtype.itemsize
             if cost == 0 or cost > budget:
                 break
             budget -= cost
@@ -311,7 +310,7 @@ def _advance(
     ]
     offsets = [0] * len(states)
     order = plan.order()
-    first_saved = len(order) - plan.saved_steps(kernels, ws) if keep else len(order)
+    first_saved = len(order) - plan.saved_steps(order, kernels, ws) if keep else len(order)
     saved = []
     with torch.autocast(device_type=values.device.type, enabled=False):
         for i, (d, t) in enumerate(order):
