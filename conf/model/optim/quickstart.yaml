@@ -1,9 +1,9 @@
 # @package model
 # A short from-scratch run (the laptop default, a few hundred steps): the published optimiser with a
 # larger learning rate, warmed up and cosine-annealed per step over the whole run. The published lr
-# (6e-5) assumes an ImageNet/ADE20K-pretrained backbone and 100 epochs. The map loss is the plain
-# cross-entropy: weighing labels by their frequency (0.5: inverse square root) moved the mean val mIoU over
-# eight runs by +2.2 points, within the run-to-run spread, at 4 points less Acc (README, "What to expect").
+# (6e-5) assumes an ImageNet/ADE20K-pretrained backbone and 100 epochs. The map loss is the published
+# plain cross-entropy; weighing labels by their frequency (0.5: inverse square root) learns more classes:
+# +2.8 points of mean mIoU over eight runs on 320 val crops, 2.1 points less Acc (README, "What to expect").
 class_balance: 0.0
 optimizer:
   _target_: torch.optim.AdamW
