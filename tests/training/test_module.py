@@ -52,6 +52,15 @@ def test_balanced_class_weights_equalise_the_classes_at_power_one() -> None:
     assert root[2] / root[0] == pytest.approx(6**0.5)
 
 
+def test_balanced_class_weights_stay_finite_above_power_one_with_an_absent_label() -> None:
+    counts = torch.tensor([600, 300, 100, 0])
+    square = balanced_class_weights(counts, 2.0)
+    assert torch.isfinite(square).all()
+    assert square[3] == 1.0
+    assert float((square[:3] * counts[:3]).sum()) == pytest.approx(1000.0)
+    assert square[2] / square[0] == pytest.approx(36.0)
+
+
 class _GroundTruth:
     """A stand-in data module whose training split holds the given (semmap, observed) maps."""
 

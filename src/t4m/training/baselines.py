@@ -11,11 +11,14 @@ from t4m.data.datamodule import CropsDataModule
 from t4m.metrics import MapMetrics
 
 
-def label_histogram(datamodule: CropsDataModule, split: str = "train") -> torch.Tensor:
-    """(NUM_CLASSES,) long: how often each label occurs on the observed cells of a split's maps."""
-    counts = torch.zeros(NUM_CLASSES, dtype=torch.long)
+def label_histogram(
+    datamodule: CropsDataModule, split: str = "train", num_classes: int = NUM_CLASSES
+) -> torch.Tensor:
+    """(num_classes,) long: how often each label below ``num_classes`` occurs on the observed cells of a
+    split's maps."""
+    counts = torch.zeros(num_classes, dtype=torch.long)
     for semmap, observed in datamodule.dataset(split).ground_truth():
-        counts += torch.bincount(semmap[observed], minlength=NUM_CLASSES)[:NUM_CLASSES]
+        counts += torch.bincount(semmap[observed], minlength=num_classes)[:num_classes]
     return counts
 
 

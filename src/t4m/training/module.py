@@ -61,9 +61,10 @@ def balanced_class_weights(counts: torch.Tensor, power: float) -> torch.Tensor:
         (C,) float32 weights; a label that never occurs gets weight 1 (it has no cell to weigh).
     """
     freq = counts.double() / counts.sum().clamp_min(1)
-    weights = freq.clamp_min(torch.finfo(freq.dtype).tiny) ** -power
-    weights = weights / (freq * weights).sum().clamp_min(torch.finfo(freq.dtype).tiny)
-    return torch.where(freq > 0, weights, torch.ones_like(weights)).float()
+    present = freq > 0
+    weights = torch.where(present, freq, 1.0) ** -power  # absent labels: 1, and 0 cells in the mean below
+    scale = (freq * weights).sum().clamp_min(torch.finfo(freq.dtype).tiny)  # 0 only when nothing is present
+    return torch.where(present, weights / scale, 1.0).float()
 
 
 class MapTask(L.LightningModule):
@@ -139,7 +140,7 @@ class MapTask(L.LightningModule):
                 f"needs a t4m data module (data=...), not {type(datamodule).__name__}; or set "
                 "model.class_balance=0."
             )
-        counts = label_histogram(datamodule, "train")[: len(self.class_weights)]
+        counts = label_histogram(datamodule, "train", num_classes=len(self.class_weights))
         self.class_weights.copy_(balanced_class_weights(counts, self.class_balance))
         names = CLASS_NAMES if len(CLASS_NAMES) == len(counts) else range(len(counts))
         weights = ", ".join(f"{n} {w:.2f}" for n, w in zip(names, self.class_weights.tolist(), strict=True))
