@@ -1,4 +1,4 @@
-"""Label set, palette and physical constants shared by every part of t4m (see CONVENTIONS.md)."""
+"""Label set, palette and physical constants shared by every part of t4m (see docs/conventions.md)."""
 
 from __future__ import annotations
 

@@ -1,6 +1,6 @@
 """Whole-floor evaluation: map each scene's test tour in one stream, write the predictions, score them.
 
-Protocol (CONVENTIONS.md, "Evaluation protocol"): per scene, the model streams the whole tour onto the
+Protocol (docs/conventions.md, "Evaluation protocol"): per scene, the model streams the whole tour onto the
 floor-size map (:meth:`Trans4Map.infer_tour <t4m.models.trans4map.Trans4Map.infer_tour>`, bounded memory);
 the prediction is the argmax label of every cell. The metrics use the ground-truth observed mask:
 :class:`~t4m.metrics.MapMetrics` (Acc, mRecall, mPrecision, mIoU, per class) over the observed cells and

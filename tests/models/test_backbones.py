@@ -135,7 +135,7 @@ def test_rednet_features_at_half_resolution() -> None:
 def test_rednet_published_parameter_count() -> None:
     with torch.device("meta"):
         encoder = build_config("rednet", num_classes=13)
-    assert sum(p.numel() for p in encoder.parameters()) == 81_951_681  # 81.95 M (CONVENTIONS.md)
+    assert sum(p.numel() for p in encoder.parameters()) == 81_951_681  # SMNet's RedNet, 13-class convs in
     assert {"final_deconv.weight", "out5_conv.weight", "agant4.0.weight", "layer4_d.2.conv3.weight"} <= set(
         encoder.rednet.state_dict()
     )

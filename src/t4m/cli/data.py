@@ -261,7 +261,7 @@ def build(args: argparse.Namespace) -> int:
     for env, drop in report.off_floor.items():
         console.print(
             f"[yellow]warning[/]: {env}: the tour's sensors are {drop:.2f} m above the mesh below them, not "
-            "1.25 m: check that the tour and the mesh's rotation fit (Replica: DATA-GENERATION.md)"
+            "1.25 m: check that the tour and the mesh's rotation fit (docs/data.md, Coordinate frames)"
         )
     for env, error in report.failed.items():
         print(f"t4m-data: scene {env} failed: {error}", file=sys.stderr)

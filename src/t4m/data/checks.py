@@ -1,4 +1,4 @@
-"""Validation of a dataset folder in the SMNet / Trans4Map layout (CONVENTIONS.md), behind ``t4m-data check``.
+"""Validation of a dataset folder in the SMNet / Trans4Map layout (docs/data.md), behind ``t4m-data check``.
 
 :func:`check_dataset` reports every problem it finds, each with the file it concerns (relative to the
 dataset root), and never stops at the first: missing files (crops listed in ``splits.json`` or the semmap

@@ -1,6 +1,6 @@
 """Matterport3D in SMNet's / Trans4Map's published layout: training crops, scene splits, Replica test scenes.
 
-Files read under the dataset folder (README, "Matterport3D and Replica"):
+Files read under the dataset folder (docs/data.md):
 
 - ``smnet_training_data/{env}_{k}.h5``: the crops (frames and Habitat sensor states; see
   :class:`~t4m.data.smnet.SMNetCrops`). A crop belongs to a split when its scene ``env`` (the first two

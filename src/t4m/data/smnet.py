@@ -1,4 +1,4 @@
-"""Reader for training crops in the SMNet / Trans4Map HDF5 layout (see CONVENTIONS.md).
+"""Reader for training crops in the SMNet / Trans4Map HDF5 layout (see docs/data.md).
 
 One reader serves the embedded synthetic world and real Matterport3D crops: both are stored as
 ``smnet_training_data/{env}_{k}.h5`` files plus ``smnet_training_data_semmap.h5`` with the

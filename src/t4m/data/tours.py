@@ -1,6 +1,6 @@
 """Whole-floor test tours: every frame of a scene's tour, streamed in chunks, and its floor ground truth.
 
-Layout under the dataset folder (README, "Matterport3D and Replica"):
+Layout under the dataset folder (docs/data.md):
 
 - ``tours/{env}.h5``: the scene's whole test tour with the per-frame datasets of a crop file: ``rgb``
   (N, H, W, 3) uint8, ``depth`` (N, H, W) float32 in [0, 1] (x 10 m, 0 = none), ``sensor_positions``

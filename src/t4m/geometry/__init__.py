@@ -1,6 +1,6 @@
 """Geometry: intrinsics, Habitat poses, unprojection, map cells and max-height winners (kornia-based).
 
-Everything is batched over (B, T), device- and dtype-agnostic; conventions in CONVENTIONS.md and
+Everything is batched over (B, T), device- and dtype-agnostic; conventions in docs/conventions.md and
 :mod:`t4m.geometry.projection`.
 """
 

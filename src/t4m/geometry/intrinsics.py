@@ -1,4 +1,4 @@
-"""Pinhole intrinsics from a field of view, with SMNet's preset (CONVENTIONS.md, "Frames and units")."""
+"""Pinhole intrinsics from a field of view, with SMNet's preset (docs/conventions.md, "Intrinsics")."""
 
 from __future__ import annotations
 

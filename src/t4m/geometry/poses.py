@@ -1,4 +1,4 @@
-"""Habitat sensor states <-> camera-to-world poses of an OpenCV camera (CONVENTIONS.md, "Frames and units").
+"""Habitat sensor states <-> camera-to-world poses of an OpenCV camera (docs/conventions.md, "Frames").
 
 Habitat describes each sensor by a position ``p`` (metres, y-up world) and a rotation quaternion ordered
 ``(x, y, z, w)`` of an OpenGL-style camera (x right, y up, looking down -z). t4m's poses are 4x4

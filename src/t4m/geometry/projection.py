@@ -1,6 +1,6 @@
 """Egocentric depth -> world points -> allocentric map cells, with max-height winners per cell.
 
-Conventions (CONVENTIONS.md, "Frames and units" and "Projection to the allocentric map"):
+Conventions (docs/conventions.md, "Frames" and "Map cells"):
 
 - Camera frame is OpenCV (x right, y down, z forward). Pixel ``(u, v)`` (column, row) has its centre at
   ``(u + 0.5, v + 0.5)``: its ray is ``((u + 0.5 - cx) / fx, (v + 0.5 - cy) / fy, 1)``. kornia puts pixel

@@ -2,7 +2,7 @@
 
 The readers (:mod:`t4m.data`) take the names and the frame decoding from here; the writers of the
 procedural world (:mod:`t4m.world`) and of the mesh renders (:mod:`t4m.render`) write every file through
-it, so both produce exactly what the loaders read (CONVENTIONS.md, "SMNet / Trans4Map data layout"):
+it, so both produce exactly what the loaders read (docs/data.md, "Files, one by one"):
 
 - :mod:`~t4m.layout.names`: file and folder names, crop names, a crop's world shift;
 - :mod:`~t4m.layout.frames`: per-frame datasets, stored <-> loaded (depth / 10 m, Habitat sensor states);

@@ -1,7 +1,7 @@
 """File and folder names of SMNet's / Trans4Map's published data layout, and where a crop sits in its floor.
 
 One place for the names that the readers (:mod:`t4m.data`) and the writers (:mod:`t4m.world`,
-:mod:`t4m.render`) share (CONVENTIONS.md, "SMNet / Trans4Map data layout").
+:mod:`t4m.render`) share (docs/data.md, "A dataset folder").
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Boundary F1 (mBF1) of semantic maps, the paper's boundary metric (CONVENTIONS.md, "Evaluation protocol").
+"""Boundary F1 (mBF1) of semantic maps, the paper's boundary metric (docs/conventions.md).
 
 Protocol: unobserved cells are set to void in both maps. For each class ``c`` in 1..12, the boundary points
 of ``pred == c`` and of ``target == c`` are the points of every contour OpenCV's ``findContours`` returns

@@ -1,6 +1,6 @@
 """Confusion-matrix metrics of a semantic map (the paper's Acc, mRecall, mPrecision, mIoU) and their reports.
 
-Protocol (CONVENTIONS.md, "Evaluation protocol"): one confusion matrix over the labels, accumulated over
+Protocol (docs/conventions.md, "Evaluation protocol"): one confusion matrix over the labels, accumulated over
 the observed cells only (rows = ground truth, columns = prediction). Acc = trace / total over all labels;
 per class IoU = TP / (TP + FP + FN), recall = TP / row sum, precision = TP / column sum, NaN where the
 denominator is 0; the means are NaN-ignoring means over every label (void included on Matterport3D).

@@ -1,7 +1,7 @@
 """Build SMNet's / Trans4Map's data layout from Matterport3D or Replica meshes (``t4m-data build-mp3d``,
 ``build-replica``), without Habitat.
 
-For every scene of the chosen splits that has a tour in ``paths.json`` (DATA-GENERATION.md):
+For every scene of the chosen splits that has a tour in ``paths.json`` (docs/data.md):
 
 - the floor's ground truth by SMNet's point-sampling rule (:func:`t4m.render.gtmaps.gt_maps`) in
   ``semmap/{env}.h5`` (``map_semantic``, ``map_instance``, ``map_heights``, ``mask``), on the floor map of

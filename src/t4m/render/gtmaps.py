@@ -1,14 +1,14 @@
-"""Ground-truth top-down maps from a semantic mesh, by SMNet's point-sampling rule (DATA-GENERATION.md).
+"""Ground-truth top-down maps from a semantic mesh, by SMNet's point-sampling rule (docs/data.md).
 
 - Points: every face of a whitelisted object (a t4m label > 0, on the scene's level), its three corners plus
   samples every ``step`` metres along its two edges from the first corner (the grid ``v0 + i * step * e1 /
   |e1| + j * step * e2 / |e2|`` inside the triangle).
 - Map geometry from ``houses_dim.json``: ``sizes`` + 2 m of padding, ``map_world_shift = center - sizes /
   2`` with y set to 0, ``dim = [round(W / res), 0, round(H / res)]`` (:func:`floor_info`).
-- Cell of a point as CONVENTIONS.md; the highest point of a cell gives its label (``map_semantic``), object
-  id (``map_instance``, -1 none) and height (``map_heights``); ``mask`` = some point fell in the cell. Empty
-  cells are found with :meth:`torch.Tensor.scatter_reduce` (``amax``), which needs no "argmax of an empty
-  cell" convention (the trap of SMNet's issue #11).
+- Cell of a point by the cell rule (docs/conventions.md, "Map cells"); the highest point of a cell gives its
+  label (``map_semantic``), object id (``map_instance``, -1 none) and height (``map_heights``); ``mask`` =
+  some point fell in the cell. Empty cells are found with :meth:`torch.Tensor.scatter_reduce` (``amax``),
+  which needs no "argmax of an empty cell" convention (the trap of SMNet's issue #11).
 """
 
 from __future__ import annotations

@@ -1,5 +1,5 @@
 """Matterport3D scenes from Habitat's per-house release: ``{house}.glb``, ``{house}_semantic.ply``,
-``{house}.house`` (DATA-GENERATION.md).
+``{house}.house`` (docs/data.md).
 
 - :func:`read_house` parses the ``.house`` file's ``L`` (levels), ``R`` (regions), ``C`` (categories, ``#``
   for a space) and ``O`` (objects) records, positions and boxes rotated to Habitat coordinates;

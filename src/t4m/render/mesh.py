@@ -7,7 +7,7 @@ meshes are the same triangles (t4m's exports), :func:`match_faces` hands the obj
 mesh's faces and the renderer casts each ray once.
 
 Files are z-up; :func:`habitat_from_file` applies Habitat's rotation ``(x, y, z) -> (x, z, -y)``
-(DATA-GENERATION.md, "Coordinates").
+(docs/data.md, "Coordinate frames").
 """
 
 from __future__ import annotations

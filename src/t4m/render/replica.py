@@ -3,7 +3,7 @@
 
 A Replica scene is one level holding all its objects; labels follow SMNet's Replica mapping
 (:data:`REPLICA_CLASS_TO_NAME`, then t4m's twelve labels). The meshes are z-up and get Habitat's rotation by
-default (DATA-GENERATION.md marks this *uncertain* for Replica: ``rotate=False`` keeps file coordinates).
+default (whether Replica's files need it is not settled: ``rotate=False`` keeps file coordinates).
 Habitat rendered Replica from its PTex textures; t4m renders the vertex colours of ``mesh.ply`` (a
 documented difference in rgb, none in depth or labels).
 """

@@ -2,7 +2,7 @@
 
 So that the mesh pipeline (:mod:`t4m.render`, ``t4m-data build-mp3d`` / ``build-replica`` / ``gt-maps``) is
 tested on files that t4m writes with independent code, not on its own data structures
-(DATA-GENERATION.md, "What a user has"):
+(docs/data.md, "Inputs for building the layout from meshes"):
 
 - Matterport3D, one folder per house ``{house}/``: ``{house}.glb`` (z-up; box faces with a procedural
   texture baked into base-colour atlas pages of ``texel`` metres per texel, one glTF material per page;

@@ -1,7 +1,7 @@
 """A small Matterport3D-like dataset folder from the procedural world, in SMNet's published layout.
 
 :func:`write_mp3d_like` turns a few generated scenes into the files real users have from SMNet's data
-release (README, "Matterport3D and Replica"), so that the Matterport3D loaders,
+release (docs/data.md), so that the Matterport3D loaders,
 ``t4m-data check`` and the whole-floor evaluation run end to end without the real data:
 
 - per scene ``synth{n:04d}_0`` a whole-floor map: its size from the scene's extent (at least one crop),

@@ -1,7 +1,7 @@
 """Ground-truth top-down semantic maps of a scene, their crop placement and observed masks.
 
 A cell gets the label of the highest non-ceiling box that has surface points in the cell (box tops
-rasterised analytically, with the cell rule of CONVENTIONS.md: ``col = round((X - shift_x) / res)``,
+rasterised analytically, with the cell rule of docs/conventions.md: ``col = round((X - shift_x) / res)``,
 ``row = round((Z - shift_z) / res)``, so a box covers the cells ``round((lo - shift) / res) ..
 round((hi - shift) / res)`` on each axis, as a projected mesh would); floor, walls and clutter are void, as is
 a cell that no box covers.
