@@ -70,7 +70,7 @@ def cited(file: Path) -> Iterator[tuple[Path, str | None]]:
         yield REPO / doc, section
     if file.suffix == ".md":
         for target in _LINK.findall(text):
-            if re.match(r"^[a-z]+:", target) or target.startswith("#") and not target[1:]:
+            if re.match(r"^[a-z]+:", target) or target == "#":
                 continue
             path, _, anchor = target.partition("#")
             yield (file.parent / path if path else file), anchor or None
