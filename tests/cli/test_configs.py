@@ -11,7 +11,7 @@ import torch
 from hydra import compose, initialize_config_dir
 from omegaconf import DictConfig
 
-from t4m.cli.config import instantiate_group
+from t4m.cli.config import build_trainer, instantiate_group
 from tests.conftest import CONFIG_DIR
 
 
@@ -63,12 +63,30 @@ def test_optim_options(option: str, tmp_path: Path) -> None:
 
 @pytest.mark.parametrize("option", _options("trainer"))
 def test_trainer_options(option: str, tmp_path: Path) -> None:
-    # GPU configs are instantiated on the CPU here; everything else they set is kept.
+    # GPU configs are built on the CPU here (without CUDA initialised); everything else they set is kept.
     cfg = _compose([f"trainer={option}", "trainer.accelerator=cpu", "trainer.devices=1"], tmp_path)
     if "precision" in cfg.trainer and "16" in str(cfg.trainer.precision):
         cfg.trainer.precision = "bf16-mixed"
-    trainer = hydra.utils.instantiate(cfg.trainer)
-    assert isinstance(trainer, L.Trainer)
+    trainer = build_trainer(cfg, callbacks=[], loggers=[])
+    assert isinstance(trainer, L.Trainer) and not torch.cuda.is_initialized()
+
+
+def test_gpu_trainers_share_one_policy(tmp_path: Path) -> None:
+    policy = ("precision", "benchmark", "float32_matmul_precision", "deterministic", "accelerator")
+    gpu, ddp = (_compose([f"trainer={option}"], tmp_path) for option in ("gpu", "ddp"))
+    assert {k: gpu.trainer[k] for k in policy} == {k: ddp.trainer[k] for k in policy}
+    assert gpu.trainer.precision == "bf16-mixed" and gpu.trainer.benchmark is True
+    assert gpu.trainer.float32_matmul_precision == "high" and ddp.trainer.strategy == "ddp"
+    assert gpu.data.num_workers == ddp.data.num_workers > 0  # data loading in worker processes
+    cpu = _compose(["trainer=cpu"], tmp_path)
+    assert cpu.trainer.float32_matmul_precision is None and cpu.data.num_workers == 0
+    assert _compose(["trainer=gpu", "data.num_workers=2"], tmp_path).data.num_workers == 2
+
+
+def test_half_true_precision_is_refused_when_the_trainer_is_built(tmp_path: Path) -> None:
+    cfg = _compose(["trainer.precision=bf16-true"], tmp_path)
+    with pytest.raises(ValueError, match="use trainer.precision=bf16-mixed"):
+        build_trainer(cfg, callbacks=[], loggers=[])
 
 
 @pytest.mark.parametrize("group", ["logger", "callbacks"])

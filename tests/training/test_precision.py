@@ -1,6 +1,9 @@
-"""bf16 precision falls back to float32, with one warning, where the device has no native bf16."""
+"""The GPU precision policy: bf16 falls back to float32 where the device has no native bf16 (on CUDA in the
+training process, never initialising CUDA when the trainer is built), bf16-true / 16-true are refused."""
 
 from __future__ import annotations
+
+import warnings
 
 import pytest
 import torch
@@ -14,18 +17,66 @@ def test_other_precisions_pass_through():
     assert precision.resolve_precision(64, "cpu") == 64
 
 
-@pytest.mark.parametrize("value", ["bf16-mixed", "bf16-true"])
-def test_bf16_kept_where_native(monkeypatch, value):
+@pytest.mark.parametrize(("value", "instead"), [("bf16-true", "bf16-mixed"), ("16-true", "16-mixed")])
+def test_half_true_precisions_are_refused(value, instead):
+    for accelerator in ("cpu", "gpu"):
+        with pytest.raises(ValueError, match=f"trainer.precision={instead}"):
+            precision.resolve_precision(value, accelerator)
+
+
+def test_bf16_kept_where_native(monkeypatch):
     monkeypatch.setattr(precision, "bf16_supported", lambda device: True)
-    assert precision.resolve_precision(value, "cpu") == value
+    assert precision.resolve_precision("bf16-mixed", "cpu") == "bf16-mixed"
 
 
-def test_bf16_falls_back_to_float32_with_a_warning(monkeypatch):
+def test_bf16_falls_back_to_float32_on_the_cpu_with_a_warning(monkeypatch):
     monkeypatch.setattr(precision, "bf16_supported", lambda device: False)
     with pytest.warns(UserWarning, match="no native bfloat16"):
         assert precision.resolve_precision("bf16-mixed", "cpu") == "32-true"
-    with pytest.warns(UserWarning, match="16-mixed"):  # on a GPU the warning points at float16
-        assert precision.resolve_precision("bf16-mixed", "gpu") == "32-true"
+
+
+def _no_cuda_init(monkeypatch):
+    def refuse(*args, **kwargs):
+        raise AssertionError("CUDA was initialised")
+
+    monkeypatch.setattr(torch.cuda, "_lazy_init", refuse)
+    monkeypatch.setattr(torch.cuda, "is_bf16_supported", refuse)
+    monkeypatch.setattr(torch.cuda, "get_device_properties", refuse)
+
+
+def test_bf16_on_cuda_is_decided_at_the_first_autocast(monkeypatch):
+    _no_cuda_init(monkeypatch)
+    plugin = precision.resolve_precision("bf16-mixed", "gpu")
+    assert isinstance(plugin, precision.DeferredBf16Mixed) and plugin.native is None
+    assert precision.resolve_precision("bf16-mixed", "gpu", strategy="fsdp") == "bf16-mixed"  # FSDP's own
+    monkeypatch.setattr(precision, "bf16_supported", lambda device: False)
+    monkeypatch.setattr(torch.cuda, "get_device_name", lambda *args: "old GPU")
+    with pytest.warns(UserWarning, match="old GPU has no native bfloat16.*16-mixed"):
+        context = plugin.autocast_context_manager()
+    assert not context._enabled and plugin.native is False
+    assert not plugin.autocast_context_manager()._enabled  # decided once: no second warning
+    native = precision.DeferredBf16Mixed()
+    monkeypatch.setattr(precision, "bf16_supported", lambda device: True)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # without CUDA, torch.autocast("cuda") turns itself off
+        assert native.autocast_context_manager().fast_dtype == torch.bfloat16
+    assert native.native is True
+
+
+def test_float32_matmul_precision_changes_only_cuda_runs(monkeypatch):
+    calls = []
+    monkeypatch.setattr(torch, "set_float32_matmul_precision", calls.append)
+    precision.set_float32_matmul_precision("high", "cpu")
+    precision.set_float32_matmul_precision(None, "gpu")
+    precision.set_float32_matmul_precision("high", "gpu")
+    assert calls == ["high"]
+
+
+def test_deterministic_warns_instead_of_raising_on_cuda():
+    assert precision.deterministic_mode(True, "cpu") is True
+    assert precision.deterministic_mode("warn", "gpu") == "warn"
+    with pytest.warns(UserWarning, match="no deterministic"):
+        assert precision.deterministic_mode(True, "gpu") == "warn"
 
 
 def test_accelerator_devices():

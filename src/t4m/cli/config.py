@@ -11,11 +11,17 @@ import hydra
 import lightning as L
 from lightning.fabric.plugins.environments import SLURMEnvironment
 from lightning.pytorch.callbacks import LearningRateMonitor
-from omegaconf import DictConfig, OmegaConf
+from lightning.pytorch.plugins.precision import Precision
+from omegaconf import DictConfig, OmegaConf, open_dict
 
 from t4m.host_memory import keep_freed_memory
 from t4m.training.checkpoints import SafeCheckpointIO
-from t4m.training.precision import resolve_precision
+from t4m.training.precision import (
+    accelerator_device,
+    deterministic_mode,
+    resolve_precision,
+    set_float32_matmul_precision,
+)
 
 CONFIG_DIR_ENV = "T4M_CONFIG_DIR"
 
@@ -49,10 +55,13 @@ def model_option(
 
 
 def configure_host(cfg: DictConfig) -> None:
-    """The run's process-wide settings: with ``keep_freed_memory`` (default true), freed host memory stays
-    with the process for the next step instead of being mapped again page by page
-    (:func:`t4m.host_memory.keep_freed_memory`; nothing changes on C libraries other than glibc)."""
-    if cfg.get("keep_freed_memory", True) and keep_freed_memory():
+    """The run's process-wide settings: on the CPU, with ``keep_freed_memory`` (default true), freed host
+    memory stays with the process for the next step instead of being mapped again page by page
+    (:func:`t4m.host_memory.keep_freed_memory`; nothing changes on C libraries other than glibc). A run on a
+    GPU keeps glibc's defaults: its large buffers live on the device."""
+    device = accelerator_device(str(OmegaConf.select(cfg, "trainer.accelerator", default="auto")))
+    on_cpu = device is not None and device.type == "cpu"
+    if on_cpu and cfg.get("keep_freed_memory", True) and keep_freed_memory():
         log.debug("freed host memory is kept for reuse (glibc malloc: no mmap, no trimming)")
 
 
@@ -70,8 +79,11 @@ def build_trainer(cfg: DictConfig, callbacks: list[L.Callback], loggers: list[An
     (:class:`~t4m.training.checkpoints.SafeCheckpointIO`). Under SLURM, Lightning takes ranks and nodes
     from SLURM's environment; its auto-requeue is off because :class:`~t4m.training.preemption.Preemption`
     checkpoints and requeues between steps. Without a logger, a ``LearningRateMonitor`` (it needs one)
-    is left out with a warning. A bf16 precision falls back to float32 where the device has no native bf16
-    (:func:`~t4m.training.precision.resolve_precision`).
+    is left out with a warning. The precision follows :func:`~t4m.training.precision.resolve_precision`
+    (bf16 falls back to float32 where the device has no native bf16, decided on CUDA in the training process;
+    ``bf16-true`` / ``16-true`` are refused here); ``trainer.float32_matmul_precision`` (not a Trainer
+    argument) is set for runs on CUDA, where ``deterministic=true`` becomes ``"warn"``
+    (:func:`~t4m.training.precision.deterministic_mode`). Building the trainer does not initialise CUDA.
     """
     if not loggers:
         monitors = [c for c in callbacks if isinstance(c, LearningRateMonitor)]
@@ -83,9 +95,18 @@ def build_trainer(cfg: DictConfig, callbacks: list[L.Callback], loggers: list[An
     plugins: list[Any] = [SafeCheckpointIO()]
     if SLURMEnvironment.detect():
         plugins.append(SLURMEnvironment(auto_requeue=False))
+    trainer_cfg = cfg.trainer.copy()
+    with open_dict(trainer_cfg):
+        matmul_precision = trainer_cfg.pop("float32_matmul_precision", None)
+    accelerator = trainer_cfg.get("accelerator", "auto")
     precision = resolve_precision(
-        cfg.trainer.get("precision", "32-true"), cfg.trainer.get("accelerator", "auto")
+        trainer_cfg.get("precision", "32-true"), accelerator, str(trainer_cfg.get("strategy", "auto"))
     )
+    if isinstance(precision, Precision):
+        plugins.append(precision)
+        precision = None
+    set_float32_matmul_precision(matmul_precision, accelerator)
+    trainer_cfg.deterministic = deterministic_mode(trainer_cfg.get("deterministic"), accelerator)
     return hydra.utils.instantiate(
-        cfg.trainer, callbacks=callbacks, logger=loggers or False, plugins=plugins, precision=precision
+        trainer_cfg, callbacks=callbacks, logger=loggers or False, plugins=plugins, precision=precision
     )

@@ -10,7 +10,7 @@ import lightning as L
 
 from t4m.data.checks import MAXH_PREFIX, TOURS_DIR, check_dataset
 from t4m.data.features import FeatureCrops
-from t4m.data.loading import CropLoader, EpochSampler, SkipUnreadable, run_seed
+from t4m.data.loading import CropLoader, EpochSampler, ShardSampler, SkipUnreadable, run_seed
 from t4m.data.smnet import CROPS_DIR, DatasetFormatError, SMNetCrops
 from t4m.files import build_once
 
@@ -136,23 +136,26 @@ class CropsDataModule(L.LightningDataModule):
 
     def loader(self, split: str, shuffle: bool = False) -> CropLoader:
         """A DataLoader over one split (over its stored features after :meth:`use_features`); ``shuffle``:
-        the training order (:class:`EpochSampler`, sharded over the trainer's processes) and ``None`` for a
-        batch whose crops were all skipped."""
+        the training order (:class:`EpochSampler`, sharded over the trainer's processes) and a stand-in for
+        a batch whose crops were all skipped; else every crop once over the processes
+        (:class:`ShardSampler`). Batches are pinned for a trainer on CUDA."""
         dataset = self.dataset(split)
         if split in self.stored_features:
             dataset = FeatureCrops(dataset, self.stored_features[split])
         if self.skip_bad:
             dataset = SkipUnreadable(dataset)
-        sampler = None
+        trainer = self.trainer
+        sampler: EpochSampler | ShardSampler = ShardSampler(dataset)
         if shuffle:
-            trainer = self.trainer
             replicas, rank = (trainer.world_size, trainer.global_rank) if trainer is not None else (1, 0)
             sampler = EpochSampler(dataset, num_replicas=replicas, rank=rank, seed=run_seed())
+        on_cuda = trainer is not None and trainer.strategy.root_device.type == "cuda"
         return CropLoader(
             dataset,
             batch_size=self.batch_size,
             sampler=sampler,
             num_workers=self.num_workers,
+            pin_memory=on_cuda,  # pinned batches are copied to the GPU without blocking
             persistent_workers=self.num_workers > 0,
             keep_empty=shuffle,
         )

@@ -9,3 +9,6 @@ precision: 32-true
 check_val_every_n_epoch: 1
 log_every_n_steps: 10
 deterministic: false
+# Not a Trainer argument: torch.set_float32_matmul_precision for runs on CUDA (t4m-train sets it; null:
+# PyTorch's default, IEEE float32 products). CPU runs never change it.
+float32_matmul_precision: null
