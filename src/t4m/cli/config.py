@@ -24,19 +24,28 @@ from t4m.training.precision import (
 )
 
 CONFIG_DIR_ENV = "T4M_CONFIG_DIR"
+PACKAGED_CONFIG_DIR = Path(__file__).resolve().parents[1] / "conf"
+"""t4m's Hydra configs, shipped inside the package (``t4m/conf``; ``conf`` at the checkout's root links here)."""
 
 log = logging.getLogger(__name__)
 
 
 def config_dir() -> str:
-    """The ``conf/`` folder: ``$T4M_CONFIG_DIR`` if set, else the one beside ``src/`` in this checkout."""
+    """The Hydra config folder: ``$T4M_CONFIG_DIR`` if set (a whole edited copy), else the packaged one.
+
+    Options of one's own go in a folder of their own on Hydra's search path instead (``--config-dir DIR``,
+    docs/configuration.md).
+    """
     override = os.environ.get(CONFIG_DIR_ENV)
-    path = Path(override) if override else Path(__file__).resolve().parents[3] / "conf"
-    if not (path / "train.yaml").exists():
-        raise FileNotFoundError(
-            f"No t4m config folder at {path}. Install t4m from its checkout (pip install -e .) "
-            f"or point {CONFIG_DIR_ENV} at a folder holding train.yaml."
+    path = Path(override).resolve() if override else PACKAGED_CONFIG_DIR
+    if not (path / "train.yaml").is_file():
+        fix = (
+            f"unset {CONFIG_DIR_ENV} to use the packaged configs ({PACKAGED_CONFIG_DIR}), or point it at a "
+            "full copy of them"
+            if override
+            else "reinstall t4m (its wheel ships the configs in t4m/conf)"
         )
+        raise FileNotFoundError(f"No t4m config folder at {path} (no train.yaml): {fix}.")
     return str(path)
 
 
