@@ -4,10 +4,9 @@ glibc's ``malloc`` serves every block above its mmap threshold (at most 32 MB) w
 returns it to the kernel on ``free``. A training step allocates hundreds of such blocks (full-map states of
 62 500 x 256 floats, decoder activations, the encoder's stage-1 tokens) and the next step maps the same
 sizes again: every 4 KiB page is faulted in and zeroed by the kernel on first touch. On a virtual machine a
-fault also makes the hypervisor back the page, about 10-30 us each, and one MiT-B2 + BAM step at 480 x 640
-took 0.6-1.4 million of them on the 2-core machine the README's numbers come from (4-9 s of system time in a
-12-15 s step). With ``mmap`` off for the heap and no trimming, freed blocks stay mapped and are reused: after
-two warm-up steps a step takes about 2 % of those faults.
+fault also makes the hypervisor back the page, and a MiT-B2 + BAM step at 480 x 640 maps gigabytes this way,
+so system time becomes a large part of the step. With ``mmap`` off for the heap and no trimming, freed blocks
+stay mapped and are reused: after two warm-up steps few such faults remain.
 
 The trade is the one GPU caching allocators make: the resident memory stays at the run's peak instead of
 shrinking between steps. This is a glibc setting (``mallopt``, through ctypes: PyTorch exposes no caching

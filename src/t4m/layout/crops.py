@@ -91,9 +91,8 @@ def published_maxh(
     The cell is evaluated as ``round((X - crop_shift_x) / res)`` with ``crop_shift`` = floor shift + offset *
     res (:func:`t4m.layout.names.floor_crop_shift`), which equals ``round((X - floor_shift_x) / res) - min_x``
     in exact arithmetic and is what the online projection computes in float32. SMNet's float32 evaluation
-    relative to the floor lands about 2 pixels in a million in the neighbouring cell (measured on the
-    procedural fixture), enough to break bit-exact agreement with the online projection, which t4m's
-    files guarantee.
+    relative to the floor now and then lands a pixel in the neighbouring cell, enough to break bit-exact
+    agreement with the online projection, which t4m's files guarantee.
 
     Args:
         points: ``(T, H, W, 3)`` world points in metres (a crop file's ``projection_indices``).

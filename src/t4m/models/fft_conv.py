@@ -42,8 +42,8 @@ TILES = (16, 24, 32)
 
 WEIGHT_WORK_ROWS = 100
 """Per frequency bin, the kernel's transforms, their inverse and the product block cost about as much as this
-many tiles' rows of the products (measured on 2 CPU cores: 100 x 100 maps, batch 2, run fastest on 16-cell
-tiles, 250 x 250 maps on 24-cell ones)."""
+many tiles' rows of the products (a tuning constant of :func:`choose_tile`: small maps get small tiles,
+the paper's 250 x 250 maps larger ones)."""
 
 CHUNK_CHANNELS = 32
 """Input channels transformed and multiplied at a time: bounds the working memory (a chunk's weight
@@ -236,7 +236,7 @@ class _Tiling:
 class _TiledFFTConv(torch.autograd.Function):
     """Forward and backward by tiles, :data:`CHUNK_CHANNELS` input channels at a time: only the output side's
     spectra (bins, tiles, 2 C_out) are held whole (the input's are transformed again for the weight
-    gradient: keeping them would double the working memory for about 5 % of the time)."""
+    gradient: keeping them would double the working memory to save one transform)."""
 
     @staticmethod
     def forward(ctx: FunctionCtx, x: Tensor, weight: Tensor, tile: int) -> Tensor:  # type: ignore[override]
@@ -305,9 +305,8 @@ class FFTConv2d(nn.Conv2d):
 
     Args:
         algorithm: ``auto`` (default): the FFT for float32 inputs on the CPU when the kernel is at least
-            :data:`MIN_FFT_KERNEL` wide; the direct convolution under autocast (bf16 products: on 2 EPYC
-            cores without AMX, the decoder took 0.73 s direct against 0.83 s by FFT at the CPU default's
-            maps, 2.31 against 2.09 s at the paper's; with AMX bf16 is faster still) and on GPUs, whose
+            :data:`MIN_FFT_KERNEL` wide; the direct convolution under autocast (its bf16 products are about
+            as fast as the float32 FFT, and faster with native bf16 GEMMs) and on GPUs, whose
             libraries pick their own algorithm (cuDNN's include FFT tiling). ``fft``: always the FFT (in
             float32 under autocast). ``direct``: always ``nn.Conv2d``'s convolution (the published code's).
         The other arguments are ``nn.Conv2d``'s; the FFT needs stride 1, dilation 1, groups 1, an odd square

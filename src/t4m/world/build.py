@@ -261,8 +261,8 @@ def build_dataset(
         sizes: crops per split, instead of ``split`` / ``num_samples``.
         device: where to ray-cast (e.g. ``"cuda"``); None for the CPU.
         num_threads: torch CPU threads during the build (restored afterwards); None keeps the current
-            setting. The ray caster runs many small tensor ops, for which one thread is about as fast as
-            two on an idle machine and several times faster on a busy one.
+            setting. The ray caster runs many small tensor ops, which gain little from a second thread and
+            lose much when the cores are shared.
 
     Returns:
         The dataset root.

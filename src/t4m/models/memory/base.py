@@ -14,8 +14,8 @@ from t4m.models.memory.scan import Direction, scan
 
 SAVED_GATES_MIB: float = 0.0
 """Default memory for saved gates: none, every step's gates are recomputed in backward (the lean default: at
-paper size, BAM with T = 20 and a quarter of 250 x 250 cells per frame, each 64 MiB saves one of 40 steps'
-recomputation, a fifth of that step's time, while the whole memory + decoder step peaks at about 1.6 GB)."""
+paper size, BAM with T = 20 and a quarter of 250 x 250 cells per frame, each 64 MiB spares one of its 40
+steps the recomputation)."""
 
 
 def check_map_size(indices: Tensor, map_size: tuple[int, int]) -> None:
@@ -52,7 +52,7 @@ class AllocentricMemory(nn.Module, abc.ABC):
             :func:`~t4m.models.memory.scan.default_segment_steps`).
         saved_gates_mib: MiB in which the last steps of a training forward keep their gates for backward,
             which then skips recomputing them (:func:`~t4m.models.memory.scan.scan`; at paper size 64 MiB a
-            step, about 50 ms saved each on two CPU cores); 0 recomputes every step. Ignored with
+            step); 0 recomputes every step. Ignored with
             ``checkpoint``.
     """
 

@@ -56,9 +56,8 @@ _tanh_backward = torch.ops.aten.tanh_backward.grad_input  # grad * (1 - y^2), wr
 
 def _tanh(x: Tensor, out: Tensor) -> Tensor:
     """``out`` = tanh(x) (``out`` may be ``x``). On the CPU as 2 sigmoid(2x) - 1: PyTorch's vectorised CPU
-    sigmoid runs about 4x faster than its tanh (2 EPYC cores: 2.5 against 10 ms for 15625 x 256 float32
-    values, the multiply-adds included), at an absolute error of at most 2e-7 in float32 (tanh's: 3e-8);
-    elsewhere ``torch.tanh``."""
+    sigmoid is several times faster than its tanh, at an absolute error of at most 2e-7 in float32 (tanh's:
+    3e-8); elsewhere ``torch.tanh``."""
     if x.device.type != "cpu":
         return torch.tanh(x, out=out)
     return torch.mul(x, 2.0, out=out).sigmoid_().mul_(2.0).sub_(1.0)
@@ -127,9 +126,8 @@ tiles on AMX / tensor cores work on blocks of 16 or 32)."""
 
 GRAD_X_ALIGN = 8
 """The full-precision product of the features' gradient runs on output columns padded to a multiple of this
-(``[x | 1]``'s C + 1 columns, zero weights beyond them): on the CPU a float32 GEMM with N = 65 output
-columns runs at about 2/3 the speed of one with N = 72 (2 EPYC Zen 3 cores: 22 against 16 ms for
-15625 x 768 rows), although the padded one does 11 % more multiply-adds."""
+(``[x | 1]``'s C + 1 columns, zero weights beyond them): on the CPU a float32 GEMM with a ragged output width
+such as 65 runs markedly slower than one padded to 72, more than the padded columns' extra work."""
 
 ROW_STEP_BITS = 3
 """Low-precision GEMMs run on row counts rounded up to one of ``2**ROW_STEP_BITS`` values per power of two."""
@@ -144,8 +142,8 @@ def padded_rows(rows: int) -> int:
 
     Why: on the CPU, oneDNN builds a GEMM primitive per operand shape and caches up to 1024 of them (each
     with its scratch memory); the memory's row counts change with every step, so unpadded low-precision
-    products fill that cache with shapes met once (3.7 GB resident after the default run's 480 steps, against
-    1.5 GB in float32, whose GEMMs do not go through it), while padded ones reuse a few hundred."""
+    products fill that cache with shapes met once, and its scratch memory with them (float32 GEMMs do not go
+    through it), while padded ones reuse a few hundred."""
     if rows == 0:
         return 0
     step = max(MIN_ROW_STEP, 1 << max(rows.bit_length() - 1 - ROW_STEP_BITS, 0))
@@ -369,7 +367,7 @@ class _Kernel:
         time).
 
         The weights' gradients are summed transposed, (inputs, G) = ``inputs^T @ grad``: the layout in which
-        these long products (n rows summed into a small matrix) run fastest (up to 1.9x on the CPU)."""
+        these long products (n rows summed into a small matrix) run fastest on the CPU."""
         if self.grads is None:
             device, dtype = self.ws.device, self.state_dtype
             self.grads = [torch.zeros(*shape, dtype=dtype, device=device) for shape in self.grad_shapes]

@@ -25,9 +25,9 @@ tensor per state and step instead of autograd's gate activations, and no map-siz
 
 Within ``saved_gates_bytes`` the last steps of the forward keep their gates instead (``kernel.save()``:
 (n_t, 4H) per GRU layer, four times a step's previous rows): they are the first steps of the backward,
-which reads them instead of recomputing them, the same values to the bit. Recomputing a GRU step's gates is
-about a fifth of its forward + backward time (both GEMMs of the gates again), so each 64 MB of saved gates
-at paper size (15 600 rows) saves about 50 ms on two CPU cores (README, "Benchmarks").
+which reads them instead of recomputing them, the same values to the bit. Recomputing a GRU step's gates
+repeats both of its gate GEMMs, so saved gates trade memory for backward time (at paper size, 15 600 rows,
+a step's gates take 64 MB).
 
 Mixed precision: under ``torch.autocast`` (Lightning's ``bf16-mixed`` / ``16-mixed``) the matrix products
 run in the autocast dtype (float32 accumulation inside the GEMMs), while the map states, the gates'

@@ -5,8 +5,8 @@
 - :mod:`~t4m.models.pipelines.segmenter`: a segmentation network from any t4m backbone;
 - :mod:`~t4m.models.pipelines.mappers`: Seg. GT -> Proj., Seg. -> Proj., Proj. -> Seg.
 
-They are picked by config (``model=seg_gt_proj|seg_proj|proj_seg|smnet|trans4map``, see the README's
-"Paper tables") and trained by the tasks of :mod:`t4m.training.pipelines`.
+They are picked by config (``model=seg_gt_proj|seg_proj|proj_seg|smnet|trans4map``, ``conf/model/``) and
+trained by the tasks of :mod:`t4m.training.pipelines`.
 """
 
 from t4m.models.pipelines.mappers import (
