@@ -280,3 +280,26 @@ def test_projector_module_repr_and_defaults() -> None:
     assert projector.resolution == 0.02 and projector.ceiling_margin == 0.5
     assert "map_size=(250, 250)" in repr(projector)
     assert len(list(projector.parameters())) == 0
+
+
+def _bmm_transform_points(pose: torch.Tensor, points: torch.Tensor) -> torch.Tensor:
+    """kornia's transform_points as releases before 0.9.2 computed it: a bmm that autocast may run in bf16."""
+    homogeneous = torch.cat([points, torch.ones_like(points[..., :1])], dim=-1)
+    return (homogeneous @ pose.transpose(-1, -2))[..., :3]
+
+
+@pytest.mark.parametrize("old_kornia", [False, True])
+def test_cells_far_from_the_origin_do_not_move_under_bf16_autocast(monkeypatch, old_kornia: bool) -> None:
+    if old_kornia:
+        monkeypatch.setattr("t4m.geometry.projection.transform_points", _bmm_transform_points)
+    pose = habitat_pose((12.3, 1.25, -11.7), (0.0, math.sin(0.3), 0.0, math.cos(0.3))).float()
+    depth = torch.linspace(0.5, 3.0, 8 * 8).view(1, 1, 8, 8)
+    intrinsics = torch.tensor([[4.0, 0.0, 4.0], [0.0, 4.0, 4.0], [0.0, 0.0, 1.0]])
+    shift = torch.tensor([[10.0, 0.0, -14.0]])
+    expected = project_to_map(depth, intrinsics, pose, shift, (250, 250), resolution=0.02)
+    with torch.autocast("cpu", dtype=torch.bfloat16):
+        result = project_to_map(depth, intrinsics, pose, shift, (250, 250), resolution=0.02)
+        points = depth_to_world_points(depth.bfloat16(), intrinsics, pose)
+    assert expected.inlier.any() and result.points.dtype == points.dtype == torch.float32
+    assert torch.equal(result.indices, expected.indices) and torch.equal(result.points, expected.points)
+    torch.testing.assert_close(points, expected.points, atol=0.01, rtol=0)  # bf16 depth: within a cell

@@ -91,19 +91,29 @@ def _check_pose(pose: torch.Tensor, sizes: dict[str, int], ref_name: str) -> Non
     check_rigid_pose(pose)
 
 
+def _geometry_dtype(x: torch.Tensor) -> torch.dtype:
+    """float32, or float64 for float64 input: the geometry never runs in half precision."""
+    return torch.promote_types(x.dtype, torch.float32)
+
+
 def _unproject(depth: torch.Tensor, intrinsics: torch.Tensor) -> torch.Tensor:
     """Unchecked :func:`depth_to_camera_points`; ``intrinsics`` already ``(B or 1, 3, 3)``."""
+    depth = depth.to(_geometry_dtype(depth))
     intrinsics = intrinsics.to(device=depth.device, dtype=depth.dtype)
     pixels = _pixel_centres(depth.shape[-2], depth.shape[-1], depth)[None, None]  # (1, 1, H, W, 2)
-    return unproject_points(pixels, depth[..., None], intrinsics[:, None, None, None])
+    with torch.autocast(depth.device.type, enabled=False):
+        return unproject_points(pixels, depth[..., None], intrinsics[:, None, None, None])
 
 
 def _transform(points: torch.Tensor, pose: torch.Tensor) -> torch.Tensor:
-    """Unchecked :func:`camera_to_world`."""
+    """Unchecked :func:`camera_to_world`, with autocast off: a bf16 matrix product would round coordinates
+    12 m from the origin to steps of 6 cm, three 2 cm cells."""
     batch, frames = points.shape[:2]
-    world = transform_points(
-        pose.to(device=points.device, dtype=points.dtype), points.reshape(batch, frames, -1, 3)
-    )
+    points = points.to(_geometry_dtype(points))
+    with torch.autocast(points.device.type, enabled=False):
+        world = transform_points(
+            pose.to(device=points.device, dtype=points.dtype), points.reshape(batch, frames, -1, 3)
+        )
     return world.reshape(points.shape)
 
 
@@ -112,7 +122,8 @@ def depth_to_camera_points(depth: torch.Tensor, intrinsics: torch.Tensor) -> tor
 
     Args:
         depth: ``(B, T, H, W)`` z-depth in metres, finite, >= 0 (0 = no depth, gives the camera centre).
-        intrinsics: ``(3, 3)`` or ``(B, 3, 3)`` pinhole matrices in pixels; cast to the dtype of ``depth``.
+        intrinsics: ``(3, 3)`` or ``(B, 3, 3)`` pinhole matrices in pixels; cast to the dtype of ``depth``
+            (float32 for half-precision depth; the geometry runs in float32 outside autocast).
 
     Returns:
         ``(B, T, H, W, 3)`` points ``(x, y, z)`` in metres, camera frame; ``z == depth``.
@@ -126,7 +137,8 @@ def camera_to_world(points: torch.Tensor, pose: torch.Tensor) -> torch.Tensor:
 
     Args:
         points: ``(B, T, H, W, 3)`` camera-frame points in metres.
-        pose: ``(B, T, 4, 4)`` camera-to-world matrices (metres); cast to the dtype of ``points``.
+        pose: ``(B, T, 4, 4)`` camera-to-world matrices (metres); cast to the dtype of ``points`` (float32
+            for half-precision points; the product runs in float32 outside autocast).
 
     Returns:
         ``(B, T, H, W, 3)`` world points in metres.
