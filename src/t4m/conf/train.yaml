@@ -15,7 +15,7 @@ defaults:
 task_name: train
 seed: 9876           # the published recipe's seed
 keep_freed_memory: true   # freed host memory stays with the process for the next step (no page faults; glibc)
-ckpt_path: null      # resume: a .ckpt file, a run folder, or `last` (README, "On a cluster")
+ckpt_path: null      # resume: a .ckpt file, a run folder, or `last` (this run's, else the newest, last.ckpt)
 test: false          # also test after fitting (whole floors where the test data has them): metrics test/...
 test_data: null      # the test's data config (null: data), e.g. Replica for Table 2
 test_chunk_frames: 20   # whole-floor test: frames encoded at a time

@@ -2,8 +2,8 @@
 # A short from-scratch run (the laptop default, a few hundred steps): the published optimiser with a
 # larger learning rate, warmed up and cosine-annealed per step over the whole run. The published lr
 # (6e-5) assumes an ImageNet/ADE20K-pretrained backbone and 100 epochs. The map loss is the published
-# plain cross-entropy; weighing labels by their frequency (0.5: inverse square root) learns more classes:
-# +2.8 points of mean mIoU over eight runs on 320 val crops, 2.1 points less Acc (README, "What to expect").
+# plain cross-entropy; model.class_balance=0.5 weighs labels by their inverse square-root frequency, which
+# favours rare classes (mIoU) over the overall cell accuracy (Acc).
 class_balance: 0.0
 optimizer:
   _target_: torch.optim.AdamW
