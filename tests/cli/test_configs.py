@@ -11,6 +11,7 @@ import torch
 from hydra import compose, initialize_config_dir
 from omegaconf import DictConfig
 
+from t4m.cli import config
 from t4m.cli.config import build_trainer, instantiate_group
 from tests.conftest import CONFIG_DIR
 
@@ -83,9 +84,17 @@ def test_gpu_trainers_share_one_policy(tmp_path: Path) -> None:
     assert _compose(["trainer=gpu", "data.num_workers=2"], tmp_path).data.num_workers == 2
 
 
+def test_freed_host_memory_is_kept_on_cpu_runs_only(monkeypatch, tmp_path: Path) -> None:
+    calls = []
+    monkeypatch.setattr(config, "keep_freed_memory", lambda: calls.append(True) or True)
+    for option in ("gpu", "ddp", "cpu"):
+        config.configure_host(_compose([f"trainer={option}"], tmp_path))
+    assert calls == [True]
+
+
 def test_half_true_precision_is_refused_when_the_trainer_is_built(tmp_path: Path) -> None:
     cfg = _compose(["trainer.precision=bf16-true"], tmp_path)
-    with pytest.raises(ValueError, match="use trainer.precision=bf16-mixed"):
+    with pytest.raises(ValueError, match=r"use trainer\.precision=bf16-mixed"):
         build_trainer(cfg, callbacks=[], loggers=[])
 
 

@@ -13,6 +13,7 @@ from t4m.models.decoder import MapDecoder
 from t4m.models.memory import MEMORIES, build_memory, list_memories, register_memory
 from t4m.models.memory import scan as scan_module
 from t4m.models.memory.bam import BidirectionalMemory
+from t4m.models.memory.base import AUTO_SAVED_GATES_FRACTION, saved_gates_bytes
 from t4m.models.memory.cells import MIN_ROW_STEP, padded_rows
 from t4m.models.memory.gru import GRUMemory
 from t4m.models.memory.published import published_memory
@@ -363,6 +364,20 @@ def test_memories_take_a_saved_gates_budget(name):
     assert all(torch.equal(a, b) for a, b in zip(*results, strict=True))
     with pytest.raises(ValueError, match="saved_gates_mib"):
         build_memory(name, in_channels=5, hidden_size=8, saved_gates_mib=-1)
+
+
+def test_auto_saved_gates_take_a_share_of_free_cuda_memory_and_none_on_the_cpu(monkeypatch):
+    assert build_memory("bam", in_channels=5, hidden_size=8).saved_gates_mib == "auto"
+    assert saved_gates_bytes("auto", torch.device("cpu")) == 0
+    assert (
+        saved_gates_bytes(1.5, torch.device("cuda")) == saved_gates_bytes(1.5, torch.device("cpu")) == 3 << 19
+    )
+    monkeypatch.setattr(torch.cuda, "mem_get_info", lambda device: (6 << 30, 80 << 30))
+    monkeypatch.setattr(torch.cuda, "memory_reserved", lambda device: 3 << 30)
+    monkeypatch.setattr(torch.cuda, "memory_allocated", lambda device: 1 << 30)
+    assert saved_gates_bytes("auto", torch.device("cuda")) == int(AUTO_SAVED_GATES_FRACTION * (8 << 30))
+    with pytest.raises(ValueError, match="'auto' or MiB"):
+        build_memory("bam", in_channels=5, hidden_size=8, saved_gates_mib="all")
 
 
 def test_padded_rows_bound_the_count_of_distinct_gemm_shapes():

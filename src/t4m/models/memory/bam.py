@@ -109,7 +109,7 @@ class BidirectionalMemory(BiGRU):
         out_channels: int | None = None,
         checkpoint: bool = False,
         segment_steps: int | None = None,
-        saved_gates_mib: float = SAVED_GATES_MIB,
+        saved_gates_mib: float | str = SAVED_GATES_MIB,
     ) -> None:
         self.fused_channels = out_channels  # read by build_head() while the base constructor builds
         super().__init__(in_channels, hidden_size, checkpoint, segment_steps, saved_gates_mib)

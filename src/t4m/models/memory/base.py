@@ -12,10 +12,26 @@ from t4m.models.memory.cells import States
 from t4m.models.memory.sampling import gather_observed
 from t4m.models.memory.scan import Direction, scan
 
-SAVED_GATES_MIB: float = 0.0
-"""Default memory for saved gates: none, every step's gates are recomputed in backward (the lean default: at
-paper size, BAM with T = 20 and a quarter of 250 x 250 cells per frame, each 64 MiB spares one of its 40
-steps the recomputation)."""
+SAVED_GATES_MIB: float | str = "auto"
+"""Default memory for saved gates: ``"auto"``, :data:`AUTO_SAVED_GATES_FRACTION` of the device memory free
+when the memory runs on CUDA, none on the CPU (every step's gates recomputed in backward: the lean default
+where the model shares the host's memory with everything else)."""
+
+AUTO_SAVED_GATES_FRACTION: float = 0.25
+"""Share of the free CUDA memory (the driver's free memory plus PyTorch's cached, unused blocks) that
+``saved_gates_mib="auto"`` lets a training forward keep gates in; backward frees them as it uses them."""
+
+
+def saved_gates_bytes(saved_gates_mib: float | str, device: torch.device) -> int:
+    """Bytes the memory on ``device`` may keep gates in: ``saved_gates_mib`` MiB, or for ``"auto"``
+    :data:`AUTO_SAVED_GATES_FRACTION` of the free CUDA memory and 0 elsewhere."""
+    if saved_gates_mib != "auto":
+        return int(float(saved_gates_mib) * 2**20)
+    if device.type != "cuda":
+        return 0
+    free, _ = torch.cuda.mem_get_info(device)
+    cached = torch.cuda.memory_reserved(device) - torch.cuda.memory_allocated(device)
+    return int(AUTO_SAVED_GATES_FRACTION * (free + cached))
 
 
 def check_map_size(indices: Tensor, map_size: tuple[int, int]) -> None:
@@ -64,15 +80,19 @@ class AllocentricMemory(nn.Module, abc.ABC):
         hidden_size: int = HIDDEN_SIZE,
         checkpoint: bool = False,
         segment_steps: int | None = None,
-        saved_gates_mib: float = SAVED_GATES_MIB,
+        saved_gates_mib: float | str = SAVED_GATES_MIB,
     ) -> None:
         super().__init__()
         if in_channels < 1 or hidden_size < 1:
             raise ValueError(f"in_channels and hidden_size must be >= 1, got {in_channels}, {hidden_size}")
         if segment_steps is not None and segment_steps < 1:
             raise ValueError(f"segment_steps must be None or >= 1, got {segment_steps}")
-        if not saved_gates_mib >= 0:
-            raise ValueError(f"saved_gates_mib must be >= 0 (MiB; 0 saves none), got {saved_gates_mib}")
+        if saved_gates_mib != "auto" and not (
+            isinstance(saved_gates_mib, int | float) and saved_gates_mib >= 0
+        ):
+            raise ValueError(
+                f"saved_gates_mib must be 'auto' or MiB >= 0 (0 saves none), got {saved_gates_mib!r}"
+            )
         self.in_channels = in_channels
         self.hidden_size = hidden_size
         self.checkpoint = checkpoint
@@ -120,7 +140,7 @@ class AllocentricMemory(nn.Module, abc.ABC):
             indices.shape[0] * indices.shape[2],
             checkpoint=self.checkpoint,
             segment_steps=self.segment_steps,
-            saved_gates_bytes=int(self.saved_gates_mib * 2**20),
+            saved_gates_bytes=saved_gates_bytes(self.saved_gates_mib, features.device),
         )
         return self.finish(directions, states, indices.shape[0], map_size)
 

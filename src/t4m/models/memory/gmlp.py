@@ -107,7 +107,7 @@ class BiGRUGMLP(BiGRU):
         window: int = GMLP_WINDOW,
         checkpoint: bool = False,
         segment_steps: int | None = None,
-        saved_gates_mib: float = SAVED_GATES_MIB,
+        saved_gates_mib: float | str = SAVED_GATES_MIB,
     ) -> None:
         self.ffn_channels = ffn_channels  # read by build_head() while the base constructor builds
         self.window = window

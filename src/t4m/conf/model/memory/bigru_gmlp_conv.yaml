@@ -4,4 +4,4 @@ name: bigru_gmlp_conv
 in_channels: 64
 hidden_size: 256
 checkpoint: false
-saved_gates_mib: 0   # MiB the last forward steps may keep their gates in: backward skips recomputing them
+saved_gates_mib: auto   # MiB of gates kept for backward; auto: a share of free CUDA memory, 0 on CPU
