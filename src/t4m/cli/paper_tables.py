@@ -206,7 +206,8 @@ def full_training_crops() -> int:
 
 
 def _resources(run: RunLike | None, crops_full: int) -> list[float | None]:
-    """The six Table 3 values of a run, extrapolated to ``crops_full`` training crops (see the notes)."""
+    """The six Table 3 values of a run, extrapolated to ``crops_full`` training crops (the formula is the
+    rendered table's note)."""
     if run is None or not run.metrics:
         return [None] * 6
     m = run.metrics
