@@ -14,7 +14,6 @@ Forward passes run under ``torch.inference_mode``. Prints a Markdown table, then
 from __future__ import annotations
 
 import argparse
-import json
 import multiprocessing
 import resource
 import time
@@ -23,6 +22,7 @@ from pathlib import Path
 
 import hydra
 import torch
+from _record import add_record_options, emit  # benchmarks/_record.py, beside this script
 
 import t4m  # noqa: F401  (registers t4m's backbones with timm)
 from t4m.cli.config import model_option
@@ -88,6 +88,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--warmup", type=int, default=None, help="untimed passes (default 1; CPU 0)")
     parser.add_argument("--modality", choices=("rgb", "rgbd"), default=None, help="override the configs'")
     parser.add_argument("--quick", action="store_true", help="1 frame of 120x160, 1 run, no warm-up")
+    add_record_options(parser)
     args = parser.parse_args(argv)
     device = torch.device("cuda" if torch.cuda.is_available() else "cpu")
     cuda = device.type == "cuda"
@@ -121,7 +122,7 @@ def main(argv: list[str] | None = None) -> None:
         if device.type == "cuda":
             torch.cuda.empty_cache()
     summary = {"device": str(device), "batch": args.batch, "height": args.height, "width": args.width}
-    print(json.dumps({**summary, "results": results}))
+    emit("bench_backbones", {**summary, "results": results}, args)
 
 
 if __name__ == "__main__":

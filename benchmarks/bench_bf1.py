@@ -15,12 +15,12 @@ speedup = reference_time / fast_time per size. Run with OMP_NUM_THREADS=1 for si
 from __future__ import annotations
 
 import argparse
-import json
 import time
 
 import cv2
 import numpy as np
 import torch
+from _record import add_record_options, emit  # benchmarks/_record.py, beside this script
 
 from t4m.constants import NUM_CLASSES
 from t4m.metrics import BoundaryF1, boundary_f1_reference
@@ -66,6 +66,7 @@ def main() -> None:
     parser.add_argument("--sizes", type=int, nargs="+", default=[250, 1000], help="map sides (cells)")
     parser.add_argument("--repeats", type=int, default=5, help="runs of the fast metric (the best counts)")
     parser.add_argument("--seed", type=int, default=0)
+    add_record_options(parser)
     args = parser.parse_args()
 
     rows, speedups = [], {}
@@ -93,16 +94,15 @@ def main() -> None:
     print("|" + "|".join("---" for _ in header) + "|")
     for name, points, ref_s, fast_s, speedup, mbf1, equal in rows:
         print(f"| {name} | {points} | {ref_s:.3f} | {fast_s:.4f} | {speedup:.0f}x | {mbf1:.4f} | {equal} |")
-    print(
-        json.dumps(
-            {
-                "benchmark": "bf1",
-                "speedup": speedups,
-                "threads": torch.get_num_threads(),
-                "fast_repeats": args.repeats,
-            }
-        )
-    )
+    keys = [f"{side}x{side}" for side in args.sizes]
+    figures = {
+        "boundary_points": {key: row[1] for key, row in zip(keys, rows, strict=True)},
+        "reference_seconds": {key: round(row[2], 4) for key, row in zip(keys, rows, strict=True)},
+        "vectorised_seconds": {key: round(row[3], 5) for key, row in zip(keys, rows, strict=True)},
+        "speedup": speedups,
+        "mbf1": {key: round(row[5], 4) for key, row in zip(keys, rows, strict=True)},
+    }
+    emit("bench_bf1", {**figures, "threads": torch.get_num_threads(), "fast_repeats": args.repeats}, args)
 
 
 if __name__ == "__main__":

@@ -23,11 +23,11 @@ bf16 autocast / auto in float32.
 from __future__ import annotations
 
 import argparse
-import json
 import statistics
 import time
 
 import torch
+from _record import add_record_options, emit  # benchmarks/_record.py, beside this script
 from workers import label  # benchmarks/workers.py, beside this script
 
 from t4m.devices import bf16_supported
@@ -48,6 +48,7 @@ def main() -> None:
     parser.add_argument("--warmup", type=int, default=1, help="untimed steps per mode first")
     parser.add_argument("--bf16", action=argparse.BooleanOptionalAction, default=None)
     parser.add_argument("--device", default="cpu")
+    add_record_options(parser)
     args = parser.parse_args()
     device = torch.device(args.device)
     keep_freed_memory()
@@ -103,7 +104,7 @@ def main() -> None:
         "bf16_speedup": ratio("direct_bf16", "auto_bf16"),
         "speedup_vs_bf16_direct": ratio("direct_bf16", "auto"),
     }
-    print(json.dumps(summary))
+    emit("bench_decoder", summary, args)
 
 
 if __name__ == "__main__":

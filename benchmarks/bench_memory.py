@@ -57,6 +57,7 @@ import time
 from pathlib import Path
 
 import torch
+from _record import add_record_options, emit  # benchmarks/_record.py, beside this script
 from workers import (  # benchmarks/workers.py, beside this script
     add_run_options,
     allocator_summary,
@@ -274,6 +275,7 @@ def main() -> None:
         help="MiB in which fast's last forward steps keep their gates for backward (default 0: none)",
     )
     add_run_options(parser)
+    add_record_options(parser)
     parser.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
     parser.add_argument("--steps", type=int, default=1, help=argparse.SUPPRESS)  # timed steps of a worker
     parser.add_argument("--mode", default="fast", choices=MODES, help=argparse.SUPPRESS)
@@ -386,8 +388,9 @@ def main() -> None:
             k: r["logits_dtype"] for k, r in results.items() if r is not None and "logits_dtype" in r
         },
         "scaling_seconds": scaling,
+        "gflop": {k: round(r["flops"] / 1e9, 1) for k, r in results.items() if r is not None},
     }
-    print(json.dumps(summary))
+    emit("bench_memory", summary, args)
 
 
 if __name__ == "__main__":

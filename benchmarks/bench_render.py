@@ -26,13 +26,13 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
 import os
 import tempfile
 import time
 from collections.abc import Callable
 
 import torch
+from _record import add_record_options, emit  # benchmarks/_record.py, beside this script
 
 from t4m.render import MeshRenderer, load_house
 from t4m.render.build import render_intrinsics
@@ -89,6 +89,7 @@ def main() -> None:
     )
     parser.add_argument("--no-two-casts", action="store_true", help="skip the separate-semantic-mesh timing")
     parser.add_argument("--seed", type=int, default=0, help="world seed (default: 0)")
+    add_record_options(parser)
     args = parser.parse_args()
     size = (args.height, args.width)
     cores = available_cores()
@@ -140,12 +141,13 @@ def main() -> None:
         "mesh_fps": {str(row[1]): round(row[2], 3) for row in rows if row[0] == "mesh"},
         "mesh_cpu_s_per_frame": {str(row[1]): round(row[3], 4) for row in rows if row[0] == "mesh"},
         "two_casts_fps": next((round(row[2], 3) for row in rows if row[0] == "two casts"), None),
+        "two_casts_cpu_s_per_frame": next((round(row[3], 4) for row in rows if row[0] == "two casts"), None),
         "raycast_fps": round(raycast, 4),
         "raycast_cpu_s_per_frame": round(rows[-1][3], 3),
         "speedup": round(best[2] / raycast, 2),
         "idle_fps_estimate": round(cores / best[3], 2),
     }
-    print(json.dumps(result))
+    emit("bench_render", result, args)
 
 
 if __name__ == "__main__":

@@ -54,6 +54,7 @@ import time
 
 import hydra
 import torch
+from _record import add_record_options, emit  # benchmarks/_record.py, beside this script
 from workers import (  # benchmarks/workers.py, beside this script
     add_run_options,
     allocator_summary,
@@ -281,6 +282,7 @@ def main() -> None:
         help="also time t4m_compiled: t4m with its encoder compiled by torch.compile (first step: minutes)",
     )
     add_run_options(parser)
+    add_record_options(parser)
     parser.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
     parser.add_argument("--steps", type=int, default=1, help=argparse.SUPPRESS)  # timed steps of a worker
     parser.add_argument("--mode", default="t4m", choices=MODES, help=argparse.SUPPRESS)
@@ -355,10 +357,11 @@ def main() -> None:
         "compile_bf16_speedup": ratio("t4m_bf16", "t4m_compiled_bf16", "seconds"),
         "peak_memory_ratio": ratio("t4m", "published", "peak_bytes"),
         "first_step_seconds": {k: round(results[k]["first_step_seconds"], 2) for k in done},
+        "step_peak_mib": {k: round(results[k]["peak_bytes"] / 2**20, 1) for k in done},
         "phases": {k: {p: round(v, 3) for p, v in results[k]["phases"].items()} for k in done},
         "logits_dtype": {k: results[k]["logits_dtype"] for k in done},
     }
-    print(json.dumps(summary))
+    emit("bench_train_step", summary, args)
 
 
 if __name__ == "__main__":

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import json
 import os
+import re
+import shlex
 import subprocess
 import sys
 from pathlib import Path
@@ -15,16 +17,23 @@ TINY_STEP = ["--backbone", "mit_b0", "--frames", "2", "--height", "32", "--width
 TINY_STEP += ["--resolution", "0.1", "--repeats", "1"]  # bench_train_step.py at test size
 
 
-def run_benchmark(script: str, args: list[str], tmp_path: Path, env: dict[str, str] | None = None) -> dict:
-    """Run a benchmark where ``import pytest`` fails (as after ``pip install -e .``), with ``env`` added to
-    the environment; its JSON line."""
+def run_script(
+    script: str, args: list[str], tmp_path: Path, env: dict[str, str] | None = None
+) -> subprocess.CompletedProcess:
+    """Run ``benchmarks/<script>`` where ``import pytest`` fails (as after ``pip install -e .``), with ``env``
+    added to the environment, in ``tmp_path``; the finished process."""
     blocker = tmp_path / "no_pytest"
-    blocker.mkdir()
+    blocker.mkdir(exist_ok=True)
     (blocker / "pytest.py").write_text("raise ImportError('pytest is not installed')\n")
     path = os.pathsep.join(p for p in (str(blocker), os.environ.get("PYTHONPATH", "")) if p)
     env = {**os.environ, "PYTHONPATH": path, "OMP_NUM_THREADS": "1", **(env or {})}
     cmd = [sys.executable, str(REPO / "benchmarks" / script), *args]
-    proc = subprocess.run(cmd, cwd=tmp_path, env=env, capture_output=True, text=True, timeout=600)
+    return subprocess.run(cmd, cwd=tmp_path, env=env, capture_output=True, text=True, timeout=600)
+
+
+def run_benchmark(script: str, args: list[str], tmp_path: Path, env: dict[str, str] | None = None) -> dict:
+    """Run a benchmark as :func:`run_script` does; its JSON line."""
+    proc = run_script(script, args, tmp_path, env)
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert "failed" not in proc.stdout, proc.stdout[-3000:]
     return json.loads(proc.stdout.strip().splitlines()[-1])
@@ -93,3 +102,67 @@ def test_bench_train_step_times_the_compiled_encoder_beside_t4m(tmp_path: Path) 
     assert set(result["first_step_seconds"]) == {"published", "t4m", "t4m_compiled"}
     assert result["compiled_seconds"] > 0 and result["compile_speedup"] > 0
     assert result["compiled_bf16_seconds"] is None and result["compile_bf16_speedup"] is None
+
+
+def test_the_json_line_records_machine_date_command_and_appends_to_the_record_file(tmp_path: Path) -> None:
+    args = ["--map", "12", "--channels", "16", "--repeats", "1", "--warmup", "1", "--no-bf16"]
+    records = tmp_path / "records.jsonl"
+    records.write_text('{"earlier": "record"}\n')
+    result = run_benchmark(
+        "bench_decoder.py", [*args, "--record", str(records), "--note", "a busy hour"], tmp_path
+    )
+    assert result["benchmark"] == "bench_decoder"
+    assert re.fullmatch(r"\d{4}-\d\d-\d\dT\d\d:\d\d:\d\dZ", result["date"])
+    assert set(result["machine"]) == {"cpu", "cores", "cpu_features", "torch", "gpu", "load_average"}
+    assert result["machine"]["cpu"] and result["machine"]["cores"] >= 1
+    # the command as it reruns the measurement: the thread setting it ran under, no recording options
+    script = str(REPO / "benchmarks" / "bench_decoder.py")
+    assert result["command"] == shlex.join(["OMP_NUM_THREADS=1", "python", script, *args])
+    assert result["notes"] == "a busy hour"
+    assert result["seconds"]["direct"] > 0  # the figures beside them
+    lines = records.read_text().splitlines()
+    assert len(lines) == 2 and json.loads(lines[1]) == result  # appended, the earlier record kept
+
+
+def test_report_renders_each_benchmarks_records_newest_first(tmp_path: Path) -> None:
+    machine = {"cpu": "Test CPU", "cores": 2, "cpu_features": ["avx2"], "torch": "2.0", "gpu": None}
+    machine["load_average"] = 3.5
+    records = [
+        {"benchmark": "bench_decoder", "date": "2026-01-01", "machine": "an old VM", "command": "python a.py",
+         "seconds": {"direct": 4.04, "auto": 1.44}, "speedup": 2.81, "bf16_speedup": None},
+        {"benchmark": "bench_decoder", "date": "2026-02-01T10:00:00Z", "machine": machine,
+         "command": "python a.py | tee log", "code": "abc1234", "notes": "shared machine", "speedup": 1.5},
+        {"benchmark": "my_probe", "date": "2026-01-05", "machine": "a laptop", "command": "python p.py",
+         "x": 1},
+    ]  # fmt: skip
+    results = tmp_path / "results.jsonl"
+    results.write_text("".join(json.dumps(r) + "\n" for r in records))
+    proc = run_script("report.py", ["--results", str(results), "--out", str(tmp_path / "out.md")], tmp_path)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    text = (tmp_path / "out.md").read_text()
+    assert "## The map decoder: `bench_decoder.py`" in text
+    assert "python benchmarks/bench_decoder.py --batch 2 --map 100" in text  # how to rerun it
+    rows = [line for line in text.splitlines() if line.startswith("| 2026-")]
+    assert rows == [
+        "| 2026-02-01T10:00:00Z | Test CPU, 2 cores (avx2), torch 2.0; load average 3.5 as it ended "
+        "| abc1234 | `python a.py \\| tee log` | speedup: 1.5 | shared machine |",
+        "| 2026-01-01 | an old VM |  | `python a.py` | seconds.direct: 4.04<br>seconds.auto: 1.44<br>"
+        "speedup: 2.81 |  |",
+        "| 2026-01-05 | a laptop |  | `python p.py` | x: 1 |  |",
+    ]  # newest first within a benchmark; a benchmark report.py does not describe comes last, under its name
+    assert text.index("## my_probe") > text.index("## The map decoder")
+
+
+def test_report_names_the_line_of_a_bad_record(tmp_path: Path) -> None:
+    results = tmp_path / "results.jsonl"
+    results.write_text('{"benchmark": "bench_bf1", "date": "2026-01-01", "command": "python b.py"}\n')
+    proc = run_script("report.py", ["--results", str(results), "--out", "-"], tmp_path)
+    assert proc.returncode != 0
+    assert f"{results}:1: the record lacks ['machine']" in proc.stderr
+
+
+def test_docs_benchmarks_is_generated_from_the_committed_records(tmp_path: Path) -> None:
+    proc = run_script("report.py", ["--out", str(tmp_path / "benchmarks.md")], tmp_path)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    expected = (tmp_path / "benchmarks.md").read_text()
+    assert (REPO / "docs" / "benchmarks.md").read_text() == expected, "rerun: python benchmarks/report.py"
