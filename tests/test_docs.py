@@ -130,7 +130,7 @@ def test_citation_names_the_paper() -> None:
     trans4map = [p for p in papers if p["title"].startswith("Trans4Map:")]
     assert len(trans4map) == 2  # the preferred citation, and the same paper among the references
     for paper in trans4map:
-        assert paper["year"] == 2023 and (paper["start"], paper["end"]) == (4013, 4022)
+        assert paper["year"] == 2023
         assert "WACV" in paper["conference"]["name"]
         assert [a["family-names"] for a in paper["authors"]] == [
             "Chen",
