@@ -262,6 +262,12 @@ def read_t4m_checkpoint(path: str | Path) -> dict[str, Any]:
         or T4M_CONFIG_KEY not in checkpoint
         or "state_dict" not in checkpoint
     ):
+        if isinstance(checkpoint, Mapping) and "model_state" in checkpoint:
+            raise ValueError(
+                f"{path} is a published Trans4Map/SMNet checkpoint, not a t4m-train one: load it with "
+                "t4m.compat.load_published_model(path), or convert it for t4m-eval with "
+                "t4m-convert PUBLISHED.pth OUT.ckpt"
+            )
         raise ValueError(
             f"{path} is not a t4m-train checkpoint (no '{T4M_CONFIG_KEY}' / 'state_dict' entries); "
             "published Trans4Map/SMNet checkpoints need converting first: t4m-convert PUBLISHED.pth OUT.ckpt"
