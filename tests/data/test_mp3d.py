@@ -55,7 +55,7 @@ def test_sample_keys_shapes_and_world_shift(mp3d_like: Path, projection: str) ->
     assert sample["depth"].shape == (4, 96, 128) and 0 < float(sample["depth"].max()) <= 10.0
     assert sample["pose"].shape == (4, 4, 4) and sample["intrinsics"].shape == (3, 3)
     assert sample["semmap"].shape == MAP and sample["observed"].dtype == torch.bool
-    assert sample["semantic"].shape == (4, 96, 128) and sample["semantic"].dtype == torch.long
+    assert sample["semantic"].shape == (4, 96, 128) and sample["semantic"].dtype == torch.uint8
     assert int(sample["semantic"].min()) >= 0 and int(sample["semantic"].max()) < 13
     if projection == "precomputed":
         assert sample["indices"].shape == (4, MAP[0] * MAP[1]) and sample["indices"].dtype == torch.long

@@ -4,6 +4,7 @@ segmenters learning, SMNet's offline feature cache and the resource callback."""
 from __future__ import annotations
 
 from pathlib import Path
+from types import SimpleNamespace
 
 import h5py
 import hydra
@@ -107,6 +108,7 @@ def test_segmentation_networks_learn_a_fixed_batch(mp3d_like: Path, tmp_path: Pa
     cfg = _compose(mp3d_like, tmp_path, [f"model={model}", "model.backbone.drop_path_rate=0"])
     task = hydra.utils.instantiate(cfg.model)
     batch = _batch(cfg)
+    assert model != "seg_proj" or batch["semantic"].dtype == torch.uint8  # as stored, long in the loss
     losses = _losses(task, batch)
     assert losses[-1] < 0.8 * losses[0], losses
     with torch.no_grad():
@@ -186,3 +188,23 @@ def test_encoder_from_a_finished_segmenter_run(mp3d_like: Path, tmp_path: Path) 
     theirs = segmenter.net.segmenter.encoder.state_dict()
     assert ours.keys() == theirs.keys() and all(torch.equal(ours[k], theirs[k]) for k in ours)
     assert not any(p.requires_grad for p in task.net.encoder.parameters())
+
+
+@pytest.mark.parametrize(
+    ("model", "labelled"), [("trans4map", False), ("seg_proj", True), ("seg_gt_proj", True)]
+)
+def test_loaders_read_pixel_labels_only_for_pipelines_that_use_them(
+    mp3d_like: Path, tmp_path: Path, model: str, labelled: bool
+) -> None:
+    cfg = _compose(mp3d_like, tmp_path, [f"model={model}"])
+    datamodule = hydra.utils.instantiate(cfg.data)
+    datamodule.trainer = SimpleNamespace(
+        lightning_module=hydra.utils.instantiate(cfg.model),
+        world_size=1,
+        global_rank=0,
+        strategy=SimpleNamespace(root_device=torch.device("cpu")),
+    )
+    batch = next(iter(datamodule.loader("val")))
+    assert ("semantic" in batch) == labelled
+    if labelled:
+        assert batch["semantic"].dtype == torch.uint8 and batch["semantic"].shape == batch["depth"].shape

@@ -145,6 +145,10 @@ class CropsDataModule(L.LightningDataModule):
         if self.skip_bad:
             dataset = SkipUnreadable(dataset)
         trainer = self.trainer
+        # per-pixel labels only for a pipeline that uses them (``needs_pixel_labels``), or without a trainer
+        self.dataset(split).pixel_labels = trainer is None or getattr(
+            trainer.lightning_module, "needs_pixel_labels", False
+        )
         sampler: EpochSampler | ShardSampler = ShardSampler(dataset)
         if shuffle:
             replicas, rank = (trainer.world_size, trainer.global_rank) if trainer is not None else (1, 0)

@@ -50,6 +50,8 @@ class SMNetCrops(Dataset):
         world_shift: ``name -> (3,) float32`` metres, the world position of cell (0, 0) of a crop whose file
             has no ``map_world_shift`` (real SMNet crops: their floor's shift plus the crop offset, see
             :class:`t4m.data.mp3d.Matterport3DCrops`); a file's own ``map_world_shift`` always wins.
+        pixel_labels: read the frames' per-pixel labels where the files store them (attribute of the same
+            name; the data modules turn it off for pipelines that do not train on them).
 
     Subclasses add keys with :meth:`extend` and supply ``observed`` for ground-truth files without
     ``observed_masks`` with :meth:`observed_without_mask`.
@@ -58,7 +60,8 @@ class SMNetCrops(Dataset):
     ``pose`` (T, 4, 4) float32 camera-to-world (OpenCV camera), ``intrinsics`` (3, 3) float32,
     ``world_shift`` (3,) float32 metres, ``semmap`` (Hm, Wm) int64, ``observed`` (Hm, Wm) bool and ``name``;
     crops that store per-pixel labels (the procedural world, the Matterport3D-like fixture, renders of meshes)
-    add ``semantic`` (T, H, W) int64: the frames' ground truth, which the egocentric pipelines train on.
+    add ``semantic`` (T, H, W) uint8 with ``pixel_labels``: the frames' ground truth, which the egocentric
+    pipelines train on.
     """
 
     def __init__(
@@ -67,8 +70,10 @@ class SMNetCrops(Dataset):
         names: Sequence[str],
         frames: int | None = None,
         world_shift: Callable[[str], torch.Tensor] | None = None,
+        pixel_labels: bool = True,
     ) -> None:
         self.root = Path(root)
+        self.pixel_labels = pixel_labels
         self.world_shift_of = world_shift
         self.names = list(names)
         if not self.names:
@@ -116,7 +121,7 @@ class SMNetCrops(Dataset):
         t = slice(0, self.frames)
         try:
             with h5py.File(path, "r") as f:
-                frames = read_frames(f, t, rgb=rgb)
+                frames = read_frames(f, t, rgb=rgb, labels=self.pixel_labels)
                 intrinsics = file_intrinsics(f, *frames["depth"].shape[-2:])
                 shift = np.asarray(f["map_world_shift"], dtype=np.float32) if "map_world_shift" in f else None
             with h5py.File(self.root / SEMMAP_FILE, "r") as f:

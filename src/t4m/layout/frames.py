@@ -91,15 +91,18 @@ def as_stored(rgb: torch.Tensor, depth: torch.Tensor, pose: torch.Tensor) -> dic
     )
 
 
-def read_frames(file: h5py.File, frames: slice = slice(None), rgb: bool = True) -> dict[str, torch.Tensor]:
+def read_frames(
+    file: h5py.File, frames: slice = slice(None), rgb: bool = True, labels: bool = True
+) -> dict[str, torch.Tensor]:
     """Frames ``frames`` of an open crop or tour file (:func:`decode_frames` of its stored datasets).
 
-    ``rgb=False`` leaves the images unread (the two-stage pipeline trains on stored features instead).
+    ``rgb=False`` leaves the images unread (the two-stage pipeline trains on stored features instead),
+    ``labels=False`` the per-pixel labels (only the egocentric pipelines use them).
 
     Returns:
         :func:`decode_frames`'s ``rgb`` (unless ``rgb=False``), ``depth`` and ``pose``, plus ``semantic``
-        (t, H, W) int64 per-pixel labels where the file stores them (the frames' ground truth, written by the
-        procedural world and the mesh renderer).
+        (t, H, W) per-pixel labels as stored (uint8) where the file stores them and ``labels`` is true (the
+        frames' ground truth, written by the procedural world and the mesh renderer).
 
     Raises:
         KeyError: a dataset is missing; ValueError: a rotation is not a unit quaternion (beyond
@@ -118,8 +121,8 @@ def read_frames(file: h5py.File, frames: slice = slice(None), rgb: bool = True) 
     positions = file["sensor_positions"][frames]
     images = file["rgb"][frames] if rgb else None
     out = decode_frames(images, file["depth"][frames], positions, rotations)
-    if SEMANTIC_KEY in file:
-        out[SEMANTIC_KEY] = torch.from_numpy(np.asarray(file[SEMANTIC_KEY][frames], dtype=np.int64))
+    if labels and SEMANTIC_KEY in file:
+        out[SEMANTIC_KEY] = torch.from_numpy(np.asarray(file[SEMANTIC_KEY][frames]))
     return out
 
 

@@ -61,6 +61,9 @@ class LabelProjectionTask(MapTask):
         scheduler_interval, class_balance: unused (kept with the optimiser slots).
     """
 
+    needs_pixel_labels = True
+    """The data module reads the frames' per-pixel labels for this pipeline (the others go without)."""
+
     def __init__(
         self,
         projector: MapProjector,
@@ -107,6 +110,9 @@ class SegmenterTask(MapTask):
         class_balance: the class-weight exponent of the loss (see :class:`~t4m.training.module.MapTask`).
     """
 
+    needs_pixel_labels = True
+    """The data module reads the frames' per-pixel labels for this pipeline (the others go without)."""
+
     def __init__(
         self,
         backbone: nn.Module,
@@ -140,7 +146,7 @@ class SegmenterTask(MapTask):
                 "crop files need a 'semantic' (T, H, W) dataset (the procedural world and t4m-data write it)."
             )
         return F.cross_entropy(
-            logits.flatten(0, 1), batch["semantic"].flatten(0, 1), weight=self.loss_weights()
+            logits.flatten(0, 1), batch["semantic"].flatten(0, 1).long(), weight=self.loss_weights()
         )
 
     def training_loss(self, batch: Batch) -> torch.Tensor:
