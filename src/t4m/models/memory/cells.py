@@ -487,17 +487,17 @@ class _GRULayerKernel(_Kernel):
             return None, grad_h
         return self.input_gradient(d[:, : 3 * hidden], self.w_in_grad, width), grad_h
 
-    def parameter_grads(self) -> tuple[Tensor | None, ...]:
-        """Gradients of (weight_ih, weight_hh, bias_ih, bias_hh), or Nones before any backward."""
-        if self.grads is None:
-            return (None, None, None, None)
+    def parameter_grads(self) -> tuple[Tensor, ...]:
+        """Gradients of (weight_ih, weight_hh, bias_ih, bias_hh); zeros when no step ran (every parameter
+        gets a gradient, as DDP's reducer expects of each one in every step)."""
+        grads = self.gradients()
         hidden, inputs = self.hidden, self.cell.input_size
         if self.low:
-            stacked, b_hn = self.grads
+            stacked, b_hn = grads
             w_in = stacked[: inputs + 1, : 3 * hidden].t()
             w_hh = stacked[self.feature_cols : self.feature_cols + hidden, hidden:].t()
         else:
-            w_in, w_hh, b_hn = self.grads[0].t(), self.grads[1].t(), self.grads[2]
+            w_in, w_hh, b_hn = grads[0].t(), grads[1].t(), grads[2]
         w_in = _input_order(w_in, hidden, inverse=True)  # gates r, z, n
         b_ih = w_in[:, inputs]
         return (
@@ -576,7 +576,7 @@ class _GRUStackKernel:
                 grads[layer - 1].add_(kernel.widened("grad_x_wide", grad_x) if kernel.low else grad_x)
         return grad_x, tuple(grad_states)
 
-    def parameter_grads(self) -> tuple[Tensor | None, ...]:
+    def parameter_grads(self) -> tuple[Tensor, ...]:
         """Every layer's (weight_ih, weight_hh, bias_ih, bias_hh) gradients, layer 1 first."""
         return tuple(g for kernel in self.layers for g in kernel.parameter_grads())
 
@@ -662,17 +662,16 @@ class _LSTMKernel(_Kernel):
         grad_x = self.input_gradient(d, self.w_in_grad, x.shape[1]) if need_x else None
         return grad_x, (grad_h_prev, grad_c_prev)
 
-    def parameter_grads(self) -> tuple[Tensor | None, ...]:
-        """Gradients of (weight_ih, weight_hh, bias_ih, bias_hh), or Nones before any backward."""
-        if self.grads is None:
-            return (None, None, None, None)
+    def parameter_grads(self) -> tuple[Tensor, ...]:
+        """Gradients of (weight_ih, weight_hh, bias_ih, bias_hh); zeros when no step ran."""
+        grads = self.gradients()
         inputs, hidden = self.cell.input_size, self.hidden
         if self.low:
-            (stacked,) = self.grads
+            (stacked,) = grads
             w_in = stacked[: inputs + 1].t()
             w_hh = stacked[self.feature_cols : self.feature_cols + hidden].t()
         else:
-            w_in, w_hh = self.grads[0].t(), self.grads[1].t()
+            w_in, w_hh = grads[0].t(), grads[1].t()
         bias = w_in[:, inputs]
         return w_in[:, :inputs].contiguous(), w_hh.contiguous(), bias.clone(), bias.clone()
 
@@ -714,12 +713,10 @@ class _ReplaceKernel(_Kernel):
         grad_x = self.input_gradient(grad, self.weight_grad, x.shape[1]) if need_x else None
         return grad_x, (None,)
 
-    def parameter_grads(self) -> tuple[Tensor | None, ...]:
-        """Gradients of (weight, bias), or Nones before any backward."""
-        if self.grads is None:
-            return (None, None)
+    def parameter_grads(self) -> tuple[Tensor, ...]:
+        """Gradients of (weight, bias); zeros when no step ran."""
         inputs = self.linear.in_features
-        weight = self.grads[0][: inputs + 1].t()  # either layout is transposed, (C + 1 [+ pad], H)
+        weight = self.gradients()[0][: inputs + 1].t()  # either layout is transposed, (C + 1 [+ pad], H)
         return weight[:, :inputs].contiguous(), weight[:, inputs].clone()
 
 
