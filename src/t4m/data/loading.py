@@ -7,9 +7,13 @@
   the next batch the interrupted run would have drawn, and reads none of the batches before it. Its
   worker seeds come from its own generator (``seed + epoch``), so loading never consumes the global
   random numbers the model draws.
+- :class:`ShardSampler`: validation and test under DDP, each crop on exactly one process (no padding, unlike
+  ``DistributedSampler``, which repeats crops to even the shards out and so counts them twice in metrics).
 - :class:`SkipUnreadable` + :func:`collate_crops`: a crop that cannot be read becomes an
   :class:`UnreadableCrop` record instead of an error; the loader leaves it out of the batch and lists it
-  in :attr:`CropLoader.skipped` (reported each epoch by :class:`t4m.training.callbacks.SkippedCrops`).
+  in :attr:`CropLoader.skipped` (reported each epoch by :class:`t4m.training.callbacks.SkippedCrops`). A
+  training batch left with no crop becomes ``None`` (one process: Lightning skips the step) or, under DDP,
+  an :class:`EmptyBatch`, whose step every process still takes (see there).
 """
 
 from __future__ import annotations
@@ -23,8 +27,18 @@ import torch
 from torch.utils.data import DataLoader, Dataset, DistributedSampler, default_collate
 
 from t4m.data.smnet import DatasetFormatError
+from t4m.ranks import world_and_rank
 
-__all__ = ["CropLoader", "EpochSampler", "SkipUnreadable", "UnreadableCrop", "collate_crops", "run_seed"]
+__all__ = [
+    "CropLoader",
+    "EmptyBatch",
+    "EpochSampler",
+    "ShardSampler",
+    "SkipUnreadable",
+    "UnreadableCrop",
+    "collate_crops",
+    "run_seed",
+]
 
 
 def run_seed() -> int:
@@ -46,6 +60,59 @@ class EpochSampler(DistributedSampler):
         indices = list(super().__iter__())
         start, self.start = self.start, 0
         return iter(indices[start:])
+
+
+class ShardSampler(DistributedSampler):
+    """Evaluation order: process ``r`` of ``n`` takes crops ``r, r + n, ...`` in order, so every crop is
+    evaluated exactly once (shards differ by at most one crop; nothing is repeated to even them out).
+
+    The process group is read when iterating (:func:`t4m.ranks.world_and_rank`), so a loader built before
+    the trainer starts it shards correctly. A ``DistributedSampler`` so that Lightning keeps it instead of
+    putting its padding one in. For evaluation only: DDP training needs the same number of steps on every
+    process (:class:`EpochSampler`).
+
+    Raises:
+        ValueError: when iterated with fewer crops than processes (a process without a crop would leave
+            the others waiting in the metrics' reduction).
+    """
+
+    def __init__(self, dataset: Dataset) -> None:
+        super().__init__(dataset, num_replicas=1, rank=0, shuffle=False)
+
+    def _shard(self) -> range:
+        world, rank = world_and_rank()
+        total = len(self.dataset)  # type: ignore[arg-type]
+        if 0 < total < world:
+            raise ValueError(
+                f"{total} crops to evaluate on {world} processes: every process needs one. Evaluate on at "
+                f"most {total} devices (trainer.devices)."
+            )
+        return range(rank, total, world)
+
+    def __iter__(self) -> Iterator[int]:
+        return iter(self._shard())
+
+    def __len__(self) -> int:
+        return len(self._shard())
+
+
+class EmptyBatch:
+    """What a DDP training loader yields for a batch whose crops were all unreadable (``data.skip_bad``).
+
+    One process cannot skip a step the others take (they would wait for it in the gradient all-reduce), so
+    every process steps: this one with a zero loss, whose gradient is zero for every parameter
+    (:func:`t4m.training.module.zero_loss`), so the others' gradients are averaged with zeros, as for a
+    batch in which no cell is observed. The crops are counted as skipped (:attr:`CropLoader.skipped`).
+
+    Attributes:
+        crops: how many unreadable crops the batch had.
+    """
+
+    def __init__(self, crops: int) -> None:
+        self.crops = crops
+
+    def __repr__(self) -> str:
+        return f"EmptyBatch(crops={self.crops})"
 
 
 @dataclass(frozen=True)
@@ -88,9 +155,10 @@ class CropLoader(DataLoader):
     """A DataLoader whose position within an epoch is saved in checkpoints and that drops unreadable crops.
 
     Takes DataLoader's arguments; its ``collate_fn`` must return ``(batch, unreadable crops)`` as
-    :func:`collate_crops` does (the default here). A batch whose crops were all unreadable is yielded as
-    ``None`` during training (Lightning skips the step but counts the batch, so epoch ends stay where they
-    were) and left out elsewhere.
+    :func:`collate_crops` does (the default here). A batch whose crops were all unreadable is left out in
+    evaluation; in training (``keep_empty``) it is yielded as ``None`` in a single process (Lightning skips
+    the step but counts the batch, so epoch ends stay where they were) and as an :class:`EmptyBatch` under
+    DDP (every process takes the step).
 
     Attributes:
         skipped: the unreadable crops met so far (the reporting callback empties it).
@@ -122,8 +190,10 @@ class CropLoader(DataLoader):
         for batch, bad in super().__iter__():
             self.position += 1
             self.skipped.extend(bad)
-            if batch is not None or self.keep_empty:
+            if batch is not None:
                 yield batch
+            elif self.keep_empty:
+                yield EmptyBatch(len(bad)) if world_and_rank()[0] > 1 else None
 
     def state_dict(self) -> dict[str, int]:
         """``{"epoch", "batches"}``: the epoch and how many of its batches were drawn."""

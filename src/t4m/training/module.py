@@ -12,6 +12,7 @@ from lightning.pytorch.utilities import rank_zero_info
 from torch import nn
 
 from t4m.constants import CLASS_NAMES, NUM_CLASSES
+from t4m.data.loading import EmptyBatch
 from t4m.geometry import MapProjector
 from t4m.metrics import MapMetrics, flatten_metrics
 from t4m.models.decoder import MapDecoder
@@ -48,6 +49,12 @@ def observed_cross_entropy(
     if class_weights is not None:
         weight = weight * class_weights.to(loss.dtype)[target]
     return (loss * weight).sum() / weight.sum().clamp_min(torch.finfo(loss.dtype).tiny)
+
+
+def zero_loss(module: nn.Module) -> torch.Tensor:
+    """0 times the sum of ``module``'s trainable parameters: a zero loss whose gradient is zero (not None)
+    for every one of them, the step of a DDP process without crops (:class:`t4m.data.loading.EmptyBatch`)."""
+    return sum(p.sum() for p in module.parameters() if p.requires_grad) * 0.0
 
 
 def balanced_class_weights(counts: torch.Tensor, power: float) -> torch.Tensor:
@@ -174,9 +181,12 @@ class MapTask(L.LightningModule):
             raise ValueError(f"{type(self).__name__} has no training loss: it learns nothing.")
         return loss
 
-    def training_step(self, batch: Batch, batch_idx: int) -> torch.Tensor:
-        loss = self.training_loss(batch)
-        self.log("train/loss", loss, prog_bar=True, batch_size=batch["depth"].shape[0], sync_dist=True)
+    def training_step(self, batch: Batch | EmptyBatch, batch_idx: int) -> torch.Tensor:
+        if isinstance(batch, EmptyBatch):  # every crop unreadable, under DDP: a step of zero gradients
+            loss, crops = zero_loss(self), 0
+        else:
+            loss, crops = self.training_loss(batch), batch["depth"].shape[0]
+        self.log("train/loss", loss, prog_bar=True, batch_size=crops, sync_dist=True)
         return loss
 
     def _eval_step(self, batch: Batch, stage: str, metrics: MapMetrics) -> None:

@@ -23,6 +23,7 @@ import torch
 from lightning.fabric.plugins.environments import SLURMEnvironment
 from lightning.pytorch.utilities.exceptions import SIGTERMException
 
+from t4m.ranks import gather_from_ranks
 from t4m.training.checkpoints import LAST_CHECKPOINT
 
 __all__ = [
@@ -88,8 +89,11 @@ class ResumeState(L.Callback):
 
     They are restored when training starts (after Lightning's sanity check), so a resumed run draws the
     same numbers (drop-path, augmentation) and the same batches as the uninterrupted run from the
-    checkpoint's step on. Every process restores the random states of process 0 (``seed_everything`` gives
-    all processes the same ones) and the position of its own loader shard (they advance together).
+    checkpoint's step on. The checkpoint holds every process's random states (``rng_ranks``, in rank order;
+    gathered when it is written, which Lightning does on every process) and each process restores its own
+    (its CUDA generators included), and the position of its own loader shard (they advance together). A
+    checkpoint from another number of processes, or from a t4m version that kept only process 0's states
+    (``rng``), gives every process process 0's states, with a warning for the former.
 
     (Lightning restores a loader with ``state_dict`` / ``load_state_dict`` itself, unless the loader was
     built before the checkpoint was read, as it is when a per-step scheduler asks for
@@ -108,7 +112,8 @@ class ResumeState(L.Callback):
         return loader if callable(getattr(loader, "load_state_dict", None)) else None
 
     def state_dict(self) -> dict[str, Any]:
-        state: dict[str, Any] = {"rng": collect_rng_states()}
+        ranks = gather_from_ranks(collect_rng_states())  # a collective: every process writes checkpoints
+        state: dict[str, Any] = {"rng": ranks[0], "rng_ranks": ranks}
         loader = self._train_loader()
         if loader is not None:
             state["train_loader"] = loader.state_dict()
@@ -120,7 +125,18 @@ class ResumeState(L.Callback):
     def on_train_start(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
         if self.pending is None:
             return
-        set_rng_states(self.pending["rng"])
+        ranks = self.pending.get("rng_ranks")
+        if ranks is not None and len(ranks) == trainer.world_size:
+            set_rng_states(ranks[trainer.global_rank])
+        else:
+            if ranks is not None:
+                log.warning(
+                    "checkpoint holds the random states of %d processes, resumed on %d: every process "
+                    "restores those of process 0",
+                    len(ranks),
+                    trainer.world_size,
+                )
+            set_rng_states(self.pending["rng"])
         loader = self._train_loader()
         if loader is not None and "train_loader" in self.pending:
             loader.load_state_dict(self.pending["train_loader"])
