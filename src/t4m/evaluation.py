@@ -11,14 +11,19 @@ Outputs in ``output_dir`` (the published prediction layout plus t4m's reports):
 
 - ``semmap/{env}.h5``: ``semmap`` (H, W) uint8 predicted labels, ``observed_map`` (H, W) bool cells the
   tour's frames observe (the model's projection);
+- ``semmap/{env}.png``: prediction | ground truth | observed, SMNet palette, on the ground-truth observed
+  cells (:func:`t4m.viz.save_map_panel`);
 - ``metrics.json``: flat ``{key: fraction}`` (:func:`flatten_floor_metrics`), read by ``t4m-tables``;
-- ``metrics.md``: summary, per-class, boundary and per-scene tables (:func:`format_floor_markdown`).
+- ``metrics.md``: summary, per-class, boundary and per-scene tables (:func:`format_floor_markdown`);
+- ``metrics.csv``: the per-class table and the means as fractions (:func:`format_metrics_csv`).
 
 The model never reads files and the tour reader never builds models: this module joins the two.
 """
 
 from __future__ import annotations
 
+import csv
+import io
 import json
 import math
 import time
@@ -45,6 +50,7 @@ from t4m.metrics import (
     format_percent,
     markdown_table,
 )
+from t4m.viz import save_map_panel
 
 __all__ = [
     "PREDICTIONS_DIR",
@@ -54,15 +60,20 @@ __all__ = [
     "floor_tours",
     "format_floor_markdown",
     "format_floor_rich",
+    "format_metrics_csv",
     "has_whole_floor",
     "predict_tour",
     "resolve_device",
+    "write_floor_image",
+    "write_metrics_csv",
     "write_prediction",
     "write_reports",
 ]
 
 PREDICTIONS_DIR = "semmap"
 """Folder of ``output_dir`` holding the predicted ``{env}.h5`` maps (the published layout)."""
+CSV_FILE = "metrics.csv"
+"""Per-class metric table of an evaluation, beside ``metrics.json`` and ``metrics.md``."""
 SCENE_KEYS: tuple[str, ...] = ("acc", "miou", "mbf1")
 """Per-scene scalars in the results, ``metrics.json`` (``scenes/{env}/{key}``) and the reports."""
 
@@ -187,6 +198,18 @@ def write_prediction(output_dir: str | Path, env: str, semmap: Tensor, observed:
     return path
 
 
+def write_floor_image(
+    output_dir: str | Path, env: str, semmap: Tensor, target: Tensor, observed: Tensor
+) -> Path:
+    """Write ``{output_dir}/semmap/{env}.png``: prediction | ground truth | observed (SMNet palette) of a
+    whole floor, (H, W) label maps and the (H, W) bool ground-truth observed mask, at about one pixel per
+    cell or more."""
+    dpi = min(max(100, math.ceil(semmap.shape[-1] / 2.5)), 400)  # 3-inch panels: Wm cells on >= Wm pixels
+    return save_map_panel(
+        Path(output_dir) / PREDICTIONS_DIR / f"{env}.png", semmap, target, observed, title=env, dpi=dpi
+    )
+
+
 def _check_resolution(mapper: nn.Module, tours: Sequence[FloorTour]) -> None:
     model_res = getattr(getattr(mapper, "projector", None), "resolution", None)
     data_res = getattr(tours, "resolution", None)
@@ -269,6 +292,7 @@ def evaluate_tours(
                 raise ValueError(f"scene {tour.env} (ground truth {tour.files['semmap']}): {err}") from err
             if out_dir is not None:
                 write_prediction(out_dir, tour.env, pred.semmap, pred.observed)
+                write_floor_image(out_dir, tour.env, pred.semmap, target, observed)
             values = {**scene[0].compute(), "mbf1": scene[1].compute()["mbf1"]}
             scenes[tour.env] = {
                 "frames": tour.num_frames,
@@ -301,11 +325,63 @@ def evaluate_tours(
 def write_reports(
     output_dir: str | Path, results: Mapping[str, Any], class_names: Sequence[str] = CLASS_NAMES
 ) -> None:
-    """Write ``metrics.json`` (:func:`flatten_floor_metrics`) and ``metrics.md``
-    (:func:`format_floor_markdown`) in ``output_dir``, each atomically."""
+    """Write ``metrics.json`` (:func:`flatten_floor_metrics`), ``metrics.md``
+    (:func:`format_floor_markdown`) and ``metrics.csv`` (:func:`format_metrics_csv`) in ``output_dir``,
+    each atomically."""
     out = Path(output_dir)
     atomic_write_text(out / "metrics.json", json.dumps(flatten_floor_metrics(results, class_names), indent=2))
     atomic_write_text(out / "metrics.md", format_floor_markdown(results, class_names))
+    write_metrics_csv(out, results, class_names)
+
+
+CSV_COLUMNS: tuple[tuple[str, str, str], ...] = (
+    ("iou", "miou", "iou"),
+    ("recall", "mrecall", "recall"),
+    ("precision", "mprecision", "precision"),
+    ("bf1", "mbf1", "bf1"),
+)
+"""(column, results key of the mean, results key of the per-class values) of :func:`format_metrics_csv`."""
+
+
+def _csv_value(value: Any) -> str:
+    value = float(value)
+    return "" if math.isnan(value) else f"{value:.6f}"
+
+
+def format_metrics_csv(
+    results: Mapping[str, Any],
+    class_names: Sequence[str] = CLASS_NAMES,
+    exclude_labels: Sequence[int] | None = None,
+) -> str:
+    """The per-class table of :meth:`MapMetrics.compute <t4m.metrics.MapMetrics.compute>` or
+    :func:`evaluate_tours` results as CSV, fractions in [0, 1] (empty: NaN, a label without cells).
+
+    Columns ``label, class, excluded, iou, recall, precision`` and ``bf1`` where the results have boundary
+    F1 (whole floors); one row per label (``excluded`` 1: left out of the means), then a ``mean`` row
+    (mIoU, mRecall, mPrecision, mBF1). ``exclude_labels`` default: the results' own.
+    """
+    exclude = set(results.get("exclude_labels", ()) if exclude_labels is None else exclude_labels)
+    columns = [c for c in CSV_COLUMNS if c[2] in results]
+    buffer = io.StringIO()
+    writer = csv.writer(buffer, lineterminator="\n")
+    writer.writerow(["label", "class", "excluded", *(name for name, _, _ in columns)])
+    for label, name in enumerate(class_names):
+        values = [_csv_value(results[key][label]) for _, _, key in columns]
+        writer.writerow([label, name, int(label in exclude), *values])
+    writer.writerow(["", "mean", "", *(_csv_value(results[mean]) for _, mean, _ in columns)])
+    return buffer.getvalue()
+
+
+def write_metrics_csv(
+    output_dir: str | Path,
+    results: Mapping[str, Any],
+    class_names: Sequence[str] = CLASS_NAMES,
+    exclude_labels: Sequence[int] | None = None,
+) -> Path:
+    """Write :func:`format_metrics_csv` to ``{output_dir}/metrics.csv`` (atomically); returns the path."""
+    path = Path(output_dir) / CSV_FILE
+    atomic_write_text(path, format_metrics_csv(results, class_names, exclude_labels))
+    return path
 
 
 def flatten_floor_metrics(

@@ -139,8 +139,10 @@ def map_figure(pred: ArrayLike, target: ArrayLike, observed: ArrayLike, title: s
     panels = _panels(pred, target, observed)
     height, width = panels[0].shape[:2]
     panel_inches = 3.0
+    legend_inches = 0.24 * (len(PALETTE_ARRAY) + 1)  # the legend's rows, also beside wide (floor) maps
     figure = Figure(
-        figsize=(3 * panel_inches + 2.2, panel_inches * height / width + 0.9), layout="constrained"
+        figsize=(3 * panel_inches + 2.2, max(panel_inches * height / width + 0.9, legend_inches)),
+        layout="constrained",
     )
     axes = figure.subplots(1, 3)
     for ax, image, name in zip(axes, panels, ("prediction", "ground truth", "observed"), strict=True):
@@ -154,9 +156,16 @@ def map_figure(pred: ArrayLike, target: ArrayLike, observed: ArrayLike, title: s
 
 
 def save_map_panel(
-    path: str | Path, pred: ArrayLike, target: ArrayLike, observed: ArrayLike, title: str | None = None
+    path: str | Path,
+    pred: ArrayLike,
+    target: ArrayLike,
+    observed: ArrayLike,
+    title: str | None = None,
+    dpi: float = 100,
 ) -> Path:
-    """Write :func:`map_figure` as a PNG (Agg canvas, 100 dpi) to ``path``; parent folders are created.
+    """Write :func:`map_figure` as a PNG (Agg canvas) to ``path``; parent folders are created.
+
+    Args: as :func:`map_figure`; ``dpi``: pixels per inch (each panel is 3 inches wide).
 
     Returns:
         The path written.
@@ -164,7 +173,7 @@ def save_map_panel(
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     figure = map_figure(pred, target, observed, title=title)
-    figure.savefig(path, format="png", dpi=100)
+    figure.savefig(path, format="png", dpi=dpi)
     return path
 
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import csv
 import json
 import math
 from pathlib import Path
@@ -14,6 +15,7 @@ from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf, open_dict
 
 from t4m.cli.evaluate import evaluate, use_whole_floor
+from t4m.constants import CLASS_NAMES
 from t4m.data.tours import WholeFloorTours
 from t4m.evaluation import evaluate_tours, predict_tour, resolve_device
 from t4m.metrics import BoundaryF1, MapMetrics
@@ -124,6 +126,19 @@ def test_whole_floor_eval_end_to_end(tiny_ckpt: Path, floor_root: Path, tmp_path
     assert float(results["miou"]) == pytest.approx(np.nanmean(np.delete(iou, 5)))
     markdown = (out / "metrics.md").read_text()
     assert "fireplace *" in markdown and "## Boundary F1" in markdown and "| scene1_0" in markdown
+    with (out / "metrics.csv").open() as f:
+        rows = {row["class"]: row for row in csv.DictReader(f)}
+    assert list(rows) == [*CLASS_NAMES, "mean"]
+    assert rows["fireplace"]["excluded"] == "1" and rows["chair"]["excluded"] == "0"
+    assert rows["fireplace"]["iou"] == "" and rows["fireplace"]["bf1"] == ""  # excluded: NaN
+    for column, key in (("iou", "miou"), ("recall", "mrecall"), ("precision", "mprecision"), ("bf1", "mbf1")):
+        mean = float(rows["mean"][column] or "nan")  # an empty cell is NaN
+        assert mean == pytest.approx(stored[key], abs=1e-6, nan_ok=True), column
+    chair = float(rows["chair"]["bf1"] or "nan")
+    assert chair == pytest.approx(stored["bf1/chair"], abs=1e-6, nan_ok=True)
+    for env in ENVS:  # one picture per floor beside its predictions: prediction | ground truth | observed
+        picture = out / "semmap" / f"{env}.png"
+        assert picture.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and picture.stat().st_size > 1000
 
 
 def test_cfg_exclude_labels_override_the_data_module(

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import csv
 import json
 from pathlib import Path
 
@@ -12,6 +13,7 @@ from omegaconf import open_dict
 
 from t4m.cli.evaluate import evaluate
 from t4m.cli.train import train
+from t4m.constants import CLASS_NAMES
 from tests.conftest import CONFIG_DIR, tiny_overrides
 
 
@@ -52,6 +54,12 @@ def test_train_then_eval_from_checkpoint(tiny_world: Path, tmp_path: Path) -> No
     assert (eval_dir / "metrics.md").read_text().count("|") > 10
     stored = json.loads((eval_dir / "metrics.json").read_text())
     assert stored["acc"] == pytest.approx(float(results["acc"]))
+    with (eval_dir / "metrics.csv").open() as f:
+        rows = list(csv.DictReader(f))
+    assert list(rows[0]) == ["label", "class", "excluded", "iou", "recall", "precision"]  # no BF1 on crops
+    assert [row["class"] for row in rows] == [*CLASS_NAMES, "mean"]
+    assert float(rows[-1]["iou"]) == pytest.approx(stored["miou"], abs=1e-6)
+    assert all(row["iou"] == "" or 0.0 <= float(row["iou"]) <= 1.0 for row in rows)
 
 
 def test_eval_missing_checkpoint_names_path(tmp_path: Path) -> None:
@@ -64,7 +72,10 @@ def test_eval_rejects_foreign_checkpoint(tmp_path: Path) -> None:
     path = tmp_path / "foreign.pth"
     torch.save({"model_state": {}}, path)
     cfg = _compose("eval", [f"ckpt_path={path}", f"paths.output_dir={tmp_path}"])
-    with open_dict(cfg), pytest.raises(ValueError, match="not a t4m-train checkpoint"):
+    with (
+        open_dict(cfg),
+        pytest.raises(ValueError, match=r"published Trans4Map/SMNet checkpoint.*t4m-convert"),
+    ):
         evaluate(cfg)
 
 

@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import json
 import logging
+import os
+import shutil
 import signal
 from pathlib import Path
 from typing import Any
@@ -24,6 +26,8 @@ from omegaconf import DictConfig, OmegaConf
 from rich.console import Console
 
 from t4m.cli.config import build_trainer, config_dir, configure_host, instantiate_group
+from t4m.cli.errors import one_line_errors, run_hydra_command
+from t4m.cli.help import register_help_resolver
 from t4m.compat.formats import read_t4m_checkpoint
 from t4m.constants import CLASS_NAMES
 from t4m.evaluation import evaluate_tours, flatten_floor_metrics, floor_tours, has_whole_floor
@@ -259,14 +263,50 @@ def report(
     console.print(f"metrics: {output_dir / METRICS_FILE}")
 
 
+HYDRA_OUTPUT = ".hydra"
+"""Hydra's own folder in every run folder (the composed config, its overrides)."""
+
+
+def remove_empty_run(cfg: DictConfig) -> bool:
+    """After a failed run: delete its run folder if Hydra made it and it holds nothing but Hydra's
+    ``.hydra/`` and the job's log; returns whether it did.
+
+    Kept: folders with anything else (checkpoints, maps, logger files), a resumed run's (``ckpt_path``
+    set), a ``paths.output_dir`` other than the Hydra run folder, and every folder on DDP ranks other
+    than 0.
+    """
+    if not HydraConfig.initialized() or cfg.get("ckpt_path") is not None:
+        return False
+    if int(os.environ.get("LOCAL_RANK", 0)) != 0 or int(os.environ.get("NODE_RANK", 0)) != 0:
+        return False
+    hydra_cfg = HydraConfig.get()
+    folder = Path(hydra_cfg.runtime.output_dir)
+    if not folder.is_dir() or folder.resolve() != Path(cfg.paths.output_dir).resolve():
+        return False
+    log_file = f"{hydra_cfg.job.name}.log"
+    if any(entry.name not in (HYDRA_OUTPUT, log_file) for entry in folder.iterdir()):
+        return False
+    hydra_dir = folder / HYDRA_OUTPUT
+    if hydra_dir.is_dir() and any(not entry.is_file() for entry in hydra_dir.iterdir()):
+        return False
+    shutil.rmtree(folder, ignore_errors=True)
+    return True
+
+
 @hydra.main(version_base="1.3", config_path=config_dir(), config_name="train")
+@one_line_errors
 def _main(cfg: DictConfig) -> float | None:
-    results = train(cfg)
+    try:
+        results = train(cfg)
+    except Exception:
+        remove_empty_run(cfg)
+        raise
     return float(results["miou"]) if results else None
 
 
 def main() -> None:
-    _main()
+    register_help_resolver()
+    run_hydra_command("t4m-train", _main)
 
 
 if __name__ == "__main__":

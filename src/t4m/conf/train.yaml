@@ -21,3 +21,24 @@ test_data: null      # the test's data config (null: data), e.g. Replica for Tab
 test_chunk_frames: 20   # whole-floor test: frames encoded at a time
 table_row: null      # the paper-table row this run is (set by conf/row/*); t4m-tables places runs by it
 weights_from: null   # a finished multirun of the same table rows: test that row's checkpoint instead of training
+
+hydra:
+  help:
+    app_name: t4m-train
+    header: |-
+      t4m-train: train a mapper end to end, then (test=true) test it; the run folder gets checkpoints/,
+      maps/latest.png (prediction | ground truth | observed of a val crop) and metrics.json.
+      Default: MiT-B0 + BAM on the embedded tiny world, on the CPU.
+      Usage: t4m-train [group=option ...] [key=value ...]   (-m: a sweep over comma-separated values)
+      Resume: ckpt_path=RUN/checkpoints/last.ckpt; evaluate: t4m-eval ckpt_path=RUN/checkpoints/last.ckpt
+    footer: |-
+      Hydra's own options: t4m-train --hydra-help
+    template: |-
+      ${hydra.help.header}
+
+      == Config groups (group=option) ==
+      ${t4m_groups:data,model,model/backbone,model/memory,model/optim,model/pretrain,trainer,logger,callbacks,experiment,debug,hydra/launcher}
+
+      == Config (override any key: key=value) ==
+      $CONFIG
+      ${hydra.help.footer}
