@@ -25,7 +25,7 @@ from t4m.training.precision import (
 
 CONFIG_DIR_ENV = "T4M_CONFIG_DIR"
 PACKAGED_CONFIG_DIR = Path(__file__).resolve().parents[1] / "conf"
-"""t4m's Hydra configs, shipped inside the package (``t4m/conf``; ``conf`` at the checkout's root links here)."""
+"""t4m's Hydra configs, shipped in the package (``t4m/conf``; a checkout's ``conf`` links here)."""
 
 log = logging.getLogger(__name__)
 
