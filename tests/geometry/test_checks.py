@@ -18,6 +18,7 @@ from t4m.geometry import (
     depth_to_world_points,
     smnet_intrinsics,
 )
+from t4m.geometry.checks import checks_values, set_debug_checks
 
 
 def test_check_shape_returns_named_sizes() -> None:
@@ -121,3 +122,17 @@ def test_tiny_rounding_is_accepted_and_projection_refuses_a_scaled_pose() -> Non
     depth = torch.ones(2, 3, 4, 5)
     with pytest.raises(ValueError, match=r"pose\[0, 1\]"):
         depth_to_world_points(depth, smnet_intrinsics(4, 5), pose)
+
+
+def test_value_checks_run_off_the_cpu_only_in_debug_mode():
+    # on an asynchronous device a value check waits for all queued work: shapes only, unless debugging
+    lazy = torch.full((1, 1, 2, 2), float("nan"), device="meta")
+    assert checks_values(torch.zeros(1)) and not checks_values(lazy)
+    assert check_depth(lazy) is lazy and check_rigid_pose(2 * torch.eye(4, device="meta")).is_meta
+    with pytest.raises(ValueError, match="NaN"):
+        check_depth(torch.full((2,), float("nan")))
+    try:
+        set_debug_checks(True)
+        assert checks_values(lazy)
+    finally:
+        set_debug_checks(False)

@@ -135,3 +135,19 @@ def test_input_errors(model):
         model(**{**frames, "depth": frames["depth"][..., :40]})
     with pytest.raises(ValueError, match="indices must have shape"):
         model(**frames, indices=torch.full((2, 3, 10), -1, dtype=torch.long))
+
+
+def test_the_geometry_is_done_before_the_frames_are_encoded(model, monkeypatch):
+    # its reads of values on the host (the entries' counts) then never wait for the encoder's queued work
+    calls = []
+    observe, encoder_forward = model.memory.observe, model.encoder.forward
+    monkeypatch.setattr(model.memory, "observe", lambda *a: calls.append("observe") or observe(*a))
+    monkeypatch.setattr(model.encoder, "forward", lambda *a: calls.append("encode") or encoder_forward(*a))
+    frames = make_frames(1, 2)
+    with torch.no_grad():
+        out = model(**frames)
+        geometry = (frames["depth"], frames["intrinsics"], frames["pose"], frames["world_shift"])
+        indices = project_to_map(*geometry, MAP, RESOLUTION).indices
+        expected = model.memory(model.encode(frames["rgb"]), indices, IMAGE, MAP)
+    assert calls[:2] == ["observe", "encode"]
+    assert torch.equal(out.logits, model.decoder(expected))

@@ -2,11 +2,16 @@
 
 Reusable by every part of t4m. Shape patterns are sequences of ints (fixed sizes) and strings (named
 sizes such as ``"B"`` or ``"T"``, any value); a leading ``"..."`` matches any number of leading dimensions.
+Shape checks are free. Value checks (NaN depth, non-rigid poses, out-of-range indices) read tensor values
+on the host: on the CPU they always run, on an asynchronous device (CUDA) each would wait for all the work
+queued before it, so there they run only in debug mode (:func:`set_debug_checks`, or
+``T4M_DEBUG_CHECKS=1`` in the environment); :func:`checks_values` says which.
 """
 
 from __future__ import annotations
 
 import math
+import os
 from collections.abc import Sequence
 from numbers import Integral
 
@@ -22,7 +27,25 @@ __all__ = [
     "check_rigid_pose",
     "check_shape",
     "check_tensor",
+    "checks_values",
+    "set_debug_checks",
 ]
+
+DEBUG_CHECKS_ENV = "T4M_DEBUG_CHECKS"
+"""Environment variable that turns debug mode on (any value but empty or 0): value checks on every device."""
+
+_debug = os.environ.get(DEBUG_CHECKS_ENV, "") not in ("", "0")
+
+
+def set_debug_checks(enabled: bool) -> None:
+    """Run value checks on every device (True) or on CPU tensors only (False, the default)."""
+    global _debug
+    _debug = bool(enabled)
+
+
+def checks_values(x: torch.Tensor) -> bool:
+    """Whether value checks run for ``x``: for CPU tensors always, elsewhere in debug mode only."""
+    return x.device.type == "cpu" or _debug
 
 
 def check_tensor(x: object, name: str) -> torch.Tensor:
@@ -81,7 +104,8 @@ def check_dim_match(symbol: str, name: str, size: int, ref_name: str, ref_size: 
 
 
 def check_depth(depth: torch.Tensor, name: str = "depth") -> torch.Tensor:
-    """Check that a depth tensor (any shape, metres) is floating point, finite and non-negative.
+    """Check that a depth tensor (any shape, metres) is floating point, finite and non-negative (the values
+    where :func:`checks_values`).
 
     Depth 0 marks a pixel without depth and is valid. Returns ``depth`` unchanged.
 
@@ -92,6 +116,8 @@ def check_depth(depth: torch.Tensor, name: str = "depth") -> torch.Tensor:
     check_tensor(depth, name)
     if not depth.is_floating_point():
         raise TypeError(f"{name} must be a floating-point tensor of metres, got dtype {depth.dtype}")
+    if not checks_values(depth):
+        return depth
     with torch.no_grad():
         n_nan = int(torch.isnan(depth).sum())
         n_inf = int(torch.isinf(depth).sum())
@@ -113,7 +139,7 @@ def check_intrinsics(intrinsics: torch.Tensor, batch_size: int | None = None) ->
         batch_size: the batch size ``B`` of the data it is used with, or None to skip that check.
 
     Raises:
-        ValueError: wrong shape or batch size, or non-finite entries.
+        ValueError: wrong shape or batch size, or non-finite entries (where :func:`checks_values`).
     """
     check_tensor(intrinsics, "intrinsics")
     if intrinsics.ndim == 2:
@@ -122,7 +148,7 @@ def check_intrinsics(intrinsics: torch.Tensor, batch_size: int | None = None) ->
     check_shape(intrinsics, ("B", 3, 3), "intrinsics", hint="pass (3, 3) or (B, 3, 3)")
     if batch_size is not None and intrinsics.shape[0] not in (1, batch_size):
         check_dim_match("B", "intrinsics", intrinsics.shape[0], "depth", batch_size)
-    if not bool(torch.isfinite(intrinsics).all()):
+    if checks_values(intrinsics) and not bool(torch.isfinite(intrinsics).all()):
         raise ValueError("intrinsics must be finite, got NaN or infinite entries")
     return intrinsics
 
@@ -136,13 +162,16 @@ def check_rigid_pose(
     pose: torch.Tensor, name: str = "pose", tolerance: float = RIGID_TOLERANCE
 ) -> torch.Tensor:
     """Check that every ``(..., 4, 4)`` matrix of ``pose`` is a rigid motion ``[[R, t], [0, 1]]`` with ``R`` a
-    rotation (orthonormal, det +1) to within ``tolerance``; return ``pose`` unchanged.
+    rotation (orthonormal, det +1) to within ``tolerance`` (where :func:`checks_values`); return ``pose``
+    unchanged.
 
     Raises:
         ValueError: a matrix is scaled, sheared, mirrored or has a bottom row other than ``(0, 0, 0, 1)``; the
             message names the first such frame by its index and counts the others.
     """
     check_shape(pose, ("...", 4, 4), name, hint="camera-to-world matrices")
+    if not checks_values(pose):
+        return pose
     with torch.no_grad():
         matrix = pose.detach().to(torch.float64)
         rotation = matrix[..., :3, :3]

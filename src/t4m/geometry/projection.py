@@ -34,6 +34,7 @@ from t4m.geometry.checks import (
     check_rigid_pose,
     check_shape,
     check_tensor,
+    checks_values,
 )
 
 __all__ = [
@@ -86,7 +87,7 @@ def _check_pose(pose: torch.Tensor, sizes: dict[str, int], ref_name: str) -> Non
     check_shape(pose, ("B", "T", 4, 4), "pose", hint="one camera-to-world 4x4 matrix per frame")
     check_dim_match("B", "pose", pose.shape[0], ref_name, sizes["B"])
     check_dim_match("T", "pose", pose.shape[1], ref_name, sizes["T"])
-    if not bool(torch.isfinite(pose).all()):
+    if checks_values(pose) and not bool(torch.isfinite(pose).all()):
         raise ValueError("pose must be finite, got NaN or infinite entries")
     check_rigid_pose(pose)
 

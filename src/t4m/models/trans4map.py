@@ -24,6 +24,7 @@ from t4m.models.decoder import MapDecoder
 from t4m.models.encoder import build_encoder
 from t4m.models.layout import match_gradient_strides
 from t4m.models.memory import build_memory
+from t4m.models.memory.sampling import ObservedEntries
 from t4m.models.memory.stream import MemoryChunk, stream_memory
 
 
@@ -37,6 +38,15 @@ class Trans4MapOutput(NamedTuple):
 
     logits: Tensor
     observed: Tensor
+
+
+class _Projected(NamedTuple):
+    """What :meth:`Trans4Map._project` finds of the geometry: indices (B, T, Hm * Wm), observed
+    (B, Hm, Wm) and the memory's observed entries (None for a memory without ``observe``)."""
+
+    indices: Tensor
+    observed: Tensor
+    entries: ObservedEntries | None
 
 
 class FrameEncoder(nn.Module):
@@ -154,7 +164,8 @@ class Trans4Map(FrameEncoder):
                 f"image sizes disagree: rgb frames are (H, W) = {(height, width)} but depth maps are "
                 f"{tuple(depth.shape[2:])}; pass depth at the RGB resolution"
             )
-        return self._map(self.encode(rgb, depth), depth, pose, intrinsics, world_shift, indices)
+        projected = self._project(depth, pose, intrinsics, world_shift, indices)
+        return self._map(self.encode(rgb, depth), projected, (height, width))
 
     def map_features(
         self,
@@ -178,18 +189,20 @@ class Trans4Map(FrameEncoder):
         """
         sizes = check_shape(features, ("B", "T", "C", "h", "w"), "features", hint="egocentric features")
         _check_geometry(depth, pose, world_shift, "features", sizes)
-        return self._map(features, depth, pose, intrinsics, world_shift, indices)
+        projected = self._project(depth, pose, intrinsics, world_shift, indices)
+        return self._map(features, projected, tuple(depth.shape[2:]))
 
-    def _map(
+    def _project(
         self,
-        features: Tensor,
         depth: Tensor,
         pose: Tensor,
         intrinsics: Tensor,
         world_shift: Tensor,
         indices: Tensor | None,
-    ) -> Trans4MapOutput:
-        """Shape-checked :meth:`forward` after the encoder: projection, memory, decoder."""
+    ) -> _Projected:
+        """Everything that depends on the geometry alone: winning pixels, observed cells and the memory's
+        observed entries. Run before the frames are encoded, so that its reads of values on the host (the
+        entries' counts) do not wait for the encoder's queued work."""
         batch, steps, height, width = depth.shape
         map_h, map_w = self.map_size
         if indices is None:
@@ -205,8 +218,15 @@ class Trans4Map(FrameEncoder):
                 f"{(map_h, map_w)}",
             )
             observed = (indices >= 0).any(dim=1).view(batch, map_h, map_w)
-        memory = self.memory(features, indices, (height, width), (map_h, map_w))
-        return Trans4MapOutput(logits=self.decoder(memory), observed=observed)
+        observe = getattr(self.memory, "observe", None)
+        entries = observe(indices, (height, width), (map_h, map_w)) if observe is not None else None
+        return _Projected(indices, observed, entries)
+
+    def _map(self, features: Tensor, projected: _Projected, image_size: tuple[int, int]) -> Trans4MapOutput:
+        """Memory and decoder of encoded ``features`` (B, T, C, h, w) on :meth:`_project`'s result."""
+        extra = {} if projected.entries is None else {"entries": projected.entries}
+        memory = self.memory(features, projected.indices, image_size, self.map_size, **extra)
+        return Trans4MapOutput(logits=self.decoder(memory), observed=projected.observed)
 
     @torch.no_grad()
     def infer_tour(

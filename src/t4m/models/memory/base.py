@@ -9,7 +9,7 @@ from torch import Tensor, nn
 
 from t4m.constants import EGO_CHANNELS, HIDDEN_SIZE
 from t4m.models.memory.cells import States
-from t4m.models.memory.sampling import gather_observed
+from t4m.models.memory.sampling import ObservedEntries, observed_entries, read_observed
 from t4m.models.memory.scan import Direction, scan
 
 SAVED_GATES_MIB: float | str = "auto"
@@ -51,10 +51,10 @@ def to_map(state: Tensor, batch: int, map_size: tuple[int, int]) -> Tensor:
 class AllocentricMemory(nn.Module, abc.ABC):
     """Base class: D masked recurrences (:meth:`directions`) over the observed cells, then :meth:`head`.
 
-    ``forward`` reads the features of the observed (batch, frame, cell) entries straight from the 1/4
-    feature maps (:func:`~t4m.models.memory.sampling.gather_observed`), runs the recurrences with the fast
-    scan (:func:`~t4m.models.memory.scan.scan`: zero initial state, only the cells observed at step t
-    update at step t), concatenates the directions' final memories (forward first) into
+    ``forward`` reads the features of the observed (batch, frame, cell) entries (:meth:`observe`) straight
+    from the 1/4 feature maps (:func:`~t4m.models.memory.sampling.read_observed`), runs the recurrences
+    with the fast scan (:func:`~t4m.models.memory.scan.scan`: zero initial state, only the cells observed
+    at step t update at step t), concatenates the directions' final memories (forward first) into
     (B, D * hidden_size, Hm, Wm) and applies the head. Subclasses create the parameters (with the
     published names) and set ``out_channels`` in :meth:`build`, and define :meth:`directions` and
     :meth:`head`; the registered memories take this constructor (the variants of a family differ by class
@@ -112,8 +112,22 @@ class AllocentricMemory(nn.Module, abc.ABC):
         """(B, D * hidden_size, Hm, Wm) concatenated memories -> (B, out_channels, Hm, Wm); identity here."""
         return memory
 
+    def observe(
+        self, indices: Tensor, image_size: tuple[int, int], map_size: tuple[int, int]
+    ) -> ObservedEntries:
+        """The observed entries of ``indices`` (:func:`~t4m.models.memory.sampling.observed_entries`): what
+        :meth:`forward` needs of the projection alone, found before the frames are encoded so that its waits
+        for values on the host do not wait for the encoder too."""
+        check_map_size(indices, map_size)
+        return observed_entries(indices, image_size)
+
     def forward(
-        self, features: Tensor, indices: Tensor, image_size: tuple[int, int], map_size: tuple[int, int]
+        self,
+        features: Tensor,
+        indices: Tensor,
+        image_size: tuple[int, int],
+        map_size: tuple[int, int],
+        entries: ObservedEntries | None = None,
     ) -> Tensor:
         """Accumulate egocentric features into the allocentric memory.
 
@@ -122,6 +136,7 @@ class AllocentricMemory(nn.Module, abc.ABC):
             indices: (B, T, Hm * Wm) long flat pixel index (v * W + u) of each cell's winning pixel, or -1.
             image_size: (H, W) of the frames the indices refer to, in pixels.
             map_size: (Hm, Wm) in cells.
+            entries: :meth:`observe` of the same indices, found earlier; None finds them here.
 
         Returns:
             (B, out_channels, Hm, Wm) memory; never-observed cells hold the head of the zero state.
@@ -132,7 +147,9 @@ class AllocentricMemory(nn.Module, abc.ABC):
                 f"features must have in_channels = {self.in_channels} channels (B, T, C, h, w), got shape "
                 f"{tuple(features.shape)}"
             )
-        observed = gather_observed(features, indices, image_size)
+        observed = read_observed(
+            features, observed_entries(indices, image_size) if entries is None else entries
+        )
         directions = self.directions()
         states = scan(
             directions,

@@ -18,6 +18,8 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor
 
+from t4m.geometry.checks import checks_values
+
 
 class ObservedFeatures(NamedTuple):
     """Features of the observed (batch, frame, cell) entries, grouped by frame.
@@ -94,8 +96,86 @@ def sample_pixels(features: Tensor, frames: Tensor, pixels: Tensor, image_size: 
     return F.embedding_bag(rows, table, per_sample_weights=weights, mode="sum")
 
 
+class ObservedEntries(NamedTuple):
+    """The observed (batch, frame, cell) entries of a projection, before any feature is read: what depends on
+    the winning pixels alone (it waits for their values on the host), so it can be found before the frames
+    are encoded.
+
+    Attributes:
+        frames: (K,) long, row ``b * T + t`` of the entry's frame in the (B * T) feature maps.
+        pixels: (K,) long, the winning pixel ``v * W + u`` of each entry.
+        cells: (K,) long, row of the entry in a flattened (B * Hm * Wm) map: ``b * Hm * Wm + cell``.
+        counts: T ints, number of entries of each frame (they sum to K).
+        image_size: (H, W) of the frames the pixels refer to.
+        batch_frames: (B, T) of the indices.
+    """
+
+    frames: Tensor
+    pixels: Tensor
+    cells: Tensor
+    counts: list[int]
+    image_size: tuple[int, int]
+    batch_frames: tuple[int, int]
+
+
+def observed_entries(indices: Tensor, image_size: tuple[int, int]) -> ObservedEntries:
+    """The observed entries of ``indices``, sorted by frame t, then batch item b, then cell.
+
+    Args:
+        indices: (B, T, Hm * Wm) long flat pixel index ``v * W + u`` of each cell's winning pixel, -1 where
+            the frame does not see the cell.
+        image_size: (H, W) of the frames, in pixels.
+
+    Raises:
+        ValueError: on a malformed shape, or pixel indices outside [-1, H * W) (a value check: on devices
+            other than the CPU only with :func:`t4m.geometry.checks.set_debug_checks`).
+        TypeError: if ``indices`` is not an integer tensor.
+    """
+    if indices.ndim != 3:
+        raise ValueError(f"indices must be (B, T, Hm * Wm), got shape {tuple(indices.shape)}")
+    if indices.dtype not in (torch.int64, torch.int32):
+        raise TypeError(f"indices must be an int64 or int32 tensor of pixel indices, got {indices.dtype}")
+    height, width = image_size
+    if indices.numel() > 0 and checks_values(indices):
+        low, high = (int(v) for v in torch.aminmax(indices))
+        if low < -1 or high >= height * width:
+            raise ValueError(
+                f"indices must be -1 or flat pixel indices in [0, {height * width}) for images of size "
+                f"{(height, width)}, got values in [{low}, {high}]"
+            )
+    batch, steps, num_cells = indices.shape
+    indices = indices.long()
+    t, b, cell = torch.nonzero(indices.transpose(0, 1) >= 0, as_tuple=True)
+    counts = torch.bincount(t, minlength=steps).tolist()
+    return ObservedEntries(
+        b * steps + t, indices[b, t, cell], b * num_cells + cell, counts, (height, width), (batch, steps)
+    )
+
+
+def read_observed(features: Tensor, entries: ObservedEntries) -> ObservedFeatures:
+    """Read the egocentric feature of every entry of :func:`observed_entries` at its winning pixel.
+
+    Args:
+        features: (B, T, C, h, w) egocentric feature maps (typically h = ceil(H / 4), w = ceil(W / 4)) of the
+            frames the entries were found for.
+
+    Raises:
+        ValueError: if ``features`` is not (B, T, C, h, w) with the entries' B and T.
+    """
+    if features.ndim != 5:
+        raise ValueError(f"features must be (B, T, C, h, w), got shape {tuple(features.shape)}")
+    if tuple(features.shape[:2]) != entries.batch_frames:
+        raise ValueError(
+            f"indices (B, T) = {entries.batch_frames} must match features (B, T) = "
+            f"{tuple(features.shape[:2])}"
+        )
+    values = sample_pixels(features.flatten(0, 1), entries.frames, entries.pixels, entries.image_size)
+    return ObservedFeatures(values=values, cells=entries.cells, counts=entries.counts)
+
+
 def gather_observed(features: Tensor, indices: Tensor, image_size: tuple[int, int]) -> ObservedFeatures:
-    """Read the egocentric feature of every observed (batch, frame, cell) entry at its winning pixel.
+    """Read the egocentric feature of every observed (batch, frame, cell) entry at its winning pixel:
+    :func:`read_observed` of :func:`observed_entries`.
 
     Args:
         features: (B, T, C, h, w) egocentric feature maps (typically h = ceil(H / 4), w = ceil(W / 4)).
@@ -110,28 +190,4 @@ def gather_observed(features: Tensor, indices: Tensor, image_size: tuple[int, in
         ValueError: on malformed shapes or pixel indices outside [-1, H * W).
         TypeError: if ``indices`` is not an integer tensor.
     """
-    if features.ndim != 5:
-        raise ValueError(f"features must be (B, T, C, h, w), got shape {tuple(features.shape)}")
-    if indices.ndim != 3:
-        raise ValueError(f"indices must be (B, T, Hm * Wm), got shape {tuple(indices.shape)}")
-    if indices.dtype not in (torch.int64, torch.int32):
-        raise TypeError(f"indices must be an int64 or int32 tensor of pixel indices, got {indices.dtype}")
-    batch, steps = features.shape[:2]
-    if tuple(indices.shape[:2]) != (batch, steps):
-        raise ValueError(
-            f"indices (B, T) = {tuple(indices.shape[:2])} must match features (B, T) = {(batch, steps)}"
-        )
-    height, width = image_size
-    if indices.numel() > 0:
-        low, high = (int(v) for v in torch.aminmax(indices))
-        if low < -1 or high >= height * width:
-            raise ValueError(
-                f"indices must be -1 or flat pixel indices in [0, {height * width}) for images of size "
-                f"{(height, width)}, got values in [{low}, {high}]"
-            )
-    num_cells = indices.shape[2]
-    indices = indices.long()
-    t, b, cell = torch.nonzero(indices.transpose(0, 1) >= 0, as_tuple=True)
-    values = sample_pixels(features.flatten(0, 1), b * steps + t, indices[b, t, cell], image_size)
-    counts = torch.bincount(t, minlength=steps).tolist()
-    return ObservedFeatures(values=values, cells=b * num_cells + cell, counts=counts)
+    return read_observed(features, observed_entries(indices, image_size))
