@@ -8,7 +8,8 @@ Backbones are the config names of ``conf/model/backbone`` (the encoders training
 Runs on CUDA when available (peak memory from ``torch.cuda.max_memory_allocated``), else on the CPU (peak
 memory: the growth of the process's maximum resident set size during the timed runs, a rough figure).
 Forward passes run under ``torch.inference_mode``. Prints a Markdown table, then one JSON line
-``{"device": ..., "batch": ..., "height": ..., "width": ..., "results": {name: {...}}}``.
+``{"device": ..., "batch": ..., "height": ..., "width": ..., "results": {name: {...}}}`` beside the run's
+record (benchmark, date, machine, command: ``benchmarks/_record.py``).
 """
 
 from __future__ import annotations
