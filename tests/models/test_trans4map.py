@@ -151,3 +151,21 @@ def test_the_geometry_is_done_before_the_frames_are_encoded(model, monkeypatch):
         expected = model.memory(model.encode(frames["rgb"]), indices, IMAGE, MAP)
     assert calls[:2] == ["observe", "encode"]
     assert torch.equal(out.logits, model.decoder(expected))
+
+
+def test_a_training_step_runs_with_deterministic_algorithms_on_the_cpu():
+    # trainer.deterministic=true keeps its meaning on the CPU (on CUDA it becomes "warn": the bilinear
+    # upsampling's backward has no deterministic CUDA kernel)
+    frames = make_frames(1, 2)
+    grads = []
+    before = torch.are_deterministic_algorithms_enabled()
+    torch.use_deterministic_algorithms(True)
+    try:
+        for _ in range(2):
+            torch.manual_seed(0)
+            net = build_trans4map("mit_b0", "bam", map_size=MAP, resolution=RESOLUTION)
+            net(**frames).logits.square().mean().backward()
+            grads.append(first_conv(net).weight.grad)
+    finally:
+        torch.use_deterministic_algorithms(before)
+    assert torch.equal(*grads)
