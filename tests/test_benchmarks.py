@@ -166,3 +166,8 @@ def test_docs_benchmarks_is_generated_from_the_committed_records(tmp_path: Path)
     assert proc.returncode == 0, proc.stderr[-3000:]
     expected = (tmp_path / "benchmarks.md").read_text()
     assert (REPO / "docs" / "benchmarks.md").read_text() == expected, "rerun: python benchmarks/report.py"
+
+
+def test_gpu_check_says_there_is_no_cuda_and_exits_0(tmp_path: Path) -> None:
+    line = run_benchmark("gpu_check.py", [], tmp_path, env={"CUDA_VISIBLE_DEVICES": ""})
+    assert line["benchmark"] == "gpu_check" and line["cuda"] is False and "no CUDA" in line["note_no_cuda"]
