@@ -4,10 +4,13 @@ from __future__ import annotations
 
 import json
 import warnings
+from collections.abc import Mapping
 from pathlib import Path
+from typing import Any
 
 import lightning as L
 
+from t4m.data.augment import augment_batch, build_augment
 from t4m.data.checks import MAXH_PREFIX, TOURS_DIR, check_dataset
 from t4m.data.features import FeatureCrops
 from t4m.data.loading import CropLoader, EpochSampler, ShardSampler, SkipUnreadable, run_seed
@@ -32,6 +35,8 @@ class CropsDataModule(L.LightningDataModule):
             them, the crops whose files have problems; a crop that still fails to read during an epoch
             (corrupted after the check) is skipped too and counted in the epoch's log
             (``data/skipped_crops``). By default a bad crop raises, naming its file, when it is read.
+        augment: photometric training augmentation (``data.augment``, see :mod:`t4m.data.augment`), applied
+            on the device in :meth:`on_after_batch_transfer`, to training batches only; None: none.
 
     The train loader resumes mid-epoch from a checkpoint and draws epoch ``e``'s order from the run's seed
     plus ``e`` (:class:`t4m.data.loading.CropLoader`, :class:`~t4m.data.loading.EpochSampler`).
@@ -46,6 +51,7 @@ class CropsDataModule(L.LightningDataModule):
         map_size: tuple[int, int] = (250, 250),
         resolution: float = 0.02,
         skip_bad: bool = False,
+        augment: Mapping[str, Any] | None = None,
     ) -> None:
         super().__init__()
         self.root = Path(root)
@@ -55,6 +61,7 @@ class CropsDataModule(L.LightningDataModule):
         self.map_size = tuple(map_size)
         self.resolution = resolution
         self.skip_bad = skip_bad
+        self.augment = build_augment(augment)
         self.skipped: dict[str, list[str]] = {}
         self.datasets: dict[str, SMNetCrops] = {}
         self.stored_features: dict[str, dict[str, Path]] = {}
@@ -172,6 +179,16 @@ class CropsDataModule(L.LightningDataModule):
 
     def test_dataloader(self) -> CropLoader:
         return self.loader("test", shuffle=False)
+
+    def on_after_batch_transfer(self, batch: dict[str, Any], dataloader_idx: int) -> dict[str, Any]:
+        """Photometric augmentation of training batches, on the device they were moved to."""
+        trainer = self.trainer
+        # batches of stored features (the two-stage pipeline) have no rgb left to augment; a batch whose
+        # crops were all skipped (data.skip_bad) is None, or an EmptyBatch under DDP
+        augmentable = isinstance(batch, dict) and "rgb" in batch
+        if augmentable and self.augment is not None and trainer is not None and trainer.training:
+            return augment_batch(self.augment, batch)
+        return batch
 
 
 class SyntheticWorldDataModule(CropsDataModule):

@@ -35,7 +35,6 @@ import torch
 
 from t4m.compat.maxh import published_indices_to_pixels
 from t4m.constants import CEILING_MARGIN, FIREPLACE
-from t4m.data.augment import augment_batch, build_augment
 from t4m.data.datamodule import CropsDataModule
 from t4m.data.reference import (
     FLOOR_INFO_FILE,
@@ -280,11 +279,11 @@ class Matterport3DDataModule(CropsDataModule):
             map_size=tuple(int(s) for s in map_size),
             resolution=resolution,
             skip_bad=skip_bad,
+            augment=augment,
         )
         self.projection = projection
         self.exclude_labels = tuple(int(label) for label in exclude_labels)
         self.ceiling_margin = float(ceiling_margin)
-        self.augment = build_augment(augment)
 
     # -- scenes and crops ----------------------------------------------------------------------------
 
@@ -336,18 +335,6 @@ class Matterport3DDataModule(CropsDataModule):
             map_size=self.map_size,
             ceiling_margin=self.ceiling_margin,
         )
-
-    # -- augmentation -------------------------------------------------------------------------------
-
-    def on_after_batch_transfer(self, batch: dict[str, Any], dataloader_idx: int) -> dict[str, Any]:
-        """Photometric augmentation of training batches, on the device they were moved to."""
-        trainer = self.trainer
-        # batches of stored features (the two-stage pipeline) have no rgb left to augment; a batch whose
-        # crops were all skipped (data.skip_bad) is None
-        augmentable = batch is not None and "rgb" in batch
-        if augmentable and self.augment is not None and trainer is not None and trainer.training:
-            return augment_batch(self.augment, batch)
-        return batch
 
 
 class Matterport3DFixtureDataModule(Matterport3DDataModule):

@@ -3,6 +3,10 @@
 # smnet_training_data_maxHIndices_{train,val}/, and for the whole-floor test split tours/, semmap/,
 # observed_masks/ (envs_splits.json / semmap_GT_info.json: the root's, else the package copies).
 # Frames are 480x640 (SMNet's intrinsics preset); crops 250x250 cells of 2 cm. Check with `t4m-data check`.
+defaults:
+  - augment: photometric   # data.augment: off unless data.augment.enabled=true (data/augment/)
+  - _self_
+
 _target_: t4m.data.mp3d.Matterport3DDataModule
 root: ${paths.data_dir}/mp3d
 frames: 4                 # leading frames per crop: 4 (the published default) or 20 (all of them)
@@ -13,11 +17,3 @@ map_size: [250, 250]
 resolution: 0.02
 exclude_labels: []        # every label counts in the Matterport3D means
 skip_bad: false           # true: leave out (and count) crops whose files fail `t4m-data check`
-# Photometric training augmentation on the device (kornia; never in val/test, geometry untouched).
-# Off: the published recipe trains without it. data.augment.enabled=true turns it on.
-augment:
-  enabled: false
-  same_on_sequence: true  # one colour / blur draw per crop, shared by its frames
-  color_jitter: {p: 0.8, brightness: 0.25, contrast: 0.25, saturation: 0.25, hue: 0.02}
-  blur: {p: 0.2, kernel_size: 5, sigma: [0.1, 1.2]}
-  noise: {p: 0.2, std: 0.02}

@@ -1,4 +1,8 @@
 # The embedded world at the paper's size: 20 frames of 480x640 into 250x250 cells of 2 cm.
+defaults:
+  - augment: photometric   # data.augment: off unless data.augment.enabled=true (data/augment/)
+  - _self_
+
 _target_: t4m.data.datamodule.SyntheticWorldDataModule
 root: ${paths.data_dir}/synthetic_paper
 preset: paper

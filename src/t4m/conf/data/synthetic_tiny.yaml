@@ -1,4 +1,8 @@
 # The embedded procedurally generated world, CPU-sized: 4 frames of 96x128 into 100x100 cells of 5 cm.
+defaults:
+  - augment: photometric   # data.augment: off unless data.augment.enabled=true (data/augment/)
+  - _self_
+
 _target_: t4m.data.datamodule.SyntheticWorldDataModule
 root: ${paths.data_dir}/synthetic_tiny
 preset: tiny
