@@ -83,7 +83,10 @@ def code_version() -> str | None:
     """The checkout's commit (``+ local changes`` when tracked files differ from it); None outside git."""
 
     def git(*args: str) -> str | None:
-        done = subprocess.run(["git", *args], cwd=HERE, capture_output=True, text=True, check=False)
+        try:
+            done = subprocess.run(["git", *args], cwd=HERE, capture_output=True, text=True, check=False)
+        except OSError:  # no git installed
+            return None
         return done.stdout.strip() if done.returncode == 0 else None
 
     commit = git("rev-parse", "--short", "HEAD")

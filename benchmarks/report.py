@@ -150,11 +150,12 @@ benchmark under `benchmarks/` prints a table and, last, one JSON line: which ben
 machine, the command, the commit and every figure. `--record` appends that line to `benchmarks/results.jsonl`
 (`--record FILE`: another file), `--note TEXT` keeps a remark with it; then rerun `report.py`.
 
-Records from before the JSON lines carried their machine were taken from the project's earlier notes: their
-machine is named as the notes named it (2-core virtual machines: an Intel Xeon with AMX, an AMD EPYC Zen 4
-with AVX512-BF16 and no AMX, an AMD EPYC Zen 3 with AVX2 only), their date is the day the figure first
-appeared, and `code` says which state of the code ran. The virtual machines' speed moved by 2-4x within an
-hour: compare the figures of one record (the modes of one run, which take turns) rather than records.
+A recorded machine's load average says how busy it was as the run ended. Records dated by the day only come
+from the README's measurement notes of the time: their machine is named as the notes named it (2-core
+virtual machines: an Intel Xeon with AMX, an AMD EPYC Zen 4 with AVX512-BF16 and no AMX, an AMD EPYC Zen 3
+with AVX2 only), their date is the day the figure first appeared there, and `code` says which state of the
+code ran. The virtual machines' speed moved by 2-4x within an hour: compare the figures of one record (the
+modes of one run, which take turns) rather than records.
 """
 
 
