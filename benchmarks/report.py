@@ -124,6 +124,15 @@ SECTIONS = {
         "on random blob maps; the run stops if the two disagree in any count or score.",
         "OMP_NUM_THREADS=1 python benchmarks/bench_bf1.py      # 250 x 250 and 1000 x 1000 maps",
     ),
+    "gpu_check": Section(
+        "A CUDA machine's checks: `gpu_check.py`",
+        "What a CUDA machine has to show before t4m trains on it: the memory's forward + backward on the GPU "
+        "against the CPU (float32 with TF32 off, and under bf16 autocast), a 2-GPU DDP step in which one "
+        "process observes no cell, and `bench_memory.py` / `bench_train_step.py` in float32, bf16-mixed and "
+        "with TF32 matrix products; `ok` says whether every check passed.",
+        "python benchmarks/gpu_check.py --record               # T = 4 benchmarks\n"
+        "python benchmarks/gpu_check.py --paper --record       # the benchmarks at the paper's size",
+    ),
     "smoke": Section(
         "The paper tables at smoke size: `debug=smoke`",
         "Every row of a paper table in minutes on a CPU: the Matterport3D-like fixture (written on first "
