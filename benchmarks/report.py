@@ -108,7 +108,7 @@ SECTIONS = {
         "files need. On a busy machine the wall clock measures the share of the cores the benchmark got; "
         "`idle_fps_estimate` (cores / CPU seconds per frame) what the cores give when idle.",
         "python benchmarks/bench_render.py                     # 480 x 640, 3 levels, 5 cm triangles\n"
-        "python benchmarks/bench_render.py --levels 1 --repeats 1   # a smaller house, as recorded here",
+        "python benchmarks/bench_render.py --levels 1 --repeats 1   # a smaller house",
     ),
     "bench_backbones": Section(
         "Backbones: `bench_backbones.py`",
@@ -116,7 +116,7 @@ SECTIONS = {
         "`torch.inference_mode`), on CUDA when present, else on the CPU (peak memory: the growth of the "
         "process's resident set, a rough figure).",
         "python benchmarks/bench_backbones.py                  # 480 x 640\n"
-        "python benchmarks/bench_backbones.py --quick          # 1 frame of 120 x 160, as recorded here",
+        "python benchmarks/bench_backbones.py --quick          # 1 frame of 120 x 160",
     ),
     "bench_bf1": Section(
         "Boundary F1: `bench_bf1.py`",
