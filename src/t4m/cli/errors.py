@@ -43,7 +43,8 @@ F = TypeVar("F", bound=Callable[..., Any])
 
 
 class UsageError(ValueError):
-    """A command line the command cannot run (exit status 2); the message is printed as it is."""
+    """A command line the command cannot run (exit status 2); printed after ``PROG: error:`` unless the
+    message starts with the command's name."""
 
 
 class _Reported(BaseException):
@@ -132,6 +133,7 @@ def run_hydra_command(prog: str, hydra_main: Callable[[], Any]) -> None:
     if _full_error_asked():
         hydra_main()
         return
+    before = {name: os.environ.get(name) for name in (FULL_ERROR_ENV, _FORCED)}
     os.environ[FULL_ERROR_ENV] = os.environ[_FORCED] = "1"  # Hydra re-raises composition errors to us
     try:
         hydra_main()
@@ -140,8 +142,11 @@ def run_hydra_command(prog: str, hydra_main: Callable[[], Any]) -> None:
     except USER_ERRORS as err:
         _exit(prog, err)
     finally:
-        os.environ.pop(FULL_ERROR_ENV, None)
-        os.environ.pop(_FORCED, None)
+        for name, value in before.items():
+            if value is None:
+                os.environ.pop(name, None)
+            else:
+                os.environ[name] = value
 
 
 def _exit(prog: str, error: BaseException) -> None:
