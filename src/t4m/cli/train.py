@@ -265,6 +265,8 @@ def report(
 
 HYDRA_OUTPUT = ".hydra"
 """Hydra's own folder in every run folder (the composed config, its overrides)."""
+RANK_VARIABLES = ("RANK", "LOCAL_RANK", "NODE_RANK", "SLURM_PROCID")
+"""Where torch, Lightning and SLURM give a process its rank: only rank 0 removes an empty run folder."""
 
 
 def remove_empty_run(cfg: DictConfig) -> bool:
@@ -277,7 +279,7 @@ def remove_empty_run(cfg: DictConfig) -> bool:
     """
     if not HydraConfig.initialized() or cfg.get("ckpt_path") is not None:
         return False
-    if int(os.environ.get("LOCAL_RANK", 0)) != 0 or int(os.environ.get("NODE_RANK", 0)) != 0:
+    if any(int(os.environ.get(name, 0)) != 0 for name in RANK_VARIABLES):
         return False
     hydra_cfg = HydraConfig.get()
     folder = Path(hydra_cfg.runtime.output_dir)
