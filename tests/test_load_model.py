@@ -35,7 +35,8 @@ def _save_run(folder: Path, overrides: list[str] = ()) -> tuple[Path, torch.nn.M
     task = hydra.utils.instantiate(cfg.model)
     config = OmegaConf.to_container(cfg, resolve=True)
     # a backbone weight file of the machine that trained it: the checkpoint holds every weight anyway
-    config["model"]["backbone"]["pretrained"] = str(folder / "absent" / "mit_b0.pth")
+    if config["model"].get("backbone"):
+        config["model"]["backbone"]["pretrained"] = str(folder / "absent" / "mit_b0.pth")
     path = folder / "checkpoints" / "last.ckpt"
     path.parent.mkdir(parents=True)
     torch.save({"state_dict": task.state_dict(), CONFIG_KEY: config, "epoch": 1}, path)
@@ -84,3 +85,19 @@ def test_load_model_errors(tmp_path: Path) -> None:
     )
     with pytest.raises(ValueError, match=r"t4m\.compat\.load_published_model.*t4m-convert"):
         t4m.load_model(published)
+
+
+def test_load_model_of_a_two_stage_pipeline(tmp_path: Path) -> None:
+    """``model=seg_gt_proj`` (nothing learned): its net maps a dict of frames, as the docstring says."""
+    from t4m.models.pipelines import LabelProjection
+
+    path, _ = _save_run(tmp_path, ["model=seg_gt_proj"])
+    model = t4m.load_model(path)
+    assert isinstance(model, LabelProjection) and not model.training
+    rgb, depth, pose, intrinsics, world_shift = _frames()
+    semantic = torch.full(depth.shape, 3, dtype=torch.long)
+    frames = {"rgb": rgb, "depth": depth, "pose": pose, "semantic": semantic}
+    with torch.no_grad():
+        out = model(frames, intrinsics, world_shift)
+    assert out.logits.shape == (1, 13, *MAP) and out.observed.any()
+    assert (out.logits.argmax(1)[out.observed] == 3).all()
