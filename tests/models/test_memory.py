@@ -521,3 +521,16 @@ def test_bf16_autocast_without_native_bf16_keeps_float32_products(monkeypatch):
         got = scan(memory.directions(), observed, rows)
     for a, b in zip(got, expected, strict=True):
         torch.testing.assert_close(a, b, rtol=0, atol=0)
+
+
+@pytest.mark.parametrize("checkpoint", [False, True])
+def test_a_plan_found_before_the_features_gives_the_same_memory(checkpoint):
+    features, indices, image_size, map_size = make_inputs(seed=41)
+    features.requires_grad_(True)
+    torch.manual_seed(0)
+    memory = build_memory("bam", in_channels=5, hidden_size=8, checkpoint=checkpoint).double()
+    results = []
+    for plan in (None, memory.observe(indices, image_size, map_size)):
+        out = memory(features, indices, image_size, map_size, plan=plan)
+        results.append((out, *torch.autograd.grad(out.square().sum(), [features, *memory.parameters()])))
+    assert all(torch.equal(a, b) for a, b in zip(*results, strict=True))

@@ -24,7 +24,7 @@ from t4m.models.decoder import MapDecoder
 from t4m.models.encoder import build_encoder
 from t4m.models.layout import match_gradient_strides
 from t4m.models.memory import build_memory
-from t4m.models.memory.sampling import ObservedEntries
+from t4m.models.memory.base import MemoryPlan
 from t4m.models.memory.stream import MemoryChunk, stream_memory
 
 
@@ -42,11 +42,12 @@ class Trans4MapOutput(NamedTuple):
 
 class _Projected(NamedTuple):
     """What :meth:`Trans4Map._project` finds of the geometry: indices (B, T, Hm * Wm), observed
-    (B, Hm, Wm) and the memory's observed entries (None for a memory without ``observe``)."""
+    (B, Hm, Wm) and the memory's plan (its observed entries and step rows; None for a memory without
+    ``observe``)."""
 
     indices: Tensor
     observed: Tensor
-    entries: ObservedEntries | None
+    plan: MemoryPlan | None
 
 
 class FrameEncoder(nn.Module):
@@ -201,8 +202,8 @@ class Trans4Map(FrameEncoder):
         indices: Tensor | None,
     ) -> _Projected:
         """Everything that depends on the geometry alone: winning pixels, observed cells and the memory's
-        observed entries. Run before the frames are encoded, so that its reads of values on the host (the
-        entries' counts) do not wait for the encoder's queued work."""
+        plan. Run before the frames are encoded, so that its reads of values on the host (the entries'
+        counts, the steps' row counts) do not wait for the encoder's queued work."""
         batch, steps, height, width = depth.shape
         map_h, map_w = self.map_size
         if indices is None:
@@ -219,12 +220,12 @@ class Trans4Map(FrameEncoder):
             )
             observed = (indices >= 0).any(dim=1).view(batch, map_h, map_w)
         observe = getattr(self.memory, "observe", None)
-        entries = observe(indices, (height, width), (map_h, map_w)) if observe is not None else None
-        return _Projected(indices, observed, entries)
+        plan = observe(indices, (height, width), (map_h, map_w)) if observe is not None else None
+        return _Projected(indices, observed, plan)
 
     def _map(self, features: Tensor, projected: _Projected, image_size: tuple[int, int]) -> Trans4MapOutput:
         """Memory and decoder of encoded ``features`` (B, T, C, h, w) on :meth:`_project`'s result."""
-        extra = {} if projected.entries is None else {"entries": projected.entries}
+        extra = {} if projected.plan is None else {"plan": projected.plan}
         memory = self.memory(features, projected.indices, image_size, self.map_size, **extra)
         return Trans4MapOutput(logits=self.decoder(memory), observed=projected.observed)
 

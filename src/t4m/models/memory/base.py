@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import abc
+from typing import NamedTuple
 
 import torch
 from torch import Tensor, nn
@@ -10,7 +11,7 @@ from torch import Tensor, nn
 from t4m.constants import EGO_CHANNELS, HIDDEN_SIZE
 from t4m.models.memory.cells import States
 from t4m.models.memory.sampling import ObservedEntries, observed_entries, read_observed
-from t4m.models.memory.scan import Direction, scan
+from t4m.models.memory.scan import Direction, StepRows, scan, step_rows
 
 SAVED_GATES_MIB: float | str = "auto"
 """Default memory for saved gates: ``"auto"``, :data:`AUTO_SAVED_GATES_FRACTION` of the device memory free
@@ -32,6 +33,14 @@ def saved_gates_bytes(saved_gates_mib: float | str, device: torch.device) -> int
     free, _ = torch.cuda.mem_get_info(device)
     cached = torch.cuda.memory_reserved(device) - torch.cuda.memory_allocated(device)
     return int(AUTO_SAVED_GATES_FRACTION * (free + cached))
+
+
+class MemoryPlan(NamedTuple):
+    """What a memory's forward needs of the winning pixels alone (:meth:`AllocentricMemory.observe`): the
+    observed entries and every direction's step rows."""
+
+    entries: ObservedEntries
+    rows: StepRows
 
 
 def check_map_size(indices: Tensor, map_size: tuple[int, int]) -> None:
@@ -112,14 +121,15 @@ class AllocentricMemory(nn.Module, abc.ABC):
         """(B, D * hidden_size, Hm, Wm) concatenated memories -> (B, out_channels, Hm, Wm); identity here."""
         return memory
 
-    def observe(
-        self, indices: Tensor, image_size: tuple[int, int], map_size: tuple[int, int]
-    ) -> ObservedEntries:
-        """The observed entries of ``indices`` (:func:`~t4m.models.memory.sampling.observed_entries`): what
-        :meth:`forward` needs of the projection alone, found before the frames are encoded so that its waits
-        for values on the host do not wait for the encoder too."""
+    def observe(self, indices: Tensor, image_size: tuple[int, int], map_size: tuple[int, int]) -> MemoryPlan:
+        """The observed entries of ``indices`` (:func:`~t4m.models.memory.sampling.observed_entries`) and
+        the steps' rows (:func:`~t4m.models.memory.scan.step_rows`): what :meth:`forward` needs of the
+        projection alone, found before the frames are encoded so that its waits for values on the host do
+        not wait for the encoder too."""
         check_map_size(indices, map_size)
-        return observed_entries(indices, image_size)
+        entries = observed_entries(indices, image_size)
+        num_rows = indices.shape[0] * indices.shape[2]
+        return MemoryPlan(entries, step_rows(self.directions(), entries.cells, entries.counts, num_rows))
 
     def forward(
         self,
@@ -127,7 +137,7 @@ class AllocentricMemory(nn.Module, abc.ABC):
         indices: Tensor,
         image_size: tuple[int, int],
         map_size: tuple[int, int],
-        entries: ObservedEntries | None = None,
+        plan: MemoryPlan | None = None,
     ) -> Tensor:
         """Accumulate egocentric features into the allocentric memory.
 
@@ -136,7 +146,7 @@ class AllocentricMemory(nn.Module, abc.ABC):
             indices: (B, T, Hm * Wm) long flat pixel index (v * W + u) of each cell's winning pixel, or -1.
             image_size: (H, W) of the frames the indices refer to, in pixels.
             map_size: (Hm, Wm) in cells.
-            entries: :meth:`observe` of the same indices, found earlier; None finds them here.
+            plan: :meth:`observe` of the same indices, found earlier; None finds it here.
 
         Returns:
             (B, out_channels, Hm, Wm) memory; never-observed cells hold the head of the zero state.
@@ -147,9 +157,8 @@ class AllocentricMemory(nn.Module, abc.ABC):
                 f"features must have in_channels = {self.in_channels} channels (B, T, C, h, w), got shape "
                 f"{tuple(features.shape)}"
             )
-        observed = read_observed(
-            features, observed_entries(indices, image_size) if entries is None else entries
-        )
+        entries = observed_entries(indices, image_size) if plan is None else plan.entries
+        observed = read_observed(features, entries)
         directions = self.directions()
         states = scan(
             directions,
@@ -158,6 +167,7 @@ class AllocentricMemory(nn.Module, abc.ABC):
             checkpoint=self.checkpoint,
             segment_steps=self.segment_steps,
             saved_gates_bytes=saved_gates_bytes(self.saved_gates_mib, features.device),
+            rows=None if plan is None else plan.rows,
         )
         return self.finish(directions, states, indices.shape[0], map_size)
 

@@ -97,6 +97,7 @@ def scan(
     segment_steps: int | None = None,
     products: torch.dtype | None = None,
     saved_gates_bytes: int = 0,
+    rows: StepRows | None = None,
 ) -> list[States]:
     """Run every direction's masked recurrence over the frames of ``observed``.
 
@@ -111,11 +112,15 @@ def scan(
             autocast, else the states' dtype).
         saved_gates_bytes: memory the last forward steps may keep their gates in for backward (which then
             skips recomputing them); 0 recomputes every step's. Ignored with ``checkpoint``.
+        rows: :func:`step_rows` of the same directions and entries, found beforehand (from zero states
+            only); None finds them here.
 
     Returns:
         Each direction's final states, ``num_states`` tensors (num_rows, H); rows never observed keep their
         initial state. The states are float32 (float64 for float64 features).
     """
+    if rows is not None and initial is not None:
+        raise ValueError("scan: precomputed step rows are those of a scan from zero states (initial=None)")
     state_dtype = torch.promote_types(observed.values.dtype, torch.float32)
     products = products or product_dtype(observed.values.device, state_dtype)
     observed = observed._replace(values=with_ones(observed.values.to(products)))  # (K, C + 1)
@@ -137,6 +142,7 @@ def scan(
             products,
             zero_initial=initial is None,
             saved_gates_bytes=0 if checkpoint else saved_gates_bytes,
+            rows=rows,
         )
         return _flatten(new)
 
@@ -220,6 +226,19 @@ def _step_rows(
             steps.append(_StepRows(c[take], len(c) - count, take, torch.argsort(take)))
         out.append(tuple(steps))
     return tuple(out)
+
+
+StepRows = tuple[tuple[_StepRows, ...], ...]
+"""Per direction and frame, the rows of its step (:func:`step_rows`)."""
+
+
+def step_rows(
+    directions: Sequence[Direction], cells: Tensor, counts: Sequence[int], num_rows: int
+) -> StepRows:
+    """The rows every step of a scan from zero states updates, for entries with map rows ``cells`` (K,)
+    and per-frame ``counts``: they depend on the rows alone (and wait for their values on the host once
+    per direction), so they can be found before the features are (:func:`scan`'s ``rows``)."""
+    return _step_rows(directions, tuple(cells.split(list(counts))), num_rows, zero_initial=True)
 
 
 class _Plan(NamedTuple):
@@ -414,15 +433,16 @@ def _run_steps(
     product_dtype: torch.dtype,
     zero_initial: bool,
     saved_gates_bytes: int,
+    rows: StepRows | None = None,
 ) -> list[States]:
     """Steps first..last-1 (``span``) of every direction; returns new state tensors (the inputs are not
     modified). ``zero_initial``: the scan started from zero states (rows not observed yet still hold them);
-    ``saved_gates_bytes``: :func:`scan`'s."""
+    ``saved_gates_bytes``, ``rows``: :func:`scan`'s."""
     per_frame = tuple(cells.split(list(counts)))
     plan = _Plan(
         directions,
         per_frame,
-        _step_rows(directions, per_frame, states[0][0].shape[0], zero_initial),
+        rows if rows is not None else _step_rows(directions, per_frame, states[0][0].shape[0], zero_initial),
         len(counts),
         *span,
         tuple(len(g) for g in states),
