@@ -10,7 +10,7 @@ from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 
 from t4m.cli.errors import UsageError
-from t4m.cli.evaluate import check_geometry, evaluate
+from t4m.cli.evaluate import check_geometry, evaluate, fitting_data
 from t4m.training.callbacks import CONFIG_KEY
 from tests.conftest import CONFIG_DIR
 
@@ -54,3 +54,9 @@ def test_eval_refuses_before_building_anything(tmp_path: Path) -> None:
     with pytest.raises(UsageError, match=r"data=mp3d_fixture or data=synthetic_tiny"):
         evaluate(cfg)
     assert not (tmp_path / "synthetic_paper").exists()  # the paper-size world was not built
+
+
+def test_fitting_data_names_the_configs_of_a_map_geometry() -> None:
+    assert fitting_data({"map_size": (250, 250), "resolution": 0.02}) == ["mp3d", "replica", "synthetic_paper"]
+    assert fitting_data({"map_size": (100, 100), "resolution": 0.05}) == ["mp3d_fixture", "synthetic_tiny"]
+    assert fitting_data({"map_size": (20, 20), "resolution": 0.05}) == []

@@ -28,7 +28,8 @@ def test_convert_then_load_reproduces_outputs(memory: str, tmp_path: Path, capsy
     save_published(source, published)
     out = tmp_path / "converted" / "t4m.ckpt"
     main([str(published), str(out), "--map-size", *map(str, MAP), "--resolution", str(RESOLUTION)])
-    assert f"t4m-eval ckpt_path={out}" in capsys.readouterr().out
+    # no packaged data config holds 20 x 20 maps: the hint asks for one of the checkpoint's size
+    assert f"t4m-eval ckpt_path={out} data=DATA" in capsys.readouterr().out
 
     checkpoint = load_checkpoint(out)
     assert torch.load(out, weights_only=True).keys() == checkpoint.keys()  # safe to read

@@ -20,6 +20,7 @@ from hydra.errors import HydraException
 from omegaconf import OmegaConf
 
 from t4m.cli.config import config_dir
+from t4m.cli.evaluate import fitting_data
 from t4m.compat.formats import T4M_CONFIG_KEY, read_checkpoint, unwrap_state_dict
 from t4m.compat.loading import load_state_dict
 from t4m.compat.trans4map import infer_published_config, published_to_t4m
@@ -148,7 +149,9 @@ def main(argv: Sequence[str] | None = None) -> None:
         )
     except (FileNotFoundError, ValueError, RuntimeError, HydraException) as err:
         parser.exit(1, f"t4m-convert: error: {err}\n")
-    print(f"wrote {out}; evaluate it with: t4m-eval ckpt_path={out}")
+    fits = fitting_data({"map_size": tuple(args.map_size), "resolution": float(args.resolution)})
+    data = f" data={fits[0]}" if fits else " data=DATA (a data config of its map size and resolution)"
+    print(f"wrote {out}; evaluate it with: t4m-eval ckpt_path={out}{data}")
 
 
 if __name__ == "__main__":

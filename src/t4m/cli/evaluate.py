@@ -82,6 +82,15 @@ def _geometry(node: Any, key: str) -> Any:
     return tuple(int(v) for v in value) if key == "map_size" else float(value)
 
 
+def fitting_data(geometry: dict[str, Any]) -> list[str]:
+    """Names of the ``data/`` options whose ``map_size`` / ``resolution`` equal ``geometry``'s values."""
+    return [
+        name
+        for name, node in data_configs().items()
+        if all(_geometry(node, key) == value for key, value in geometry.items())
+    ]
+
+
 def check_geometry(trained: DictConfig, data: DictConfig, ckpt_path: Any, whole_floor: bool) -> None:
     """Refuse data whose map cells are not the checkpoint's (``trained``: its run's data node): another
     ``resolution`` (metres per cell), or for crops another ``map_size`` (floors take the floor maps' size).
@@ -95,11 +104,7 @@ def check_geometry(trained: DictConfig, data: DictConfig, ckpt_path: Any, whole_
     differ = [key for key in keys if None not in (ours[key], theirs[key]) and ours[key] != theirs[key]]
     if not differ:
         return
-    fits = [
-        f"data={name}"
-        for name, node in data_configs().items()
-        if all(_geometry(node, key) == ours[key] for key in keys)
-    ]
+    fits = [f"data={name}" for name in fitting_data(ours)]
     said = ", ".join(f"data.{key} {theirs[key]} (the checkpoint's: {ours[key]})" for key in differ)
     hint = f"evaluate it on data of its maps: {' or '.join(fits)}" if fits else "evaluate it on such data"
     raise UsageError(f"{ckpt_path} predicts other maps than the data holds: {said}; {hint}")
