@@ -57,6 +57,10 @@ def test_eval_refuses_before_building_anything(tmp_path: Path) -> None:
 
 
 def test_fitting_data_names_the_configs_of_a_map_geometry() -> None:
-    assert fitting_data({"map_size": (250, 250), "resolution": 0.02}) == ["mp3d", "replica", "synthetic_paper"]
+    assert fitting_data({"map_size": (250, 250), "resolution": 0.02}) == [
+        "mp3d",
+        "replica",
+        "synthetic_paper",
+    ]
     assert fitting_data({"map_size": (100, 100), "resolution": 0.05}) == ["mp3d_fixture", "synthetic_tiny"]
     assert fitting_data({"map_size": (20, 20), "resolution": 0.05}) == []
