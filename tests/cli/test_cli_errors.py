@@ -83,6 +83,15 @@ def test_train_help_lists_its_groups(monkeypatch, capsys) -> None:
         assert f"\n{group} " in groups, group
 
 
+def test_train_help_lists_the_options_of_a_user_config_dir(tmp_path: Path, monkeypatch, capsys) -> None:
+    (tmp_path / "experiment").mkdir()
+    (tmp_path / "experiment" / "my_run.yaml").write_text("# @package _global_\nseed: 1\n")
+    argv = ["t4m-train", "--config-dir", str(tmp_path), "--help"]
+    status, out, _ = _run(train.main, argv, monkeypatch, capsys)
+    experiments = next(line for line in out.splitlines() if line.startswith("experiment: "))
+    assert status == 0 and "my_run" in experiments.split(", ") and "table1_mp3d" in experiments
+
+
 FAIL_IN_SETUP = "model.class_balance=-1"
 """An override that makes t4m-train fail after Hydra made the run folder (the task refuses it)."""
 

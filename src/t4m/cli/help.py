@@ -7,24 +7,23 @@ compose (``t4m-eval`` takes no ``model/``); the commands' ``hydra.help.template`
 
 from __future__ import annotations
 
-from pathlib import Path
-
+from hydra.core.global_hydra import GlobalHydra
+from hydra.core.object_type import ObjectType
 from omegaconf import OmegaConf
-
-from t4m.cli.config import config_dir
 
 __all__ = ["GROUPS_RESOLVER", "format_groups", "register_help_resolver"]
 
 GROUPS_RESOLVER = "t4m_groups"
 
 
-def format_groups(*groups: str, conf: str | Path | None = None) -> str:
-    """One ``group: option, option, ...`` line per config group (folder under ``conf/``), in the order
-    given; a group without a folder is left out."""
-    folder = Path(conf or config_dir())
+def format_groups(*groups: str) -> str:
+    """One ``group: option, option, ...`` line per config group, in the order given; a group without
+    options is left out. Options come from Hydra's whole search path, so a user's ``--config-dir`` or
+    ``hydra.searchpath`` folder shows its own beside the packaged ones."""
+    loader = GlobalHydra.instance().config_loader()
     lines = []
     for group in groups:
-        options = sorted(path.stem for path in (folder / group).glob("*.yaml"))
+        options = loader.get_group_options(group, results_filter=ObjectType.CONFIG)
         if options:
             lines.append(f"{group}: {', '.join(options)}")
     return "\n".join(lines)
