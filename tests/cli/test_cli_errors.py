@@ -89,7 +89,8 @@ def test_train_help_lists_the_options_of_a_user_config_dir(tmp_path: Path, monke
     argv = ["t4m-train", "--config-dir", str(tmp_path), "--help"]
     status, out, _ = _run(train.main, argv, monkeypatch, capsys)
     experiments = next(line for line in out.splitlines() if line.startswith("experiment: "))
-    assert status == 0 and "my_run" in experiments.split(", ") and "table1_mp3d" in experiments
+    options = experiments.removeprefix("experiment: ").split(", ")
+    assert status == 0 and "my_run" in options and "table1_mp3d" in options
 
 
 FAIL_IN_SETUP = "model.class_balance=-1"
