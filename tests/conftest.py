@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import os
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -13,6 +16,20 @@ REPO = Path(__file__).resolve().parents[1]
 CONFIG_DIR = REPO / "conf"
 
 TINY_SIZES = {"train": 6, "val": 4, "test": 2}
+
+
+def python_env() -> dict[str, str]:
+    """The environment of a test's Python child process: this checkout's t4m and tests, one thread each."""
+    return {**os.environ, "PYTHONPATH": f"{REPO / 'src'}{os.pathsep}{REPO}", "OMP_NUM_THREADS": "1"}
+
+
+def run_python(args: list[str], cwd: Path | None = None, timeout: float = 600) -> subprocess.CompletedProcess:
+    """``python ARGS`` in :func:`python_env`; fails the test with the end of its stderr unless it exits 0."""
+    proc = subprocess.run(
+        [sys.executable, *args], cwd=cwd, env=python_env(), capture_output=True, text=True, timeout=timeout
+    )
+    assert proc.returncode == 0, proc.stderr[-4000:]
+    return proc
 
 
 @pytest.fixture(scope="session")

@@ -119,26 +119,15 @@ def test_documented_option_fast_dev_runs_with_the_other_defaults(
 
 def test_submitit_local_sweep_then_tables(tiny_world: Path, tmp_path: Path, capsys) -> None:
     """``t4m-train -m hydra/launcher=local ...``: submitit runs each job as a process of its own."""
-    import os
-    import subprocess
-    import sys
 
     from t4m.cli.tables import main as tables
-    from tests.conftest import REPO
+    from tests.conftest import run_python
 
     pytest.importorskip("hydra_plugins.hydra_submitit_launcher", reason='needs pip install "t4m[slurm]"')
     sweep = tmp_path / "sweep"
     overrides = [o for o in tiny_overrides(tiny_world, tmp_path) if not o.startswith("paths.output_dir")]
-    cmd = [sys.executable, "-m", "t4m.cli.train", "-m", "hydra/launcher=local", "model/memory=gru,bam"]
-    env = {**os.environ, "PYTHONPATH": f"{REPO / 'src'}{os.pathsep}{REPO}", "OMP_NUM_THREADS": "1"}
-    proc = subprocess.run(
-        [*cmd, f"hydra.sweep.dir={sweep}", *overrides, "logger=csv", "data.frames=2"],
-        capture_output=True,
-        text=True,
-        timeout=900,
-        env=env,
-    )
-    assert proc.returncode == 0, proc.stderr[-3000:]
+    cmd = ["-m", "t4m.cli.train", "-m", "hydra/launcher=local", "model/memory=gru,bam"]
+    run_python([*cmd, f"hydra.sweep.dir={sweep}", *overrides, "logger=csv", "data.frames=2"], timeout=900)
     assert (sweep / ".submitit").is_dir()  # the jobs went through submitit
     assert all((sweep / job / "metrics.json").is_file() for job in ("0", "1"))
     assert tables([str(sweep), "--metrics", "miou"]) == 0

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import os
 import subprocess
 import sys
 from pathlib import Path
@@ -12,7 +11,7 @@ from filelock import FileLock
 from t4m.data.checks import check_dataset
 from t4m.files import build_lock_path
 from t4m.world import dataset_is_complete
-from tests.conftest import REPO
+from tests.conftest import python_env
 
 PREPARE = """
 import sys
@@ -24,7 +23,7 @@ print("done", flush=True)
 
 def test_concurrent_world_builds_end_with_one_complete_world(tmp_path: Path) -> None:
     root = tmp_path / "data" / "synthetic_tiny"
-    env = {**os.environ, "PYTHONPATH": f"{REPO / 'src'}{os.pathsep}{REPO}", "OMP_NUM_THREADS": "1"}
+    env = python_env()
     lock = FileLock(build_lock_path(root))
     with lock:  # hold the lock until both processes are waiting for it
         procs = [
@@ -47,7 +46,7 @@ def test_concurrent_world_builds_end_with_one_complete_world(tmp_path: Path) -> 
 
 def test_data_synth_command_takes_the_build_lock(tmp_path: Path) -> None:
     root = tmp_path / "world"
-    env = {**os.environ, "PYTHONPATH": f"{REPO / 'src'}{os.pathsep}{REPO}", "OMP_NUM_THREADS": "1"}
+    env = python_env()
     command = [
         sys.executable,
         "-m",

@@ -3,12 +3,9 @@
 from __future__ import annotations
 
 import json
-import os
-import subprocess
-import sys
 from pathlib import Path
 
-from tests.conftest import REPO, tiny_overrides
+from tests.conftest import run_python, tiny_overrides
 
 
 def test_ddp_two_cpu_processes_reduce_metrics(tiny_world: Path, tmp_path: Path) -> None:
@@ -23,16 +20,7 @@ def test_ddp_two_cpu_processes_reduce_metrics(tiny_world: Path, tmp_path: Path) 
         "+callbacks.probe._target_=tests.training.ddp_probe.ReductionProbe",
         f"+callbacks.probe.dirpath={probe}",
     ]
-    env = {**os.environ, "PYTHONPATH": f"{REPO / 'src'}{os.pathsep}{REPO}", "OMP_NUM_THREADS": "1"}
-    proc = subprocess.run(
-        [sys.executable, "-m", "t4m.cli.train", *overrides],
-        cwd=tmp_path,
-        env=env,
-        capture_output=True,
-        text=True,
-        timeout=600,
-    )
-    assert proc.returncode == 0, proc.stderr[-4000:]
+    proc = run_python(["-m", "t4m.cli.train", *overrides], cwd=tmp_path)
     assert "Grad strides do not match bucket view strides" not in proc.stderr  # no copies into buckets
     records = [json.loads((probe / f"rank{r}.json").read_text()) for r in (0, 1)]
     assert all(r["world_size"] == 2 for r in records)

@@ -4,34 +4,22 @@ resources over the processes, validation without repeated crops, each process's 
 from __future__ import annotations
 
 import json
-import os
 import shutil
-import subprocess
-import sys
 from pathlib import Path
 from typing import Any
 
 import pytest
 import torch
 
-from tests.conftest import REPO
+from tests.conftest import REPO, run_python
 
 VAL_CROPS = 3  # odd: a padding sampler would evaluate one crop twice
 
 
 def _fit(root: Path, out: Path, bad: str, ckpt: Path | None = None) -> list[dict[str, Any]]:
     out.mkdir(parents=True)
-    env = {**os.environ, "PYTHONPATH": f"{REPO / 'src'}{os.pathsep}{REPO}", "OMP_NUM_THREADS": "1"}
     args = [str(root), str(out), bad, *([str(ckpt)] if ckpt else [])]
-    proc = subprocess.run(
-        [sys.executable, "-m", "tests.training.ddp_run", *args],
-        cwd=REPO,
-        env=env,
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
-    assert proc.returncode == 0, proc.stderr[-4000:]
+    run_python(["-m", "tests.training.ddp_run", *args], cwd=REPO, timeout=300)
     return [torch.load(out / f"rank{r}.pt", weights_only=False) for r in (0, 1)]
 
 
