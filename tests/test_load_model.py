@@ -19,7 +19,9 @@ from tests.conftest import CONFIG_DIR
 MAP = (20, 20)
 
 
-def _save_run(folder: Path, overrides: list[str] = ()) -> tuple[Path, torch.nn.Module]:
+def save_run(
+    folder: Path, overrides: list[str] = (), map_size: tuple[int, int] = MAP
+) -> tuple[Path, torch.nn.Module]:
     """A checkpoint as t4m-train writes one (weights + resolved config) of an untrained MiT-B0 + BAM."""
     with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
         cfg = compose(
@@ -27,7 +29,7 @@ def _save_run(folder: Path, overrides: list[str] = ()) -> tuple[Path, torch.nn.M
             [
                 f"paths.output_dir={folder}",
                 f"paths.data_dir={folder}",
-                f"data.map_size=[{MAP[0]},{MAP[1]}]",
+                f"data.map_size=[{map_size[0]},{map_size[1]}]",
                 *overrides,
             ],
         )
@@ -57,7 +59,7 @@ def _frames(batch: int = 1, steps: int = 2, size: tuple[int, int] = (32, 32)) ->
 
 
 def test_load_model_gives_the_trained_model(tmp_path: Path) -> None:
-    path, task = _save_run(tmp_path)
+    path, task = save_run(tmp_path)
     model = t4m.load_model(path, map_location="cpu")
     assert isinstance(model, Trans4Map) and not model.training
     assert {p.device.type for p in model.parameters()} == {"cpu"}
@@ -91,7 +93,7 @@ def test_load_model_of_a_two_stage_pipeline(tmp_path: Path) -> None:
     """``model=seg_gt_proj`` (nothing learned): its net maps a dict of frames, as the docstring says."""
     from t4m.models.pipelines import LabelProjection
 
-    path, _ = _save_run(tmp_path, ["model=seg_gt_proj"])
+    path, _ = save_run(tmp_path, ["model=seg_gt_proj"])
     model = t4m.load_model(path)
     assert isinstance(model, LabelProjection) and not model.training
     rgb, depth, pose, intrinsics, world_shift = _frames()

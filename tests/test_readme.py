@@ -1,0 +1,56 @@
+"""The README's Python examples run as written, on a checkpoint and world of test size."""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import pytest
+
+from tests.conftest import REPO, TINY_SIZES
+from tests.test_load_model import save_run
+
+README = (REPO / "README.md").read_text()
+BLOCKS = re.findall(r"```python\n(.*?)```", README, flags=re.S)
+
+
+def _block(marker: str) -> str:
+    found = [block for block in BLOCKS if marker in block]
+    assert len(found) == 1, f"one README python block with {marker!r}"
+    return found[0]
+
+
+def _replace(code: str, substitutions: dict[str, str]) -> str:
+    """``code`` with each key replaced by its value; a key the README no longer has fails the test."""
+    for old, new in substitutions.items():
+        assert old in code, f"the README example changed: {old!r} is gone"
+        code = code.replace(old, new)
+    return code
+
+
+def test_readme_maps_a_crop_with_a_trained_checkpoint(
+    tiny_world: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    ckpt, _ = save_run(tmp_path / "run", map_size=(100, 100))
+    code = _replace(
+        _block("load_model("),
+        {
+            "logs/train/runs/RUN/checkpoints/last.ckpt": str(ckpt),
+            '"data/synthetic_tiny"': repr(str(tiny_world)),
+            "resolution=0.05)": f"resolution=0.05, num_train={TINY_SIZES['train']}, "
+            f"num_val={TINY_SIZES['val']})",
+        },
+    )
+    monkeypatch.chdir(tmp_path)
+    scope: dict = {}
+    exec(compile(code, "README.md", "exec"), scope)
+    assert scope["labels"].shape == (100, 100)
+    assert scope["out"].observed.shape == (1, 100, 100) and scope["out"].observed.any()
+    assert (tmp_path / "map.png").stat().st_size > 0
+
+
+def test_readme_builds_a_model_and_a_timm_backbone() -> None:
+    scope: dict = {}
+    exec(compile(_block("build_trans4map("), "README.md", "exec"), scope)
+    assert scope["model"].map_size == (250, 250)
+    assert [info["reduction"] for info in scope["features"].feature_info] == [4, 8, 16, 32]
