@@ -47,7 +47,7 @@ def test_launcher_without_submitit_names_the_extra(tmp_path: Path, monkeypatch, 
     argv = ["t4m-train", "-m", "hydra/launcher=slurm", f"hydra.sweep.dir={tmp_path / 'sweep'}"]
     status, _, err = _run(train.main, argv, monkeypatch, capsys)
     assert status == 2 and err.count("\n") == 1
-    assert 'pip install "t4m[slurm]"' in err and 'pip install -e ".[slurm]"' in err
+    assert "pip install hydra-submitit-launcher" in err and 'pip install -e ".[slurm]"' in err
 
 
 def test_describe_keeps_hydra_messages_on_one_line() -> None:

@@ -108,7 +108,7 @@ def test_logger_and_callback_options(group: str, tmp_path: Path) -> None:
 
 @pytest.mark.parametrize("option", _options("hydra/launcher"))
 def test_launcher_options(option: str, tmp_path: Path) -> None:
-    pytest.importorskip("hydra_plugins.hydra_submitit_launcher", reason='needs pip install "t4m[slurm]"')
+    pytest.importorskip("hydra_plugins.hydra_submitit_launcher", reason="pip install hydra-submitit-launcher")
     with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
         cfg = compose("train", overrides=[f"hydra/launcher={option}"], return_hydra_config=True)
     launcher = cfg.hydra.launcher

@@ -123,7 +123,7 @@ def test_submitit_local_sweep_then_tables(tiny_world: Path, tmp_path: Path, caps
     from t4m.cli.tables import main as tables
     from tests.conftest import run_python
 
-    pytest.importorskip("hydra_plugins.hydra_submitit_launcher", reason='needs pip install "t4m[slurm]"')
+    pytest.importorskip("hydra_plugins.hydra_submitit_launcher", reason="pip install hydra-submitit-launcher")
     sweep = tmp_path / "sweep"
     overrides = [o for o in tiny_overrides(tiny_world, tmp_path) if not o.startswith("paths.output_dir")]
     cmd = ["-m", "t4m.cli.train", "-m", "hydra/launcher=local", "model/memory=gru,bam"]

@@ -1,5 +1,5 @@
-# Hydra's submitit launcher, local executor (pip install "t4m[slurm]"): every job of a sweep runs as a
-# process of its own on this machine, all at once, with submitit's logs in <sweep dir>/.submitit/;
+# Hydra's submitit launcher, local executor (pip install hydra-submitit-launcher): every job of a sweep
+# runs as a process of its own on this machine, all at once, with submitit's logs in <sweep dir>/.submitit/;
 # a dry run of a SLURM sweep before submitting it:
 #   t4m-train -m hydra/launcher=local experiment=tiny_memories
 defaults:

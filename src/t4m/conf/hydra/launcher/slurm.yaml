@@ -1,4 +1,4 @@
-# Hydra's submitit launcher on SLURM (pip install "t4m[slurm]"): a sweep submits one job per row,
+# Hydra's submitit launcher on SLURM (pip install hydra-submitit-launcher): a sweep submits one job per row,
 #   t4m-train -m hydra/launcher=slurm experiment=table5_bam hydra.launcher.partition=gpu
 # Each job: `nodes` nodes with `gpus_per_node` GPUs and one task (one Lightning DDP process) per GPU.
 # Lightning reads the layout from SLURM: trainer.devices (gpu) = SLURM_NTASKS_PER_NODE and
