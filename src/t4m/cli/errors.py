@@ -27,7 +27,9 @@ from t4m.compat.loading import CheckpointMismatchError
 __all__ = ["USER_ERRORS", "UsageError", "describe", "one_line_errors", "run_hydra_command"]
 
 FULL_ERROR_ENV = "HYDRA_FULL_ERROR"
-SLURM_EXTRA = 'pip install hydra-submitit-launcher (the slurm extra; in a checkout: pip install -e ".[slurm]")'
+SLURM_EXTRA = (
+    'pip install hydra-submitit-launcher (the slurm extra; from a checkout: pip install -e ".[slurm]")'
+)
 
 USER_ERRORS: tuple[type[BaseException], ...] = (
     FileNotFoundError,
