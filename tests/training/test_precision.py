@@ -3,12 +3,17 @@ training process, never initialising CUDA when the trainer is built), bf16-true 
 
 from __future__ import annotations
 
+import pickle
 import warnings
+from types import SimpleNamespace
 
 import pytest
 import torch
+from omegaconf import OmegaConf
 
+from t4m.cli.config import build_trainer
 from t4m.training import precision
+from t4m.training.callbacks import CONFIG_KEY, StoreConfig
 
 
 def test_other_precisions_pass_through():
@@ -63,13 +68,45 @@ def test_bf16_on_cuda_is_decided_at_the_first_autocast(monkeypatch):
     assert native.native is True
 
 
-def test_float32_matmul_precision_changes_only_cuda_runs(monkeypatch):
+def _trainer_on(device: str, plugin=None):
+    strategy = SimpleNamespace(root_device=torch.device(device), precision_plugin=plugin)
+    return SimpleNamespace(strategy=strategy, precision=getattr(plugin, "precision", "32-true"))
+
+
+def test_float32_matmul_precision_is_set_in_every_cuda_process(monkeypatch):
     calls = []
     monkeypatch.setattr(torch, "set_float32_matmul_precision", calls.append)
-    precision.set_float32_matmul_precision("high", "cpu")
-    precision.set_float32_matmul_precision(None, "gpu")
-    precision.set_float32_matmul_precision("high", "gpu")
+    callback = pickle.loads(pickle.dumps(precision.Float32MatmulPrecision("high")))  # as ddp_spawn copies it
+    callback.setup(_trainer_on("cpu"), None, "fit")
+    assert calls == []
+    callback.setup(_trainer_on("cuda"), None, "fit")
     assert calls == ["high"]
+
+
+def test_build_trainer_sets_matmul_precision_through_a_callback():
+    trainer_cfg = {"_target_": "lightning.Trainer", "accelerator": "cpu", "float32_matmul_precision": "high"}
+    cfg = OmegaConf.create({"trainer": trainer_cfg})
+    trainer = build_trainer(cfg, callbacks=[], loggers=[])
+    assert [c.value for c in trainer.callbacks if isinstance(c, precision.Float32MatmulPrecision)] == ["high"]
+
+
+def test_trained_precision_names_the_float32_fallback(monkeypatch):
+    plugin = precision.DeferredBf16Mixed()
+    assert precision.trained_precision(_trainer_on("cuda", plugin)) == "bf16-mixed"  # not decided yet
+    plugin.native = False
+    assert precision.trained_precision(_trainer_on("cuda", plugin)) == "32-true"
+    plugin.native = True
+    assert precision.trained_precision(_trainer_on("cuda", plugin)) == "bf16-mixed"
+
+
+def test_stored_config_records_the_trained_precision():
+    plugin = precision.DeferredBf16Mixed()
+    plugin.native = False
+    config = {"trainer": {"precision": "bf16-mixed", "max_epochs": 1}}
+    checkpoint = {}
+    StoreConfig(config).on_save_checkpoint(_trainer_on("cuda", plugin), None, checkpoint)
+    assert checkpoint[CONFIG_KEY]["trainer"] == {"precision": "32-true", "max_epochs": 1}
+    assert config["trainer"]["precision"] == "bf16-mixed"  # the run's own config is left as composed
 
 
 def test_deterministic_warns_instead_of_raising_on_cuda():

@@ -17,10 +17,10 @@ from omegaconf import DictConfig, OmegaConf, open_dict
 from t4m.host_memory import keep_freed_memory
 from t4m.training.checkpoints import SafeCheckpointIO
 from t4m.training.precision import (
+    Float32MatmulPrecision,
     accelerator_device,
     deterministic_mode,
     resolve_precision,
-    set_float32_matmul_precision,
 )
 
 CONFIG_DIR_ENV = "T4M_CONFIG_DIR"
@@ -91,7 +91,8 @@ def build_trainer(cfg: DictConfig, callbacks: list[L.Callback], loggers: list[An
     is left out with a warning. The precision follows :func:`~t4m.training.precision.resolve_precision`
     (bf16 falls back to float32 where the device has no native bf16, decided on CUDA in the training process;
     ``bf16-true`` / ``16-true`` are refused here); ``trainer.float32_matmul_precision`` (not a Trainer
-    argument) is set for runs on CUDA, where ``deterministic=true`` becomes ``"warn"``
+    argument) is set in every training process on CUDA
+    (:class:`~t4m.training.precision.Float32MatmulPrecision`), where ``deterministic=true`` becomes ``"warn"``
     (:func:`~t4m.training.precision.deterministic_mode`). Building the trainer does not initialise CUDA.
     """
     if not loggers:
@@ -114,7 +115,8 @@ def build_trainer(cfg: DictConfig, callbacks: list[L.Callback], loggers: list[An
     if isinstance(precision, Precision):
         plugins.append(precision)
         precision = None
-    set_float32_matmul_precision(matmul_precision, accelerator)
+    if matmul_precision is not None:
+        callbacks = [*callbacks, Float32MatmulPrecision(matmul_precision)]
     trainer_cfg.deterministic = deterministic_mode(trainer_cfg.get("deterministic"), accelerator)
     return hydra.utils.instantiate(
         trainer_cfg, callbacks=callbacks, logger=loggers or False, plugins=plugins, precision=precision

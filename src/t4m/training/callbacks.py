@@ -12,6 +12,7 @@ import torch
 from lightning.pytorch.utilities import rank_zero_only
 
 from t4m.data.smnet import DatasetFormatError
+from t4m.training.precision import trained_precision
 from t4m.viz import save_map_panel
 
 CONFIG_KEY = "t4m_config"
@@ -64,7 +65,11 @@ class MapSnapshot(L.Callback):
 
 
 class StoreConfig(L.Callback):
-    """Keep the resolved run config inside every checkpoint, so ``t4m-eval`` can rebuild the model."""
+    """Keep the resolved run config inside every checkpoint, so ``t4m-eval`` can rebuild the model.
+
+    Its ``trainer.precision`` is the precision the run trained in (:func:`trained_precision`): ``32-true``
+    where a requested ``bf16-mixed`` fell back to float32 on a device without native bf16.
+    """
 
     def __init__(self, config: dict[str, Any]) -> None:
         self.config = config
@@ -72,7 +77,10 @@ class StoreConfig(L.Callback):
     def on_save_checkpoint(
         self, trainer: L.Trainer, pl_module: L.LightningModule, checkpoint: dict[str, Any]
     ) -> None:
-        checkpoint[CONFIG_KEY] = self.config
+        config = self.config
+        if isinstance(config.get("trainer"), dict):
+            config = {**config, "trainer": {**config["trainer"], "precision": trained_precision(trainer)}}
+        checkpoint[CONFIG_KEY] = config
 
 
 class NonFiniteLossError(FloatingPointError):

@@ -10,6 +10,7 @@ to start after that). ``bf16-true`` and ``16-true`` are refused: the memory keep
 
 from __future__ import annotations
 
+import lightning as L
 import torch
 from lightning.fabric.connector import _convert_precision_to_unified_args
 from lightning.pytorch.plugins.precision import MixedPrecision
@@ -88,13 +89,29 @@ def resolve_precision(
     return "32-true"
 
 
-def set_float32_matmul_precision(value: str | None, accelerator: str) -> None:
-    """``torch.set_float32_matmul_precision(value)`` for a run on CUDA ("high": TF32 for float32 matrix
-    products; cuDNN convolutions take TF32 by default); nothing for ``None`` or a run off CUDA, whose CPU
-    products stay IEEE float32."""
-    device = accelerator_device(str(accelerator))
-    if value is not None and device is not None and device.type == "cuda":
-        torch.set_float32_matmul_precision(value)
+class Float32MatmulPrecision(L.Callback):
+    """``torch.set_float32_matmul_precision(value)`` in every training process whose device is CUDA ("high":
+    TF32 for float32 matrix products; cuDNN convolutions take TF32 by default).
+
+    Set at ``setup``, which runs in each process after the strategy has started it, so that processes
+    ``ddp_spawn`` starts afresh get it too; CPU runs keep IEEE float32 products.
+    """
+
+    def __init__(self, value: str) -> None:
+        self.value = value
+
+    def setup(self, trainer: L.Trainer, pl_module: L.LightningModule, stage: str) -> None:
+        if trainer.strategy.root_device.type == "cuda":
+            torch.set_float32_matmul_precision(self.value)
+
+
+def trained_precision(trainer: L.Trainer) -> str:
+    """The precision ``trainer`` really trains in: ``32-true`` where bf16 fell back to float32 (on CUDA
+    decided at the first autocast, :class:`DeferredBf16Mixed`), else Lightning's ``trainer.precision``."""
+    plugin = trainer.strategy.precision_plugin
+    if isinstance(plugin, DeferredBf16Mixed) and plugin.native is False:
+        return "32-true"
+    return str(trainer.precision)
 
 
 def deterministic_mode(value: bool | str | None, accelerator: str) -> bool | str | None:
