@@ -97,11 +97,16 @@ def _geometry_dtype(x: torch.Tensor) -> torch.dtype:
     return torch.promote_types(x.dtype, torch.float32)
 
 
-def _unproject(depth: torch.Tensor, intrinsics: torch.Tensor) -> torch.Tensor:
-    """Unchecked :func:`depth_to_camera_points`; ``intrinsics`` already ``(B or 1, 3, 3)``."""
+def _unproject(
+    depth: torch.Tensor, intrinsics: torch.Tensor, pixels: torch.Tensor | None = None
+) -> torch.Tensor:
+    """Unchecked :func:`depth_to_camera_points`; ``intrinsics`` already ``(B or 1, 3, 3)``. ``pixels``:
+    ``(H, W, 2)`` image coordinates ``(x, y)`` of depth's samples, default every pixel's centre."""
     depth = depth.to(_geometry_dtype(depth))
     intrinsics = intrinsics.to(device=depth.device, dtype=depth.dtype)
-    pixels = _pixel_centres(depth.shape[-2], depth.shape[-1], depth)[None, None]  # (1, 1, H, W, 2)
+    if pixels is None:
+        pixels = _pixel_centres(depth.shape[-2], depth.shape[-1], depth)
+    pixels = pixels.to(device=depth.device, dtype=depth.dtype)[None, None]  # (1, 1, H, W, 2)
     with torch.autocast(depth.device.type, enabled=False):
         return unproject_points(pixels, depth[..., None], intrinsics[:, None, None, None])
 
@@ -229,6 +234,15 @@ def _highest_per_cell(
     return winner[:dump].reshape(groups, num_cells)
 
 
+def _inliers(
+    depth: torch.Tensor, points: torch.Tensor, pose: torch.Tensor, inside: torch.Tensor, ceiling_margin: float
+) -> torch.Tensor:
+    """``(B, T, H, W)`` bool: depth > 0, cell ``inside`` the map and ``Y <= camera_Y + ceiling_margin``
+    (depth ``(B, T, H, W)`` metres, points ``(B, T, H, W, 3)`` world metres, pose ``(B, T, 4, 4)``)."""
+    camera_y = pose[..., 1, 3].detach().to(device=points.device, dtype=points.dtype)[..., None, None]
+    return (depth > 0) & inside & (points[..., 1].detach() <= camera_y + ceiling_margin)
+
+
 def project_to_map(
     depth: torch.Tensor,
     intrinsics: torch.Tensor,
@@ -264,8 +278,7 @@ def project_to_map(
     batch, frames, image_h, image_w = sizes["B"], sizes["T"], sizes["H"], sizes["W"]
     points = _transform(_unproject(depth, intrinsics), pose)
     rows, cols, inside = world_to_cells(points, world_shift, (height, width), resolution)
-    camera_y = pose[..., 1, 3].detach().to(device=points.device, dtype=points.dtype)[..., None, None]
-    inlier = (depth > 0) & inside & (points[..., 1].detach() <= camera_y + ceiling_margin)
+    inlier = _inliers(depth, points, pose, inside, ceiling_margin)
     winners = _highest_per_cell(
         points[..., 1].reshape(batch * frames, image_h * image_w),
         (rows * width + cols).reshape(batch * frames, image_h * image_w),

@@ -1,4 +1,5 @@
-"""The LightningModule that trains a Trans4Map-style mapper end to end."""
+"""The base of every mapping task: :class:`MapTask`, a LightningModule with the map loss, the map metrics,
+the optimiser and its schedule around a pipeline's ``net``."""
 
 from __future__ import annotations
 
@@ -7,71 +8,26 @@ from typing import Any
 
 import lightning as L
 import torch
-import torch.nn.functional as F
 from lightning.pytorch.utilities import rank_zero_info
 from torch import nn
+from torchmetrics import MeanMetric
 
 from t4m.constants import CLASS_NAMES, NUM_CLASSES
 from t4m.data.loading import EmptyBatch
-from t4m.geometry import MapProjector
 from t4m.metrics import MapMetrics, flatten_metrics
-from t4m.models.decoder import MapDecoder
-from t4m.models.trans4map import Trans4Map, Trans4MapOutput
-from t4m.training.baselines import label_histogram
+from t4m.models.trans4map import Trans4MapOutput
 from t4m.training.checkpoints import plain_values
+from t4m.training.label_stats import label_histogram
+from t4m.training.tasks.losses import balanced_class_weights, observed_cross_entropy, zero_loss
+
+__all__ = ["FACTORIES", "Batch", "MapTask", "Optimizer", "Scheduler", "check_modality"]
 
 Batch = dict[str, Any]
+Optimizer = Callable[..., torch.optim.Optimizer]
+Scheduler = Callable[..., torch.optim.lr_scheduler.LRScheduler]
 FACTORIES = ["optimizer", "scheduler"]
 """Constructor arguments that are partial objects: left out of the saved hyper-parameters (the run config
 stored beside them in every checkpoint names them)."""
-
-
-def observed_cross_entropy(
-    logits: torch.Tensor,
-    target: torch.Tensor,
-    mask: torch.Tensor,
-    class_weights: torch.Tensor | None = None,
-) -> torch.Tensor:
-    """Cross-entropy averaged over the cells where ``mask`` holds.
-
-    Args:
-        logits: (B, C, Hm, Wm) class scores.
-        target: (B, Hm, Wm) labels.
-        mask: (B, Hm, Wm) bool, the observed cells.
-        class_weights: (C,) weight of each label's cells, or ``None`` (all 1); the mean is then weighted,
-            as ``F.cross_entropy(weight=...)`` weighs it.
-
-    Returns:
-        Scalar loss; zero (with a gradient path) when no cell is observed.
-    """
-    loss = F.cross_entropy(logits, target, reduction="none")
-    weight = mask.to(loss.dtype)
-    if class_weights is not None:
-        weight = weight * class_weights.to(loss.dtype)[target]
-    return (loss * weight).sum() / weight.sum().clamp_min(torch.finfo(loss.dtype).tiny)
-
-
-def zero_loss(module: nn.Module) -> torch.Tensor:
-    """0 times the sum of ``module``'s trainable parameters: a zero loss whose gradient is zero (not None)
-    for every one of them, the step of a DDP process without crops (:class:`t4m.data.loading.EmptyBatch`)."""
-    return sum(p.sum() for p in module.parameters() if p.requires_grad) * 0.0
-
-
-def balanced_class_weights(counts: torch.Tensor, power: float) -> torch.Tensor:
-    """Class weights ``w_c ~ f_c ** -power`` from label counts, scaled so that the cells' mean weight is 1.
-
-    Args:
-        counts: (C,) how often each label occurs.
-        power: 0 gives all ones, 1 inverse-frequency weights.
-
-    Returns:
-        (C,) float32 weights; a label that never occurs gets weight 1 (it has no cell to weigh).
-    """
-    freq = counts.double() / counts.sum().clamp_min(1)
-    present = freq > 0
-    weights = torch.where(present, freq, 1.0) ** -power  # absent labels: 1, and 0 cells in the mean below
-    scale = (freq * weights).sum().clamp_min(torch.finfo(freq.dtype).tiny)  # 0 only when nothing is present
-    return torch.where(present, weights / scale, 1.0).float()
 
 
 class MapTask(L.LightningModule):
@@ -236,51 +192,6 @@ class MapTask(L.LightningModule):
             "optimizer": optimizer,
             "lr_scheduler": {"scheduler": scheduler, "interval": self.scheduler_interval},
         }
-
-
-class MapSegmentationTask(MapTask):
-    """Egocentric frames in, allocentric semantic map out: the one-stage Trans4Map trained end to end.
-
-    The parts are built by Hydra from ``model/backbone``, ``model/memory`` and friends and composed
-    here into a :class:`~t4m.models.trans4map.Trans4Map`.
-
-    Args:
-        backbone: egocentric encoder, (N, 3, H, W) -> (N, 64, H/4, W/4).
-        memory: allocentric memory (see :mod:`t4m.models.memory`).
-        projector: depth + pose -> map cells (see :class:`~t4m.geometry.MapProjector`).
-        optimizer: partial optimiser taking the parameters.
-        scheduler: partial LR scheduler taking the optimiser, or ``None``.
-        scheduler_interval: ``"epoch"`` or ``"step"``: when the scheduler steps. A per-step scheduler is
-            also given ``total_steps``, the run's number of optimiser steps.
-        modality: ``"rgb"`` or ``"rgbd"`` (``model.modality``); must be the backbone's modality.
-        decoder: map decoder; defaults to the published one with ``num_classes`` outputs.
-        num_classes: labels predicted.
-        exclude_labels: labels left out of the metric means (Replica: fireplace).
-        class_balance: the map loss's class-weight exponent (see :class:`MapTask`).
-    """
-
-    def __init__(
-        self,
-        backbone: nn.Module,
-        memory: nn.Module,
-        projector: MapProjector,
-        optimizer: Callable[..., torch.optim.Optimizer],
-        scheduler: Callable[..., torch.optim.lr_scheduler.LRScheduler] | None = None,
-        scheduler_interval: str = "epoch",
-        modality: str = "rgb",
-        decoder: nn.Module | None = None,
-        num_classes: int = NUM_CLASSES,
-        exclude_labels: Sequence[int] = (),
-        class_balance: float = 0.0,
-    ) -> None:
-        check_modality(backbone, modality)
-        decoder = decoder if decoder is not None else MapDecoder(memory.out_channels, num_classes)
-        net = Trans4Map(encoder=backbone, memory=memory, decoder=decoder, projector=projector)
-        super().__init__(
-            net, optimizer, scheduler, scheduler_interval, num_classes, exclude_labels, class_balance
-        )
-        parts = ["backbone", "memory", "projector", "decoder"]
-        self.save_hyperparameters(logger=False, ignore=[*parts, *FACTORIES])
 
 
 def check_modality(backbone: nn.Module, modality: str) -> None:
