@@ -9,11 +9,13 @@ from typing import Any
 
 import hydra
 import lightning as L
+from hydra import compose, initialize_config_dir
 from lightning.fabric.plugins.environments import SLURMEnvironment
 from lightning.pytorch.callbacks import LearningRateMonitor
 from lightning.pytorch.plugins.precision import Precision
 from omegaconf import DictConfig, OmegaConf, open_dict
 
+from t4m.constants import NUM_CLASSES
 from t4m.host_memory import keep_freed_memory
 from t4m.training.checkpoints import SafeCheckpointIO
 from t4m.training.precision import (
@@ -52,14 +54,19 @@ def config_dir() -> str:
 def model_option(
     group: str, option: str, modality: str = "rgb", conf: str | Path | None = None
 ) -> dict[str, Any]:
-    """The resolved node of ``conf/model/<group>/<option>.yaml``, as composed with ``model.modality``.
+    """The resolved node of ``conf/model/<group>/<option>.yaml`` composed by Hydra (with the defaults it
+    extends, e.g. the group's ``_base``), its ``${model.modality}`` set to ``modality`` and
+    ``${model.num_classes}`` to :data:`~t4m.constants.NUM_CLASSES`.
 
-    For building one part (a backbone, a memory) outside a full Hydra composition: benchmarks, counts.
+    For building one part (an encoder, a memory) outside a full training composition: benchmarks, counts.
     """
-    path = Path(conf or config_dir()) / "model" / group / f"{option}.yaml"
+    root = Path(conf or config_dir()).resolve()
+    path = root / "model" / group / f"{option}.yaml"
     if not path.is_file():
         raise FileNotFoundError(f"no config {path}: {group} options are the yaml files in {path.parent}")
-    tree = OmegaConf.create({"model": {"modality": modality, group: OmegaConf.load(path)}})
+    with initialize_config_dir(config_dir=str(root), version_base="1.3"):
+        node = compose(f"model/{group}/{option}").model[group]
+    tree = OmegaConf.create({"model": {"modality": modality, "num_classes": NUM_CLASSES, group: node}})
     return OmegaConf.to_container(tree.model[group], resolve=True)
 
 
