@@ -14,11 +14,11 @@ from t4m.models.memory import MEMORIES, build_memory, list_memories, register_me
 from t4m.models.memory import scan as scan_module
 from t4m.models.memory.bam import BidirectionalMemory
 from t4m.models.memory.base import AUTO_SAVED_GATES_FRACTION, saved_gates_bytes
-from t4m.models.memory.cells import MIN_ROW_STEP, padded_rows
 from t4m.models.memory.gru import GRUMemory
 from t4m.models.memory.published import published_memory
 from t4m.models.memory.sampling import gather_observed, pixel_to_grid, sample_pixels
 from t4m.models.memory.scan import default_segment_steps, scan
+from t4m.models.memory.workspace import MIN_ROW_STEP, padded_rows
 
 
 def random_indices(

@@ -18,7 +18,7 @@ from t4m.compat.maxh import pixels_to_published_indices
 from t4m.models.decoder import MapDecoder
 from t4m.models.memory import build_memory, list_memories
 from t4m.models.memory.base import AllocentricMemory
-from t4m.models.memory.published import published_memory, published_step
+from t4m.models.memory.published import published_memory
 
 TABLE5 = ("gru", "gru_conv", "gru_2cells", "bigru_concat", "bigru_gmlp_concat", "bigru_gmlp_conv")
 ALL = (*TABLE5, "bigru_2cells_conv", "bam", "lstm", "replace")
@@ -46,7 +46,7 @@ def plain_memory(
             full = F.interpolate(features[:, t], size=image_size, mode="bilinear", align_corners=True)
             x = full.flatten(2).transpose(1, 2)[items, indices[:, t].clamp(min=0).flatten()]  # (B M, C)
             keep = mask[:, t].reshape(-1, 1)
-            new = published_step(direction, x, states)
+            new = direction.rule.step(x, states)
             states = [torch.where(keep, n, s) for n, s in zip(new, states, strict=True)]
         outputs.append(direction.rule.output(tuple(states)))
     both = torch.cat(outputs, dim=1).view(batch, *map_size, -1).permute(0, 3, 1, 2)

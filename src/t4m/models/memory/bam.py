@@ -9,7 +9,7 @@ from torch import Tensor, nn
 
 from t4m.constants import EGO_CHANNELS, HIDDEN_SIZE
 from t4m.models.memory.base import SAVED_GATES_MIB, AllocentricMemory
-from t4m.models.memory.cells import GRUStack, make_gru_cell
+from t4m.models.memory.gru_kernel import GRUStack, make_gru_cell
 from t4m.models.memory.registry import register_memory
 from t4m.models.memory.scan import Direction
 

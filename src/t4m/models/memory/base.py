@@ -9,7 +9,7 @@ import torch
 from torch import Tensor, nn
 
 from t4m.constants import EGO_CHANNELS, HIDDEN_SIZE
-from t4m.models.memory.cells import States
+from t4m.models.memory.rules import States
 from t4m.models.memory.sampling import ObservedEntries, observed_entries, read_observed
 from t4m.models.memory.scan import Direction, StepRows, scan, step_rows
 

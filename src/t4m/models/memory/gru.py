@@ -7,7 +7,7 @@ from typing import ClassVar
 from torch import Tensor, nn
 
 from t4m.models.memory.base import AllocentricMemory
-from t4m.models.memory.cells import GRUStack, make_gru_cell
+from t4m.models.memory.gru_kernel import GRUStack, make_gru_cell
 from t4m.models.memory.registry import register_memory
 from t4m.models.memory.scan import Direction
 

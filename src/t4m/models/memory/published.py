@@ -9,7 +9,8 @@ each one
 2. keeps the inlier pixels (``masks_inliers``; the inliers of all batch items, in order),
 3. gathers the winners of the observed cells (``proj_indices``: ranks among the frame's inliers, offset by
    the inliers of the previous batch items),
-4. calls the cell modules (``nn.GRUCell``, ``nn.LSTMCell``, ``nn.Linear``) on the observed rows only,
+4. calls the cell modules (the rule's step: ``nn.GRUCell``, ``nn.LSTMCell``, ``nn.Linear``, a ``cell``
+   memory's cell) on the observed rows only,
 5. writes the rows back into the state (boolean-mask assignment);
 
 then the directions' memories are concatenated (forward first) and the memory's head applied (BAM: the 1x1
@@ -24,24 +25,6 @@ import torch.nn.functional as F
 from torch import Tensor
 
 from t4m.models.memory.base import AllocentricMemory, check_map_size
-from t4m.models.memory.cells import GRUStack, LSTMRule, ReplaceRule
-from t4m.models.memory.scan import Direction
-
-
-def published_step(direction: Direction, x: Tensor, states: list[Tensor]) -> list[Tensor]:
-    """The published per-step module calls on (N, C) features and the rows' (N, H) states -> new states."""
-    rule = direction.rule
-    if isinstance(rule, GRUStack):
-        new, inputs = [], x
-        for cell, h in zip(rule.cells, states, strict=True):
-            inputs = cell(inputs, h)
-            new.append(inputs)
-        return new
-    if isinstance(rule, LSTMRule):
-        return list(rule.cell(x, (states[0], states[1])))
-    if isinstance(rule, ReplaceRule):
-        return [rule.linear(x)]
-    raise TypeError(f"no published step for the rule {type(rule).__name__}")
 
 
 def published_memory(
@@ -98,7 +81,7 @@ def published_memory(
             feature = upsampled.permute(0, 2, 3, 1)[inliers]  # (inliers of all items, C)
             x = feature[(index + offsets)[observed]]
             mask = observed.view(-1)
-            new = published_step(direction, x, [s[mask] for s in state])
+            new = direction.rule.step(x, [s[mask] for s in state])
             for s, rows in zip(state, new, strict=True):
                 s[mask] = rows
     outputs = [d.rule.output(tuple(s)) for d, s in zip(directions, states, strict=True)]

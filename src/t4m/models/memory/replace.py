@@ -5,8 +5,8 @@ from __future__ import annotations
 from torch import nn
 
 from t4m.models.memory.base import AllocentricMemory
-from t4m.models.memory.cells import ReplaceRule
 from t4m.models.memory.registry import register_memory
+from t4m.models.memory.replace_kernel import ReplaceRule
 from t4m.models.memory.scan import Direction
 
 

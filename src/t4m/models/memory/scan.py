@@ -3,10 +3,10 @@
 For D directions (D = 1 for GRU, 2 for BiGRU), given the observed entries of T frames (sorted by frame,
 :class:`~t4m.models.memory.sampling.ObservedFeatures`), step i of direction d reads frame ``t = i``
 (forward) or ``t = T - 1 - i`` (backward), gathers the n_t observed rows of its state, applies its rule's
-kernel (:mod:`t4m.models.memory.cells`: the input- and hidden-side GEMMs of the n_t rows and the gate
-arithmetic) and writes the rows back in place. Every other cell keeps its state: the same result as running
-the cell over the whole map and selecting the observed cells with ``torch.where``, at ~n_t / (B Hm Wm) of
-the cost.
+kernel (:class:`~t4m.models.memory.rules.KernelRule`, e.g. :mod:`t4m.models.memory.gru_kernel`: the input-
+and hidden-side GEMMs of the n_t rows and the gate arithmetic) and writes the rows back in place. Every
+other cell keeps its state: the same result as running the cell over the whole map and selecting the
+observed cells with ``torch.where``, at ~n_t / (B Hm Wm) of the cost.
 
 The input-side products are computed per step rather than for all K entries at once: at paper size a
 (D, K, 3H) product tensor is 1.9 GB (the two directions read different frames at every step, so they share
@@ -14,7 +14,7 @@ no GEMM).
 
 From a zero initial state, the rows a direction observes for the first time still hold zero: a step puts
 them last and its kernel skips their hidden-side products (``rule.skips_zero_states``,
-:mod:`t4m.models.memory.cells`) and keeps no previous rows for them. Every cell a direction observes is
+:mod:`t4m.models.memory.kernel`) and keeps no previous rows for them. Every cell a direction observes is
 first observed once, so the saving is the distinct observed cells' share of all observations (a fifth for
 20 frames that each see a random quarter of the map).
 
@@ -52,8 +52,10 @@ from torch.autograd.function import once_differentiable
 from torch.utils.checkpoint import checkpoint as torch_checkpoint
 
 from t4m.devices import bf16_supported
-from t4m.models.memory.cells import Kernel, Rule, States, Workspace, with_ones
+from t4m.models.memory.kernel import with_ones
+from t4m.models.memory.rules import Kernel, Rule, States
 from t4m.models.memory.sampling import ObservedFeatures
+from t4m.models.memory.workspace import Workspace
 
 
 class Direction(NamedTuple):
