@@ -72,7 +72,7 @@ from t4m.devices import bf16_supported
 from t4m.geometry import smnet_intrinsics
 from t4m.models.memory.published import published_memory
 from t4m.models.trans4map import Trans4Map, build_trans4map
-from t4m.training.module import observed_cross_entropy
+from t4m.training.tasks.losses import observed_cross_entropy
 
 MODES = ("published", "t4m", "t4m_compiled")
 PHASES = (

@@ -42,7 +42,7 @@ from torch.nn.parallel import DistributedDataParallel
 from t4m.devices import bf16_supported
 from t4m.models.memory import build_memory
 from t4m.models.trans4map import build_trans4map
-from t4m.training.module import observed_cross_entropy
+from t4m.training.tasks.losses import observed_cross_entropy
 
 HERE = Path(__file__).resolve().parent
 FP32_TOLERANCE = 1e-4

@@ -37,8 +37,8 @@ def save_run(
     task = hydra.utils.instantiate(cfg.model)
     config = OmegaConf.to_container(cfg, resolve=True)
     # a backbone weight file of the machine that trained it: the checkpoint holds every weight anyway
-    if config["model"].get("backbone"):
-        config["model"]["backbone"]["pretrained"] = str(folder / "absent" / "mit_b0.pth")
+    if config["model"].get("encoder"):
+        config["model"]["encoder"]["pretrained"] = str(folder / "absent" / "mit_b0.pth")
     path = folder / "checkpoints" / "last.ckpt"
     path.parent.mkdir(parents=True)
     torch.save({"state_dict": task.state_dict(), CONFIG_KEY: config, "epoch": 1}, path)
@@ -91,11 +91,11 @@ def test_load_model_errors(tmp_path: Path) -> None:
 
 def test_load_model_of_a_two_stage_pipeline(tmp_path: Path) -> None:
     """``model=seg_gt_proj`` (nothing learned): its net maps a dict of frames, as the docstring says."""
-    from t4m.models.pipelines import LabelProjection
+    from t4m.models.baselines import SegGtProj
 
     path, _ = save_run(tmp_path, ["model=seg_gt_proj"])
     model = t4m.load_model(path)
-    assert isinstance(model, LabelProjection) and not model.training
+    assert isinstance(model, SegGtProj) and not model.training
     rgb, depth, pose, intrinsics, world_shift = _frames()
     semantic = torch.full(depth.shape, 3, dtype=torch.long)
     frames = {"rgb": rgb, "depth": depth, "pose": pose, "semantic": semantic}

@@ -124,13 +124,13 @@ def floor_tours(datamodule: Any, split: str, chunk_frames: int) -> WholeFloorTou
 
 
 def _mapper(model: nn.Module) -> nn.Module:
-    """The module with ``infer_tour``: a Trans4Map, or the ``net`` of a MapSegmentationTask."""
+    """The module with ``infer_tour``: a Trans4Map, or the ``net`` of a Trans4MapTask."""
     if hasattr(model, "infer_tour"):
         return model
     net = getattr(model, "net", None)
     if net is not None and hasattr(net, "infer_tour"):
         return net
-    raise TypeError(f"{type(model).__name__} has no infer_tour: pass a Trans4Map or a MapSegmentationTask.")
+    raise TypeError(f"{type(model).__name__} has no infer_tour: pass a Trans4Map or a Trans4MapTask.")
 
 
 def _model_device(model: nn.Module) -> torch.device:
@@ -161,7 +161,7 @@ def predict_tour(
     """Stream ``tour`` through ``model.infer_tour`` onto its floor map and take the argmax.
 
     Args:
-        model: a Trans4Map (or a MapSegmentationTask), already in eval mode; its resolution must be the
+        model: a Trans4Map (or a Trans4MapTask), already in eval mode; its resolution must be the
             tours' (metres per cell).
         tour: one :class:`~t4m.data.tours.FloorTour` (chunks of rgb, depth in metres, poses).
         chunk_frames: frames per chunk (default: the tour's ``chunk_frames``); only one chunk is held at a
@@ -243,7 +243,7 @@ def evaluate_tours(
     """Whole-floor evaluation of ``model`` on ``tours`` (see the module docstring for the protocol).
 
     Args:
-        model: a Trans4Map or MapSegmentationTask; it is put in eval mode (and back afterwards) and run
+        model: a Trans4Map or Trans4MapTask; it is put in eval mode (and back afterwards) and run
             without gradients. Its resolution must match ``tours.resolution`` when both are known.
         tours: e.g. :class:`~t4m.data.tours.WholeFloorTours`; any sequence of
             :class:`~t4m.data.tours.FloorTour`.

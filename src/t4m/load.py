@@ -42,7 +42,7 @@ def _clear_weight_files(node: Any) -> None:
 
 
 def build_task(checkpoint: Mapping[str, Any], exclude_labels: Sequence[int] | None = None) -> nn.Module:
-    """The Lightning task (a :class:`~t4m.training.module.MapTask`) of a read t4m checkpoint, weights loaded.
+    """The Lightning task (a :class:`~t4m.training.tasks.MapTask`) of a read t4m checkpoint, weights loaded.
 
     Args:
         checkpoint: what :func:`t4m.compat.read_t4m_checkpoint` returned.
@@ -72,8 +72,9 @@ def load_task(ckpt_path: str | Path, map_location: str | torch.device = "cpu") -
 def load_model(ckpt_path: str | Path, map_location: str | torch.device = "cpu") -> nn.Module:
     """The trained mapping model of a ``t4m-train`` checkpoint, in eval mode, ready for inference.
 
-    For ``model=trans4map`` and ``model=smnet`` runs (and ``t4m-convert`` output) this is a
-    :class:`~t4m.models.trans4map.Trans4Map`::
+    For ``model=trans4map`` runs (and ``t4m-convert`` output) this is a
+    :class:`~t4m.models.trans4map.Trans4Map`, for ``model=smnet`` runs an :class:`~t4m.models.baselines.SMNet`
+    (a Trans4Map with a frozen encoder)::
 
         out = model(rgb, depth, pose, intrinsics, world_shift)
         # rgb (B, T, 3, H, W) uint8 (or float in [0, 255]); depth (B, T, H, W) z-depth in metres (0: none);
@@ -83,9 +84,10 @@ def load_model(ckpt_path: str | Path, map_location: str | torch.device = "cpu") 
 
     with (Hm, Wm) and metres per cell of the run's ``data.map_size`` / ``data.resolution``
     (``model.map_size``, ``model.projector.resolution``); ``model.infer_tour`` streams a whole tour onto a
-    floor map. The two-stage pipelines (``seg_proj``, ``proj_seg``, ``seg_gt_proj``) take
+    floor map. The top-down pipelines (``seg_proj``: :class:`~t4m.models.baselines.SegProj`, ``proj_seg``:
+    :class:`~t4m.models.baselines.ProjSeg`, ``seg_gt_proj``: :class:`~t4m.models.baselines.SegGtProj`) take
     ``model(frames, intrinsics, world_shift)`` with ``frames`` a dict of those tensors (see
-    :mod:`t4m.models.pipelines.mappers`). Run it under ``torch.no_grad()``; :func:`t4m.viz.map_figure` draws
+    :mod:`t4m.models.baselines.mapper`). Run it under ``torch.no_grad()``; :func:`t4m.viz.map_figure` draws
     its prediction.
 
     Args:

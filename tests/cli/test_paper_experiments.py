@@ -98,7 +98,7 @@ def test_table1_jobs_hold_whole_floor_test_numbers(runs) -> None:
         assert (job / "test" / "semmap").is_dir() and (job / "checkpoints" / "last.ckpt").exists()
     gt = json.loads((runs["table1_mp3d"] / "0" / "metrics.json").read_text())
     assert gt["test/acc"] > 0.9  # Seg. GT -> Proj. maps the fixture's floor almost exactly
-    # the new pipelines' checkpoints hold plain hyper-parameters (jobs 0-4; 5 is MapSegmentationTask)
+    # the new pipelines' checkpoints hold plain hyper-parameters (jobs 0-4; 5 is Trans4MapTask)
     for job in range(5):
         checkpoint = torch.load(
             runs["table1_mp3d"] / str(job) / "checkpoints" / "last.ckpt", weights_only=True

@@ -15,7 +15,7 @@ from t4m.cli.evaluate import evaluate, load_checkpoint
 from t4m.models.encoder import build_encoder
 from t4m.models.trans4map import build_trans4map
 from t4m.training.callbacks import CONFIG_KEY
-from t4m.training.module import MapSegmentationTask
+from t4m.training.tasks import Trans4MapTask
 from tests.compat.conftest import MAP, RESOLUTION, run, tiny_inputs, tiny_model
 from tests.compat.test_published import save_published
 from tests.conftest import CONFIG_DIR, TINY_SIZES
@@ -43,7 +43,7 @@ def test_convert_then_load_reproduces_outputs(memory: str, tmp_path: Path, capsy
     assert all(k.startswith("net.") for k in checkpoint["state_dict"])
 
     task = hydra.utils.instantiate(OmegaConf.create(config).model)  # as t4m-eval does
-    assert isinstance(task, MapSegmentationTask)
+    assert isinstance(task, Trans4MapTask)
     task.load_state_dict(checkpoint["state_dict"])
     inputs = tiny_inputs(batch=1, steps=2, seed=3)
     torch.testing.assert_close(run(task.net.eval(), inputs), run(source, inputs), rtol=0, atol=0)

@@ -8,14 +8,14 @@ import pytest
 import torch
 
 from t4m.geometry import MapProjector, smnet_intrinsics
-from t4m.models.encoder import build_encoder
-from t4m.models.pipelines import (
-    LabelProjection,
-    ProjectThenSegment,
+from t4m.models.baselines import (
+    ProjSeg,
+    SegGtProj,
     Segmenter,
-    SegmentThenProject,
+    SegProj,
     TopDownFusion,
 )
+from t4m.models.encoder import build_encoder
 
 # Two frames of 1 x 3 pixels looking along world -z (a rotation of pi about x turns the camera's y-down into
 # the world's y-up); every hit lands in the one cell of a 1 x 1 map of 1 m cells, at the camera's height.
@@ -43,7 +43,7 @@ def disagreeing_frames() -> dict[str, torch.Tensor]:
 
 
 def _cell_label(fusion: str, frames: dict[str, torch.Tensor]) -> int:
-    projection = LabelProjection(MapProjector((1, 1), 1.0), fusion=fusion)
+    projection = SegGtProj(MapProjector((1, 1), 1.0), fusion=fusion)
     out = projection(frames, INTRINSICS, torch.tensor([[-0.5, 0.0, -0.5]]))
     assert bool(out.observed.all())
     return int(out.logits.argmax(1)[0, 0, 0])
@@ -63,7 +63,7 @@ def test_vote_ties_go_to_the_winner() -> None:
 
 def test_unknown_fusion_names_the_options() -> None:
     with pytest.raises(ValueError, match="winner"):
-        LabelProjection(MapProjector((1, 1), 1.0), fusion="mean")
+        SegGtProj(MapProjector((1, 1), 1.0), fusion="mean")
 
 
 def test_label_projection_needs_semantic_frames() -> None:
@@ -76,7 +76,7 @@ def test_label_projection_needs_semantic_frames() -> None:
 def test_top_down_image_takes_the_highest_point() -> None:
     frames = disagreeing_frames()
     fused = TopDownFusion((1, 1), 1.0, 0.5)
-    rgb_and_camera_y = ProjectThenSegment(Segmenter(build_encoder("mit_b0")), MapProjector((1, 1), 1.0))
+    rgb_and_camera_y = ProjSeg(Segmenter(build_encoder("mit_b0")), MapProjector((1, 1), 1.0))
     values, _ = rgb_and_camera_y.pixel_values(frames)
     fused.add(values, frames["depth"], INTRINSICS, frames["pose"], torch.tensor([[-0.5, 0.0, -0.5]]))
     image, height = rgb_and_camera_y.top_down(fused)
@@ -107,7 +107,7 @@ def _scene(batch: int = 1, frames: int = 4) -> tuple[dict[str, torch.Tensor], to
 @pytest.mark.parametrize("fusion", ["winner", "vote"])
 def test_streamed_tour_equals_one_pass(fusion: str) -> None:
     frames, intrinsics, shift = _scene()
-    projection = LabelProjection(MapProjector((30, 30), 0.1), fusion=fusion)
+    projection = SegGtProj(MapProjector((30, 30), 0.1), fusion=fusion)
     whole = projection(frames, intrinsics, shift)
     chunks = [{key: value[:, k : k + 2] for key, value in frames.items()} for k in (0, 2)]
     streamed = projection.infer_tour(chunks, (30, 30), intrinsics, shift)
@@ -121,8 +121,8 @@ def test_segmenters_predict_at_input_size_and_stream() -> None:
     projector = MapProjector((30, 30), 0.1)
     segmenter = Segmenter(build_encoder("mit_b0"))
     assert segmenter(frames["rgb"]).shape == (1, 4, 13, 24, 32)
-    seg_proj = SegmentThenProject(segmenter, LabelProjection(projector)).eval()
-    proj_seg = ProjectThenSegment(Segmenter(build_encoder("mit_b0", modality="rgbd")), projector).eval()
+    seg_proj = SegProj(segmenter, SegGtProj(projector)).eval()
+    proj_seg = ProjSeg(Segmenter(build_encoder("mit_b0", modality="rgbd")), projector).eval()
     chunks = [{key: value[:, k : k + 2] for key, value in frames.items()} for k in (0, 2)]
     for pipeline in (seg_proj, proj_seg):
         with torch.no_grad():

@@ -1,9 +1,10 @@
 """A two-process CPU DDP fit (Lightning's ``ddp``, gloo) of a tiny mapper on a crop folder, for test_ddp_fit.
 
 ``python -m tests.training.ddp_run ROOT OUT BAD [CKPT]``: trains one epoch (two with ``CKPT``, resuming from
-it) with batches of one crop, the crop named ``BAD`` unreadable during the epoch (``data.skip_bad``), and
-t4m-train's callbacks; process 1 is started by process 0 (Lightning's launcher re-runs this module), as
-t4m-train's are. Each process writes ``OUT/rank{r}.pt`` with what it saw (:class:`Record`).
+it) with batches of one crop, the crops named in ``BAD`` (comma-separated, of any split) unreadable during
+the epoch (``data.skip_bad``), and t4m-train's callbacks; process 1 is started by process 0 (Lightning's
+launcher re-runs this module), as t4m-train's are. Each process writes ``OUT/rank{r}.pt`` with what it saw
+(:class:`Record`).
 """
 
 from __future__ import annotations
@@ -26,9 +27,9 @@ from t4m.data.smnet import DatasetFormatError, SMNetCrops
 from t4m.metrics import MapMetrics
 from t4m.models.trans4map import Trans4MapOutput
 from t4m.training.callbacks import SkippedCrops, StopOnNonFiniteLoss
-from t4m.training.module import MapTask
 from t4m.training.preemption import Preemption, ResumeState
 from t4m.training.resources import ResourceMonitor
+from t4m.training.tasks import MapTask
 
 MAP_SIZE = (100, 100)
 
@@ -47,32 +48,32 @@ class TinyNet(nn.Module):
 
 
 class FailingCrops(SMNetCrops):
-    """SMNet crops of which the one named ``bad`` fails to read, as a file corrupted during the epoch."""
+    """SMNet crops of which those named in ``bad`` fail to read, as files corrupted during the epoch."""
 
-    def __init__(self, *args: Any, bad: str, **kwargs: Any) -> None:
+    def __init__(self, *args: Any, bad: set[str], **kwargs: Any) -> None:
         super().__init__(*args, **kwargs)
         self.bad = bad
 
     def read(self, i: int, rgb: bool = True) -> dict:
-        if self.names[i] == self.bad:
-            raise DatasetFormatError(f"Cannot read {self.crop_path(self.bad)}: truncated")
+        if self.names[i] in self.bad:
+            raise DatasetFormatError(f"Cannot read {self.crop_path(self.names[i])}: truncated")
         return super().read(i, rgb)
 
 
 class BadCropData(CropsDataModule):
-    """A crop folder whose training crop ``bad`` is unreadable."""
+    """A crop folder whose crops named in ``bad`` are unreadable."""
 
-    def __init__(self, root: str, bad: str) -> None:
+    def __init__(self, root: str, bad: set[str]) -> None:
         super().__init__(root, frames=1, batch_size=1, map_size=MAP_SIZE, skip_bad=True)
         self.bad = bad
 
     def make_dataset(self, split: str, names: list[str]) -> SMNetCrops:
-        return FailingCrops(self.root, names, frames=self.frames, bad=self.bad if split == "train" else "")
+        return FailingCrops(self.root, names, frames=self.frames, bad=self.bad)
 
 
 class Record(L.Callback):
-    """Writes what this process saw: empty batches, steps, weights, resources, val confusion (and the one
-    process 0 computes alone over every val crop), random states when training starts."""
+    """Writes what this process saw: empty batches, steps, weights, resources, val confusion and loss (and
+    those process 0 computes alone over every readable val crop), random states when training starts."""
 
     def __init__(self, out: Path, monitor: ResourceMonitor) -> None:
         self.out, self.monitor = out, monitor
@@ -96,22 +97,31 @@ class Record(L.Callback):
             own_peak_rss=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024,
             skipped=float(trainer.callback_metrics["data/skipped_crops"]),
             val_confusion=pl_module.last_results["val"]["confusion"],
+            val_loss=float(trainer.callback_metrics["val/loss"]),
         )
         if trainer.global_rank == 0:
-            self.record["single_process_confusion"] = _confusion_alone(pl_module, trainer.datamodule)
+            confusion, loss = _val_alone(pl_module, trainer.datamodule)
+            self.record.update(single_process_confusion=confusion, single_process_val_loss=loss)
         torch.save(self.record, self.out / f"rank{trainer.global_rank}.pt")
 
 
-def _confusion_alone(task: MapTask, data: CropsDataModule) -> torch.Tensor:
-    """The val confusion matrix of ``task`` over every val crop, in this process only."""
+def _val_alone(task: MapTask, data: CropsDataModule) -> tuple[torch.Tensor, float]:
+    """(val confusion matrix, mean val loss per crop) of ``task`` over every readable val crop, in this
+    process only."""
     metrics = MapMetrics(sync_on_compute=False)
     dataset = data.dataset("val")
+    losses = []
     with torch.no_grad():
         for i in range(len(dataset)):
-            sample = dataset[i]
+            try:
+                sample = dataset[i]
+            except DatasetFormatError:
+                continue
             batch = {k: v.unsqueeze(0) if isinstance(v, torch.Tensor) else v for k, v in sample.items()}
-            metrics.update(task(batch).logits.argmax(1), batch["semmap"], batch["observed"])
-    return metrics.compute()["confusion"]
+            loss, out = task._loss(batch)
+            metrics.update(out.logits.argmax(1), batch["semmap"], batch["observed"])
+            losses.append(float(loss))
+    return metrics.compute()["confusion"], sum(losses) / len(losses)
 
 
 def main(root: str, out: str, bad: str, ckpt: str | None = None) -> None:
@@ -140,7 +150,7 @@ def main(root: str, out: str, bad: str, ckpt: str | None = None) -> None:
         default_root_dir=out,
     )
     task = MapTask(TinyNet(), partial(torch.optim.SGD, lr=0.1))
-    trainer.fit(task, datamodule=BadCropData(root, bad), ckpt_path=ckpt)
+    trainer.fit(task, datamodule=BadCropData(root, set(bad.split(","))), ckpt_path=ckpt)
 
 
 if __name__ == "__main__":

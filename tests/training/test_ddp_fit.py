@@ -1,5 +1,6 @@
 """Two-process CPU DDP fits (tests/training/ddp_run.py): an unreadable crop on one process, Table 3's
-resources over the processes, validation without repeated crops, each process's random states resumed."""
+resources over the processes, validation without repeated crops, the val loss of a process whose val crops
+were all unreadable, each process's random states resumed."""
 
 from __future__ import annotations
 
@@ -25,7 +26,8 @@ def _fit(root: Path, out: Path, bad: str, ckpt: Path | None = None) -> list[dict
 
 @pytest.fixture(scope="module")
 def runs(tiny_world: Path, tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
-    """A one-epoch fit with an unreadable training crop and three val crops, then its resume."""
+    """A one-epoch fit with an unreadable training crop and three val crops, then its resume, in which the
+    one val crop of process 1 (crops go to processes in turn) is unreadable too."""
     tmp = tmp_path_factory.mktemp("ddp_fit")
     root = tmp / "world"
     shutil.copytree(tiny_world, root)
@@ -35,7 +37,7 @@ def runs(tiny_world: Path, tmp_path_factory: pytest.TempPathFactory) -> dict[str
     bad = splits["train"][2]
     first = _fit(root, tmp / "first", bad)
     ckpt = tmp / "first" / "checkpoints" / "last.ckpt"
-    resumed = _fit(root, tmp / "resumed", bad, ckpt)
+    resumed = _fit(root, tmp / "resumed", f"{bad},{splits['val'][1]}", ckpt)
     return {"first": first, "resumed": resumed, "ckpt": ckpt, "train_crops": len(splits["train"])}
 
 
@@ -76,3 +78,13 @@ def test_each_process_resumes_its_own_random_states(runs: dict[str, Any]) -> Non
     assert torch.equal(state["rng"]["torch"], saved[0])  # what earlier t4m versions read
     for rank, record in enumerate(runs["resumed"]):
         assert torch.equal(record["rng_at_start"], saved[rank])
+
+
+def test_a_process_without_readable_val_crops_logs_the_val_loss_of_the_others(runs: dict[str, Any]) -> None:
+    for run in ("first", "resumed"):
+        records = runs[run]
+        assert records[0]["val_loss"] == records[1]["val_loss"]  # every process logs the same mean...
+        # ...over the crops read (a crop's loss weighed by its crops, a process without any adding nothing)
+        assert records[0]["val_loss"] == pytest.approx(records[0]["single_process_val_loss"], rel=1e-5)
+        for r in records:
+            assert torch.equal(r["val_confusion"], records[0]["single_process_confusion"])

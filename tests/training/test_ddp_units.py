@@ -16,9 +16,9 @@ from torch.utils.data import TensorDataset
 
 import t4m.data.loading as loading
 from t4m.data.loading import CropLoader, EmptyBatch, EpochSampler, ShardSampler, UnreadableCrop
-from t4m.training.module import zero_loss
 from t4m.training.preemption import ResumeState, collect_rng_states
 from t4m.training.resources import process_rss
+from t4m.training.tasks.losses import zero_loss
 
 
 def _as_process(monkeypatch: pytest.MonkeyPatch, world: int, rank: int) -> None:

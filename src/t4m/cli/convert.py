@@ -2,7 +2,7 @@
 
 The architecture (MiT size, BAM or GRU memory, widths, classes) is read from the checkpoint's keys; the
 flags override it. The output has t4m-train's structure: ``state_dict`` (the ``net.*`` keys of
-:class:`~t4m.training.module.MapSegmentationTask`) and ``t4m_config`` (the resolved Hydra config whose
+:class:`~t4m.training.tasks.Trans4MapTask`) and ``t4m_config`` (the resolved Hydra config whose
 ``model`` node instantiates that task), so ``t4m-eval ckpt_path=OUT.ckpt`` evaluates it.
 """
 

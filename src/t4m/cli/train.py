@@ -33,12 +33,12 @@ from t4m.constants import CLASS_NAMES
 from t4m.evaluation import evaluate_tours, flatten_floor_metrics, floor_tours, has_whole_floor
 from t4m.files import atomic_write_text
 from t4m.metrics import flatten_metrics, format_metrics_rich, format_percent
-from t4m.training.baselines import majority_label_results
 from t4m.training.callbacks import SkippedCrops, StopOnNonFiniteLoss, StoreConfig
 from t4m.training.checkpoints import CHECKPOINT_DIR, find_checkpoint
-from t4m.training.module import MapTask
+from t4m.training.label_stats import majority_label_results
 from t4m.training.preemption import Preemption, ResumeState
 from t4m.training.resources import ResourceMonitor
+from t4m.training.tasks import MapTask
 
 METRICS_FILE = "metrics.json"
 TEST_DIR = "test"

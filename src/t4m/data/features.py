@@ -225,7 +225,7 @@ class FeatureCrops(Dataset):
         if missing:
             raise FileNotFoundError(
                 f"{len(missing)} of {len(crops.names)} crops have no stored features (e.g. {missing[:3]}); "
-                "the two-stage pipeline writes them before training (OfflineFeatureTask.on_fit_start)."
+                "the two-stage pipeline writes them before training (SMNetTask.on_fit_start)."
             )
         self.crops = crops
         self.entries = dict(entries)

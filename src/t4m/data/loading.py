@@ -101,7 +101,7 @@ class EmptyBatch:
 
     One process cannot skip a step the others take (they would wait for it in the gradient all-reduce), so
     every process steps: this one with a zero loss, whose gradient is zero for every parameter
-    (:func:`t4m.training.module.zero_loss`), so the others' gradients are averaged with zeros, as for a
+    (:func:`t4m.training.tasks.losses.zero_loss`), so the others' gradients are averaged with zeros, as for a
     batch in which no cell is observed. The crops are counted as skipped (:attr:`CropLoader.skipped`).
 
     Attributes:

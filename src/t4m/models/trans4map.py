@@ -22,7 +22,7 @@ from t4m.constants import (
 from t4m.geometry import MapProjector, check_dim_match, check_shape, project_to_map
 from t4m.models.decoder import MapDecoder
 from t4m.models.encoder import build_encoder
-from t4m.models.layout import match_gradient_strides
+from t4m.models.grad_strides import match_gradient_strides
 from t4m.models.memory import build_memory
 from t4m.models.memory.base import MemoryPlan
 from t4m.models.memory.stream import MemoryChunk, stream_memory
@@ -178,7 +178,7 @@ class Trans4Map(FrameEncoder):
         indices: Tensor | None = None,
     ) -> Trans4MapOutput:
         """Project, accumulate and decode egocentric features computed elsewhere (e.g. stored on disk by the
-        two-stage pipeline's frozen encoder, :class:`t4m.training.pipelines.OfflineFeatureTask`).
+        two-stage pipeline's frozen encoder, :class:`t4m.training.tasks.SMNetTask`).
 
         Args:
             features: (B, T, C, h, w) egocentric features of the frames (what :meth:`encode` returns).

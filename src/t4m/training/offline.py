@@ -33,7 +33,7 @@ def load_run_encoder(encoder: nn.Module, path: str | Path) -> LoadReport:
     Raises:
         ValueError: the checkpoint holds no encoder under :data:`RUN_ENCODER_PREFIXES`.
         t4m.compat.CheckpointMismatchError: the run's encoder is another architecture (set
-            ``model/backbone`` and ``model.modality`` to the run's).
+            ``model/encoder`` and ``model.modality`` to the run's).
     """
     state = read_t4m_checkpoint(path)["state_dict"]
     for prefix in RUN_ENCODER_PREFIXES:

@@ -17,8 +17,8 @@ from omegaconf import DictConfig, OmegaConf
 from torch.utils.data import default_collate
 
 from t4m.training.callbacks import CONFIG_KEY, StoreConfig
-from t4m.training.pipelines import OfflineFeatureTask
 from t4m.training.resources import ResourceMonitor
+from t4m.training.tasks import SMNetTask
 from tests.conftest import CONFIG_DIR
 
 FRAMES = 2
@@ -105,7 +105,7 @@ def _losses(task: L.LightningModule, batch: dict, steps: int = 6) -> list[float]
 @pytest.mark.parametrize("model", ["seg_proj", "proj_seg"])
 def test_segmentation_networks_learn_a_fixed_batch(mp3d_like: Path, tmp_path: Path, model: str) -> None:
     torch.manual_seed(0)
-    cfg = _compose(mp3d_like, tmp_path, [f"model={model}", "model.backbone.drop_path_rate=0"])
+    cfg = _compose(mp3d_like, tmp_path, [f"model={model}", "model.encoder.drop_path_rate=0"])
     task = hydra.utils.instantiate(cfg.model)
     batch = _batch(cfg)
     assert model != "seg_proj" or batch["semantic"].dtype == torch.uint8  # as stored, long in the loss
@@ -116,7 +116,7 @@ def test_segmentation_networks_learn_a_fixed_batch(mp3d_like: Path, tmp_path: Pa
     assert out.logits.shape == (1, 13, *cfg.data.map_size)
 
 
-def _fit_smnet(cfg: DictConfig, folder: Path) -> tuple[OfflineFeatureTask, ResourceMonitor, Path]:
+def _fit_smnet(cfg: DictConfig, folder: Path) -> tuple[SMNetTask, ResourceMonitor, Path]:
     torch.manual_seed(0)
     task = hydra.utils.instantiate(cfg.model)
     monitor = ResourceMonitor(rss_every_n_steps=1)
@@ -141,7 +141,7 @@ def _bytes_on_disk(folder: Path) -> int:
 
 
 def test_offline_features_are_stored_once_then_reused(mp3d_like: Path, tmp_path: Path) -> None:
-    cfg = _compose(mp3d_like, tmp_path, ["model=smnet", "model/backbone=mit_b0", "model.chunk_frames=3"])
+    cfg = _compose(mp3d_like, tmp_path, ["model=smnet", "model/encoder=mit_b0", "model.chunk_frames=3"])
     first, monitor, last = _fit_smnet(cfg, tmp_path / "run1")
     stats = first.store.stats
     cache = Path(cfg.model.feature_cache)
@@ -180,9 +180,7 @@ def test_encoder_from_a_finished_segmenter_run(mp3d_like: Path, tmp_path: Path) 
     segmenter = hydra.utils.instantiate(seg_cfg.model)
     path = tmp_path / "seg_proj.ckpt"
     torch.save({"state_dict": segmenter.state_dict(), CONFIG_KEY: {}}, path)
-    cfg = _compose(
-        mp3d_like, tmp_path, ["model=smnet", "model/backbone=mit_b0", f"model.encoder_from={path}"]
-    )
+    cfg = _compose(mp3d_like, tmp_path, ["model=smnet", "model/encoder=mit_b0", f"model.encoder_from={path}"])
     task = hydra.utils.instantiate(cfg.model)
     ours = task.net.encoder.state_dict()
     theirs = segmenter.net.segmenter.encoder.state_dict()

@@ -7,7 +7,7 @@ defaults:
   - optim: quickstart
   - _self_
 
-_target_: t4m.training.pipelines.TopDownSegmentationTask
+_target_: t4m.training.tasks.ProjSegTask
 modality: rgbd        # rgbd: RGB + height (the height map in the depth branch) | rgb: the image alone
 num_classes: 13
 exclude_labels: []

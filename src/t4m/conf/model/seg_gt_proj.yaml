@@ -8,7 +8,7 @@ defaults:
   - optim: quickstart
   - _self_
 
-_target_: t4m.training.pipelines.LabelProjectionTask
+_target_: t4m.training.tasks.SegGtProjTask
 backbone: null
 optimizer: null
 scheduler: null

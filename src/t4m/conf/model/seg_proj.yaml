@@ -8,7 +8,7 @@ defaults:
   - optim: quickstart
   - _self_
 
-_target_: t4m.training.pipelines.SegmenterTask
+_target_: t4m.training.tasks.SegProjTask
 modality: rgb         # rgbd: the segmenter's encoder takes depth too
 fusion: winner        # winner | vote
 num_classes: 13

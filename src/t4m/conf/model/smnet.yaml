@@ -11,7 +11,7 @@ defaults:
   - optim: quickstart
   - _self_
 
-_target_: t4m.training.pipelines.OfflineFeatureTask
+_target_: t4m.training.tasks.SMNetTask
 modality: rgbd
 feature_cache: ${paths.cache_dir}/features
 feature_dtype: float32   # float16 halves the storage

@@ -10,7 +10,7 @@ defaults:
   - optim: quickstart
   - _self_
 
-_target_: t4m.training.module.MapSegmentationTask
+_target_: t4m.training.tasks.Trans4MapTask
 # rgb: RGB frames only (default); rgbd: a depth branch of the same backbone, added after every stage.
 modality: rgb
 num_classes: 13

@@ -3,7 +3,7 @@
 The same module serves the two 2D segmentation stages of the paper's two-stage baselines: the egocentric
 segmenter of Seg. -> Proj. (frames in, per-pixel labels out) and the top-down network of Proj. -> Seg.
 (projected RGB and height in, per-cell labels out). The backbone comes from the timm registry like every
-other (``model/backbone``), so any backbone, RGB or RGB-D, pre-trained or not, segments.
+other (``model/encoder``), so any backbone, RGB or RGB-D, pre-trained or not, segments.
 """
 
 from __future__ import annotations
@@ -13,7 +13,7 @@ from torch import Tensor, nn
 
 from t4m.constants import NUM_CLASSES
 from t4m.geometry import check_shape
-from t4m.models.layout import match_gradient_strides
+from t4m.models.grad_strides import match_gradient_strides
 from t4m.models.trans4map import FrameEncoder
 
 __all__ = ["Segmenter"]

@@ -15,12 +15,22 @@ from torchmetrics import MeanMetric
 from t4m.constants import CLASS_NAMES, NUM_CLASSES
 from t4m.data.loading import EmptyBatch
 from t4m.metrics import MapMetrics, flatten_metrics
+from t4m.models.decoder import MapDecoder
 from t4m.models.trans4map import Trans4MapOutput
 from t4m.training.checkpoints import plain_values
 from t4m.training.label_stats import label_histogram
 from t4m.training.tasks.losses import balanced_class_weights, observed_cross_entropy, zero_loss
 
-__all__ = ["FACTORIES", "Batch", "MapTask", "Optimizer", "Scheduler", "check_modality"]
+__all__ = [
+    "FACTORIES",
+    "Batch",
+    "MapTask",
+    "Optimizer",
+    "Scheduler",
+    "build_decoder",
+    "check_modality",
+    "projection_args",
+]
 
 Batch = dict[str, Any]
 Optimizer = Callable[..., torch.optim.Optimizer]
@@ -35,7 +45,7 @@ class MapTask(L.LightningModule):
 
     Subclasses build ``net`` (the pipeline's module) and may change :meth:`forward` (batch -> map output)
     and :meth:`_loss`; the rest (logging, validation / test metrics, optimiser and schedule) is shared by
-    every pipeline of :mod:`t4m.training.pipelines` and :class:`MapSegmentationTask`.
+    every pipeline's task in :mod:`t4m.training.tasks`.
 
     Args:
         net: the pipeline's module; :meth:`forward` maps a batch through it.
@@ -79,6 +89,10 @@ class MapTask(L.LightningModule):
         self.scheduler_interval = scheduler_interval
         self.val_metrics = MapMetrics(num_classes, exclude_labels=exclude_labels)
         self.test_metrics = MapMetrics(num_classes, exclude_labels=exclude_labels)
+        # the loss's mean over every process's crops, weighted by crop count: a process whose crops were all
+        # unreadable (data.skip_bad) adds nothing to it but still takes part in its reduction
+        self.val_loss = MeanMetric(nan_strategy="disable")
+        self.test_loss = MeanMetric(nan_strategy="disable")
         self.last_results: dict[str, dict[str, torch.Tensor]] = {}
 
     @property
@@ -145,19 +159,24 @@ class MapTask(L.LightningModule):
         self.log("train/loss", loss, prog_bar=True, batch_size=crops, sync_dist=True)
         return loss
 
-    def _eval_step(self, batch: Batch, stage: str, metrics: MapMetrics) -> None:
+    def _eval_step(self, batch: Batch, metrics: MapMetrics, loss_mean: MeanMetric) -> None:
         loss, out = self._loss(batch)
         metrics.update(out.logits.argmax(1), batch["semmap"], batch["observed"])
         if loss is not None:
-            self.log(f"{stage}/loss", loss, prog_bar=True, batch_size=batch["depth"].shape[0], sync_dist=True)
+            loss_mean.update(loss.detach(), weight=batch["depth"].shape[0])
 
     def validation_step(self, batch: Batch, batch_idx: int) -> None:
-        self._eval_step(batch, "val", self.val_metrics)
+        self._eval_step(batch, self.val_metrics, self.val_loss)
 
     def test_step(self, batch: Batch, batch_idx: int) -> None:
-        self._eval_step(batch, "test", self.test_metrics)
+        self._eval_step(batch, self.test_metrics, self.test_loss)
 
-    def _log_epoch(self, stage: str, metrics: MapMetrics) -> None:
+    def _log_epoch(self, stage: str, metrics: MapMetrics, loss_mean: MeanMetric) -> None:
+        # Every process logs the same keys, also one that evaluated no crop (all unreadable): the loss of
+        # a pipeline that learns (seg_gt_proj has none), its mean over all processes' crops.
+        if self.learns:
+            self.log(f"{stage}/loss", loss_mean.compute(), prog_bar=True, sync_dist=True)
+        loss_mean.reset()
         # compute() reduces the confusion matrix over all processes, so every rank holds the same values;
         # sync_dist then averages identical numbers (and keeps Lightning from warning about DDP logging).
         results = metrics.compute()
@@ -168,10 +187,10 @@ class MapTask(L.LightningModule):
         self.log_dict(scalars, sync_dist=True)
 
     def on_validation_epoch_end(self) -> None:
-        self._log_epoch("val", self.val_metrics)
+        self._log_epoch("val", self.val_metrics, self.val_loss)
 
     def on_test_epoch_end(self) -> None:
-        self._log_epoch("test", self.test_metrics)
+        self._log_epoch("test", self.test_metrics, self.test_loss)
 
     def on_save_checkpoint(self, checkpoint: dict[str, Any]) -> None:
         # plain values only (no omegaconf containers), so that checkpoints load with weights_only=True
@@ -194,11 +213,26 @@ class MapTask(L.LightningModule):
         }
 
 
-def check_modality(backbone: nn.Module, modality: str) -> None:
-    """Raise when ``model.modality`` is not the modality the backbone was built with."""
-    built = getattr(backbone, "modality", "rgb")
+def check_modality(encoder: nn.Module, modality: str) -> None:
+    """Raise when ``model.modality`` is not the modality the encoder was built with."""
+    built = getattr(encoder, "modality", "rgb")
     if built != modality:
         raise ValueError(
-            f"model.modality is {modality!r} but the backbone was built as {built!r}: set "
-            f"model.modality={built} (or drop a separate model.backbone.modality override)."
+            f"model.modality is {modality!r} but the encoder was built as {built!r}: set "
+            f"model.modality={built} (or drop a separate model.encoder.modality override)."
         )
+
+
+def projection_args(batch: Batch) -> tuple[torch.Tensor, torch.Tensor]:
+    """(intrinsics (3, 3) or (B, 3, 3) pixels, world_shift (B, 3) metres) of a batch: what the top-down
+    pipelines (:mod:`t4m.models.baselines`) take beside the frames."""
+    return batch["intrinsics"], batch["world_shift"]
+
+
+def build_decoder(factory: Callable[..., nn.Module] | None, memory: nn.Module, num_classes: int) -> nn.Module:
+    """The map decoder of a memory-based pipeline: ``factory(in_channels=memory.out_channels)`` (the
+    ``model/decoder`` config, a partial), or the published :class:`~t4m.models.decoder.MapDecoder` if
+    None."""
+    if factory is None:
+        return MapDecoder(memory.out_channels, num_classes)
+    return factory(in_channels=memory.out_channels)
