@@ -14,16 +14,16 @@ Outputs in ``output_dir`` (the published prediction layout plus t4m's reports):
 - ``semmap/{env}.png``: prediction | ground truth | observed, SMNet palette, on the ground-truth observed
   cells (:func:`t4m.viz.save_map_panel`);
 - ``metrics.json``: flat ``{key: fraction}`` (:func:`flatten_floor_metrics`), read by ``t4m-tables``;
-- ``metrics.md``: summary, per-class, boundary and per-scene tables (:func:`format_floor_markdown`);
-- ``metrics.csv``: the per-class table and the means as fractions (:func:`format_metrics_csv`).
+- ``metrics.md``: summary, per-class, boundary and per-scene tables
+  (:func:`t4m.reporting.format_floor_markdown`);
+- ``metrics.csv``: the per-class table and the means as fractions (:func:`t4m.reporting.format_metrics_csv`).
 
-The model never reads files and the tour reader never builds models: this module joins the two.
+The model never reads files and the tour reader never builds models: this module joins the two; the tables
+are written by :mod:`t4m.reporting`.
 """
 
 from __future__ import annotations
 
-import csv
-import io
 import json
 import math
 import time
@@ -34,22 +34,14 @@ from typing import Any, NamedTuple
 import h5py
 import numpy as np
 import torch
-from rich.console import Console, Group
-from rich.table import Table
+from rich.console import Console
 from torch import Tensor, nn
 
 from t4m.constants import CLASS_NAMES, NUM_CLASSES
 from t4m.data.tours import FloorTour, WholeFloorTours
 from t4m.files import atomic_path, atomic_write_text
-from t4m.metrics import (
-    BoundaryF1,
-    MapMetrics,
-    flatten_metrics,
-    format_metrics_markdown,
-    format_metrics_rich,
-    format_percent,
-    markdown_table,
-)
+from t4m.metrics import SCENE_KEYS, BoundaryF1, MapMetrics, flatten_metrics
+from t4m.reporting import format_floor_markdown, format_metrics_csv, format_scores
 from t4m.viz import save_map_panel
 
 __all__ = [
@@ -58,9 +50,6 @@ __all__ = [
     "evaluate_tours",
     "flatten_floor_metrics",
     "floor_tours",
-    "format_floor_markdown",
-    "format_floor_rich",
-    "format_metrics_csv",
     "has_whole_floor",
     "predict_tour",
     "resolve_device",
@@ -74,8 +63,6 @@ PREDICTIONS_DIR = "semmap"
 """Folder of ``output_dir`` holding the predicted ``{env}.h5`` maps (the published layout)."""
 CSV_FILE = "metrics.csv"
 """Per-class metric table of an evaluation, beside ``metrics.json`` and ``metrics.md``."""
-SCENE_KEYS: tuple[str, ...] = ("acc", "miou", "mbf1")
-"""Per-scene scalars in the results, ``metrics.json`` (``scenes/{env}/{key}``) and the reports."""
 
 
 class FloorPrediction(NamedTuple):
@@ -302,7 +289,7 @@ def evaluate_tours(
             if console is not None:
                 console.print(
                     f"{tour.env}: {tour.num_frames} frames, map {tour.map_size[0]}x{tour.map_size[1]}, "
-                    + ", ".join(f"{key} {format_percent(scenes[tour.env][key])}" for key in SCENE_KEYS)
+                    + format_scores(scenes[tour.env], SCENE_KEYS)
                     + f" ({scenes[tour.env]['seconds']:.1f} s)"
                 )
     finally:
@@ -326,50 +313,12 @@ def write_reports(
     output_dir: str | Path, results: Mapping[str, Any], class_names: Sequence[str] = CLASS_NAMES
 ) -> None:
     """Write ``metrics.json`` (:func:`flatten_floor_metrics`), ``metrics.md``
-    (:func:`format_floor_markdown`) and ``metrics.csv`` (:func:`format_metrics_csv`) in ``output_dir``,
-    each atomically."""
+    (:func:`t4m.reporting.format_floor_markdown`) and ``metrics.csv``
+    (:func:`t4m.reporting.format_metrics_csv`) in ``output_dir``, each atomically."""
     out = Path(output_dir)
     atomic_write_text(out / "metrics.json", json.dumps(flatten_floor_metrics(results, class_names), indent=2))
     atomic_write_text(out / "metrics.md", format_floor_markdown(results, class_names))
     write_metrics_csv(out, results, class_names)
-
-
-CSV_COLUMNS: tuple[tuple[str, str, str], ...] = (
-    ("iou", "miou", "iou"),
-    ("recall", "mrecall", "recall"),
-    ("precision", "mprecision", "precision"),
-    ("bf1", "mbf1", "bf1"),
-)
-"""(column, results key of the mean, results key of the per-class values) of :func:`format_metrics_csv`."""
-
-
-def _csv_value(value: Any) -> str:
-    value = float(value)
-    return "" if math.isnan(value) else f"{value:.6f}"
-
-
-def format_metrics_csv(
-    results: Mapping[str, Any],
-    class_names: Sequence[str] = CLASS_NAMES,
-    exclude_labels: Sequence[int] | None = None,
-) -> str:
-    """The per-class table of :meth:`MapMetrics.compute <t4m.metrics.MapMetrics.compute>` or
-    :func:`evaluate_tours` results as CSV, fractions in [0, 1] (empty: NaN, a label without cells).
-
-    Columns ``label, class, excluded, iou, recall, precision`` and ``bf1`` where the results have boundary
-    F1 (whole floors); one row per label (``excluded`` 1: left out of the means), then a ``mean`` row
-    (mIoU, mRecall, mPrecision, mBF1). ``exclude_labels`` default: the results' own.
-    """
-    exclude = set(results.get("exclude_labels", ()) if exclude_labels is None else exclude_labels)
-    columns = [c for c in CSV_COLUMNS if c[2] in results]
-    buffer = io.StringIO()
-    writer = csv.writer(buffer, lineterminator="\n")
-    writer.writerow(["label", "class", "excluded", *(name for name, _, _ in columns)])
-    for label, name in enumerate(class_names):
-        values = [_csv_value(results[key][label]) for _, _, key in columns]
-        writer.writerow([label, name, int(label in exclude), *values])
-    writer.writerow(["", "mean", "", *(_csv_value(results[mean]) for _, mean, _ in columns)])
-    return buffer.getvalue()
 
 
 def write_metrics_csv(
@@ -378,7 +327,8 @@ def write_metrics_csv(
     class_names: Sequence[str] = CLASS_NAMES,
     exclude_labels: Sequence[int] | None = None,
 ) -> Path:
-    """Write :func:`format_metrics_csv` to ``{output_dir}/metrics.csv`` (atomically); returns the path."""
+    """Write :func:`t4m.reporting.format_metrics_csv` to ``{output_dir}/metrics.csv`` (atomically);
+    returns the path."""
     path = Path(output_dir) / CSV_FILE
     atomic_write_text(path, format_metrics_csv(results, class_names, exclude_labels))
     return path
@@ -399,68 +349,3 @@ def flatten_floor_metrics(
     for env, scene in results.get("scenes", {}).items():
         flat.update({f"scenes/{env}/{key}": float(scene[key]) for key in SCENE_KEYS})
     return flat
-
-
-def _boundary_rows(results: Mapping[str, Any], class_names: Sequence[str]) -> list[list[str]]:
-    exclude = results.get("exclude_labels", ())
-    return [
-        [
-            str(label),
-            name + (" *" if label in exclude else ""),
-            *(format_percent(results[key][label]) for key in ("bf1", "bf1_precision", "bf1_recall")),
-        ]
-        for label, name in enumerate(class_names)
-        if label > 0
-    ]
-
-
-def _scene_rows(results: Mapping[str, Any]) -> list[list[str]]:
-    return [
-        [env, str(scene["frames"]), *(format_percent(scene[key]) for key in SCENE_KEYS)]
-        for env, scene in results.get("scenes", {}).items()
-    ]
-
-
-def format_floor_markdown(results: Mapping[str, Any], class_names: Sequence[str] = CLASS_NAMES) -> str:
-    """Markdown report of :func:`evaluate_tours` results, percent with 2 decimals.
-
-    The map metrics (:func:`t4m.metrics.format_metrics_markdown`), then mBF1 with per-class boundary F1,
-    precision and recall, then one row per scene (frames, Acc, mIoU, mBF1).
-    """
-    exclude = tuple(results.get("exclude_labels", ()))
-    scenes = results.get("scenes", {})
-    parts = [
-        f"# Whole-floor evaluation ({len(scenes)} scene{'' if len(scenes) == 1 else 's'})",
-        format_metrics_markdown(results, class_names, exclude).rstrip("\n"),
-        f"## Boundary F1\n\nmBF1 {format_percent(results['mbf1'])}",
-        markdown_table(
-            ["label", "class", "BF1", "Precision", "Recall"],
-            _boundary_rows(results, class_names),
-            align="rlrrr",
-        ),
-        "## Scenes",
-        markdown_table(["scene", "frames", "Acc", "mIoU", "mBF1"], _scene_rows(results), align="lrrrr"),
-    ]
-    return "\n\n".join(parts) + "\n"
-
-
-def format_floor_rich(results: Mapping[str, Any], class_names: Sequence[str] = CLASS_NAMES) -> Group:
-    """Rich tables of :func:`evaluate_tours` results: map metrics, boundary F1 and scenes (percent)."""
-    exclude = tuple(results.get("exclude_labels", ()))
-    boundary = Table(title="Boundary F1 (%)", caption=f"mBF1 {format_percent(results['mbf1'])}")
-    for header, justify in (
-        ("label", "right"),
-        ("class", "left"),
-        ("BF1", "right"),
-        ("Precision", "right"),
-        ("Recall", "right"),
-    ):
-        boundary.add_column(header, justify=justify)
-    for row in _boundary_rows(results, class_names):
-        boundary.add_row(*row)
-    scenes = Table(title="Scenes (%)")
-    for header in ("scene", "frames", "Acc", "mIoU", "mBF1"):
-        scenes.add_column(header, justify="left" if header == "scene" else "right")
-    for row in _scene_rows(results):
-        scenes.add_row(*row)
-    return Group(format_metrics_rich(results, class_names, exclude), boundary, scenes)

@@ -9,7 +9,8 @@ from pathlib import Path
 import pytest
 from omegaconf import OmegaConf
 
-from t4m.cli.tables import load_multirun, main, parse_overrides, render_table, sort_runs
+from t4m.cli.tables import main
+from t4m.reporting import load_multirun, parse_overrides, sort_runs
 
 RUNS = {
     "0": (
@@ -130,19 +131,6 @@ def test_unreadable_metrics_json(tmp_path, capsys):
     lines = table_lines(capsys.readouterr().out)
     assert lines[0] == ["run", "Acc"]
     assert lines[2] == ["0 (unreadable metrics.json)", "—"]
-
-
-def test_render_table_is_reusable():
-    rows = [{"memory": "gru", "miou": 0.31234, "params": 27.5}, {"memory": "bam|x", "miou": float("nan")}]
-    text = render_table(
-        rows, ["memory", "params", "miou"], headers={"params": "Params (M)"}, percent=["miou"]
-    )
-    assert table_lines(text) == [
-        ["memory", "Params (M)", "mIoU"],
-        ["------", "----------", "----:"],
-        ["gru", "27.5", "31.23"],
-        ["bam\\", "x", "—", "—"],  # the pipe is escaped in the Markdown source
-    ]
 
 
 def test_paper_table_from_experiment_spec(tmp_path: Path, capsys) -> None:

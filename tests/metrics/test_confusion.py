@@ -1,4 +1,4 @@
-"""MapMetrics against hand-computed confusion matrices, and the metric reports."""
+"""MapMetrics against hand-computed confusion matrices."""
 
 from __future__ import annotations
 
@@ -6,10 +6,9 @@ import math
 
 import pytest
 import torch
-from rich.console import Console
 
-from t4m.constants import CLASS_NAMES, FIREPLACE, NUM_CLASSES
-from t4m.metrics import MapMetrics, flatten_metrics, format_metrics_markdown, format_metrics_rich
+from t4m.constants import FIREPLACE, NUM_CLASSES
+from t4m.metrics import MapMetrics, flatten_metrics
 
 NAMES4 = ("void", "a", "b", "c")
 
@@ -246,30 +245,3 @@ def test_flatten_metrics_default_names():
     assert "iou/chair" in flat and "acc" in flat and "confusion" not in flat
     with pytest.raises(ValueError, match="13 classes but 4 names"):
         flatten_metrics(metric.compute(), class_names=NAMES4)
-
-
-def test_markdown_report():
-    metric = MapMetrics(num_classes=4, exclude_labels=(3,), class_names=NAMES4)
-    target = torch.tensor([[[0, 0, 1, 2]]])
-    pred = torch.tensor([[[0, 1, 1, 1]]])
-    metric.update(pred, target, torch.ones(1, 1, 4, dtype=torch.bool))
-    text = format_metrics_markdown(metric.compute(), NAMES4, exclude_labels=(3,))
-    lines = text.splitlines()
-    assert [cell.strip() for cell in lines[0].split("|")[1:5]] == ["Acc", "mRecall", "mPrecision", "mIoU"]
-    assert "50.00" in lines[2] and "27.78" in lines[2]  # acc 2/4, miou (1/2 + 1/3 + 0)/3
-    row_b = next(line for line in lines if "| b " in line)
-    assert [cell.strip() for cell in row_b.split("|")[3:6]] == ["0.00", "0.00", "—"]
-    assert any("c *" in line for line in lines)
-    assert "excluded from the means" in text
-
-
-def test_rich_report_renders():
-    metric = MapMetrics(exclude_labels=(FIREPLACE,))
-    metric.update(*random_batch(torch.Generator().manual_seed(3), 1))
-    results = metric.compute()
-    table = format_metrics_rich(results, CLASS_NAMES, exclude_labels=(FIREPLACE,))
-    console = Console(record=True, width=120)
-    console.print(table)
-    text = console.export_text()
-    assert "chest_of_drawers" in text and "fireplace *" in text and "mIoU" in text
-    assert f"{100 * float(results['miou']):.2f}" in text

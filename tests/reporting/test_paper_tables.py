@@ -9,8 +9,8 @@ from pathlib import Path
 import pytest
 from omegaconf import OmegaConf
 
-from t4m.cli.paper_tables import full_training_crops, latex_escape
 from t4m.cli.tables import main
+from t4m.reporting import full_training_crops, latex_escape
 
 SPEC = {
     "title": "Table 1: test",

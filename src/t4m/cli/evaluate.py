@@ -30,17 +30,11 @@ from t4m.cli.errors import UsageError, one_line_errors, run_hydra_command
 from t4m.cli.help import register_help_resolver
 from t4m.compat.formats import read_t4m_checkpoint
 from t4m.constants import CLASS_NAMES
-from t4m.evaluation import (
-    evaluate_tours,
-    floor_tours,
-    format_floor_rich,
-    has_whole_floor,
-    resolve_device,
-    write_metrics_csv,
-)
+from t4m.evaluation import evaluate_tours, floor_tours, has_whole_floor, resolve_device, write_metrics_csv
 from t4m.files import atomic_write_text
 from t4m.load import build_task, run_config
-from t4m.metrics import flatten_metrics, format_metrics_markdown, format_metrics_rich
+from t4m.metrics import flatten_metrics
+from t4m.reporting import format_floor_rich, format_metrics_markdown, format_metrics_rich
 
 MISSING_CKPT = "t4m-eval needs ckpt_path=PATH (a t4m-train checkpoint: RUN/checkpoints/last.ckpt)"
 

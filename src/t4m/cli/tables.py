@@ -9,8 +9,8 @@ runs without metrics show "—" and are marked "(unfinished)".
 
 Experiments that reproduce a paper table (``conf/experiment/table*.yaml``) describe it in a ``table`` node,
 saved with every run in ``.hydra/config.yaml``; ``t4m-tables`` then renders that table instead: with ``rows``,
-the paper's rows in its order, each measured value beside the paper's (:mod:`t4m.cli.paper_tables`; Table 3's
-``kind: resources``); without, one row per run::
+the paper's rows in its order, each measured value beside the paper's (:mod:`t4m.reporting.paper_tables`;
+Table 3's ``kind: resources``); without, one row per run (:mod:`t4m.reporting.run_tables`)::
 
     table:
       title: "Table 5: ablation of the BAM"
@@ -34,292 +34,23 @@ over runs). Short runs move by points from seed to seed, so comparisons (``train
 from __future__ import annotations
 
 import argparse
-import json
-import math
-import statistics
 import sys
-from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from collections.abc import Sequence
 from pathlib import Path
 
-from omegaconf import DictConfig, OmegaConf
-
-from t4m.cli.paper_tables import FORMATS, Cell, PaperTable, render, resources_table, row_table
-from t4m.metrics.confusion import HEADERS, MISSING, format_percent, markdown_table
-
-DEFAULT_METRICS: tuple[str, ...] = ("acc", "mrecall", "mprecision", "miou")
-"""Metric columns of the paper's tables, in its order."""
-RUN_COLUMN: str = "run"
-
-
-@dataclass
-class Run:
-    """One job of a multirun.
-
-    Attributes:
-        name: the job's folder name (Hydra's job number).
-        overrides: override key -> value, in the order of overrides.yaml.
-        metrics: metric key -> fraction, empty when the run has no metrics.json.
-        note: "(unfinished)" when metrics.json is missing, "(unreadable metrics.json)" when it is broken.
-        config: the run's composed config (``.hydra/config.yaml``, unresolved), when present.
-    """
-
-    name: str
-    overrides: dict[str, str] = field(default_factory=dict)
-    metrics: dict[str, float] = field(default_factory=dict)
-    note: str = ""
-    config: DictConfig | None = None
-
-    def row(self) -> dict[str, object]:
-        """Cell values by column key: "run", the override keys and the metric keys."""
-        label = f"{self.name} {self.note}" if self.note else self.name
-        return {RUN_COLUMN: label, **self.overrides, **self.metrics}
-
-
-def parse_overrides(lines: Sequence[str]) -> dict[str, str]:
-    """Override strings split at the first "=".
-
-    ``["model=mit_b2", "+x=1", "~y"]`` -> ``{"model": "mit_b2", "+x": "1", "~y": ""}``.
-    """
-    overrides = {}
-    for line in lines:
-        key, _, value = str(line).partition("=")
-        overrides[key] = value
-    return overrides
-
-
-def _read_metrics(path: Path) -> tuple[dict[str, float], str]:
-    if not path.is_file():
-        return {}, "(unfinished)"
-    try:
-        data = json.loads(path.read_text())
-    except (OSError, json.JSONDecodeError):
-        return {}, "(unreadable metrics.json)"
-    if not isinstance(data, dict):
-        return {}, "(unreadable metrics.json)"
-    metrics = {}
-    for key, value in data.items():
-        if value is None:
-            metrics[key] = math.nan
-        elif isinstance(value, (int, float)) and not isinstance(value, bool):
-            metrics[key] = float(value)
-    return metrics, ""
-
-
-def _job_order(path: Path) -> tuple[int, int, str]:
-    return (0, int(path.name), "") if path.name.isdigit() else (1, 0, path.name)
-
-
-def load_multirun(directory: Path) -> list[Run]:
-    """The runs of a multirun folder: every sub-folder holding ``.hydra/overrides.yaml`` or ``metrics.json``,
-    numeric job names in numeric order first."""
-    runs = []
-    children = sorted((p for p in directory.iterdir() if p.is_dir()), key=_job_order)
-    for child in children:
-        overrides_file = child / ".hydra" / "overrides.yaml"
-        metrics_file = child / "metrics.json"
-        if not overrides_file.is_file() and not metrics_file.is_file():
-            continue
-        overrides = {}
-        if overrides_file.is_file():
-            loaded = OmegaConf.to_container(OmegaConf.load(overrides_file))
-            overrides = parse_overrides(loaded if isinstance(loaded, list) else [])
-        metrics, note = _read_metrics(metrics_file)
-        config_file = child / ".hydra" / "config.yaml"
-        config = OmegaConf.load(config_file) if config_file.is_file() else None
-        runs.append(Run(child.name, overrides, metrics, note, config))
-    return runs
-
-
-def _is_run(folder: Path) -> bool:
-    return (folder / ".hydra" / "overrides.yaml").is_file() or (folder / "metrics.json").is_file()
-
-
-def load_runs(folders: Sequence[Path]) -> list[Run]:
-    """The runs of several folders, in order: a run folder (``.hydra/`` or ``metrics.json`` in it) is one run
-    named after the folder; any other folder is a multirun (:func:`load_multirun`)."""
-    runs: list[Run] = []
-    for folder in folders:
-        if _is_run(folder):
-            runs += [run for run in load_multirun(folder.parent) if run.name == folder.name]
-        else:
-            runs += load_multirun(folder)
-    return runs
-
-
-def header(column: str) -> str:
-    """Display name of a column key: "miou" -> "mIoU", "iou/chair" -> "IoU chair", others unchanged."""
-    if column in HEADERS:
-        return HEADERS[column]
-    kind, _, name = column.partition("/")
-    return f"{HEADERS[kind]} {name}" if name and kind in HEADERS else column
-
-
-def render_table(
-    rows: Sequence[Mapping[str, object]],
-    columns: Sequence[str],
-    headers: Mapping[str, str] | None = None,
-    percent: Sequence[str] = (),
-) -> str:
-    """A Markdown table of ``rows`` restricted to ``columns`` (in that order).
-
-    Args:
-        rows: cell values by column key, one mapping per row; missing keys show "—".
-        columns: column keys in display order.
-        headers: display names by column key (default :func:`header`).
-        percent: columns holding fractions, written as percent with 2 decimals (NaN -> "—") and right-aligned.
-    """
-    headers = headers or {}
-    cells = []
-    for row in rows:
-        line = []
-        for column in columns:
-            value = row.get(column)
-            if column in percent:
-                line.append(format_percent(value if isinstance(value, (int, float)) else None))
-            else:
-                line.append(MISSING if value is None else str(value))
-        cells.append(line)
-    return markdown_table(
-        [headers.get(column, header(column)) for column in columns],
-        cells,
-        align=["r" if column in percent else "l" for column in columns],
-    )
-
-
-def _sort_key(value: object) -> tuple[int, float | str]:
-    """Numbers (and numeric strings) before other strings; absent or NaN values are handled by the caller."""
-    if isinstance(value, (int, float)):
-        return 0, float(value)
-    try:
-        return 0, float(str(value))
-    except ValueError:
-        return 1, str(value)
-
-
-def sort_runs(runs: Sequence[Run], key: str, reverse: bool = False) -> list[Run]:
-    """Runs ordered by a metric (best, i.e. highest, first) or an override / "run" (ascending).
-
-    Runs lacking the key (or with NaN) go last; ``reverse`` flips the order of the others.
-    """
-
-    def value(run: Run) -> object:
-        if key == RUN_COLUMN:
-            return run.name
-        return run.metrics.get(key, run.overrides.get(key))
-
-    def present(run: Run) -> bool:
-        v = value(run)
-        return v is not None and not (isinstance(v, float) and math.isnan(v))
-
-    is_metric = any(key in run.metrics for run in runs)
-    ranked = sorted(
-        (run for run in runs if present(run)),
-        key=lambda run: _sort_key(value(run)),
-        reverse=is_metric != reverse,
-    )
-    return ranked + [run for run in runs if not present(run)]
-
-
-def multirun_table(runs: Sequence[Run], metrics: Sequence[str] = DEFAULT_METRICS) -> PaperTable:
-    """Runs as rows: "run", every override key (first-seen order), then ``metrics`` in percent."""
-    override_keys = list(dict.fromkeys(key for run in runs for key in run.overrides))
-    rows: list[list[str | Cell]] = []
-    for run in runs:
-        cells = run.row()
-        rows.append(
-            [str(cells.get(key, MISSING)) for key in (RUN_COLUMN, *override_keys)]
-            + [Cell(_percent(run.metrics.get(key)), None) for key in metrics]
-        )
-    columns = [RUN_COLUMN, *override_keys, *metrics]
-    return PaperTable("", [header(c) for c in columns], [c in metrics for c in columns], rows)
-
-
-def _same_key(a: str, b: str) -> bool:
-    """Override keys naming the same config key (``+seed`` / ``seed``)."""
-    return a.lstrip("+") == b.lstrip("+")
-
-
-def _override(run: Run, key: str) -> str:
-    """The run's value of the override ``key`` (either spelling, :func:`_same_key`), "—" when not given."""
-    return next((value for k, value in run.overrides.items() if _same_key(k, key)), MISSING)
-
-
-def mean_table(runs: Sequence[Run], key: str, metrics: Sequence[str] = DEFAULT_METRICS) -> PaperTable:
-    """Runs pooled over the override ``key``: one row per setting of the other overrides (first-seen order)
-    with ``key``'s values, the finished runs ("n", or "n of m" when some are unfinished) and, per metric,
-    the mean and sample standard deviation over the finished runs, in percent ("—" where undefined)."""
-    groups: dict[frozenset[tuple[str, str]], list[Run]] = {}
-    for run in runs:
-        rest = frozenset((k, v) for k, v in run.overrides.items() if not _same_key(k, key))
-        groups.setdefault(rest, []).append(run)
-    other_keys = list(dict.fromkeys(k for run in runs for k in run.overrides if not _same_key(k, key)))
-    rows: list[list[str | Cell]] = []
-    for rest, members in groups.items():
-        given = dict(rest)
-        finished = [run for run in members if run.metrics]
-        count = str(len(finished)) + ("" if len(finished) == len(members) else f" of {len(members)}")
-        values = [_override(run, key) for run in members]
-        row: list[str | Cell] = [*(given.get(k, MISSING) for k in other_keys), ", ".join(values), count]
-        for metric in metrics:
-            pooled = [_percent(run.metrics.get(metric)) for run in finished]
-            pooled = [value for value in pooled if value is not None]
-            row.append(Cell(statistics.fmean(pooled) if pooled else None, None))
-            row.append(Cell(statistics.stdev(pooled) if len(pooled) > 1 else None, None))
-        rows.append(row)
-    metric_headers = [name for metric in metrics for name in (header(metric), f"{header(metric)} sd")]
-    headers = [*other_keys, key, "runs", *metric_headers]
-    flags = [False] * (len(other_keys) + 2) + [True] * len(metric_headers)
-    return PaperTable("", headers, flags, rows)
-
-
-def _percent(value: float | None) -> float | None:
-    return None if value is None or math.isnan(value) else 100.0 * value
-
-
-def table_spec(runs: Sequence[Run]) -> DictConfig | None:
-    """The ``table`` node of the first run whose config has one (see the module docstring)."""
-    for run in runs:
-        if run.config is not None and OmegaConf.select(run.config, "table") is not None:
-            return run.config.table
-    return None
-
-
-def _config_cell(run: Run, column: DictConfig) -> str | Cell:
-    if "metric" in column:
-        value = run.metrics.get(column.metric)
-        if column.get("percent", True):
-            return Cell(_percent(value), None)
-        return Cell(
-            None if value is None or math.isnan(value) else value, None, int(column.get("decimals", 1))
-        )
-    if "config" in column:
-        value = OmegaConf.select(run.config, column.config, throw_on_resolution_failure=False)
-        labels = column.get("labels") or {}
-        return MISSING if value is None else str(labels.get(str(value), value))
-    raise ValueError(f"table column {dict(column)} needs a 'metric' or a 'config' key")
-
-
-def config_table(runs: Sequence[Run], spec: DictConfig) -> PaperTable:
-    """A ``table`` node without ``rows``: one row per run, in run order: its config and metric columns."""
-    rows = [[_config_cell(run, column) for column in spec.columns] for run in runs]
-    unfinished = [run.name for run in runs if not run.metrics]
-    return PaperTable(
-        str(spec.get("title") or ""),
-        [str(column.get("header", "")) for column in spec.columns],
-        ["metric" in column for column in spec.columns],
-        rows,
-        [f"Unfinished runs: {', '.join(unfinished)}."] if unfinished else [],
-    )
-
-
-def paper_table(runs: Sequence[Run], spec: DictConfig) -> PaperTable:
-    """The table an experiment's ``table`` node describes (module docstring)."""
-    if spec.get("kind") == "resources":
-        return resources_table(runs, spec)
-    if spec.get("rows") is not None:
-        return row_table(runs, spec)
-    return config_table(runs, spec)
+from t4m.reporting import (
+    DEFAULT_METRICS,
+    FORMATS,
+    RUN_COLUMN,
+    load_runs,
+    mean_table,
+    multirun_table,
+    paper_table,
+    render,
+    same_key,
+    sort_runs,
+    table_spec,
+)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -388,7 +119,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             )
         runs = sort_runs(runs, args.sort, reverse=args.reverse)
     if args.mean_over is not None and not any(
-        _same_key(key, args.mean_over) for run in runs for key in run.overrides
+        same_key(key, args.mean_over) for run in runs for key in run.overrides
     ):
         parser.error(
             f"--mean-over {args.mean_over!r} is not an override key of these runs: sweep it, e.g. "

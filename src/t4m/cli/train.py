@@ -32,7 +32,8 @@ from t4m.compat.formats import read_t4m_checkpoint
 from t4m.constants import CLASS_NAMES
 from t4m.evaluation import evaluate_tours, flatten_floor_metrics, floor_tours, has_whole_floor
 from t4m.files import atomic_write_text
-from t4m.metrics import flatten_metrics, format_metrics_rich, format_percent
+from t4m.metrics import flatten_metrics
+from t4m.reporting import format_baseline, format_metrics_rich, format_scores
 from t4m.training.callbacks import SkippedCrops, StopOnNonFiniteLoss, StoreConfig
 from t4m.training.checkpoints import CHECKPOINT_DIR, find_checkpoint
 from t4m.training.label_stats import majority_label_results
@@ -222,10 +223,7 @@ def run_test(cfg: DictConfig, trainer: L.Trainer, task: MapTask, datamodule: L.L
         console.print(f"test on the {split} crops ({type(data).__name__} has no whole-floor tours)")
         trainer.test(task, dataloaders=data.loader(split), verbose=False)
         flat = flatten_metrics(task.last_results["test"])
-    console.print(
-        "test: "
-        + ", ".join(f"{key} {format_percent(flat[key])}" for key in ("acc", "miou", "mbf1") if key in flat)
-    )
+    console.print("test: " + format_scores(flat, ("acc", "miou", "mbf1")))
     return {TEST_PREFIX + key: value for key, value in flat.items()}
 
 
@@ -252,10 +250,7 @@ def report(
     if results:
         console.print(format_metrics_rich(results, CLASS_NAMES))
         baseline = majority_label_results(datamodule, exclude_labels=cfg.model.get("exclude_labels", ()))
-        console.print(
-            f"mIoU {100 * float(results['miou']):.2f}% vs {100 * float(baseline['miou']):.2f}% "
-            f"when predicting the most frequent training label everywhere"
-        )
+        console.print(format_baseline(results, baseline))
         flat["baseline/miou"] = float(baseline["miou"])
     flat["params_m"] = sum(p.numel() for p in task.parameters()) / 1e6
     flat.update(extra or {})

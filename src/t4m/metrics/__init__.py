@@ -1,23 +1,21 @@
-"""Map metrics: the confusion-matrix family (Acc, mRecall, mPrecision, mIoU), boundary F1 (mBF1) and report
-formatting."""
+"""Map metrics: the confusion-matrix family (Acc, mRecall, mPrecision, mIoU) and boundary F1 (mBF1).
+
+Their tables are written by :mod:`t4m.reporting`.
+"""
 
 from t4m.metrics.boundary import BoundaryF1, boundary_f1_reference
-from t4m.metrics.confusion import (
-    MapMetrics,
-    flatten_metrics,
-    format_metrics_markdown,
-    format_metrics_rich,
-    format_percent,
-    markdown_table,
-)
+from t4m.metrics.confusion import PER_CLASS_KEYS, SUMMARY_KEYS, MapMetrics, flatten_metrics
+
+SCENE_KEYS: tuple[str, ...] = ("acc", "miou", "mbf1")
+"""Per-scene scalars of a whole-floor evaluation (:class:`MapMetrics`' acc and miou, :class:`BoundaryF1`'s
+mbf1): in its results, ``metrics.json`` (``scenes/{env}/{key}``) and the reports."""
 
 __all__ = [
+    "PER_CLASS_KEYS",
+    "SCENE_KEYS",
+    "SUMMARY_KEYS",
     "BoundaryF1",
     "MapMetrics",
     "boundary_f1_reference",
     "flatten_metrics",
-    "format_metrics_markdown",
-    "format_metrics_rich",
-    "format_percent",
-    "markdown_table",
 ]

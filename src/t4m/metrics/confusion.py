@@ -1,4 +1,4 @@
-"""Confusion-matrix metrics of a semantic map (the paper's Acc, mRecall, mPrecision, mIoU) and their reports.
+"""Confusion-matrix metrics of a semantic map: the paper's Acc, mRecall, mPrecision and mIoU.
 
 Protocol (docs/conventions.md, "Evaluation protocol"): one confusion matrix over the labels, accumulated over
 the observed cells only (rows = ground truth, columns = prediction). Acc = trace / total over all labels;
@@ -14,7 +14,6 @@ import math
 from collections.abc import Mapping, Sequence
 
 import torch
-from rich.table import Table
 from torch import Tensor
 from torchmetrics import Metric
 
@@ -24,18 +23,6 @@ SUMMARY_KEYS: tuple[str, ...] = ("acc", "mrecall", "mprecision", "miou")
 """Scalar entries of :meth:`MapMetrics.compute`, in the paper's column order."""
 PER_CLASS_KEYS: tuple[str, ...] = ("iou", "recall", "precision")
 """Per-class (num_classes,) entries of :meth:`MapMetrics.compute`."""
-HEADERS: dict[str, str] = {
-    "acc": "Acc",
-    "mrecall": "mRecall",
-    "mprecision": "mPrecision",
-    "miou": "mIoU",
-    "iou": "IoU",
-    "recall": "Recall",
-    "precision": "Precision",
-}
-"""Display names of the metric keys."""
-MISSING: str = "—"
-"""Cell text of a value that is NaN or absent."""
 
 
 class MapMetrics(Metric):
@@ -47,7 +34,7 @@ class MapMetrics(Metric):
             published evaluation, their rows and columns of the confusion matrix are zeroed first (cells of
             that ground truth or that prediction count nowhere, ``acc`` included) and their per-class values
             are NaN.
-        class_names: one name per label, used by the reports.
+        class_names: one name per label, used by the reports (:mod:`t4m.reporting`).
 
     State:
         confusion: (num_classes, num_classes) int64 counts of observed cells, rows = ground truth,
@@ -186,101 +173,3 @@ def flatten_metrics(
         pairs = zip(class_names, values, strict=True)
         flat.update({f"{prefix}{key}/{name}": float(value) for name, value in pairs})
     return flat
-
-
-def format_percent(value: float | Tensor | None) -> str:
-    """A fraction as a percentage with 2 decimals (0.1234 -> "12.34"); NaN or None -> :data:`MISSING`."""
-    if value is None:
-        return MISSING
-    value = float(value)
-    return MISSING if math.isnan(value) else f"{100.0 * value:.2f}"
-
-
-def markdown_table(headers: Sequence[str], rows: Sequence[Sequence[str]], align: Sequence[str] = ()) -> str:
-    """A Markdown (GitHub) table with padded columns.
-
-    Args:
-        headers: column titles.
-        rows: cell texts, one sequence per row, as long as ``headers``.
-        align: per column "l" or "r" (default "l"); numeric columns read best right-aligned.
-    """
-    align = list(align) + ["l"] * (len(headers) - len(align))
-    for i, row in enumerate(rows):
-        if len(row) != len(headers):
-            raise ValueError(f"row {i} has {len(row)} cells but there are {len(headers)} headers.")
-    cells = [[str(cell).replace("|", "\\|") for cell in row] for row in [headers, *rows]]
-    widths = [max(3, *(len(row[j]) for row in cells)) for j in range(len(headers))]
-
-    def line(row: Sequence[str]) -> str:
-        columns = zip(row, widths, align, strict=True)
-        padded = [cell.rjust(w) if a == "r" else cell.ljust(w) for cell, w, a in columns]
-        return "| " + " | ".join(padded) + " |"
-
-    rule = ["-" * (w - 1) + ":" if a == "r" else "-" * w for w, a in zip(widths, align, strict=True)]
-    return "\n".join([line(cells[0]), "| " + " | ".join(rule) + " |", *(line(row) for row in cells[1:])])
-
-
-def _per_class_rows(
-    results: Mapping[str, Tensor], class_names: Sequence[str], exclude_labels: Sequence[int]
-) -> list[list[str]]:
-    rows = []
-    for label, name in enumerate(class_names):
-        cells = [format_percent(results[key][label]) if key in results else MISSING for key in PER_CLASS_KEYS]
-        rows.append([str(label), name + (" *" if label in exclude_labels else ""), *cells])
-    return rows
-
-
-def format_metrics_markdown(
-    results: Mapping[str, Tensor],
-    class_names: Sequence[str] = CLASS_NAMES,
-    exclude_labels: Sequence[int] = (),
-) -> str:
-    """Markdown report of :meth:`MapMetrics.compute` results, values in percent with 2 decimals.
-
-    A summary table (Acc, mRecall, mPrecision, mIoU) then a per-class table (IoU, Recall, Precision);
-    labels in ``exclude_labels`` are marked with "*" (removed from every metric).
-    """
-    summary = markdown_table(
-        [HEADERS[key] for key in SUMMARY_KEYS],
-        [[format_percent(results.get(key)) for key in SUMMARY_KEYS]],
-        align="r" * len(SUMMARY_KEYS),
-    )
-    per_class = markdown_table(
-        ["label", "class", *(HEADERS[key] for key in PER_CLASS_KEYS)],
-        _per_class_rows(results, class_names, exclude_labels),
-        align="rl" + "r" * len(PER_CLASS_KEYS),
-    )
-    text = summary + "\n\n" + per_class
-    if exclude_labels:
-        text += "\n\n\\* excluded from the means"
-    return text + "\n"
-
-
-def format_metrics_rich(
-    results: Mapping[str, Tensor],
-    class_names: Sequence[str] = CLASS_NAMES,
-    exclude_labels: Sequence[int] = (),
-) -> Table:
-    """Rich table of :meth:`MapMetrics.compute` results (percent, 2 decimals).
-
-    One row per class with IoU, Recall and Precision, a final "mean" row with mIoU, mRecall and mPrecision,
-    and Acc with the means in the caption; labels in ``exclude_labels`` are marked with "*".
-    """
-    caption = " · ".join(f"{HEADERS[key]} {format_percent(results.get(key))}" for key in SUMMARY_KEYS)
-    if exclude_labels:
-        caption += " (* excluded from the means)"
-    table = Table(title="Map metrics (%)", caption=caption)
-    table.add_column("label", justify="right")
-    table.add_column("class")
-    for key in PER_CLASS_KEYS:
-        table.add_column(HEADERS[key], justify="right")
-    for row in _per_class_rows(results, class_names, exclude_labels):
-        table.add_row(*row)
-    table.add_section()
-    table.add_row(
-        "",
-        "mean",
-        *(format_percent(results.get("m" + key)) for key in PER_CLASS_KEYS),
-        style="bold",
-    )
-    return table

@@ -22,31 +22,25 @@ Matterport3D training set (:func:`resources_table`).
 
 from __future__ import annotations
 
-import csv
-import io
 import math
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
-from typing import Any, Protocol
+from typing import Any
 
 from omegaconf import DictConfig, OmegaConf
 
 from t4m.data.reference import scene_splits
-from t4m.metrics.confusion import MISSING, markdown_table
+from t4m.reporting.runs import Run
+from t4m.reporting.table import Cell, Table
 
 __all__ = [
     "CROPS_PER_SCENE",
-    "FORMATS",
     "FULL_FRAMES",
     "FULL_PIXELS",
-    "Cell",
-    "PaperTable",
-    "render",
+    "full_training_crops",
     "resources_table",
     "row_table",
 ]
 
-FORMATS: tuple[str, ...] = ("md", "csv", "latex")
 CROPS_PER_SCENE = 50
 """Training crops SMNet samples per scene (50 sets of consecutive waypoints, paper Sec. 4.1)."""
 FULL_FRAMES = 20
@@ -55,50 +49,10 @@ FULL_PIXELS = 480 * 640
 """Pixels of a published frame."""
 
 
-class RunLike(Protocol):
-    name: str
-    metrics: dict[str, float]
-    config: DictConfig | None
-
-
-@dataclass
-class Cell:
-    """A measured value beside the paper's, in display units (percent for percent metrics).
-
-    Attributes:
-        measured: this run's value, or None.
-        paper: the paper's value, or None.
-        decimals: digits after the point.
-        signed: show a sign and a per-cent sign (the Change row).
-    """
-
-    measured: float | None
-    paper: float | None
-    decimals: int = 2
-    signed: bool = False
-
-    def text(self, value: float | None) -> str:
-        if value is None or (isinstance(value, float) and math.isnan(value)):
-            return MISSING
-        return f"{value:+.{self.decimals}f}%" if self.signed else f"{value:.{self.decimals}f}"
-
-
-@dataclass
-class PaperTable:
-    """A rendered-to-be paper table: text columns and :class:`Cell` columns, then notes."""
-
-    title: str
-    headers: list[str]
-    metric_columns: list[bool]
-    rows: list[list[str | Cell]]
-    notes: list[str] = field(default_factory=list)
-    extra: list[PaperTable] = field(default_factory=list)
-
-
 # -- tables from runs --------------------------------------------------------------------------------------
 
 
-def _run_key(run: RunLike, match: str) -> str | None:
+def _run_key(run: Run, match: str) -> str | None:
     if run.config is None:
         return None
     value = OmegaConf.select(run.config, match, throw_on_resolution_failure=False)
@@ -114,7 +68,7 @@ def _paper_values(row: Mapping[str, Any], count: int) -> list[float | None]:
     return [None if v is None else float(v) for v in values] or [None] * count
 
 
-def _measured(run: RunLike | None, column: Mapping[str, Any]) -> float | None:
+def _measured(run: Run | None, column: Mapping[str, Any]) -> float | None:
     if run is None:
         return None
     value = run.metrics.get(str(column["metric"]))
@@ -128,13 +82,13 @@ def _decimals(column: Mapping[str, Any]) -> int:
 
 
 def _matched(
-    runs: Sequence[RunLike], spec: DictConfig
-) -> tuple[list[tuple[Mapping, RunLike | None, bool]], list[RunLike]]:
+    runs: Sequence[Run], spec: DictConfig
+) -> tuple[list[tuple[Mapping, Run | None, bool]], list[Run]]:
     """(spec row, its run or None, whether the row has several runs) in the paper's order, and the runs no
     row takes."""
     match = str(spec.get("match", "table_row"))
     taken: set[int] = set()
-    pairs: list[tuple[Mapping, RunLike | None, bool]] = []
+    pairs: list[tuple[Mapping, Run | None, bool]] = []
     for row in (OmegaConf.to_container(row) for row in spec.rows):
         mine = [i for i, run in enumerate(runs) if _run_key(run, match) == str(row["key"])]
         taken.update(mine)
@@ -142,7 +96,7 @@ def _matched(
     return pairs, [run for i, run in enumerate(runs) if i not in taken]
 
 
-def _text(row: Mapping[str, Any], run: RunLike | None, name: str, first: bool, several: bool) -> str:
+def _text(row: Mapping[str, Any], run: Run | None, name: str, first: bool, several: bool) -> str:
     """Text cell ``name`` of a row; the first text column names the run where a row has several, and runs
     of no paper row."""
     if row.get("extra"):
@@ -151,7 +105,7 @@ def _text(row: Mapping[str, Any], run: RunLike | None, name: str, first: bool, s
     return f"{text} [run {run.name}]" if first and several and run is not None else text
 
 
-def row_table(runs: Sequence[RunLike], spec: DictConfig) -> PaperTable:
+def row_table(runs: Sequence[Run], spec: DictConfig) -> Table:
     """The table a row-mode ``table`` spec describes (module docstring)."""
     columns = [OmegaConf.to_container(column) for column in spec.columns]
     metrics = [column for column in columns if "metric" in column]
@@ -170,7 +124,7 @@ def row_table(runs: Sequence[RunLike], spec: DictConfig) -> PaperTable:
                 for column in columns
             ]
         )
-    return PaperTable(
+    return Table(
         str(spec.get("title", "")),
         [str(column.get("header", "")) for column in columns],
         ["metric" in column for column in columns],
@@ -179,7 +133,7 @@ def row_table(runs: Sequence[RunLike], spec: DictConfig) -> PaperTable:
     )
 
 
-def _notes(runs: Sequence[RunLike], spec: DictConfig) -> list[str]:
+def _notes(runs: Sequence[Run], spec: DictConfig) -> list[str]:
     notes = ["Each value: t4m's measurement (the paper's value)."]
     unfinished = [run.name for run in runs if not run.metrics]
     if unfinished:
@@ -205,7 +159,7 @@ def full_training_crops() -> int:
     return len(scene_splits()["train"]) * CROPS_PER_SCENE
 
 
-def _resources(run: RunLike | None, crops_full: int) -> list[float | None]:
+def _resources(run: Run | None, crops_full: int) -> list[float | None]:
     """The six Table 3 values of a run, extrapolated to ``crops_full`` training crops (the formula is the
     rendered table's note)."""
     if run is None or not run.metrics:
@@ -244,7 +198,7 @@ def _change(two: float | None, one: float | None) -> float | None:
     return 100.0 * (one - two) / two
 
 
-def _measured_table(pairs: Sequence[tuple[Mapping, RunLike | None, bool]]) -> PaperTable:
+def _measured_table(pairs: Sequence[tuple[Mapping, Run | None, bool]]) -> Table:
     headers = [
         "Method",
         "Storage (MB)",
@@ -275,10 +229,10 @@ def _measured_table(pairs: Sequence[tuple[Mapping, RunLike | None, bool]]) -> Pa
             value = run.metrics.get(f"resources/{key}") if run is not None else None
             line.append(Cell(None if value is None else value * scale, None, decimals))
         rows.append(line)
-    return PaperTable("Measured on these runs", headers, [False] + [True] * len(keys), rows)
+    return Table("Measured on these runs", headers, [False] + [True] * len(keys), rows)
 
 
-def resources_table(runs: Sequence[RunLike], spec: DictConfig) -> PaperTable:
+def resources_table(runs: Sequence[Run], spec: DictConfig) -> Table:
     """Table 3: storage, train and load time per epoch, RAM, #params and mIoU of the spec's two rows (the
     two-stage row first), a Change row (one-stage vs two-stage, in percent) and the measured raw figures.
 
@@ -320,7 +274,7 @@ def resources_table(runs: Sequence[RunLike], spec: DictConfig) -> PaperTable:
     )
     if others:
         notes.append("Runs of no row: " + ", ".join(run.name for run in others) + ".")
-    return PaperTable(
+    return Table(
         str(spec.get("title", "")),
         ["Method", *RESOURCE_COLUMNS],
         [False] + [True] * 6,
@@ -328,109 +282,3 @@ def resources_table(runs: Sequence[RunLike], spec: DictConfig) -> PaperTable:
         notes,
         extra=[_measured_table(pairs)],
     )
-
-
-# -- rendering ---------------------------------------------------------------------------------------------
-
-
-def _md(table: PaperTable) -> str:
-    cells = [
-        [
-            cell.text(cell.measured) + ("" if cell.paper is None else f" ({cell.text(cell.paper)})")
-            if isinstance(cell, Cell)
-            else cell
-            for cell in row
-        ]
-        for row in table.rows
-    ]
-    align = ["r" if metric else "l" for metric in table.metric_columns]
-    parts = [f"**{table.title}**"] if table.title else []
-    parts.append(markdown_table(table.headers, cells, align))
-    parts += table.notes
-    return "\n\n".join(parts)
-
-
-def _csv(table: PaperTable) -> str:
-    """CSV: a metric column with any paper value gets a "(paper)" twin column holding them."""
-    out = io.StringIO()
-    writer = csv.writer(out, lineterminator="\n")
-    twins = [
-        metric and any(isinstance(row[i], Cell) and row[i].paper is not None for row in table.rows)
-        for i, metric in enumerate(table.metric_columns)
-    ]
-    header: list[str] = []
-    for name, twin in zip(table.headers, twins, strict=True):
-        header += [name, f"{name} (paper)"] if twin else [name]
-    writer.writerow(header)
-    for row in table.rows:
-        line: list[str] = []
-        for cell, twin in zip(row, twins, strict=True):
-            if isinstance(cell, Cell):
-                line.append("" if cell.measured is None else cell.text(cell.measured))
-                paper = "" if cell.paper is None else cell.text(cell.paper)
-            else:
-                line.append(cell)
-                paper = ""
-            line += [paper] if twin else []
-        writer.writerow(line)
-    return out.getvalue().rstrip("\n")
-
-
-_LATEX_TEXT = {
-    "\\": r"\textbackslash{}",
-    "&": r"\&",
-    "%": r"\%",
-    "$": r"\$",
-    "#": r"\#",
-    "_": r"\_",
-    "{": r"\{",
-    "}": r"\}",
-    "~": r"\textasciitilde{}",
-    "^": r"\textasciicircum{}",
-    "→": r"$\rightarrow$",
-    "†": r"\dag{}",
-    "—": "--",
-    **{chr(0x2460 + i): f"({i + 1})" for i in range(9)},
-}
-
-
-def latex_escape(text: str) -> str:
-    """``text`` with LaTeX's special characters escaped (arrows, daggers, circled digits spelt out)."""
-    return "".join(_LATEX_TEXT.get(ch, ch) for ch in text)
-
-
-def _latex(table: PaperTable) -> str:
-    spec = "".join("r" if metric else "l" for metric in table.metric_columns)
-    lines = [r"\begin{table}[t]", r"\centering"]
-    if table.title:
-        lines.append(rf"\caption{{{latex_escape(table.title)}}}")
-    lines += [
-        rf"\begin{{tabular}}{{{spec}}}",
-        r"\toprule",
-        " & ".join(latex_escape(h) for h in table.headers) + r" \\",
-        r"\midrule",
-    ]
-    for row in table.rows:
-        cells = [
-            cell.text(cell.measured).replace("%", r"\%").replace(MISSING, "--")
-            + (
-                ""
-                if cell.paper is None
-                else rf" {{\small({cell.text(cell.paper).replace('%', chr(92) + '%')})}}"
-            )
-            if isinstance(cell, Cell)
-            else latex_escape(cell)
-            for cell in row
-        ]
-        lines.append(" & ".join(cells) + r" \\")
-    lines += [r"\bottomrule", r"\end{tabular}", r"\end{table}"]
-    lines += [f"% {note}" for note in table.notes]
-    return "\n".join(lines)
-
-
-def render(table: PaperTable, fmt: str = "md") -> str:
-    """``table`` (and its extra tables) as Markdown (``md``), CSV (``csv``) or LaTeX (``latex``)."""
-    if fmt not in FORMATS:
-        raise ValueError(f"format must be one of {FORMATS}, got {fmt!r}")
-    writer = {"md": _md, "csv": _csv, "latex": _latex}[fmt]
-    return "\n\n".join(writer(t) for t in [table, *table.extra])
