@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import torch
 
-from t4m.models.layout import RestrideGradient, same_layout
+from t4m.models.grad_strides import RestrideGradient, same_layout
 from t4m.models.trans4map import build_trans4map
 
 
