@@ -43,7 +43,7 @@ class MemoryPlan(NamedTuple):
     rows: StepRows
 
 
-def check_map_size(indices: Tensor, map_size: tuple[int, int]) -> None:
+def check_indices_shape(indices: Tensor, map_size: tuple[int, int]) -> None:
     """Raise ValueError unless ``indices`` (B, T, Hm * Wm) has Hm * Wm cells for ``map_size`` (Hm, Wm)."""
     if indices.ndim != 3 or indices.shape[2] != map_size[0] * map_size[1]:
         raise ValueError(
@@ -126,7 +126,7 @@ class AllocentricMemory(nn.Module, abc.ABC):
         the steps' rows (:func:`~t4m.models.memory.scan.step_rows`): what :meth:`forward` needs of the
         projection alone, found before the frames are encoded so that its waits for values on the host do
         not wait for the encoder too."""
-        check_map_size(indices, map_size)
+        check_indices_shape(indices, map_size)
         entries = observed_entries(indices, image_size)
         num_rows = indices.shape[0] * indices.shape[2]
         return MemoryPlan(entries, step_rows(self.directions(), entries.cells, entries.counts, num_rows))
@@ -151,7 +151,7 @@ class AllocentricMemory(nn.Module, abc.ABC):
         Returns:
             (B, out_channels, Hm, Wm) memory; never-observed cells hold the head of the zero state.
         """
-        check_map_size(indices, map_size)
+        check_indices_shape(indices, map_size)
         if features.ndim == 5 and features.shape[2] != self.in_channels:
             raise ValueError(
                 f"features must have in_channels = {self.in_channels} channels (B, T, C, h, w), got shape "

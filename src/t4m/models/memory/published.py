@@ -24,7 +24,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor
 
-from t4m.models.memory.base import AllocentricMemory, check_map_size
+from t4m.models.memory.base import AllocentricMemory, check_indices_shape
 
 
 def published_memory(
@@ -48,7 +48,7 @@ def published_memory(
     Returns:
         (B, out_channels, Hm, Wm) memory after the head.
     """
-    check_map_size(proj_indices, map_size)
+    check_indices_shape(proj_indices, map_size)
     if masks_inliers.dtype != torch.bool or masks_inliers.shape[:2] != proj_indices.shape[:2]:
         raise ValueError(
             f"masks_inliers must be a bool (B, T, H, W) tensor matching proj_indices (B, T) = "

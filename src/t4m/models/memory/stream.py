@@ -22,7 +22,7 @@ from typing import NamedTuple
 import torch
 from torch import Tensor
 
-from t4m.models.memory.base import AllocentricMemory, check_map_size
+from t4m.models.memory.base import AllocentricMemory, check_indices_shape
 from t4m.models.memory.sampling import gather_observed
 from t4m.models.memory.scan import scan, zero_states
 
@@ -87,7 +87,7 @@ def stream_memory(
         order = range(len(chunks) - 1, -1, -1) if reverse else range(len(chunks))
         for k in order:
             chunk = chunks[k]
-            check_map_size(chunk.indices, map_size)
+            check_indices_shape(chunk.indices, map_size)
             batch = chunk.indices.shape[0]
             rows = batch * chunk.indices.shape[2]
             entries = gather_observed(chunk.features, chunk.indices, image_size)
