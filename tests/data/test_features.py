@@ -10,7 +10,14 @@ import pytest
 import torch
 
 from t4m.data.datamodule import SyntheticWorldDataModule
-from t4m.data.features import FeatureCrops, FeatureStore, file_digest, read_features, state_digest
+from t4m.data.features import (
+    FeatureCrops,
+    FeatureStore,
+    StoreStats,
+    file_digest,
+    read_features,
+    state_digest,
+)
 from tests.conftest import TINY_SIZES
 
 
@@ -46,6 +53,12 @@ def test_entries_are_written_once_and_found_by_content(tmp_path: Path) -> None:
     assert store.entry(twin) == entry and file_digest(twin) == file_digest(frames)
     assert store.entry(_frame_file(tmp_path, "b", b"other frames")) != entry
     assert FeatureStore(tmp_path / "cache", state_digest({"w": torch.zeros(1)})).entry(frames) != entry
+
+
+def test_stats_of_a_distributed_run_sum_the_shares_and_take_the_slowest_time() -> None:
+    ranks = [StoreStats(2, 1, 300, 8, 4.0), StoreStats(1, 2, 100, 4, 6.5)]
+    assert StoreStats.combined(ranks) == StoreStats(3, 3, 400, 12, 6.5)
+    assert StoreStats.combined([]) == StoreStats()
 
 
 def test_memo_and_half_precision(tmp_path: Path) -> None:

@@ -81,6 +81,18 @@ class StoreStats:
     frames_written: int = 0
     seconds: float = 0.0
 
+    @classmethod
+    def combined(cls, per_process: Sequence[StoreStats]) -> StoreStats:
+        """The stats of a distributed run from each process's: counts summed (each process stores its own
+        share of the frame files), ``seconds`` the largest (the processes store at the same time)."""
+        return cls(
+            files_written=sum(s.files_written for s in per_process),
+            files_reused=sum(s.files_reused for s in per_process),
+            bytes_written=sum(s.bytes_written for s in per_process),
+            frames_written=sum(s.frames_written for s in per_process),
+            seconds=max((s.seconds for s in per_process), default=0.0),
+        )
+
 
 class FeatureStore:
     """Content-addressed features of frame files, for one encoder (see the module docstring).

@@ -8,10 +8,11 @@ from collections.abc import Callable, Sequence
 from torch import nn
 
 from t4m.constants import NUM_CLASSES
-from t4m.data.features import FEATURE_DTYPES, FeatureStore, state_digest
+from t4m.data.features import FEATURE_DTYPES, FeatureStore, StoreStats, state_digest
 from t4m.geometry import MapProjector
 from t4m.models.baselines import SMNet
 from t4m.models.trans4map import Trans4MapOutput
+from t4m.ranks import gather_from_ranks
 from t4m.training.offline import load_run_encoder, store_crop_features
 from t4m.training.tasks.base import (
     FACTORIES,
@@ -129,7 +130,7 @@ class SMNetTask(MapTask):
             self.store.save_memo()
         for split, entries in split_entries.items():
             datamodule.use_features(split, entries)
-        stats = self.store.stats
+        stats = StoreStats.combined(gather_from_ranks(self.store.stats))  # every process's share
         self._report = {
             "storage_bytes": float(self.store.bytes_on_disk(files)),
             "storage_frames": float(self.store.frames_on_disk(files)),
@@ -142,5 +143,6 @@ class SMNetTask(MapTask):
     def resource_report(self) -> dict[str, float]:
         """The store's figures after :meth:`on_fit_start`: ``storage_bytes`` (bytes on disk of the features
         this run's crops need), ``storage_frames``, ``offline_seconds`` (hashing + encoding + writing),
-        ``offline_bytes_written`` (0 when everything was reused), ``offline_files_written`` / ``_reused``."""
+        ``offline_bytes_written`` (0 when everything was reused), ``offline_files_written`` / ``_reused``;
+        under DDP over all processes (seconds: the slowest's)."""
         return dict(self._report) or super().resource_report()
