@@ -8,7 +8,7 @@ from pathlib import Path
 
 from filelock import FileLock
 
-from t4m.data.checks import check_dataset
+from t4m.data.validate import check_dataset
 from t4m.files import build_lock_path
 from t4m.world import dataset_is_complete
 from tests.conftest import python_env

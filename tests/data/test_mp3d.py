@@ -14,9 +14,9 @@ from hydra import compose, initialize_config_dir
 from torch.utils.data import default_collate
 
 from t4m.cli.data import main
-from t4m.data.checks import check_dataset
 from t4m.data.mp3d import Matterport3DDataModule, ReplicaDataModule, floor_crop_shift
 from t4m.data.smnet import DatasetFormatError
+from t4m.data.validate import check_dataset
 from t4m.geometry import project_to_map
 from tests.conftest import CONFIG_DIR, MP3D_LIKE
 

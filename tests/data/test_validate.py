@@ -11,7 +11,8 @@ import numpy as np
 import pytest
 
 from t4m.cli.data import main
-from t4m.data.checks import CROPS_DIR, SEMMAP_FILE, SEMMAP_INDEX_FILE, Problem, check_dataset
+from t4m.data.validate import Problem, check_dataset
+from t4m.layout import CROPS_DIR, SEMMAP_FILE, SEMMAP_INDEX_FILE
 
 
 @pytest.fixture
@@ -131,7 +132,7 @@ def test_wrong_shapes(world: Path) -> None:
     _rewrite(world / SEMMAP_FILE, "observed_masks", masks[:, :50])
     problems = check_dataset(world)
     assert "'sensor_positions' has shape (4, 2), expected (T, 3)" in _messages(problems, crop)
-    assert "'observed_masks' has shape" in _messages(problems, SEMMAP_FILE)
+    assert "map sizes disagree: semantic_maps 100x100, observed_masks 50x100" in _messages(problems, SEMMAP_FILE)
 
 
 def test_every_fault_is_reported_at_once(world: Path) -> None:

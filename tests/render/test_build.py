@@ -15,8 +15,8 @@ from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 
 from t4m.cli.data import main
-from t4m.data.checks import check_dataset
 from t4m.data.smnet import read_frames
+from t4m.data.validate import check_dataset
 from t4m.geometry import smnet_intrinsics
 from t4m.render import MeshRenderer
 from t4m.render.build import BuildOptions, _clear_scene, build_dataset, render_intrinsics

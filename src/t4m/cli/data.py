@@ -196,7 +196,7 @@ def synth_mp3d(args: argparse.Namespace) -> int:
 
 
 def check(args: argparse.Namespace) -> int:
-    from t4m.data.checks import check_dataset, summarise
+    from t4m.data.validate import check_dataset, summarise
 
     problems = check_dataset(args.path)
     for problem in problems:

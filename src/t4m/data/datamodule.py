@@ -11,14 +11,15 @@ from typing import Any
 import lightning as L
 
 from t4m.data.augment import augment_batch, build_augment
-from t4m.data.checks import MAXH_PREFIX, TOURS_DIR, check_dataset
 from t4m.data.features import FeatureCrops
 from t4m.data.loading import CropLoader, EpochSampler, ShardSampler, SkipUnreadable, run_seed
-from t4m.data.smnet import CROPS_DIR, DatasetFormatError, SMNetCrops
+from t4m.data.smnet import DatasetFormatError, SMNetCrops
+from t4m.data.validate import check_dataset
 from t4m.files import build_once
+from t4m.layout import CROPS_DIR, FLOOR_SEMMAP_DIR, MAXH_PREFIX, OBSERVED_DIR, TOURS_DIR
 
 SPLITS_FILE = "splits.json"
-WHOLE_FLOOR_DIRS = (f"{TOURS_DIR}/", "semmap/", "observed_masks/")
+WHOLE_FLOOR_DIRS = (f"{TOURS_DIR}/", f"{FLOOR_SEMMAP_DIR}/", f"{OBSERVED_DIR}/")
 
 
 class CropsDataModule(L.LightningDataModule):

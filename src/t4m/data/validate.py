@@ -1,5 +1,9 @@
 """Validation of a dataset folder in the SMNet / Trans4Map layout (docs/data.md), behind ``t4m-data check``.
 
+Each HDF5 file is checked against its declared record (:mod:`t4m.layout.schema`): required datasets,
+shapes, dtypes, the record's value rules, and sizes its datasets share (frames, image and map sizes); the
+checks across files (rows against the index, crops against their floors) are written out here.
+
 :func:`check_dataset` reports every problem it finds, each with the file it concerns (relative to the
 dataset root), and never stops at the first: missing files (crops listed in ``splits.json`` or the semmap
 json but absent, a missing semmap h5 or json), wrong shapes or dtypes, NaN, negative or un-normalised
@@ -29,26 +33,29 @@ import numpy as np
 from t4m.constants import NUM_CLASSES
 from t4m.data.reference import parse_floor_maps, parse_scene_splits
 from t4m.layout import (
+    CROP,
     CROP_INFO_FILE,
+    CROP_MAPS,
     CROPS_DIR,
+    FLOOR,
     FLOOR_INFO_FILE,
+    FLOOR_OBSERVED,
+    FLOOR_SEMMAP_DIR,
+    MAXH,
     MAXH_PREFIX,
+    OBSERVED_DIR,
     QUATERNION_TOLERANCE,
     SEMMAP_FILE,
     SEMMAP_INDEX_FILE,
     SPLITS_INFO_FILE,
+    TOUR,
     TOURS_DIR,
+    Field,
+    Record,
 )
+from t4m.layout.schema import MAP_WORLD_SHIFT, MAXH_INDICES, SEMANTIC_MAPS
 
-__all__ = [
-    "CROPS_DIR",
-    "MAXH_PREFIX",
-    "SEMMAP_FILE",
-    "SEMMAP_INDEX_FILE",
-    "TOURS_DIR",
-    "Problem",
-    "check_dataset",
-]
+__all__ = ["Problem", "check_dataset", "summarise"]
 
 SPLITS_FILE = "splits.json"
 MAX_LISTED = 5
@@ -175,12 +182,102 @@ def _depth_test(row: np.ndarray) -> str | None:
     return f"holds {' and '.join(messages)} values" if messages else None
 
 
+_ROW_TESTS: dict[str, Callable[[np.ndarray], str | None]] = {
+    "read": lambda row: None,  # reading each row surfaces corrupt chunks
+    "depth": _depth_test,
+    "labels": _label_test(),
+    "binary": _label_test(0, 2),
+    "index": _label_test(-1, 2**31 - 1),
+}
+"""The value rules of :data:`t4m.layout.schema.VALUE_RULES` tested row by row."""
+
+
 def _open(checker: _Checker, path: Path) -> h5py.File | None:
     try:
         return h5py.File(path, "r")
     except Exception as err:  # h5py raises OSError for most corruptions, but not only
         checker.add(path, f"unreadable HDF5 file: {err}")
         return None
+
+
+def _check_values(checker: _Checker, path: Path, ds: h5py.Dataset, field: Field) -> None:
+    """``field.values``'s test of a dataset whose shape and dtype fit ``field``."""
+    rule = field.values
+    what = "frames" if field.shape[:1] == ("T",) else "rows"
+    if rule == "binary" and ds.dtype.kind == "b":
+        return  # bools are 0 or 1
+    if rule in _ROW_TESTS:
+        checker.report_scan(path, field.key, checker.scan(path, ds, _ROW_TESTS[rule], what), what)
+    elif rule in ("finite", "rotation"):
+        try:
+            values = np.asarray(ds[()], dtype=np.float64)
+        except (OSError, ValueError, RuntimeError) as err:
+            checker.add(path, f"'{field.key}' is unreadable: {err}")
+            return
+        if not isinstance(field.shape[0], str):  # one fixed-size array
+            if not np.isfinite(values).all():
+                checker.add(path, f"'{field.key}' holds non-finite values")
+            return
+        bad = np.flatnonzero(~np.isfinite(values).all(axis=1)).tolist()
+        if bad:
+            checker.add(path, f"'{field.key}' holds non-finite values in {_listing(bad)}")
+        if rule == "rotation":
+            norms = np.linalg.norm(values, axis=1)
+            off = np.flatnonzero(np.isfinite(norms) & (np.abs(norms - 1) > QUATERNION_TOLERANCE))
+            if off.size:
+                worst = float(norms[off[np.argmax(np.abs(norms[off] - 1))]])
+                checker.add(
+                    path,
+                    f"'{field.key}' are not unit quaternions (the pose is not rigid) in "
+                    f"{_listing(off.tolist())}: norm {worst:.4g}",
+                )
+
+
+_AGREEMENT = (
+    (("T",), "frame counts"),
+    (("N",), "row counts"),
+    (("H", "W"), "sizes"),
+    (("Hm", "Wm"), "map sizes"),
+)
+"""Shape symbols (:mod:`t4m.layout.schema`) that must agree within a file, and what messages call them."""
+
+
+def _check_agreement(checker: _Checker, path: Path, record: Record, found: dict[str, h5py.Dataset]) -> None:
+    """Sizes a record's fields share by symbol (frames, image or map sizes) agree within the file."""
+    sizes = {
+        key: record[key].sizes(ds.shape) for key, ds in found.items() if record[key].fits_shape(ds.shape)
+    }
+    for symbols, what in _AGREEMENT:
+        values = {
+            key: tuple(s[d] for d in symbols) for key, s in sizes.items() if all(d in s for d in symbols)
+        }
+        if len(set(values.values())) > 1:
+            if what == "sizes":  # images in per-frame files, floor cells in floor files
+                what = "image sizes" if any("T" in s for s in sizes.values()) else "map sizes"
+            listed = ", ".join(f"{key} {'x'.join(map(str, v))}" for key, v in values.items())
+            checker.add(path, f"{what} disagree: {listed}")
+
+
+def _check_record(checker: _Checker, path: Path, f: h5py.File, record: Record) -> dict[str, h5py.Dataset]:
+    """Every field of ``record`` in the open file: present if required, shape, dtype, values, agreement.
+
+    Returns:
+        ``{key: dataset}`` of the fields present (whatever their shape or dtype).
+    """
+    found = {}
+    for field in record:
+        ds = checker.dataset(f, path, field.key, required=field.required)
+        if ds is None:
+            continue
+        found[field.key] = ds
+        shape_ok = checker.shape(path, ds, field.shape_text, field.fits_shape(ds.shape))
+        dtype_ok = field.fits_dtype(ds.dtype)
+        if not dtype_ok:
+            checker.add(path, f"'{field.key}' has dtype {ds.dtype}, expected {field.dtype_text}")
+        if shape_ok and dtype_ok:
+            _check_values(checker, path, ds, field)
+    _check_agreement(checker, path, record, found)
+    return found
 
 
 def _check_index(checker: _Checker) -> list[str] | None:
@@ -209,27 +306,13 @@ def _check_semmap(checker: _Checker, names: list[str] | None) -> tuple[int, int]
     f = _open(checker, path)
     if f is None:
         return None
-    map_shape = None
     with f:
-        maps = checker.dataset(f, path, "semantic_maps")
-        masks = checker.dataset(f, path, "observed_masks")
-        if maps is not None and checker.shape(path, maps, "(N, Hm, Wm)", maps.ndim == 3):
-            map_shape = tuple(maps.shape[1:])
-            if names is not None and maps.shape[0] != len(names):
-                checker.add(path, f"holds {maps.shape[0]} maps but {SEMMAP_INDEX_FILE} names {len(names)}")
-            if checker.dtype(path, maps, "iu", "an integer type"):
-                checker.report_scan(
-                    path, "semantic_maps", checker.scan(path, maps, _label_test(), "rows"), "rows"
-                )
-        if masks is not None:
-            if maps is not None and masks.shape != maps.shape:
-                checker.add(path, f"'observed_masks' has shape {masks.shape}, 'semantic_maps' {maps.shape}")
-            if masks.dtype.kind in "iu":
-                found = checker.scan(path, masks, _label_test(0, 2), "rows")
-                checker.report_scan(path, "observed_masks", found, "rows")
-            else:
-                checker.dtype(path, masks, "b", "bool")
-    return map_shape  # type: ignore[return-value]
+        maps = _check_record(checker, path, f, CROP_MAPS).get(SEMANTIC_MAPS.key)
+        if maps is None or not SEMANTIC_MAPS.fits_shape(maps.shape):
+            return None
+        if names is not None and maps.shape[0] != len(names):
+            checker.add(path, f"holds {maps.shape[0]} maps but {SEMMAP_INDEX_FILE} names {len(names)}")
+        return tuple(maps.shape[1:])  # type: ignore[return-value]
 
 
 def _check_splits(checker: _Checker, index: set[str] | None) -> dict[str, list[str]]:
@@ -258,92 +341,14 @@ def _check_splits(checker: _Checker, index: set[str] | None) -> dict[str, list[s
     return listed
 
 
-def _frames(ds: h5py.Dataset | None) -> int | None:
-    return ds.shape[0] if ds is not None and ds.ndim >= 1 else None
-
-
-def _check_crop(checker: _Checker, path: Path, map_shape: tuple[int, int] | None) -> None:
+def _check_frames(checker: _Checker, path: Path, record: Record, map_shape: tuple[int, int] | None) -> None:
+    """A crop or tour file (``record``: :data:`CROP` or :data:`TOUR`); a crop's ``map_size`` attribute
+    against the ground truth's (Hm, Wm)."""
     f = _open(checker, path)
     if f is None:
         return
     with f:
-        rgb = checker.dataset(f, path, "rgb")
-        depth = checker.dataset(f, path, "depth")
-        positions = checker.dataset(f, path, "sensor_positions")
-        rotations = checker.dataset(f, path, "sensor_rotations")
-        semantic = checker.dataset(f, path, "semantic", required=False)
-        points = checker.dataset(f, path, "projection_indices", required=False)
-        outliers = checker.dataset(f, path, "masks_outliers", required=False)
-
-        if rgb is not None:
-            ok = checker.shape(path, rgb, "(T, H, W, 3)", rgb.ndim == 4 and rgb.shape[3] == 3)
-            if rgb.dtype != np.uint8:
-                checker.add(path, f"'rgb' has dtype {rgb.dtype}, expected uint8")
-            elif ok:
-                checker.scan(path, rgb, lambda row: None)  # reads each frame: surfaces corrupt chunks
-        if depth is not None:
-            ok = checker.shape(path, depth, "(T, H, W)", depth.ndim == 3)
-            if checker.dtype(path, depth, "f", "a float type") and ok:
-                checker.report_scan(path, "depth", checker.scan(path, depth, _depth_test))
-        for ds, width in ((positions, 3), (rotations, 4)):
-            if ds is None:
-                continue
-            ok = checker.shape(path, ds, f"(T, {width})", ds.ndim == 2 and ds.shape[1] == width)
-            ok = checker.dtype(path, ds, "f", "a float type") and ok
-            if not ok:
-                continue
-            try:
-                values = np.asarray(ds[()], dtype=np.float64)
-            except (OSError, ValueError, RuntimeError) as err:
-                checker.add(path, f"'{ds.name.lstrip('/')}' is unreadable: {err}")
-                continue
-            bad = np.flatnonzero(~np.isfinite(values).all(axis=1)).tolist()
-            if bad:
-                checker.add(path, f"'{ds.name.lstrip('/')}' holds non-finite values in {_listing(bad)}")
-            if ds is rotations:
-                norms = np.linalg.norm(values, axis=1)
-                off = np.flatnonzero(np.isfinite(norms) & (np.abs(norms - 1) > QUATERNION_TOLERANCE))
-                if off.size:
-                    worst = float(norms[off[np.argmax(np.abs(norms[off] - 1))]])
-                    checker.add(
-                        path,
-                        f"'sensor_rotations' are not unit quaternions (the pose is not rigid) in "
-                        f"{_listing(off.tolist())}: norm {worst:.4g}",
-                    )
-        if semantic is not None:
-            ok = checker.shape(path, semantic, "(T, H, W)", semantic.ndim == 3)
-            if checker.dtype(path, semantic, "iu", "an integer type") and ok:
-                checker.report_scan(path, "semantic", checker.scan(path, semantic, _label_test()))
-        if points is not None:
-            checker.shape(path, points, "(T, H, W, 3)", points.ndim == 4 and points.shape[3] == 3)
-        if outliers is not None:
-            checker.shape(path, outliers, "(T, H, W)", outliers.ndim == 3)
-
-        _check_agreement(
-            checker,
-            path,
-            {
-                "rgb": rgb,
-                "depth": depth,
-                "sensor_positions": positions,
-                "sensor_rotations": rotations,
-                "semantic": semantic,
-                "projection_indices": points,
-                "masks_outliers": outliers,
-            },
-        )
-        for key, shape in (("intrinsics", (3, 3)), ("map_world_shift", (3,))):
-            ds = checker.dataset(f, path, key, required=False)
-            if ds is None:
-                continue
-            if checker.shape(path, ds, str(shape), ds.shape == shape) and checker.dtype(
-                path, ds, "fiu", "a number type"
-            ):
-                try:
-                    if not np.isfinite(np.asarray(ds[()], dtype=np.float64)).all():
-                        checker.add(path, f"'{key}' holds non-finite values")
-                except (OSError, ValueError, RuntimeError) as err:
-                    checker.add(path, f"'{key}' is unreadable: {err}")
+        _check_record(checker, path, f, record)
         size = f.attrs.get("map_size")
         if size is not None and map_shape is not None and tuple(int(s) for s in np.ravel(size)) != map_shape:
             checker.add(
@@ -351,64 +356,33 @@ def _check_crop(checker: _Checker, path: Path, map_shape: tuple[int, int] | None
             )
 
 
-def _check_agreement(checker: _Checker, path: Path, arrays: dict[str, h5py.Dataset | None]) -> None:
-    frames = {key: _frames(ds) for key, ds in arrays.items() if _frames(ds) is not None}
-    if len(set(frames.values())) > 1:
-        counts = ", ".join(f"{key} {n}" for key, n in frames.items())
-        checker.add(path, f"frame counts disagree: {counts}")
-    sizes = {
-        key: tuple(ds.shape[1:3])
-        for key, ds in arrays.items()
-        if ds is not None
-        and key in ("rgb", "depth", "semantic", "projection_indices", "masks_outliers")
-        and ds.ndim >= 3
-    }
-    if len(set(sizes.values())) > 1:
-        checker.add(
-            path, "image sizes disagree: " + ", ".join(f"{key} {h}x{w}" for key, (h, w) in sizes.items())
-        )
-
-
 def _check_maxh(checker: _Checker, path: Path, map_shape: tuple[int, int] | None) -> None:
     f = _open(checker, path)
     if f is None:
         return
     with f:
-        indices = checker.dataset(f, path, "indices")
-        outliers = checker.dataset(f, path, "masks_outliers", required=False)
-        if indices is None:
+        indices = _check_record(checker, path, f, MAXH).get(MAXH_INDICES.key)
+        if indices is None or not MAXH_INDICES.fits_shape(indices.shape) or map_shape is None:
             return
-        ok = checker.shape(path, indices, "(T, Hm * Wm)", indices.ndim == 2)
-        ok = checker.dtype(path, indices, "iu", "an integer type") and ok
-        if ok and map_shape is not None and indices.shape[1] != map_shape[0] * map_shape[1]:
+        if indices.shape[1] != map_shape[0] * map_shape[1]:
             checker.add(path, f"'indices' has {indices.shape[1]} cells per frame, the maps {map_shape}")
-        if ok:
-            checker.report_scan(path, "indices", checker.scan(path, indices, _label_test(-1, 2**31 - 1)))
-        if outliers is not None:
-            checker.shape(path, outliers, "(T, H, W)", outliers.ndim == 3)
-            if outliers.ndim >= 1 and indices.ndim >= 1 and outliers.shape[0] != indices.shape[0]:
-                checker.add(
-                    path,
-                    f"frame counts disagree: indices {indices.shape[0]}, masks_outliers {outliers.shape[0]}",
-                )
 
 
-def _check_floor(checker: _Checker, path: Path, key: str, expected: tuple[int, int] | None) -> None:
+def _check_floor(checker: _Checker, path: Path, record: Record, expected: tuple[int, int] | None) -> None:
+    """A whole-floor file (``record``: :data:`FLOOR` or :data:`FLOOR_OBSERVED`); each map's (H, W) against
+    the floor map ``expected`` of ``semmap_GT_info.json``."""
     f = _open(checker, path)
     if f is None:
         return
     with f:
-        ds = checker.dataset(f, path, key)
-        if ds is None or not checker.shape(path, ds, "(H, W)", ds.ndim == 2):
-            return
-        if expected is not None and tuple(ds.shape) != expected:
-            checker.add(
-                path,
-                f"'{key}' has shape {tuple(ds.shape)} but {FLOOR_INFO_FILE} gives the scene a {expected} map "
-                "(dim = [W, _, H])",
-            )
-        if key == "map_semantic" and checker.dtype(path, ds, "iu", "an integer type"):
-            checker.report_scan(path, key, checker.scan(path, ds, _label_test(), "rows"), "rows")
+        found = _check_record(checker, path, f, record)
+        for key, ds in found.items():
+            if expected is not None and record[key].fits_shape(ds.shape) and tuple(ds.shape) != expected:
+                checker.add(
+                    path,
+                    f"'{key}' has shape {tuple(ds.shape)} but {FLOOR_INFO_FILE} gives the scene a {expected} "
+                    "map (dim = [W, _, H])",
+                )
 
 
 def _check_floor_info(checker: _Checker) -> dict[str, tuple[int, int]]:
@@ -489,7 +463,7 @@ def _check_crop_info(
 def _has_world_shift(path: Path) -> bool:
     try:
         with h5py.File(path, "r") as f:
-            return "map_world_shift" in f
+            return MAP_WORLD_SHIFT.key in f
     except Exception:  # an unreadable file is reported by its own check
         return True
 
@@ -536,7 +510,7 @@ def check_dataset(root: str | Path) -> list[Problem]:
     for name, path in sorted(present.items()):
         if index is not None and name not in index:
             checker.add(path, f"has no ground-truth row in {SEMMAP_INDEX_FILE}")
-        _guarded(checker, path, _check_crop, map_shape)
+        _guarded(checker, path, _check_frames, CROP, map_shape)
         if (placed is None or name not in placed) and not _has_world_shift(path):
             checker.add(
                 path,
@@ -548,10 +522,10 @@ def check_dataset(root: str | Path) -> list[Problem]:
         for path in _h5_files(folder):
             _guarded(checker, path, _check_maxh, map_shape)
     for path in _h5_files(root / TOURS_DIR):
-        _guarded(checker, path, _check_crop, None)
-    for folder, key in (("semmap", "map_semantic"), ("observed_masks", "observed_map")):
+        _guarded(checker, path, _check_frames, TOUR, None)
+    for folder, record in ((FLOOR_SEMMAP_DIR, FLOOR), (OBSERVED_DIR, FLOOR_OBSERVED)):
         for path in _h5_files(root / folder):
-            _guarded(checker, path, _check_floor, key, floors.get(path.stem))
+            _guarded(checker, path, _check_floor, record, floors.get(path.stem))
     for name in ("envs_splits.json", "semmap_GT_info.json"):
         checker.read_json(root / "reference-data" / name, required=False)
     return checker.problems
@@ -563,7 +537,7 @@ def summarise(root: str | Path) -> str:
     crops = len(list(_h5_files(root / CROPS_DIR)))
     try:
         with h5py.File(root / SEMMAP_FILE, "r") as f:
-            maps = str(f["semantic_maps"].shape[0])
+            maps = str(f[SEMANTIC_MAPS.key].shape[0])
     except (OSError, KeyError):
         maps = "?"
     tours = len(list(_h5_files(root / TOURS_DIR)))

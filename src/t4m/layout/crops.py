@@ -25,6 +25,7 @@ from t4m.constants import CEILING_MARGIN
 from t4m.geometry import depth_to_world_points, project_to_map, smnet_intrinsics, world_to_cells
 from t4m.layout.frames import as_stored
 from t4m.layout.names import crop_path, floor_crop_shift, maxh_path
+from t4m.layout.schema import MASKS_OUTLIERS, MAXH_INDICES, MAXH_OUTLIERS, PROJECTION_INDICES
 from t4m.layout.writer import write_frames, write_h5
 
 __all__ = ["CropRecord", "place_crop", "published_maxh", "stored_intrinsics", "write_crop"]
@@ -199,14 +200,17 @@ def write_crop(
     indices, outliers = published_maxh(
         world, depth_m, pose_m[:, 1, 3], crop_shift, map_size, resolution, ceiling_margin
     )
-    extra = {"projection_indices": world.numpy()} if points else {}
-    extra["masks_outliers"] = (depth_m == 0).numpy()
+    extra = {PROJECTION_INDICES.key: PROJECTION_INDICES.stored(world.numpy())} if points else {}
+    extra[MASKS_OUTLIERS.key] = MASKS_OUTLIERS.stored((depth_m == 0).numpy())
     write_frames(
         crop_path(root, name), rgb, depth, pose, intrinsics=keep, semantic=semantic, extra=extra, attrs=attrs
     )
     write_h5(
         maxh_path(root, split, name),
-        {"indices": indices.numpy().astype(np.int32), "masks_outliers": outliers.numpy()},
+        {
+            MAXH_INDICES.key: MAXH_INDICES.stored(indices.numpy()),
+            MAXH_OUTLIERS.key: MAXH_OUTLIERS.stored(outliers.numpy()),
+        },
     )
     semmap = floor_semmap[min_y : max_y + 1, min_x : max_x + 1].numpy().astype(np.int32)
     observed = (indices >= 0).any(dim=0).view(*map_size).numpy()

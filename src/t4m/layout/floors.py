@@ -28,14 +28,17 @@ from t4m.layout.names import (
     TOURS_DIR,
     scene_file,
 )
+from t4m.layout.schema import FLOOR, MAP_SEMANTIC, OBSERVED_MAP
 from t4m.layout.writer import FramesWriter, write_h5, write_json, write_semmaps
 
 __all__ = ["write_floor_semmap", "write_index", "write_tour"]
 
 
 def write_floor_semmap(root: str | Path, env: str, semmap: torch.Tensor, **maps: np.ndarray) -> None:
-    """``semmap/{env}.h5``: ``map_semantic`` (H, W) int32 plus further maps (e.g. ``map_instance``)."""
-    datasets = {"map_semantic": semmap.numpy().astype(np.int32), **maps}
+    """``semmap/{env}.h5``: ``map_semantic`` (H, W) int32 plus further maps of the declared
+    :data:`~t4m.layout.schema.FLOOR` record (e.g. ``map_instance``), each stored with its dtype."""
+    datasets = {MAP_SEMANTIC.key: MAP_SEMANTIC.stored(semmap.numpy())}
+    datasets.update({key: FLOOR[key].stored(value) for key, value in maps.items()})
     write_h5(scene_file(root, FLOOR_SEMMAP_DIR, env), datasets)
 
 
@@ -95,7 +98,7 @@ def write_tour(
             observed |= projection.observed[0]
         if writer is None:
             raise ValueError(f"the tour of {env} has no frames")
-    write_h5(scene_file(root, OBSERVED_DIR, env), {"observed_map": observed.numpy()})
+    write_h5(scene_file(root, OBSERVED_DIR, env), {OBSERVED_MAP.key: OBSERVED_MAP.stored(observed.numpy())})
     return observed
 
 

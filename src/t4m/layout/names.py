@@ -1,7 +1,8 @@
 """File and folder names of SMNet's / Trans4Map's published data layout, and where a crop sits in its floor.
 
-One place for the names that the readers (:mod:`t4m.data`) and the writers (:mod:`t4m.world`,
-:mod:`t4m.render`) share (docs/data.md, "A dataset folder").
+One place for the file names that the readers (:mod:`t4m.data`) and the writers (:mod:`t4m.world`,
+:mod:`t4m.render`) share (docs/data.md, "A dataset folder"); the datasets inside the files are declared in
+:mod:`t4m.layout.schema`.
 """
 
 from __future__ import annotations
@@ -18,7 +19,6 @@ __all__ = [
     "FLOOR_SEMMAP_DIR",
     "MAXH_PREFIX",
     "OBSERVED_DIR",
-    "SEMANTIC_KEY",
     "SEMMAP_FILE",
     "SEMMAP_INDEX_FILE",
     "SPLITS",
@@ -52,8 +52,6 @@ FLOOR_INFO_FILE = "semmap_GT_info.json"
 """Floor map geometry ``{env: {"dim": [W, _, H], "map_world_shift": [x, y, z], ...}}``."""
 SPLITS_INFO_FILE = "envs_splits.json"
 """Scene splits ``{"train_envs": [...], "val_envs": [...], "test_envs": [...]}``."""
-SEMANTIC_KEY = "semantic"
-"""Per-pixel labels (T, H, W) of crop and tour files (t4m's extension of the published layout)."""
 
 
 def crop_env(name: str) -> str:

@@ -16,7 +16,18 @@ import numpy as np
 import torch
 
 from t4m.files import atomic_path
+from t4m.layout.batch import Frames
 from t4m.layout.frames import decode_frames, encode_frames
+from t4m.layout.schema import (
+    DEPTH,
+    INTRINSICS,
+    OBSERVED_MASKS,
+    RGB,
+    SEMANTIC,
+    SEMANTIC_MAPS,
+    SENSOR_POSITIONS,
+    SENSOR_ROTATIONS,
+)
 
 __all__ = [
     "FramesWriter",
@@ -63,7 +74,8 @@ def write_h5(
 class FramesWriter:
     """Write a crop or tour file frame chunk by frame chunk; it appears at its path only once closed.
 
-    Use as a context manager: the datasets of :mod:`t4m.layout.frames` grow with each :meth:`append`; on a
+    Use as a context manager: the per-frame datasets (:data:`t4m.layout.schema.FRAME_FIELDS`) grow with each
+    :meth:`append`; on a
     clean exit the file is renamed into place, on an exception it is removed.
 
     Args:
@@ -91,9 +103,7 @@ class FramesWriter:
         self._atomic = atomic_path(self.path)
         self._file = h5py.File(self._atomic.__enter__(), "w")
         if self.intrinsics is not None:
-            self._file.create_dataset(
-                "intrinsics", data=self.intrinsics.detach().cpu().numpy().astype(np.float32)
-            )
+            self._file.create_dataset(INTRINSICS.key, data=INTRINSICS.stored(self.intrinsics.detach().cpu()))
         for key, value in self.attrs.items():
             self._file.attrs[key] = value
         return self
@@ -115,21 +125,21 @@ class FramesWriter:
 
     def append(
         self, rgb: torch.Tensor, depth: torch.Tensor, pose: torch.Tensor, semantic: torch.Tensor | None = None
-    ) -> dict[str, torch.Tensor]:
+    ) -> Frames:
         """Add frames: rgb ``(t, H, W, 3)`` uint8, depth ``(t, H, W)`` metres, pose ``(t, 4, 4)`` OpenCV
         camera-to-world, semantic ``(t, H, W)`` labels (stored as ``semantic`` uint8, t4m's extension).
 
         Returns:
             The frames as the loaders will read them (:func:`~t4m.layout.frames.decode_frames`).
         """
-        stored = {"rgb": np.asarray(rgb.detach().cpu().numpy(), dtype=np.uint8), **encode_frames(depth, pose)}
+        stored = {RGB.key: RGB.stored(rgb.detach().cpu().numpy()), **encode_frames(depth, pose)}
         if semantic is not None:
-            stored["semantic"] = semantic.detach().cpu().numpy().astype(np.uint8)
+            stored[SEMANTIC.key] = SEMANTIC.stored(semantic.detach().cpu().numpy())
         for key, array in stored.items():
             self._grow(key, array)
-        self.frames += int(stored["rgb"].shape[0])
+        self.frames += int(stored[RGB.key].shape[0])
         return decode_frames(
-            stored["rgb"], stored["depth"], stored["sensor_positions"], stored["sensor_rotations"]
+            stored[RGB.key], stored[DEPTH.key], stored[SENSOR_POSITIONS.key], stored[SENSOR_ROTATIONS.key]
         )
 
     def add(self, key: str, array: np.ndarray) -> None:
@@ -149,7 +159,7 @@ def write_frames(
     extra: Mapping[str, np.ndarray] | None = None,
     attrs: Mapping[str, object] | None = None,
     compression: str | None = "gzip",
-) -> dict[str, torch.Tensor]:
+) -> Frames:
     """Write a whole crop or tour file at once (:class:`FramesWriter`), atomically.
 
     Args:
@@ -179,19 +189,23 @@ def write_semmaps(path: str | Path, semmaps: np.ndarray, observed: np.ndarray) -
         raise ValueError(
             f"semmaps and observed must both be (N, Hm, Wm), got {semmaps.shape} and {observed.shape}"
         )
-    write_h5(path, {"semantic_maps": semmaps.astype(np.int32), "observed_masks": observed.astype(bool)})
+    write_h5(
+        path,
+        {
+            SEMANTIC_MAPS.key: SEMANTIC_MAPS.stored(semmaps),
+            OBSERVED_MASKS.key: OBSERVED_MASKS.stored(observed),
+        },
+    )
 
 
 def read_semmaps(path: str | Path, rows: Sequence[int] | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Read rows (all by default) of a semmap file: ``(n, Hm, Wm)`` int32 maps and bool observed masks."""
     with h5py.File(path, "r") as f:
+        maps, masks = f[SEMANTIC_MAPS.key], f[OBSERVED_MASKS.key]
         if rows is None:
-            return f["semantic_maps"][()], f["observed_masks"][()]
+            return maps[()], masks[()]
         index = list(rows)
-        maps = (
-            np.stack([f["semantic_maps"][i] for i in index])
-            if index
-            else np.zeros((0, *f["semantic_maps"].shape[1:]), np.int32)
-        )
-        masks = np.stack([f["observed_masks"][i] for i in index]) if index else np.zeros(maps.shape, bool)
-        return maps, masks
+        if not index:
+            empty = (0, *maps.shape[1:])
+            return np.zeros(empty, SEMANTIC_MAPS.dtype), np.zeros(empty, OBSERVED_MASKS.dtype)
+        return np.stack([maps[i] for i in index]), np.stack([masks[i] for i in index])
