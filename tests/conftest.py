@@ -35,10 +35,10 @@ def run_python(args: list[str], cwd: Path | None = None, timeout: float = 600) -
 @pytest.fixture(scope="session")
 def tiny_world(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """A few crops of the tiny preset (4 frames of 96x128, 100x100 cells of 5 cm) on disk."""
-    from t4m.world import build_dataset
+    from t4m.world import build_world_dataset
 
     root = tmp_path_factory.mktemp("world") / "synthetic_tiny"
-    build_dataset(root, "tiny", sizes=TINY_SIZES, seed=0, progress=False)
+    build_world_dataset(root, "tiny", sizes=TINY_SIZES, seed=0, progress=False)
     return root
 
 

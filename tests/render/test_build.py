@@ -19,7 +19,7 @@ from t4m.data.smnet import read_frames
 from t4m.data.validate import check_dataset
 from t4m.geometry import smnet_intrinsics
 from t4m.render import MeshRenderer
-from t4m.render.build import BuildOptions, _clear_scene, build_dataset, render_intrinsics
+from t4m.render.build import BuildOptions, _clear_scene, build_mesh_dataset, render_intrinsics
 from t4m.training.callbacks import CONFIG_KEY
 from t4m.world.export import export_matterport
 from tests.conftest import CONFIG_DIR
@@ -36,7 +36,7 @@ def meshes(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 def _build(meshes: Path, out: Path, **kwargs) -> object:
-    return build_dataset(
+    return build_mesh_dataset(
         meshes,
         out,
         meshes / "paths.json",
@@ -77,6 +77,10 @@ def test_build_writes_the_published_layout(built: Path) -> None:
     assert (semantic > 0).any() and (frames["depth"] > 0).float().mean() > 0.9
     with h5py.File(built / "semmap" / "synth0000_0.h5", "r") as f:
         assert set(f) == {"map_semantic", "map_instance", "map_heights", "mask"}
+        heights, mask = f["map_heights"][()], f["mask"][()]
+    assert mask.any() and (heights[mask] >= 1.0).all() and (heights[~mask] == 0).all()  # y - y_min + 1
+    floors = json.loads((built / "semmap_GT_info.json").read_text())
+    assert all(isinstance(floors[env]["y_min_value"], float) for env in ENVS)
 
 
 def test_true_intrinsics_are_recorded(meshes: Path, tmp_path: Path) -> None:

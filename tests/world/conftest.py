@@ -22,7 +22,7 @@ def tiny_crops() -> list[Crop]:
 
 @pytest.fixture(autouse=True, scope="module")
 def _one_thread():
-    """Generate with one torch thread, as build_dataset does (small ops; far faster on a busy machine)."""
+    """Generate with one torch thread, as build_world_dataset does (small ops; faster on a busy machine)."""
     threads = torch.get_num_threads()
     torch.set_num_threads(1)
     yield

@@ -13,21 +13,21 @@ import torch
 
 from t4m.geometry import habitat_to_camera_to_world, smnet_intrinsics
 from t4m.world import build as build_module
-from t4m.world import build_dataset, dataset_is_complete, generate_split, get_preset, read_semmaps
+from t4m.world import build_world_dataset, dataset_is_complete, generate_split, get_preset, read_semmaps
 
 SIZES = {"train": 3, "val": 2}
 
 
 @pytest.fixture(scope="module")
 def built(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    return build_dataset(
+    return build_world_dataset(
         tmp_path_factory.mktemp("world") / "tiny", "tiny", sizes=SIZES, seed=0, progress=False
     )
 
 
 def test_same_seed_same_bytes_other_seed_differs(built: Path, tmp_path: Path) -> None:
-    again = build_dataset(tmp_path / "again", "tiny", "val", 2, seed=0, progress=False)
-    other = build_dataset(tmp_path / "other", "tiny", "val", 2, seed=1, progress=False)
+    again = build_world_dataset(tmp_path / "again", "tiny", "val", 2, seed=0, progress=False)
+    other = build_world_dataset(tmp_path / "other", "tiny", "val", 2, seed=1, progress=False)
     names = json.loads((built / "splits.json").read_text())["val"]
     for name in names:
         file = Path("smnet_training_data") / f"{name}.h5"
@@ -96,14 +96,14 @@ def test_dataset_is_complete(built: Path, tmp_path: Path) -> None:
     assert not dataset_is_complete(built, "tiny", sizes={"train": 4})
     assert not dataset_is_complete(built, "paper")
     assert not dataset_is_complete(tmp_path / "missing", "tiny")
-    partial = build_dataset(tmp_path / "partial", "tiny", "train", 1, seed=0, progress=False)
+    partial = build_world_dataset(tmp_path / "partial", "tiny", "train", 1, seed=0, progress=False)
     assert not dataset_is_complete(partial, "tiny")  # val missing
     (partial / "smnet_training_data" / "synth0000_0_0.h5").unlink()
     assert not dataset_is_complete(partial, "tiny", sizes={"train": 1})
 
 
 def test_interrupted_build_leaves_no_finished_split(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    root = build_dataset(tmp_path / "root", "tiny", "val", 1, seed=0, progress=False)
+    root = build_world_dataset(tmp_path / "root", "tiny", "val", 1, seed=0, progress=False)
     calls = []
 
     def crash(*args, **kwargs):
@@ -115,7 +115,7 @@ def test_interrupted_build_leaves_no_finished_split(tmp_path: Path, monkeypatch:
     original = build_module.generate_crop
     monkeypatch.setattr(build_module, "generate_crop", crash)
     with pytest.raises(KeyboardInterrupt):
-        build_dataset(root, "tiny", "train", 3, seed=0, progress=False)
+        build_world_dataset(root, "tiny", "train", 3, seed=0, progress=False)
     assert not dataset_is_complete(root, "tiny", sizes={"train": 3})
     assert dataset_is_complete(root, "tiny", sizes={"val": 1})  # the finished split is untouched
     assert sorted(p.name for p in (root / "smnet_training_data").iterdir()) == ["synth8000_0_0.h5"]
@@ -123,14 +123,16 @@ def test_interrupted_build_leaves_no_finished_split(tmp_path: Path, monkeypatch:
 
 
 def test_rebuilding_a_split_replaces_its_rows(tmp_path: Path) -> None:
-    root = build_dataset(tmp_path / "root", "tiny", sizes={"train": 2, "val": 1}, seed=0, progress=False)
-    build_dataset(root, "tiny", "val", 2, seed=3, progress=False)
+    root = build_world_dataset(
+        tmp_path / "root", "tiny", sizes={"train": 2, "val": 1}, seed=0, progress=False
+    )
+    build_world_dataset(root, "tiny", "val", 2, seed=3, progress=False)
     index = json.loads((root / "smnet_training_data_semmap.json").read_text())
     assert index == ["synth0000_0_0.h5", "synth0000_0_1.h5", "synth8000_0_0.h5", "synth8000_0_1.h5"]
     assert read_semmaps(root / "smnet_training_data_semmap.h5")[0].shape[0] == 4
     assert dataset_is_complete(root, "tiny", sizes={"train": 2, "val": 2})
     with pytest.raises(ValueError, match="preset"):
-        build_dataset(root, "paper", "val", 1, progress=False)
+        build_world_dataset(root, "paper", "val", 1, progress=False)
 
 
 def test_splits_use_different_scenes() -> None:

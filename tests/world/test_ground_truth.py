@@ -14,6 +14,7 @@ from t4m.world import (
     scene_from_boxes,
     topdown_labels,
 )
+from t4m.world.ground_truth import labelled_y_min
 
 
 def test_topdown_labels_rasterise_the_highest_non_ceiling_box() -> None:
@@ -25,6 +26,20 @@ def test_topdown_labels_rasterise_the_highest_non_ceiling_box() -> None:
     expected[2:7, 5:11] = 7  # rows round(0.2/0.1)..round(0.6/0.1), cols round(0.5/0.1)..round(1.0/0.1)
     expected[2:5, 8:13] = 4  # the higher box wins where both cover a cell
     assert torch.equal(labels, expected)
+
+
+def test_y_min_is_the_lowest_labelled_box_bottom_on_the_map() -> None:
+    lo = torch.tensor([[0.2, 3.3, 0.2], [0.5, 3.1, 0.5], [5.0, 2.0, 5.0], [0.3, 2.5, 0.3], [-1.0, 2.9, -1.0]])
+    hi = torch.tensor([[0.6, 3.8, 0.6], [0.9, 3.5, 0.9], [5.5, 2.4, 5.5], [0.4, 2.6, 0.4], [3.0, 6.0, 3.0]])
+    # a raised floor: labelled boxes from 3.1 m; a lower labelled box off the map, a lower void box, a
+    # lower ceiling box
+    scene = scene_from_boxes(lo, hi, torch.tensor([3, 5, 2, 0, 9]), ceiling_index=4)
+    shift = torch.tensor([0.0, 0.0, 0.0], dtype=torch.float64)
+    assert labelled_y_min(scene, shift, (20, 20), 0.1) == float(torch.tensor(3.1))
+    assert (
+        labelled_y_min(scene, shift + torch.tensor([10.0, 0.0, 10.0], dtype=torch.float64), (20, 20), 0.1)
+        == 0.0
+    )
 
 
 def test_crop_is_centred_ahead_of_the_cameras() -> None:

@@ -137,7 +137,7 @@ def _mesh_parsers(commands: argparse._SubParsersAction) -> None:
 
 
 def synth(args: argparse.Namespace) -> int:
-    from t4m.world import PRESETS, build_dataset, dataset_is_complete
+    from t4m.world import PRESETS, build_world_dataset, dataset_is_complete
 
     if args.preset not in PRESETS:
         print(f"t4m-data: unknown preset '{args.preset}'; choose one of {sorted(PRESETS)}.", file=sys.stderr)
@@ -153,7 +153,7 @@ def synth(args: argparse.Namespace) -> int:
     built = build_once(
         root,
         lambda: not args.force and dataset_is_complete(root, args.preset, sizes),
-        lambda: build_dataset(root, args.preset, sizes=sizes, seed=args.seed, progress=True),
+        lambda: build_world_dataset(root, args.preset, sizes=sizes, seed=args.seed, progress=True),
     )
     if not built:
         print(f"{root} already holds a complete '{args.preset}' world; pass --force to rebuild it.")
@@ -216,7 +216,7 @@ def check(args: argparse.Namespace) -> int:
 def build(args: argparse.Namespace) -> int:
     from rich.console import Console
 
-    from t4m.render.build import BuildOptions, build_dataset
+    from t4m.render.build import BuildOptions, build_mesh_dataset
 
     replica = args.command == "build-replica"
     crops = {} if replica else {"samples": args.samples, "frames": args.frames, "seed": args.seed}
@@ -233,7 +233,7 @@ def build(args: argparse.Namespace) -> int:
             map_size=tuple(args.map_size),
             **crops,
         )
-        report = build_dataset(
+        report = build_mesh_dataset(
             args.source,
             args.out,
             args.paths,

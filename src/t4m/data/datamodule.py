@@ -218,10 +218,12 @@ class SyntheticWorldDataModule(CropsDataModule):
 
     def prepare_data(self) -> None:
         """Build the world into ``root`` unless it is complete; concurrent processes build it once."""
-        from t4m.world import build_dataset, dataset_is_complete
+        from t4m.world import build_world_dataset, dataset_is_complete
 
         build_once(
             self.root,
             lambda: dataset_is_complete(self.root, self.preset, self.sizes),
-            lambda: build_dataset(self.root, self.preset, sizes=self.sizes, seed=self.seed, progress=True),
+            lambda: build_world_dataset(
+                self.root, self.preset, sizes=self.sizes, seed=self.seed, progress=True
+            ),
         )

@@ -6,7 +6,7 @@ For every scene of the chosen splits that has a tour in ``paths.json`` (docs/dat
 - the floor's ground truth by SMNet's point-sampling rule (:func:`t4m.render.gtmaps.gt_maps`) in
   ``semmap/{env}.h5`` (``map_semantic``, ``map_instance``, ``map_heights``, ``mask``), on the floor map of
   ``houses_dim.json`` (sizes + 2 m; else SMNet's ``semmap_GT_info.json`` entry shipped with t4m; else the
-  ``.house`` level box);
+  ``.house`` level box), its ``y_min_value`` the lowest labelled point inside the map;
 - train / val scenes: ``samples`` crops of ``frames`` consecutive waypoints from seeded random starts in
   ``[0, N - frames)``, rendered at the sensor (agent + 1.25 m, the agent's rotation) and written with
   :func:`t4m.layout.write_crop` (placement, maxH files, crop ground truth, per-frame ``semantic``);
@@ -81,7 +81,7 @@ __all__ = [
     "BUILD_FORMAT",
     "BuildOptions",
     "BuildReport",
-    "build_dataset",
+    "build_mesh_dataset",
     "read_tours",
     "render_intrinsics",
 ]
@@ -269,7 +269,7 @@ def _build_scene(job: _Job, progress: Callable[[str, int], None]) -> int:
     scene = SceneLoader(job.source, options.dataset)(job.env)
     shift = [float(v) for v in job.floor["map_world_shift"]]
     size = (int(job.floor["dim"][2]), int(job.floor["dim"][0]))
-    gt = gt_maps(scene, shift, size, options.resolution)
+    gt = gt_maps(scene.semantic, scene.object_label, shift, size, options.resolution)
     write_floor_semmap(
         out,
         job.env,
@@ -341,7 +341,7 @@ def _build_scene(job: _Job, progress: Callable[[str, int], None]) -> int:
             "env": job.env,
             "split": job.split,
             "options": options.record(),
-            "floor": job.floor,
+            "floor": {**job.floor, "y_min_value": gt.y_min},
             "crops": names,
             "sensor_above_floor": float(np.median(below)),
         },
@@ -391,8 +391,9 @@ def _write_dataset_index(out: Path, envs: Mapping[str, str], options: BuildOptio
 def _floor_of(
     env: str, source: Path, dims: Mapping[str, Any] | None, dataset: str, resolution: float
 ) -> dict:
-    """The floor map of a scene: ``houses_dim.json`` (SMNet's rule); else the shipped ``semmap_GT_info.json``
-    (Matterport3D at 2 cm) or the ``.house`` level box; Replica: else the semantic mesh's box."""
+    """A scene's floor map geometry (``dim``, ``map_world_shift``; ``y_min_value`` comes from its points):
+    ``houses_dim.json`` (SMNet's rule); else the shipped ``semmap_GT_info.json`` (Matterport3D at 2 cm) or
+    the ``.house`` level box; Replica: else the semantic mesh's box."""
     if dims is not None and env in dims:
         return floor_info(dims[env]["center"], dims[env]["sizes"], resolution)
     house, level = split_env(env, dataset)
@@ -403,11 +404,7 @@ def _floor_of(
     published = read_floor_maps(None)
     if env in published and math.isclose(resolution, MAP_RESOLUTION):
         floor = published[env]
-        return {
-            "dim": [floor.width, 0, floor.height],
-            "map_world_shift": list(floor.world_shift),
-            "y_min_value": floor.y_min,
-        }
+        return {"dim": [floor.width, 0, floor.height], "map_world_shift": list(floor.world_shift)}
     path = house_files(source, house)["house"]
     levels = read_house(path, env).levels
     if level not in levels:
@@ -426,7 +423,7 @@ def _frames_of(job: _Job) -> int:
     return len(job.tour) if job.split == "test" else job.options.samples * job.options.frames
 
 
-def build_dataset(
+def build_mesh_dataset(
     source: str | Path,
     out: str | Path,
     paths: str | Path,
@@ -439,7 +436,7 @@ def build_dataset(
     workers: int = 1,
     progress: bool = True,
 ) -> BuildReport:
-    """Build the published layout from meshes (module docstring).
+    """Build the published layout from Matterport3D or Replica meshes (module docstring).
 
     Args:
         source: the Habitat-format download (Matterport3D ``{house}/{house}.glb`` ..., Replica ``{scene}/``).
@@ -464,7 +461,27 @@ def build_dataset(
         raise FileNotFoundError(f"mesh folder not found: {source}")
     tours = read_tours(paths)
     dims = json.loads(Path(houses_dim).read_text()) if houses_dim is not None else None
-    if options.dataset == "replica":
+    wanted = _wanted_scenes(tours, options.dataset, splits, scenes, envs_splits)
+    report = BuildReport(without_tour=sorted(env for env in wanted if env not in tours))
+    out.mkdir(parents=True, exist_ok=True)
+    _stale_temporaries(out)
+    start = time.perf_counter()
+    jobs = _plan_jobs(source, out, tours, wanted, dims, options, workers, report)
+    _build_jobs(jobs, workers, progress, report)
+    _check_and_index(out, options, report)
+    report.seconds = time.perf_counter() - start
+    return report
+
+
+def _wanted_scenes(
+    tours: Mapping[str, torch.Tensor],
+    dataset: str,
+    splits: Sequence[str],
+    scenes: Sequence[str] | None,
+    envs_splits: str | Path | None,
+) -> dict[str, str]:
+    """``{env: split}`` of the scenes asked for (Replica: every scene of the tours, as a test scene)."""
+    if dataset == "replica":
         wanted = {env: "test" for env in tours}
     else:
         if envs_splits is None:
@@ -480,13 +497,26 @@ def build_dataset(
         if missing:
             raise ValueError(f"scenes {missing} are not in the chosen splits {list(splits)}")
         wanted = {env: wanted[env] for env in scenes}
-    report = BuildReport(without_tour=sorted(env for env in wanted if env not in tours))
-    wanted = {env: split for env, split in wanted.items() if env in tours}
-    out.mkdir(parents=True, exist_ok=True)
-    _stale_temporaries(out)
-    start = time.perf_counter()
+    return wanted
+
+
+def _plan_jobs(
+    source: Path,
+    out: Path,
+    tours: Mapping[str, torch.Tensor],
+    wanted: Mapping[str, str],
+    dims: Mapping[str, Any] | None,
+    options: BuildOptions,
+    workers: int,
+    report: BuildReport,
+) -> list[_Job]:
+    """The jobs of the wanted scenes with a tour that are not complete already (``report.skipped``); a scene
+    whose floor map cannot be found goes to ``report.failed``."""
     jobs: list[_Job] = []
+    render_workers = max(1, available_cores() // max(1, workers))
     for env, split in sorted(wanted.items()):
+        if env not in tours:
+            continue
         if scene_is_complete(out, env, split, options):
             report.skipped.append(env)
             continue
@@ -495,8 +525,13 @@ def build_dataset(
         except (MeshFileError, ValueError) as err:
             report.failed[env] = str(err)
             continue
-        render_workers = max(1, available_cores() // max(1, workers))
         jobs.append(_Job(str(source), str(out), env, split, tours[env], floor, options, render_workers))
+    return jobs
+
+
+def _build_jobs(jobs: Sequence[_Job], workers: int, progress: bool, report: BuildReport) -> None:
+    """Build the jobs with progress bars; each scene goes to ``report.built`` (and its frames to
+    ``report.frames``) or to ``report.failed``."""
     with progress_bar(progress) as bar:
         overall = bar.add_task("scenes", total=len(jobs))
         tasks: dict[str, Any] = {}
@@ -512,7 +547,12 @@ def build_dataset(
                 report.frames += result
             bar.advance(overall)
             bar.remove_task(tasks.pop(env))
-    complete = _complete_scenes(out, options)  # this run's scenes and those of earlier runs into ``out``
+
+
+def _check_and_index(out: Path, options: BuildOptions, report: BuildReport) -> None:
+    """Check every complete scene in ``out`` (this run's and earlier runs') for a tour off the mesh's floor
+    (``report.off_floor``), then write the index files over them and the folders the layout always has."""
+    complete = _complete_scenes(out, options)
     for env in complete:
         drop = json.loads(_record_path(out, env).read_text()).get("sensor_above_floor", CAMERA_HEIGHT)
         if not abs(drop - CAMERA_HEIGHT) <= FLOOR_TOLERANCE:
@@ -520,8 +560,6 @@ def build_dataset(
     _write_dataset_index(out, complete, options)
     for folder in [CROPS_DIR] + [f"{MAXH_PREFIX}{s}" for s in ("train", "val") if s in complete.values()]:
         (out / folder).mkdir(exist_ok=True)
-    report.seconds = time.perf_counter() - start
-    return report
 
 
 def _run(

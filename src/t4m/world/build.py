@@ -1,10 +1,10 @@
 """Generate the synthetic dataset: scenes -> walks -> rendered frames -> ground-truth crops -> files.
 
-``build_dataset`` writes one or more splits into a dataset root in SMNet's layout (:mod:`t4m.world.writer`),
-plus ``splits.json`` (``{"train": [crop names], ...}``) and ``world.json`` (preset, seed and crop count of
-each finished split). A split is generated into a temporary folder first and then moved in; ``world.json``
-lists a split only once all its files are in place, so an interrupted build is never taken for a finished
-one (:func:`dataset_is_complete`).
+``build_world_dataset`` writes one or more splits into a dataset root in SMNet's layout
+(:mod:`t4m.world.writer`), plus ``splits.json`` (``{"train": [crop names], ...}``) and ``world.json``
+(preset, seed and crop count of each finished split). A split is generated into a temporary folder first
+and then moved in; ``world.json`` lists a split only once all its files are in place, so an interrupted
+build is never taken for a finished one (:func:`dataset_is_complete`).
 """
 
 from __future__ import annotations
@@ -23,17 +23,17 @@ from rich.progress import Progress
 
 from t4m.layout import CROPS_DIR, SEMMAP_FILE, SEMMAP_INDEX_FILE, read_semmaps, write_json, write_semmaps
 from t4m.progress import progress_bar
+from t4m.world.ground_truth import crop_world_shift, observed_mask, topdown_labels
 from t4m.world.presets import WorldPreset, get_preset
 from t4m.world.raycast import render
 from t4m.world.scene import Scene, generate_scene
-from t4m.world.topdown import crop_world_shift, observed_mask, topdown_labels
 from t4m.world.trajectory import random_walk
 from t4m.world.writer import Crop, write_crop
 
 __all__ = [
     "SPLIT_SCENE_OFFSETS",
     "WORLD_FORMAT",
-    "build_dataset",
+    "build_world_dataset",
     "crop_names",
     "dataset_is_complete",
     "generate_crop",
@@ -236,7 +236,7 @@ def _build_split(
         shutil.rmtree(staging, ignore_errors=True)
 
 
-def build_dataset(
+def build_world_dataset(
     root: str | Path,
     preset: str | WorldPreset = "tiny",
     split: str | None = None,

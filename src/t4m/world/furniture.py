@@ -13,6 +13,7 @@ from dataclasses import dataclass, replace
 import torch
 
 from t4m.constants import CLASS_NAMES
+from t4m.world.draws import chance, uniform
 from t4m.world.materials import Material, sample_material
 
 __all__ = [
@@ -62,14 +63,6 @@ class Furniture:
     parts: list[Part]
     width: float
     depth: float
-
-
-def _u(generator: torch.Generator, low: float, high: float) -> float:
-    return low + (high - low) * float(torch.rand((), generator=generator))
-
-
-def _chance(generator: torch.Generator, p: float) -> bool:
-    return float(torch.rand((), generator=generator)) < p
 
 
 def _pick(generator: torch.Generator, options: tuple[str, ...]) -> str:
@@ -146,17 +139,29 @@ def rotate_parts(parts: list[Part], quarter_turns: int, dx: float = 0.0, dz: flo
 def build_table(generator: torch.Generator, coffee: bool = False) -> Furniture:
     """Table: a top on four legs (coffee tables: low, sometimes with a lower shelf). Long side along x."""
     if coffee:
-        length, depth, height = _u(generator, 0.8, 1.2), _u(generator, 0.45, 0.7), _u(generator, 0.38, 0.5)
+        length, depth, height = (
+            uniform(generator, 0.8, 1.2),
+            uniform(generator, 0.45, 0.7),
+            uniform(generator, 0.38, 0.5),
+        )
     else:
-        length, depth, height = _u(generator, 1.0, 2.0), _u(generator, 0.75, 1.0), _u(generator, 0.72, 0.78)
+        length, depth, height = (
+            uniform(generator, 1.0, 2.0),
+            uniform(generator, 0.75, 1.0),
+            uniform(generator, 0.72, 0.78),
+        )
     wood = _sample(generator, ("wood_light", "wood_dark", "wood_light", "painted_white"))
-    legs = wood if _chance(generator, 0.6) else _sample(generator, ("metal", "painted_dark"))
-    top_t, leg, inset = _u(generator, 0.03, 0.05), _u(generator, 0.04, 0.07), _u(generator, 0.02, 0.07)
+    legs = wood if chance(generator, 0.6) else _sample(generator, ("metal", "painted_dark"))
+    top_t, leg, inset = (
+        uniform(generator, 0.03, 0.05),
+        uniform(generator, 0.04, 0.07),
+        uniform(generator, 0.02, 0.07),
+    )
     label = _L["table"]
     parts = [_box(-length / 2, height - top_t, -depth / 2, length / 2, height, depth / 2, label, wood, 0)]
     parts += _legs(length / 2 - inset, depth / 2 - inset, leg, height - top_t, label, legs)
-    if coffee and _chance(generator, 0.4):
-        shelf_y = _u(generator, 0.08, 0.15)
+    if coffee and chance(generator, 0.4):
+        shelf_y = uniform(generator, 0.08, 0.15)
         parts.append(
             _box(
                 -length / 2 + inset + leg,
@@ -183,11 +188,15 @@ def table_leg_clearance(table: Furniture) -> tuple[float, float]:
 
 def build_chair(generator: torch.Generator) -> Furniture:
     """Chair: seat on four legs and a back (solid panel or two posts with a rail) at ``-z``."""
-    width, depth = _u(generator, 0.42, 0.5), _u(generator, 0.42, 0.5)
-    seat_h, seat_t = _u(generator, 0.42, 0.48), _u(generator, 0.04, 0.07)
-    leg, back_t, back_h = _u(generator, 0.03, 0.045), _u(generator, 0.03, 0.06), _u(generator, 0.35, 0.5)
+    width, depth = uniform(generator, 0.42, 0.5), uniform(generator, 0.42, 0.5)
+    seat_h, seat_t = uniform(generator, 0.42, 0.48), uniform(generator, 0.04, 0.07)
+    leg, back_t, back_h = (
+        uniform(generator, 0.03, 0.045),
+        uniform(generator, 0.03, 0.06),
+        uniform(generator, 0.35, 0.5),
+    )
     frame = _sample(generator, ("wood_light", "wood_dark", "painted_dark", "metal"))
-    if _chance(generator, 0.5):
+    if chance(generator, 0.5):
         seat = _sample(generator, ("fabric_sofa", "leather", "painted_colour"))
     else:
         seat = frame
@@ -195,7 +204,7 @@ def build_chair(generator: torch.Generator) -> Furniture:
     parts = [_box(-width / 2, seat_h - seat_t, -depth / 2, width / 2, seat_h, depth / 2, label, seat, 0)]
     parts += _legs(width / 2, depth / 2, leg, seat_h - seat_t, label, frame)
     top = seat_h + back_h
-    if _chance(generator, 0.5):
+    if chance(generator, 0.5):
         parts.append(
             _box(-width / 2, seat_h, -depth / 2, width / 2, top, -depth / 2 + back_t, label, seat, 0)
         )
@@ -224,9 +233,13 @@ def build_chair(generator: torch.Generator) -> Furniture:
 
 def build_bed(generator: torch.Generator) -> Furniture:
     """Bed: base, mattress, blanket, headboard at ``-z`` and pillows (cushion label) near it."""
-    width = _u(generator, 0.9, 1.2) if _chance(generator, 0.35) else _u(generator, 1.4, 1.9)
-    length, base_h = _u(generator, 1.95, 2.15), _u(generator, 0.22, 0.35)
-    mattress_h, head_t, head_h = _u(generator, 0.18, 0.26), _u(generator, 0.05, 0.1), _u(generator, 0.9, 1.3)
+    width = uniform(generator, 0.9, 1.2) if chance(generator, 0.35) else uniform(generator, 1.4, 1.9)
+    length, base_h = uniform(generator, 1.95, 2.15), uniform(generator, 0.22, 0.35)
+    mattress_h, head_t, head_h = (
+        uniform(generator, 0.18, 0.26),
+        uniform(generator, 0.05, 0.1),
+        uniform(generator, 0.9, 1.3),
+    )
     frame = _sample(generator, ("wood_light", "wood_dark", "fabric_sofa", "painted_white"))
     sheet = sample_material(generator, "fabric_bed")
     blanket = _sample(generator, ("fabric_bed", "stripes_bed", "fabric_sofa"))
@@ -237,12 +250,16 @@ def build_bed(generator: torch.Generator) -> Furniture:
         _box(-half_w + 0.02, base_h, back + head_t, half_w - 0.02, top, length / 2 - 0.02, label, sheet, 0),
         _box(-half_w, 0, back, half_w, head_h, back + head_t, label, frame, 0),
     ]
-    fold = back + head_t + _u(generator, 0.55, 0.8)
+    fold = back + head_t + uniform(generator, 0.55, 0.8)
     parts.append(_box(-half_w, base_h + 0.05, fold, half_w, top + 0.03, length / 2, label, blanket, 0))
     pillows = 1 if width < 1.3 else 2
     pillow = _sample(generator, ("fabric_bed", "fabric_cushion", "stripes_cushion"))
     slot = (width - 0.1) / pillows
-    pw, pd, ph = min(slot - 0.06, _u(generator, 0.5, 0.7)), _u(generator, 0.3, 0.42), _u(generator, 0.1, 0.18)
+    pw, pd, ph = (
+        min(slot - 0.06, uniform(generator, 0.5, 0.7)),
+        uniform(generator, 0.3, 0.42),
+        uniform(generator, 0.1, 0.18),
+    )
     for index in range(pillows):
         cx = -half_w + 0.05 + slot * (index + 0.5)
         z0 = back + head_t + 0.03
@@ -252,9 +269,17 @@ def build_bed(generator: torch.Generator) -> Furniture:
 
 def build_sofa(generator: torch.Generator) -> Furniture:
     """Sofa: base, seat, back at ``-z``, two arms, short legs and 1-3 throw cushions against the back."""
-    width, depth = _u(generator, 1.5, 2.4), _u(generator, 0.8, 1.0)
-    seat_h, back_h, arm_h = _u(generator, 0.4, 0.46), _u(generator, 0.75, 0.92), _u(generator, 0.55, 0.68)
-    arm, back_t, leg_h = _u(generator, 0.12, 0.22), _u(generator, 0.15, 0.25), _u(generator, 0.04, 0.1)
+    width, depth = uniform(generator, 1.5, 2.4), uniform(generator, 0.8, 1.0)
+    seat_h, back_h, arm_h = (
+        uniform(generator, 0.4, 0.46),
+        uniform(generator, 0.75, 0.92),
+        uniform(generator, 0.55, 0.68),
+    )
+    arm, back_t, leg_h = (
+        uniform(generator, 0.12, 0.22),
+        uniform(generator, 0.15, 0.25),
+        uniform(generator, 0.04, 0.1),
+    )
     cover = _sample(generator, ("fabric_sofa", "fabric_sofa", "leather"))
     feet = _sample(generator, ("wood_dark", "metal"))
     label, hw, hd = _L["sofa"], width / 2, depth / 2
@@ -271,8 +296,8 @@ def build_sofa(generator: torch.Generator) -> Furniture:
     slot = inner / count
     for index in range(count):
         cushion = _sample(generator, ("fabric_cushion", "stripes_cushion"))
-        size, thick = min(slot - 0.04, _u(generator, 0.35, 0.5)), _u(generator, 0.1, 0.16)
-        cx = -hw + arm + slot * (index + 0.5) + _u(generator, -0.03, 0.03) * (slot - size)
+        size, thick = min(slot - 0.04, uniform(generator, 0.35, 0.5)), uniform(generator, 0.1, 0.16)
+        cx = -hw + arm + slot * (index + 0.5) + uniform(generator, -0.03, 0.03) * (slot - size)
         z0 = -hd + back_t
         parts.append(
             _box(
@@ -292,8 +317,12 @@ def build_sofa(generator: torch.Generator) -> Furniture:
 
 def build_shelving(generator: torch.Generator) -> Furniture:
     """Shelving: tall open frame (sides, top, plinth, back) with several shelves holding rows of books."""
-    width, depth, height = _u(generator, 0.6, 1.6), _u(generator, 0.28, 0.42), _u(generator, 0.9, 2.1)
-    side, board = _u(generator, 0.02, 0.035), _u(generator, 0.02, 0.03)
+    width, depth, height = (
+        uniform(generator, 0.6, 1.6),
+        uniform(generator, 0.28, 0.42),
+        uniform(generator, 0.9, 2.1),
+    )
+    side, board = uniform(generator, 0.02, 0.035), uniform(generator, 0.02, 0.03)
     wood = _sample(generator, ("wood_light", "wood_dark", "painted_white", "laminate"))
     label, hw, hd = _L["shelving"], width / 2, depth / 2
     parts = [
@@ -303,17 +332,17 @@ def build_shelving(generator: torch.Generator) -> Furniture:
         _box(-hw + side, 0, -hd + 0.01, hw - side, 0.08, hd, label, wood, 0),
         _box(-hw + side, 0.08, -hd, hw - side, height - board, -hd + 0.01, label, wood, 1),
     ]
-    levels = max(2, int((height - 0.1) / _u(generator, 0.3, 0.4)))
+    levels = max(2, int((height - 0.1) / uniform(generator, 0.3, 0.4)))
     pitch = (height - 0.08 - board) / levels
     for level in range(levels):
         y0 = 0.08 + level * pitch
         if level > 0:
             parts.append(_box(-hw + side, y0, -hd + 0.01, hw - side, y0 + board, hd, label, wood, 0))
-        if _chance(generator, 0.8):
+        if chance(generator, 0.8):
             books = sample_material(generator, "books")
-            fill = _u(generator, 0.4, 1.0) * (width - 2 * side - 0.02)
-            x0 = -hw + side + 0.01 + _u(generator, 0.0, 1.0) * (width - 2 * side - 0.02 - fill)
-            top = y0 + board + min(pitch - board - 0.03, _u(generator, 0.18, 0.3))
+            fill = uniform(generator, 0.4, 1.0) * (width - 2 * side - 0.02)
+            x0 = -hw + side + 0.01 + uniform(generator, 0.0, 1.0) * (width - 2 * side - 0.02 - fill)
+            top = y0 + board + min(pitch - board - 0.03, uniform(generator, 0.18, 0.3))
             parts.append(
                 _box(
                     x0,
@@ -321,7 +350,7 @@ def build_shelving(generator: torch.Generator) -> Furniture:
                     -hd + 0.01,
                     x0 + fill,
                     top,
-                    -hd + 0.01 + depth * _u(generator, 0.6, 0.85),
+                    -hd + 0.01 + depth * uniform(generator, 0.6, 0.85),
                     label,
                     books,
                     0,
@@ -332,7 +361,7 @@ def build_shelving(generator: torch.Generator) -> Furniture:
 
 def _fronts(generator, parts, label, x0, x1, y0, y1, z, rows, cols, front, handle) -> None:
     """Append a grid of door / drawer fronts (with handles) on the plane ``z``, over x0..x1 by y0..y1."""
-    gap = _u(generator, 0.006, 0.015)
+    gap = uniform(generator, 0.006, 0.015)
     w, h = (x1 - x0) / cols, (y1 - y0) / rows
     for r in range(rows):
         for c in range(cols):
@@ -347,19 +376,23 @@ def _fronts(generator, parts, label, x0, x1, y0, y1, z, rows, cols, front, handl
 
 def build_chest_of_drawers(generator: torch.Generator) -> Furniture:
     """Chest of drawers: body on a plinth with 3-5 rows of drawer fronts (1-2 columns) and handles."""
-    width, depth, height = _u(generator, 0.6, 1.4), _u(generator, 0.4, 0.55), _u(generator, 0.7, 1.3)
+    width, depth, height = (
+        uniform(generator, 0.6, 1.4),
+        uniform(generator, 0.4, 0.55),
+        uniform(generator, 0.7, 1.3),
+    )
     body = _sample(generator, ("wood_light", "wood_dark", "painted_white", "painted_colour"))
-    front = body if _chance(generator, 0.6) else _sample(generator, ("wood_light", "laminate"))
+    front = body if chance(generator, 0.6) else _sample(generator, ("wood_light", "laminate"))
     handle = _sample(generator, ("metal", "wood_dark"))
     label, hw, hd = _L["chest_of_drawers"], width / 2, depth / 2
-    plinth, top_t = _u(generator, 0.05, 0.12), _u(generator, 0.02, 0.04)
+    plinth, top_t = uniform(generator, 0.05, 0.12), uniform(generator, 0.02, 0.04)
     parts = [
         _box(-hw + 0.02, 0, -hd, hw - 0.02, plinth, hd - 0.07, label, body, 0),
         _box(-hw, plinth, -hd, hw, height - top_t, hd - 0.055, label, body, 0),
         _box(-hw, height - top_t, -hd, hw, height, hd - 0.035, label, body, 0),
     ]
     rows = int(torch.randint(3, 6, (), generator=generator))
-    cols = 2 if width > 1.0 and _chance(generator, 0.5) else 1
+    cols = 2 if width > 1.0 and chance(generator, 0.5) else 1
     _fronts(
         generator,
         parts,
@@ -379,13 +412,13 @@ def build_chest_of_drawers(generator: torch.Generator) -> Furniture:
 
 def build_cabinet(generator: torch.Generator) -> Furniture:
     """Cabinet: closed body on a plinth with 1-2 doors (low sideboard or tall cupboard)."""
-    width, depth = _u(generator, 0.5, 1.2), _u(generator, 0.4, 0.6)
-    height = _u(generator, 0.75, 1.0) if _chance(generator, 0.55) else _u(generator, 1.6, 2.1)
+    width, depth = uniform(generator, 0.5, 1.2), uniform(generator, 0.4, 0.6)
+    height = uniform(generator, 0.75, 1.0) if chance(generator, 0.55) else uniform(generator, 1.6, 2.1)
     body = _sample(generator, ("painted_white", "laminate", "wood_light", "painted_dark"))
-    door = body if _chance(generator, 0.5) else _sample(generator, ("wood_light", "laminate"))
+    door = body if chance(generator, 0.5) else _sample(generator, ("wood_light", "laminate"))
     handle = sample_material(generator, "metal")
     label, hw, hd = _L["cabinet"], width / 2, depth / 2
-    plinth = _u(generator, 0.06, 0.12)
+    plinth = uniform(generator, 0.06, 0.12)
     parts = [
         _box(-hw + 0.02, 0, -hd, hw - 0.02, plinth, hd - 0.07, label, body, 0),
         _box(-hw, plinth, -hd, hw, height, hd - 0.035, label, body, 1),
@@ -410,12 +443,16 @@ def build_cabinet(generator: torch.Generator) -> Furniture:
 
 def build_counter(generator: torch.Generator) -> Furniture:
     """Kitchen counter: base units with doors, a stone top and a sink (basin and faucet) on it."""
-    length, depth, height = _u(generator, 1.2, 2.8), _u(generator, 0.58, 0.66), _u(generator, 0.88, 0.94)
+    length, depth, height = (
+        uniform(generator, 1.2, 2.8),
+        uniform(generator, 0.58, 0.66),
+        uniform(generator, 0.88, 0.94),
+    )
     body = _sample(generator, ("painted_white", "laminate", "wood_light", "painted_colour"))
     top = sample_material(generator, "stone_top")
     handle = sample_material(generator, "metal")
     label, hl, hd = _L["counter"], length / 2, depth / 2
-    top_t, kick = _u(generator, 0.03, 0.05), _u(generator, 0.08, 0.12)
+    top_t, kick = uniform(generator, 0.03, 0.05), uniform(generator, 0.08, 0.12)
     parts = [
         _box(-hl, 0, -hd, hl, kick, hd - 0.08, label, sample_material(generator, "painted_dark"), 0),
         _box(-hl, kick, -hd, hl, height - top_t, hd - 0.04, label, body, 0),
@@ -437,8 +474,8 @@ def build_counter(generator: torch.Generator) -> Furniture:
         handle,
     )
     sink_mat = _sample(generator, ("metal", "ceramic_white"))
-    sw, sd, sh = _u(generator, 0.45, 0.75), _u(generator, 0.38, 0.45), _u(generator, 0.1, 0.18)
-    cx = _u(generator, -hl + sw / 2 + 0.05, hl - sw / 2 - 0.05)
+    sw, sd, sh = uniform(generator, 0.45, 0.75), uniform(generator, 0.38, 0.45), uniform(generator, 0.1, 0.18)
+    cx = uniform(generator, -hl + sw / 2 + 0.05, hl - sw / 2 - 0.05)
     cz = -hd + 0.08 + sd / 2
     sink = _L["sink"]
     parts.append(
@@ -454,15 +491,23 @@ def build_counter(generator: torch.Generator) -> Furniture:
 
 def build_fireplace(generator: torch.Generator) -> Furniture:
     """Fireplace set into a wall (back at ``-z``): surround pillars, lintel, mantel, dark firebox, hearth."""
-    width, depth, height = _u(generator, 1.2, 1.8), _u(generator, 0.3, 0.45), _u(generator, 1.0, 1.3)
+    width, depth, height = (
+        uniform(generator, 1.2, 1.8),
+        uniform(generator, 0.3, 0.45),
+        uniform(generator, 1.0, 1.3),
+    )
     surround = _sample(generator, ("brick", "stone_fireplace", "painted_white"))
     mantel = _sample(generator, ("wood_dark", "wood_light", "painted_white"))
     hearth_mat = _sample(generator, ("stone_top", "stone_fireplace"))
     soot = sample_material(generator, "soot")
     label, hw, hd = _L["fireplace"], width / 2, depth / 2
-    pillar, lintel, mantel_t = _u(generator, 0.2, 0.35), _u(generator, 0.15, 0.3), _u(generator, 0.05, 0.08)
+    pillar, lintel, mantel_t = (
+        uniform(generator, 0.2, 0.35),
+        uniform(generator, 0.15, 0.3),
+        uniform(generator, 0.05, 0.08),
+    )
     opening = height - mantel_t - lintel
-    hearth = _u(generator, 0.3, 0.45)
+    hearth = uniform(generator, 0.3, 0.45)
     parts = [
         _box(-hw, 0, -hd, -hw + pillar, height - mantel_t, hd, label, surround, 0),
         _box(hw - pillar, 0, -hd, hw, height - mantel_t, hd, label, surround, 0),
@@ -472,7 +517,7 @@ def build_fireplace(generator: torch.Generator) -> Furniture:
         _box(-hw + pillar, 0, -hd + 0.08, hw - pillar, 0.03, hd, label, soot, 0),
         _box(-hw - 0.1, 0, hd, hw + 0.1, 0.04, hd + hearth, label, hearth_mat, 0),
     ]
-    if _chance(generator, 0.6):
+    if chance(generator, 0.6):
         logs = sample_material(generator, "wood_dark")
         span = width - 2 * pillar - 0.1
         parts.append(_box(-span / 3, 0.03, -hd + 0.12, span / 3, 0.12, -hd + 0.22, label, logs, 0))
@@ -482,7 +527,7 @@ def build_fireplace(generator: torch.Generator) -> Furniture:
 def build_plant(generator: torch.Generator, small: bool = False) -> Furniture:
     """Plant: pot with soil, a stem and 3-6 overlapping foliage boxes (small plants sit on furniture)."""
     scale = 0.45 if small else 1.0
-    pot_w, pot_h = _u(generator, 0.25, 0.45) * scale, _u(generator, 0.25, 0.5) * scale
+    pot_w, pot_h = uniform(generator, 0.25, 0.45) * scale, uniform(generator, 0.25, 0.5) * scale
     pot = _sample(generator, ("pot_terracotta", "pot_ceramic"))
     label = _L["plant"]
     parts = [
@@ -499,15 +544,15 @@ def build_plant(generator: torch.Generator, small: bool = False) -> Furniture:
             0,
         ),
     ]
-    crown = _u(generator, 0.5, 1.3) * scale
-    stem_h = pot_h + crown * _u(generator, 0.2, 0.5)
+    crown = uniform(generator, 0.5, 1.3) * scale
+    stem_h = pot_h + crown * uniform(generator, 0.2, 0.5)
     parts.append(_box(-0.02, pot_h, -0.02, 0.02, stem_h, 0.02, label, sample_material(generator, "stem"), 1))
     leaves = sample_material(generator, "leaves")
-    radius = _u(generator, 0.2, 0.45) * scale
+    radius = uniform(generator, 0.2, 0.45) * scale
     for _ in range(int(torch.randint(3, 7, (), generator=generator))):
-        sx, sy, sz = (_u(generator, 0.4, 1.0) * radius for _ in range(3))
-        cx, cz = _u(generator, -1, 1) * (radius - sx / 2), _u(generator, -1, 1) * (radius - sz / 2)
-        cy = stem_h + _u(generator, -0.3, 0.6) * crown * 0.5
+        sx, sy, sz = (uniform(generator, 0.4, 1.0) * radius for _ in range(3))
+        cx, cz = uniform(generator, -1, 1) * (radius - sx / 2), uniform(generator, -1, 1) * (radius - sz / 2)
+        cy = stem_h + uniform(generator, -0.3, 0.6) * crown * 0.5
         y0 = max(pot_h + 0.01, cy - sy)
         parts.append(
             _box(

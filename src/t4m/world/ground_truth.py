@@ -17,7 +17,26 @@ from t4m.constants import CEILING_MARGIN
 from t4m.geometry import project_to_map, top_down_labels
 from t4m.world.scene import Scene
 
-__all__ = ["crop_world_shift", "observed_mask", "projected_labels", "topdown_labels"]
+__all__ = ["crop_world_shift", "labelled_y_min", "observed_mask", "projected_labels", "topdown_labels"]
+
+
+def _box_cells(
+    scene: Scene, world_shift: torch.Tensor, resolution: float
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Non-ceiling boxes' first and last column and row by the cell rule (``(B,)`` float64 each), and which
+    boxes these are (``(N,)`` bool over the scene's boxes)."""
+    shift = world_shift.to(torch.float64)
+    keep = ~scene.ceiling
+    lo, hi = scene.lo[keep].to(torch.float64), scene.hi[keep].to(torch.float64)
+    col_lo, col_hi = (
+        torch.round((lo[:, 0] - shift[0]) / resolution),
+        torch.round((hi[:, 0] - shift[0]) / resolution),
+    )
+    row_lo, row_hi = (
+        torch.round((lo[:, 2] - shift[2]) / resolution),
+        torch.round((hi[:, 2] - shift[2]) / resolution),
+    )
+    return col_lo, col_hi, row_lo, row_hi, keep
 
 
 def topdown_labels(
@@ -42,19 +61,9 @@ def topdown_labels(
     if tuple(world_shift.shape) != (3,):
         raise ValueError(f"world_shift must have shape (3,), got {tuple(world_shift.shape)}")
     rows, cols = int(map_size[0]), int(map_size[1])
-    shift = world_shift.to(torch.float64)
-    keep = ~scene.ceiling
-    lo, hi = scene.lo[keep].to(torch.float64), scene.hi[keep].to(torch.float64)
-    labels, top = scene.label[keep], hi[:, 1]
     # Cells a box's surface points fall into: the rounding rule of t4m.geometry.world_to_cells, per axis.
-    col_lo, col_hi = (
-        torch.round((lo[:, 0] - shift[0]) / resolution),
-        torch.round((hi[:, 0] - shift[0]) / resolution),
-    )
-    row_lo, row_hi = (
-        torch.round((lo[:, 2] - shift[2]) / resolution),
-        torch.round((hi[:, 2] - shift[2]) / resolution),
-    )
+    col_lo, col_hi, row_lo, row_hi, keep = _box_cells(scene, world_shift, resolution)
+    labels, top = scene.label[keep], scene.hi[keep].to(torch.float64)[:, 1]
     row_grid, col_grid = torch.meshgrid(
         torch.arange(rows, dtype=torch.float64), torch.arange(cols, dtype=torch.float64), indexing="ij"
     )
@@ -67,6 +76,26 @@ def topdown_labels(
         best, box = height.max(dim=-1)
         out[start : start + cells_per_chunk] = torch.where(torch.isfinite(best), labels[box], 0)
     return out.reshape(rows, cols)
+
+
+def labelled_y_min(
+    scene: Scene, world_shift: torch.Tensor, map_size: Sequence[int], resolution: float
+) -> float:
+    """``y_min_value`` of a floor map by SMNet's rule: the lowest y of the labelled objects' surface points on
+    the map (here the bottoms of the non-ceiling boxes with a label > 0 and a cell on it), 0.0 when none.
+
+    Args:
+        scene: the scene.
+        world_shift: ``(3,)`` metres, world ``[x, y, z]`` of cell (0, 0) (y ignored).
+        map_size: ``(Hm, Wm)`` cells.
+        resolution: metres per cell.
+    """
+    if tuple(world_shift.shape) != (3,):
+        raise ValueError(f"world_shift must have shape (3,), got {tuple(world_shift.shape)}")
+    col_lo, col_hi, row_lo, row_hi, keep = _box_cells(scene, world_shift, resolution)
+    on_map = (col_hi >= 0) & (col_lo < int(map_size[1])) & (row_hi >= 0) & (row_lo < int(map_size[0]))
+    bottoms = scene.lo[keep][:, 1][on_map & (scene.label[keep] > 0)]
+    return float(bottoms.min()) if len(bottoms) else 0.0
 
 
 def crop_world_shift(

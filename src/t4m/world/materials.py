@@ -13,6 +13,8 @@ from dataclasses import dataclass
 
 import torch
 
+from t4m.world.draws import uniform
+
 __all__ = [
     "RECIPES",
     "TEXTURES",
@@ -174,11 +176,6 @@ RECIPES: dict[str, _Recipe] = {
 """Named material recipes; each samples its colours per object within the given ranges."""
 
 
-def _uniform(generator: torch.Generator, bounds: tuple[float, float]) -> float:
-    low, high = bounds
-    return low + (high - low) * float(torch.rand((), generator=generator))
-
-
 def _hsv(hue: float, sat: float, val: float) -> tuple[float, float, float]:
     rgb = hsv_to_rgb(torch.tensor([[hue / 360.0, sat, val]]))[0]
     return float(rgb[0]), float(rgb[1]), float(rgb[2])
@@ -214,22 +211,22 @@ def sample_material(generator: torch.Generator, recipe: str) -> Material:
         raise ValueError(f"unknown material recipe {recipe!r}; choose one of {sorted(RECIPES)}")
     spec = RECIPES[recipe]
     hue, sat, val = (
-        _uniform(generator, spec.hue),
-        _uniform(generator, spec.sat),
-        _uniform(generator, spec.val),
+        uniform(generator, *spec.hue),
+        uniform(generator, *spec.sat),
+        uniform(generator, *spec.val),
     )
     colour_a = _hsv(hue, sat, val)
     if spec.hue_b is not None and spec.sat_b is not None and spec.val_b is not None:
         colour_b = _hsv(
-            _uniform(generator, spec.hue_b), _uniform(generator, spec.sat_b), _uniform(generator, spec.val_b)
+            uniform(generator, *spec.hue_b), uniform(generator, *spec.sat_b), uniform(generator, *spec.val_b)
         )
     else:
         colour_b = _hsv(
-            hue + _uniform(generator, (-8.0, 8.0)),
+            hue + uniform(generator, -8.0, 8.0),
             min(1.0, sat * 1.1),
-            val * _uniform(generator, spec.darken),
+            val * uniform(generator, *spec.darken),
         )
-    scale = _uniform(generator, spec.scale)
+    scale = uniform(generator, *spec.scale)
     seed = int(torch.randint(0, 2**20, (), generator=generator))
     return Material(kind=_KIND[spec.texture], colour_a=colour_a, colour_b=colour_b, scale=scale, seed=seed)
 

@@ -5,8 +5,9 @@ release (docs/data.md), so that the Matterport3D loaders,
 ``t4m-data check`` and the whole-floor evaluation run end to end without the real data:
 
 - per scene ``synth{n:04d}_0`` a whole-floor map: its size from the scene's extent (at least one crop),
-  ``semmap_GT_info.json`` (``dim`` [W, 1, H], ``map_world_shift``, ``y_min_value``), ``semmap/{env}.h5``
-  (``map_semantic``, the box-top labels of :func:`~t4m.world.topdown.topdown_labels`), a rendered tour
+  ``semmap_GT_info.json`` (``dim`` [W, 1, H], ``map_world_shift``, ``y_min_value`` by SMNet's rule:
+  :func:`~t4m.world.ground_truth.labelled_y_min`), ``semmap/{env}.h5``
+  (``map_semantic``, the box-top labels of :func:`~t4m.world.ground_truth.topdown_labels`), a rendered tour
   ``tours/{env}.h5`` and ``observed_masks/{env}.h5`` (the floor cells its frames observe);
 - for train / val scenes, training crops as SMNet's ``build_crops`` makes them: a random walk is rendered,
   its frames are projected onto the floor map, and a crop of the preset's map size is centred on the
@@ -60,10 +61,10 @@ from t4m.layout import (
     write_tour,
 )
 from t4m.world.build import SPLIT_SCENE_OFFSETS, generate_crop, scene_generator
+from t4m.world.ground_truth import labelled_y_min, topdown_labels
 from t4m.world.presets import WorldPreset, get_preset
 from t4m.world.raycast import render
 from t4m.world.scene import Scene, generate_scene
-from t4m.world.topdown import topdown_labels
 from t4m.world.trajectory import random_walk
 
 __all__ = [
@@ -152,7 +153,8 @@ def _write_scene(
     res = spec.resolution
     intrinsics = spec.intrinsics()
     shift, floor_size = floor_geometry(scene, res, spec.map_size)
-    floor_semmap = topdown_labels(scene, torch.tensor(shift, dtype=torch.float64), floor_size, res)
+    shift64 = torch.tensor(shift, dtype=torch.float64)
+    floor_semmap = topdown_labels(scene, shift64, floor_size, res)
     write_floor_semmap(staging, env, floor_semmap)
 
     walk = random_walk(
@@ -169,7 +171,7 @@ def _write_scene(
         "dim": [floor_size[1], 1, floor_size[0]],
         "central_pos": [round(c, 5) for c in centre],
         "map_world_shift": list(shift),
-        "y_min_value": 0.0,
+        "y_min_value": labelled_y_min(scene, shift64, floor_size, res),
     }
     records = []
     if split in ("train", "val"):

@@ -16,6 +16,7 @@ import torch
 import torch.nn.functional as F
 
 from t4m.constants import CLASS_NAMES
+from t4m.world.draws import chance, uniform
 from t4m.world.furniture import (
     BUILDERS,
     Furniture,
@@ -125,14 +126,6 @@ class Scene:
         return inside & value
 
 
-def _u(generator: torch.Generator, low: float, high: float) -> float:
-    return low + (high - low) * float(torch.rand((), generator=generator))
-
-
-def _chance(generator: torch.Generator, p: float) -> bool:
-    return float(torch.rand((), generator=generator)) < p
-
-
 def _randint(generator: torch.Generator, low: int, high: int) -> int:
     """Integer in ``[low, high]`` (inclusive)."""
     return int(torch.randint(low, high + 1, (), generator=generator))
@@ -221,7 +214,7 @@ class _SceneBuilder:
         floor = sample_material(
             g, ("floor_tiles", "floor_planks", "floor_planks", "carpet")[_randint(g, 0, 3)]
         )
-        wall = sample_material(g, "wall_paint" if _chance(g, 0.7) else "wall_cool")
+        wall = sample_material(g, "wall_paint" if chance(g, 0.7) else "wall_cool")
         self.add_structure(Part((-_WALL, -0.1, -_WALL), (w + _WALL, 0.0, d + _WALL), _VOID, floor, 0))
         self.ceiling_index = len(self.parts)
         self.add_structure(
@@ -236,11 +229,11 @@ class _SceneBuilder:
             ((0.0, 0.0, d), (w, h, d + _WALL)),
         ):
             self.add_structure(Part(lo, hi, _VOID, wall, 0))
-        if w >= 5.8 and _chance(g, 0.6):
-            xp = _snap(_u(g, 0.42, 0.58) * w)
-            door_w = _snap(_u(g, 0.9, 1.2))
-            zd = _snap(_u(g, 0.3, d - door_w - 0.3))
-            inner = wall if _chance(g, 0.5) else sample_material(g, "wall_paint")
+        if w >= 5.8 and chance(g, 0.6):
+            xp = _snap(uniform(g, 0.42, 0.58) * w)
+            door_w = _snap(uniform(g, 0.9, 1.2))
+            zd = _snap(uniform(g, 0.3, d - door_w - 0.3))
+            inner = wall if chance(g, 0.5) else sample_material(g, "wall_paint")
             t = 0.05
             self.add_structure(Part((xp - t, 0.0, 0.0), (xp + t, h, zd), _VOID, inner, 2))
             self.add_structure(Part((xp - t, 0.0, zd + door_w), (xp + t, h, d), _VOID, inner, 2))
@@ -282,7 +275,7 @@ class _SceneBuilder:
             room = self.rooms[room_index]
             side = _randint(g, 0, 3)
             spot = self._wall_spot(
-                room, side, _u(g, 0.0, 1.0), furniture.width, furniture.depth, _u(g, 0.03, 0.08)
+                room, side, uniform(g, 0.0, 1.0), furniture.width, furniture.depth, uniform(g, 0.03, 0.08)
             )
             if spot is None:
                 continue
@@ -313,7 +306,7 @@ class _SceneBuilder:
     def random_centre(self, room_index: int, margin: float) -> tuple[float, float]:
         x0, z0, x1, z1 = self.rooms[room_index]
         g = self.generator
-        return _u(g, x0 + margin, max(x0 + margin, x1 - margin)), _u(
+        return uniform(g, x0 + margin, max(x0 + margin, x1 - margin)), uniform(
             g, z0 + margin, max(z0 + margin, z1 - margin)
         )
 
@@ -334,12 +327,12 @@ class _SceneBuilder:
         if clear_x >= w / 2 + 0.02:
             for turns, sign in ((2, 1.0), (0, -1.0)):
                 for x in xs:
-                    push = _u(g, 0.05, long_push) if _chance(g, 0.5) else -_u(g, 0.0, 0.25)
+                    push = uniform(g, 0.05, long_push) if chance(g, 0.5) else -uniform(g, 0.0, 0.25)
                     seats.append((turns, x, sign * (table.depth / 2 + d / 2 - push)))
         if clear_z >= w / 2 + 0.02:
             short_push = table.width / 2 - clear_x - 0.01
             for turns, sign in ((3, 1.0), (1, -1.0)):
-                push = _u(g, 0.0, short_push) if _chance(g, 0.5) else -_u(g, 0.0, 0.25)
+                push = uniform(g, 0.0, short_push) if chance(g, 0.5) else -uniform(g, 0.0, 0.25)
                 seats.append((turns, sign * (table.width / 2 + d / 2 - push), 0.0))
         order = torch.randperm(len(seats), generator=g).tolist()[: _randint(g, 2, 6)]
         group = [(table, CLASS_NAMES.index("table"), 0, 0.0, 0.0)]
@@ -377,8 +370,8 @@ class _SceneBuilder:
         half = plant.width / 2
         if top.hi[0] - top.lo[0] < plant.width + 0.1 or top.hi[2] - top.lo[2] < plant.depth + 0.1:
             return
-        cx = _u(g, top.lo[0] + half + 0.05, top.hi[0] - half - 0.05)
-        cz = _u(g, top.lo[2] + half + 0.05, top.hi[2] - half - 0.05)
+        cx = uniform(g, top.lo[0] + half + 0.05, top.hi[0] - half - 0.05)
+        cz = uniform(g, top.lo[2] + half + 0.05, top.hi[2] - half - 0.05)
         lifted = [
             replace(p, lo=(p.lo[0], p.lo[1] + top.hi[1], p.lo[2]), hi=(p.hi[0], p.hi[1] + top.hi[1], p.hi[2]))
             for p in rotate_parts(plant.parts, 0, cx, cz)
@@ -406,9 +399,9 @@ class _SceneBuilder:
 
     def door(self) -> None:
         g = self.generator
-        side, width = _randint(g, 0, 3), _u(g, 0.8, 0.95)
+        side, width = _randint(g, 0, 3), uniform(g, 0.8, 0.95)
         length = self.width if side in (0, 1) else self.depth
-        along = _u(g, 0.05, 0.95)
+        along = uniform(g, 0.05, 0.95)
         self._on_wall(side, along, width, 0.0, 2.05, 0.02, "door")
         a = along * (length - width)
         reserve = {
@@ -424,31 +417,31 @@ class _SceneBuilder:
         for _ in range(_randint(g, 0, 2)):
             self._on_wall(
                 _randint(g, 0, 3),
-                _u(g, 0.1, 0.9),
-                _u(g, 0.8, 1.6),
-                _u(g, 0.8, 1.0),
-                _u(g, 1.9, 2.3),
+                uniform(g, 0.1, 0.9),
+                uniform(g, 0.8, 1.6),
+                uniform(g, 0.8, 1.0),
+                uniform(g, 1.9, 2.3),
                 0.008,
                 "window",
             )
         for _ in range(_randint(g, 0, 3)):
-            y0 = _u(g, 1.2, 1.6)
+            y0 = uniform(g, 1.2, 1.6)
             self._on_wall(
                 _randint(g, 0, 3),
-                _u(g, 0.05, 0.95),
-                _u(g, 0.3, 1.0),
+                uniform(g, 0.05, 0.95),
+                uniform(g, 0.3, 1.0),
                 y0,
-                y0 + _u(g, 0.3, 0.7),
+                y0 + uniform(g, 0.3, 0.7),
                 0.015,
                 "picture",
             )
         for room in self.rooms:
-            if _chance(g, 0.5):
+            if chance(g, 0.5):
                 x0, z0, x1, z1 = room
-                rw, rd = min(_u(g, 1.2, 2.5), x1 - x0 - 0.4), min(_u(g, 1.0, 2.0), z1 - z0 - 0.4)
+                rw, rd = min(uniform(g, 1.2, 2.5), x1 - x0 - 0.4), min(uniform(g, 1.0, 2.0), z1 - z0 - 0.4)
                 cx, cz = (
-                    _u(g, x0 + 0.2 + rw / 2, x1 - 0.2 - rw / 2),
-                    _u(g, z0 + 0.2 + rd / 2, z1 - 0.2 - rd / 2),
+                    uniform(g, x0 + 0.2 + rw / 2, x1 - 0.2 - rw / 2),
+                    uniform(g, z0 + 0.2 + rd / 2, z1 - 0.2 - rd / 2),
                 )
                 self.add_structure(
                     Part(
@@ -471,7 +464,7 @@ class _SceneBuilder:
 def _furnish(builder: _SceneBuilder) -> None:
     g = builder.generator
     label = CLASS_NAMES.index
-    if _chance(g, 0.7):
+    if chance(g, 0.7):
         builder.door()
     plan = [
         ("bed", 0.8, 1),
@@ -483,22 +476,22 @@ def _furnish(builder: _SceneBuilder) -> None:
         ("chest_of_drawers", 0.9, 2),
     ]
     for name, p, most in plan:
-        if _chance(g, p):
+        if chance(g, p):
             for _ in range(_randint(g, 1, most)):
                 builder.place_on_wall(BUILDERS[name](g), label(name))
-    if _chance(g, 0.95):
+    if chance(g, 0.95):
         builder.table_set()
-    if _chance(g, 0.5):
+    if chance(g, 0.5):
         builder.single(build_table(g, coffee=True), label("table"))
     for _ in range(_randint(g, 1, 3)):
         plant = build_plant(g)
-        if _chance(g, 0.5):
+        if chance(g, 0.5):
             builder.place_on_wall(plant, label("plant"), tries=20)
         else:
             builder.single(plant, label("plant"))
     for _ in range(_randint(g, 0, 2)):
         builder.single(build_chair(g), label("chair"))
-    if _chance(g, 0.4):
+    if chance(g, 0.4):
         builder.plant_on_top()
     builder.clutter()
 
@@ -514,7 +507,7 @@ def generate_scene(generator: torch.Generator) -> Scene:
         scene shifted by a few metres), ceilings 2.5-3 m, floor at y = 0.
     """
     g = generator
-    width, depth, height = _snap(_u(g, 4.5, 8.0)), _snap(_u(g, 4.0, 7.0)), _u(g, 2.5, 3.0)
+    width, depth, height = _snap(uniform(g, 4.5, 8.0)), _snap(uniform(g, 4.0, 7.0)), uniform(g, 2.5, 3.0)
     builder = _SceneBuilder(g, width, depth, height)
     builder.build_rooms()
     _furnish(builder)
@@ -526,8 +519,8 @@ def generate_scene(generator: torch.Generator) -> Scene:
     walkable = builder.walkable()
     rooms = list(builder.rooms)
     objects = list(builder.objects)
-    swap = _chance(g, 0.5)
-    offset = (_snap(_u(g, -4.0, 4.0)), _snap(_u(g, -4.0, 4.0)))
+    swap = chance(g, 0.5)
+    offset = (_snap(uniform(g, -4.0, 4.0)), _snap(uniform(g, -4.0, 4.0)))
     if swap:
         lo, hi = lo[:, [2, 1, 0]], hi[:, [2, 1, 0]]
         grain = torch.where(grain == 1, grain, 2 - grain)
@@ -543,13 +536,13 @@ def generate_scene(generator: torch.Generator) -> Scene:
         )
         for o in objects
     ]
-    elevation, azimuth = _u(g, 0.7, 1.3), _u(g, 0.0, 2 * math.pi)
+    elevation, azimuth = uniform(g, 0.7, 1.3), uniform(g, 0.0, 2 * math.pi)
     light = (
         math.cos(elevation) * math.cos(azimuth),
         math.sin(elevation),
         math.cos(elevation) * math.sin(azimuth),
     )
-    warmth = _u(g, -0.08, 0.08)
+    warmth = uniform(g, -0.08, 0.08)
     ceiling = torch.zeros(len(parts), dtype=torch.bool)
     ceiling[builder.ceiling_index] = True
     return Scene(
@@ -570,7 +563,7 @@ def generate_scene(generator: torch.Generator) -> Scene:
         rooms=tuple(rooms),
         objects=tuple(objects),
         light_dir=light,
-        ambient=_u(g, 0.35, 0.55),
+        ambient=uniform(g, 0.35, 0.55),
         tint=(1.0 + warmth, 1.0, 1.0 - warmth),
         height=height,
     )
