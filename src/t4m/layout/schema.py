@@ -299,7 +299,7 @@ MAP_HEIGHTS = Field(
     ("H", "W"),
     "float32",
     "m",
-    "t4m's builders: height of the cell's highest point",
+    "t4m's builders: y - y_min_value + 1 of the cell's highest point (SMNet's rule), 0 where none",
     required=False,
     accepts="f",
 )
