@@ -1,4 +1,4 @@
-"""Geometry: intrinsics, Habitat poses, unprojection, map cells and max-height winners (kornia-based).
+"""Geometry: intrinsics, Habitat poses, unprojection, map cells, max-height winners and the soft projection.
 
 Everything is batched over (B, T), device- and dtype-agnostic; conventions in docs/conventions.md and
 :mod:`t4m.geometry.projection`.
@@ -28,13 +28,30 @@ from t4m.geometry.projection import (
     top_down_winners,
     world_to_cells,
 )
+from t4m.geometry.soft_projection import (
+    SOFT_TAU,
+    SOFT_THRESHOLD,
+    SoftMapProjection,
+    SoftProjector,
+    SoftSplat,
+    cells_to_dense,
+    soft_project_to_map,
+    soft_splat,
+    splat_features,
+)
 
 __all__ = [
     "SMNET_VFOV",
+    "SOFT_TAU",
+    "SOFT_THRESHOLD",
     "MapProjection",
     "MapProjector",
+    "SoftMapProjection",
+    "SoftProjector",
+    "SoftSplat",
     "camera_to_world",
     "camera_to_world_to_habitat",
+    "cells_to_dense",
     "check_depth",
     "check_dim_match",
     "check_intrinsics",
@@ -50,6 +67,9 @@ __all__ = [
     "intrinsics_from_fov",
     "project_to_map",
     "smnet_intrinsics",
+    "soft_project_to_map",
+    "soft_splat",
+    "splat_features",
     "top_down_labels",
     "top_down_winners",
     "world_to_cells",

@@ -1,0 +1,484 @@
+"""Differentiable projection: egocentric features splatted into map cells under a soft z-buffer.
+
+Each pixel's world point ``(X, Y, Z)`` (:mod:`t4m.geometry.projection`) has the continuous cell coordinate
+``(x, z) = ((X - shift_x) / res, (Z - shift_z) / res)``; cell centres sit at integer coordinates (the cell
+rule ``round``). With ``weights="bilinear"`` the pixel reaches the 4 cells around ``(x, z)`` with the
+bilinear weights ``b(p, c)``; with ``weights="nearest"`` only the cell ``(round(z), round(x))``, ``b = 1``.
+Among one frame's pixels reaching cell ``c`` a soft z-buffer favours the highest:
+
+    w(p, c) = b(p, c) * softmax_{q in c}(Y_q / tau)_p        (per cell, after subtracting its max height)
+    mass(c) = sum_p w(p, c)                 feature(c) = sum_p w(p, c) f_p / mass(c)
+
+and the cell is observed in the frame where ``mass(c) > threshold``. Outliers as in
+:func:`~t4m.geometry.projection.project_to_map` (depth 0, cell off the map, above the ceiling clip) reach
+no cell. Everything is differentiable w.r.t. features, depth, pose and intrinsics (the cells a pixel reaches
+are discrete; the weights are not). ``tau = 0`` is the hard z-buffer: the highest pixel of the cell, ties to
+the highest pixel index, so ``tau = 0`` with nearest weights gives ``project_to_map``'s winners exactly
+(``tau -> 0`` gives them too, except that exactly tied heights share the weight equally).
+
+Pixels are the image pixels on the features' grid (``pixels="features"``: feature pixel ``(i, j)`` of an
+``h x w`` map stands for image pixel ``(round(i (H - 1) / (h - 1)), round(j (W - 1) / (w - 1)))``, the
+image pixel nearest to it under the ``align_corners=True`` rule the memory's reads use, with that pixel's
+depth, ray and the feature ``features[..., i, j]``), or every image pixel (``pixels="image"``: features
+upsampled bilinearly with ``align_corners=True``, as the published model does, at ``4 C H W`` bytes a
+frame).
+
+The result is sparse: the splat's entries ``(cell, pixel, weight)`` of the observed cells, and the cell
+features of the observed cells only, ordered like the memory's reads
+(:class:`t4m.models.memory.sampling.ObservedFeatures`: by frame, then batch item, then cell).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Literal, NamedTuple
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from t4m.constants import CEILING_MARGIN, MAP_RESOLUTION
+from t4m.geometry.checks import (
+    check_depth,
+    check_dim_match,
+    check_intrinsics,
+    check_map_size,
+    check_number,
+    check_positive,
+    check_rigid_pose,
+    check_shape,
+    check_tensor,
+    checks_values,
+)
+from t4m.geometry.projection import _inliers, _pixel_centres, _transform, _unproject, world_to_cells
+
+__all__ = [
+    "SOFT_TAU",
+    "SOFT_THRESHOLD",
+    "SoftMapProjection",
+    "SoftProjector",
+    "SoftSplat",
+    "cells_to_dense",
+    "soft_project_to_map",
+    "soft_splat",
+    "splat_features",
+]
+
+Weights = Literal["bilinear", "nearest"]
+Pixels = Literal["features", "image"]
+
+SOFT_TAU: float = 0.01
+"""Default soft z-buffer temperature, metres: pixels 1 cm below a cell's highest weigh ``1/e`` as much."""
+
+SOFT_THRESHOLD: float = 0.25
+"""Default weight mass above which a cell counts as observed in a frame (mass lies in (0, 1])."""
+
+
+class SoftSplat(NamedTuple):
+    """Geometry of the soft projection of N frames (a flat batch): who reaches which observed cell, how much.
+
+    Needs no features, so it can be computed before the frames are encoded.
+
+    Attributes:
+        rows: ``(K,)`` long, ascending, the observed cells as rows ``n * Hm * Wm + cell`` of the N frames.
+        offsets: ``(K,)`` long, start of each row's entries in ``pixels`` / ``weights``.
+        pixels: ``(E,)`` long, row ``n * P + p`` of each entry's pixel (``P = h * w`` pixels of the grid).
+        weights: ``(E,)`` normalised weights ``w(p, c) / mass(c)``: each row's entries sum to 1.
+        mass: ``(N, Hm, Wm)`` weight mass per cell, 0 where no pixel reaches it; differentiable.
+        observed: ``(N, Hm, Wm)`` bool, ``mass > threshold``.
+        grid: ``(h, w)``, the pixel grid the entries index.
+    """
+
+    rows: torch.Tensor
+    offsets: torch.Tensor
+    pixels: torch.Tensor
+    weights: torch.Tensor
+    mass: torch.Tensor
+    observed: torch.Tensor
+    grid: tuple[int, int]
+
+
+class SoftMapProjection(NamedTuple):
+    """Result of :func:`soft_project_to_map`, in the layout of the memory's reads
+    (:class:`t4m.models.memory.sampling.ObservedFeatures`).
+
+    Attributes:
+        values: ``(K, C)`` normalised cell feature of each observed (frame, batch item, cell) entry, sorted by
+            frame t, then batch item b, then cell.
+        cells: ``(K,)`` long, row ``b * Hm * Wm + cell`` of each entry in a flattened (B * Hm * Wm) map.
+        counts: T ints, entries of each frame (they sum to K).
+        mass: ``(B, T, Hm, Wm)`` weight mass per frame and cell.
+        observed: ``(B, Hm, Wm)`` bool, some frame observes the cell.
+    """
+
+    values: torch.Tensor
+    cells: torch.Tensor
+    counts: list[int]
+    mass: torch.Tensor
+    observed: torch.Tensor
+
+
+def _check_options(
+    tau: float, weights: str, threshold: float, pixels: str = "features"
+) -> tuple[float, float]:
+    tau = check_number(tau, "tau")
+    if not tau >= 0 or tau == float("inf"):
+        raise ValueError(f"tau must be a finite temperature >= 0 in metres (0: hard z-buffer), got {tau!r}")
+    if weights not in ("bilinear", "nearest"):
+        raise ValueError(f"weights must be 'bilinear' or 'nearest', got {weights!r}")
+    if pixels not in ("features", "image"):
+        raise ValueError(f"pixels must be 'features' (the features' grid) or 'image', got {pixels!r}")
+    threshold = check_number(threshold, "threshold")
+    if not 0 <= threshold < 1:
+        raise ValueError(f"threshold must be in [0, 1) (a weight mass), got {threshold!r}")
+    return tau, threshold
+
+
+def _grid_pixels(grid: tuple[int, int], image: tuple[int, int], device: torch.device) -> torch.Tensor:
+    """``(h, w)`` long flat image pixel ``v * W + u`` nearest to each point of an ``h x w`` grid under the
+    ``align_corners=True`` rule: ``v = round(i (H - 1) / (h - 1))``, ``u = round(j (W - 1) / (w - 1))``."""
+    (h, w), (height, width) = grid, image
+    v = torch.round(torch.arange(h, device=device) * ((height - 1) / max(h - 1, 1))).long()
+    u = torch.round(torch.arange(w, device=device) * ((width - 1) / max(w - 1, 1))).long()
+    return v[:, None] * width + u[None, :]
+
+
+def _splat_entries(
+    points: torch.Tensor,
+    inlier: torch.Tensor,
+    world_shift: torch.Tensor,
+    map_size: tuple[int, int],
+    resolution: float,
+    weights: str,
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Every (pixel, neighbouring cell) pair of N frames' P points.
+
+    Returns keys ``(N, P, k)`` long ``n * Hm * Wm + cell`` (``N * Hm * Wm`` where the pair is dropped),
+    bilinear weights ``(N, P, k)``, heights ``(N, P, k)`` metres and keep ``(N, P, k)`` bool; ``k = 4``
+    (bilinear) or 1 (nearest).
+    """
+    height, width = map_size
+    frames = points.shape[0]
+    shift = world_shift.to(device=points.device, dtype=points.dtype)[:, None]  # (N, 1, 3)
+    x = (points[..., 0] - shift[..., 0]) / resolution
+    z = (points[..., 2] - shift[..., 2]) / resolution
+    limit = float(max(height, width) + 1)
+    if weights == "nearest":
+        cols = torch.round(x.detach()).clamp(-limit, limit).long()[..., None]
+        rows = torch.round(z.detach()).clamp(-limit, limit).long()[..., None]
+        bilinear = torch.ones_like(x)[..., None]
+    else:
+        x0 = torch.floor(x.detach()).clamp(-limit, limit)
+        z0 = torch.floor(z.detach()).clamp(-limit, limit)
+        fx, fz = x - x0, z - z0
+        cols = (x0.long()[..., None] + torch.tensor([0, 1, 0, 1], device=x.device)).clamp(-1, width)
+        rows = (z0.long()[..., None] + torch.tensor([0, 0, 1, 1], device=x.device)).clamp(-1, height)
+        bilinear = torch.stack(((1 - fz) * (1 - fx), (1 - fz) * fx, fz * (1 - fx), fz * fx), dim=-1)
+    inside = (rows >= 0) & (rows < height) & (cols >= 0) & (cols < width)
+    keep = inlier[..., None] & inside & (bilinear.detach() > 0)
+    offsets = torch.arange(frames, device=points.device)[:, None, None] * (height * width)
+    keys = torch.where(keep, offsets + rows * width + cols, frames * height * width)
+    heights = points[..., 1][..., None].expand_as(bilinear)
+    return keys, bilinear, heights, keep
+
+
+def _soft_weights(
+    keys: torch.Tensor,
+    bilinear: torch.Tensor,
+    heights: torch.Tensor,
+    keep: torch.Tensor,
+    slots: int,
+    tau: float,
+    corners: int,
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Per entry ``b * exp((Y - max_c Y) / tau)`` (or the hard z-buffer's 0/1 for ``tau = 0``) and per cell
+    the softmax denominator ``(slots + 1,)`` (the last slot collects dropped entries). Entries are ``(E,)``
+    flat, ``corners`` consecutive ones per pixel."""
+    hmax = torch.full((slots + 1,), float("-inf"), device=heights.device, dtype=heights.dtype)
+    hmax = hmax.scatter_reduce(0, keys, heights.detach(), reduce="amax", include_self=False)
+    if tau > 0:
+        softmax = torch.exp((heights - hmax[keys]) / tau) * keep
+    else:
+        # the highest pixel index among the cell's highest pixels (project_to_map's tie rule)
+        pixel = torch.div(torch.arange(keys.numel(), device=keys.device), corners, rounding_mode="floor")
+        is_top = keep & (heights.detach() == hmax[keys])
+        candidate = torch.where(is_top, pixel, -1)
+        best = torch.full((slots + 1,), -1, device=keys.device, dtype=torch.long)
+        best = best.scatter_reduce(0, keys, candidate, reduce="amax", include_self=False)
+        softmax = (is_top & (pixel == best[keys])).to(heights.dtype)
+    total = torch.zeros(slots + 1, device=heights.device, dtype=heights.dtype).index_add(0, keys, softmax)
+    return bilinear * softmax, total
+
+
+def soft_splat(
+    depth: torch.Tensor,
+    intrinsics: torch.Tensor,
+    pose: torch.Tensor,
+    world_shift: torch.Tensor,
+    map_size: Sequence[int],
+    resolution: float = MAP_RESOLUTION,
+    ceiling_margin: float = CEILING_MARGIN,
+    tau: float = SOFT_TAU,
+    weights: Weights = "bilinear",
+    threshold: float = SOFT_THRESHOLD,
+    grid: Sequence[int] | None = None,
+) -> SoftSplat:
+    """The soft projection's geometry for N frames (a flat batch, e.g. one step of B sequences).
+
+    Args:
+        depth: ``(N, H, W)`` z-depth in metres, finite, >= 0 (0 = no depth).
+        intrinsics: ``(3, 3)`` or ``(N, 3, 3)`` pinhole matrices in pixels of the ``H x W`` image.
+        pose: ``(N, 4, 4)`` OpenCV camera-to-world matrices (metres).
+        world_shift: ``(N, 3)`` metres, world ``[x, y, z]`` of each frame's map cell (0, 0).
+        map_size: ``(Hm, Wm)`` cells.
+        resolution: metres per cell, > 0.
+        ceiling_margin: metres; points with ``Y > camera_Y + ceiling_margin`` are outliers.
+        tau: soft z-buffer temperature in metres, >= 0 (0: hard z-buffer).
+        weights: ``"bilinear"`` (4 cells) or ``"nearest"`` (the cell of the cell rule).
+        threshold: weight mass in [0, 1) above which a cell is observed.
+        grid: ``(h, w)`` pixel grid to sample (the features' size), or None for every image pixel.
+
+    Returns:
+        :class:`SoftSplat`; differentiable w.r.t. depth, intrinsics and pose through ``weights`` and ``mass``.
+    """
+    sizes = check_shape(depth, ("N", "H", "W"), "depth", hint="z-depth in metres, one map per frame")
+    check_depth(depth)
+    check_shape(pose, ("N", 4, 4), "pose", hint="one camera-to-world 4x4 matrix per frame")
+    check_dim_match("N", "pose", pose.shape[0], "depth", sizes["N"])
+    if checks_values(pose) and not bool(torch.isfinite(pose).all()):
+        raise ValueError("pose must be finite, got NaN or infinite entries")
+    check_rigid_pose(pose)
+    check_shape(world_shift, ("N", 3), "world_shift", hint="world position [x, y, z] of cell (0, 0), metres")
+    check_dim_match("N", "world_shift", world_shift.shape[0], "depth", sizes["N"])
+    intrinsics = check_intrinsics(intrinsics, sizes["N"])
+    map_size = check_map_size(map_size)
+    resolution = check_positive(resolution, "resolution")
+    ceiling_margin = check_number(ceiling_margin, "ceiling_margin")
+    tau, threshold = _check_options(tau, weights, threshold)
+    image = (sizes["H"], sizes["W"])
+    grid = image if grid is None else check_map_size(grid)
+    frames, slots = sizes["N"], sizes["N"] * map_size[0] * map_size[1]
+
+    flat = _grid_pixels(grid, image, depth.device)  # (h, w) image pixel of each grid point
+    centres = _pixel_centres(*image, depth).reshape(-1, 2)[flat]  # (h, w, 2)
+    sampled = depth.reshape(frames, -1)[:, flat][:, None]  # (N, 1, h, w)
+    points = _transform(_unproject(sampled, intrinsics, centres), pose[:, None])  # (N, 1, h, w, 3)
+    _, _, inside = world_to_cells(points, world_shift, map_size, resolution)
+    inlier = _inliers(sampled, points, pose[:, None], inside, ceiling_margin)
+    keys, bilinear, heights, keep = _splat_entries(
+        points.flatten(1, 3), inlier.flatten(1), world_shift, map_size, resolution, weights
+    )
+    corners = keys.shape[-1]
+    keys, bilinear, heights, keep = (t.reshape(-1) for t in (keys, bilinear, heights, keep))
+    unnormalised, total = _soft_weights(keys, bilinear, heights, keep, slots, tau, corners)
+    reached = torch.zeros(slots + 1, device=keys.device, dtype=unnormalised.dtype)
+    reached = reached.index_add(0, keys, unnormalised)
+    mass = torch.where(total > 0, reached / torch.where(total > 0, total, 1), 0)[:slots]
+    observed = mass.detach() > threshold
+
+    # the observed cells' entries, grouped by cell (entries of one cell contiguous, cells ascending)
+    entry = torch.nonzero(observed[keys.clamp_max(slots - 1)] & (keys < slots)).squeeze(1)
+    order = torch.sort(keys[entry], stable=True)
+    entry, entry_keys = entry[order.indices], order.values
+    rows = torch.nonzero(observed).squeeze(1)
+    offsets = torch.searchsorted(entry_keys, rows)
+    normalised = unnormalised[entry] / reached[entry_keys]
+    return SoftSplat(
+        rows=rows,
+        offsets=offsets,
+        pixels=torch.div(entry, corners, rounding_mode="floor"),
+        weights=normalised,
+        mass=mass.reshape(frames, *map_size),
+        observed=observed.reshape(frames, *map_size),
+        grid=grid,
+    )
+
+
+def splat_features(features: torch.Tensor, splat: SoftSplat) -> torch.Tensor:
+    """The normalised cell features of a :class:`SoftSplat`'s observed cells.
+
+    Args:
+        features: ``(N, C, h', w')`` egocentric features of the splat's N frames; bilinearly upsampled
+            (``align_corners=True``) to the splat's grid where their size differs.
+
+    Returns:
+        ``(K, C)`` feature of each of ``splat.rows``, ``sum_p w(p, c) f_p / mass(c)``; differentiable w.r.t.
+        features and the splat's weights.
+    """
+    sizes = check_shape(features, ("N", "C", "h", "w"), "features", hint="egocentric features of the frames")
+    if not features.is_floating_point():
+        raise TypeError(f"features must be a floating-point tensor, got dtype {features.dtype}")
+    frames = splat.mass.shape[0]
+    check_dim_match("N", "features", sizes["N"], "the splat", frames)
+    if checks_values(features) and not bool(torch.isfinite(features).all()):
+        raise ValueError("features must be finite, got NaN or infinite entries")
+    if tuple(features.shape[-2:]) != splat.grid:
+        features = F.interpolate(features, size=splat.grid, mode="bilinear", align_corners=True)
+    table = features.permute(0, 2, 3, 1).reshape(-1, sizes["C"])
+    weights = splat.weights.to(features.dtype)
+    # one bag per observed cell: autograd keeps the (E,) indices and weights, not (E, C) gathered rows
+    return F.embedding_bag(splat.pixels, table, splat.offsets, mode="sum", per_sample_weights=weights)
+
+
+def soft_project_to_map(
+    features: torch.Tensor,
+    depth: torch.Tensor,
+    intrinsics: torch.Tensor,
+    pose: torch.Tensor,
+    world_shift: torch.Tensor,
+    map_size: Sequence[int],
+    resolution: float = MAP_RESOLUTION,
+    ceiling_margin: float = CEILING_MARGIN,
+    tau: float = SOFT_TAU,
+    weights: Weights = "bilinear",
+    threshold: float = SOFT_THRESHOLD,
+    pixels: Pixels = "features",
+) -> SoftMapProjection:
+    """Soft projection of every frame of B sequences: :func:`soft_splat` then :func:`splat_features` on the
+    ``T * B`` frames as one flat batch (frame ``t * B + b``).
+
+    Args:
+        features: ``(B, T, C, h, w)`` egocentric features.
+        depth: ``(B, T, H, W)`` z-depth in metres (0 = no depth).
+        intrinsics: ``(3, 3)`` or ``(B, 3, 3)`` pinhole matrices in pixels.
+        pose: ``(B, T, 4, 4)`` OpenCV camera-to-world matrices (metres).
+        world_shift: ``(B, 3)`` metres, world ``[x, y, z]`` of map cell (0, 0).
+        map_size, resolution, ceiling_margin, tau, weights, threshold: as :func:`soft_splat`.
+        pixels: ``"features"`` (the pixels on the features' grid) or ``"image"`` (every pixel).
+
+    Returns:
+        :class:`SoftMapProjection` (values ``(K, C)``, cells ``(K,)``, counts, mass ``(B, T, Hm, Wm)``,
+        observed ``(B, Hm, Wm)``).
+    """
+    sizes = check_shape(features, ("B", "T", "C", "h", "w"), "features", hint="egocentric features")
+    check_shape(depth, ("B", "T", "H", "W"), "depth", hint="z-depth in metres, one map per frame")
+    check_shape(pose, ("B", "T", 4, 4), "pose", hint="one camera-to-world 4x4 matrix per frame")
+    check_shape(world_shift, ("B", 3), "world_shift", hint="world position [x, y, z] of cell (0, 0), metres")
+    for name, tensor in (("depth", depth), ("pose", pose), ("world_shift", world_shift)):
+        check_dim_match("B", name, tensor.shape[0], "features", sizes["B"])
+    for name, tensor in (("depth", depth), ("pose", pose)):
+        check_dim_match("T", name, tensor.shape[1], "features", sizes["T"])
+    _check_options(tau, weights, threshold, pixels)
+    batch, steps = sizes["B"], sizes["T"]
+    intrinsics = check_intrinsics(intrinsics, batch)
+    map_size = check_map_size(map_size)
+    splat = soft_splat(
+        depth.transpose(0, 1).flatten(0, 1),
+        intrinsics if intrinsics.shape[0] == 1 else intrinsics.expand(steps, *intrinsics.shape).flatten(0, 1),
+        pose.transpose(0, 1).flatten(0, 1),
+        world_shift.expand(steps, batch, 3).flatten(0, 1),
+        map_size,
+        resolution,
+        ceiling_margin,
+        tau,
+        weights,
+        threshold,
+        grid=(sizes["h"], sizes["w"]) if pixels == "features" else None,
+    )
+    values = splat_features(features.transpose(0, 1).flatten(0, 1), splat)
+    per_step = batch * map_size[0] * map_size[1]
+    counts = torch.bincount(torch.div(splat.rows, per_step, rounding_mode="floor"), minlength=steps)
+    mass = splat.mass.reshape(steps, batch, *map_size).transpose(0, 1)
+    observed = splat.observed.reshape(steps, batch, *map_size).any(dim=0)
+    return SoftMapProjection(values, splat.rows % per_step, counts.tolist(), mass, observed)
+
+
+class SoftProjector(nn.Module):
+    """The soft projection with its configuration held as module attributes (no parameters).
+
+    ``forward`` is :func:`soft_project_to_map` over (B, T); :meth:`splat` and :func:`splat_features` do one
+    flat batch of frames (e.g. one step of a memory's scan) at a time.
+
+    Args:
+        map_size: ``(Hm, Wm)`` cells.
+        resolution: metres per cell, > 0.
+        ceiling_margin: metres above the camera beyond which points are ceiling outliers.
+        tau: soft z-buffer temperature in metres, >= 0 (0: hard z-buffer).
+        weights: ``"bilinear"`` or ``"nearest"``.
+        threshold: weight mass in [0, 1) above which a cell is observed.
+        pixels: ``"features"`` (the features' grid) or ``"image"`` (every image pixel).
+    """
+
+    def __init__(
+        self,
+        map_size: Sequence[int],
+        resolution: float = MAP_RESOLUTION,
+        ceiling_margin: float = CEILING_MARGIN,
+        tau: float = SOFT_TAU,
+        weights: Weights = "bilinear",
+        threshold: float = SOFT_THRESHOLD,
+        pixels: Pixels = "features",
+    ) -> None:
+        super().__init__()
+        self.map_size = check_map_size(map_size)
+        self.resolution = check_positive(resolution, "resolution")
+        self.ceiling_margin = check_number(ceiling_margin, "ceiling_margin")
+        self.tau, self.threshold = _check_options(tau, weights, threshold, pixels)
+        self.weights = weights
+        self.pixels = pixels
+
+    def splat(
+        self,
+        depth: torch.Tensor,
+        intrinsics: torch.Tensor,
+        pose: torch.Tensor,
+        world_shift: torch.Tensor,
+        feature_size: Sequence[int],
+    ) -> SoftSplat:
+        """:func:`soft_splat` of N frames: depth ``(N, H, W)`` metres, intrinsics ``(3, 3)|(N, 3, 3)``, pose
+        ``(N, 4, 4)``, world_shift ``(N, 3)`` metres; ``feature_size`` ``(h, w)`` of their features."""
+        return soft_splat(
+            depth,
+            intrinsics,
+            pose,
+            world_shift,
+            self.map_size,
+            self.resolution,
+            self.ceiling_margin,
+            self.tau,
+            self.weights,
+            self.threshold,
+            grid=tuple(feature_size) if self.pixels == "features" else None,
+        )
+
+    def forward(
+        self,
+        features: torch.Tensor,
+        depth: torch.Tensor,
+        intrinsics: torch.Tensor,
+        pose: torch.Tensor,
+        world_shift: torch.Tensor,
+    ) -> SoftMapProjection:
+        """As :func:`soft_project_to_map`: features ``(B, T, C, h, w)``, depth ``(B, T, H, W)`` metres,
+        intrinsics ``(3, 3)|(B, 3, 3)``, pose ``(B, T, 4, 4)``, world_shift ``(B, 3)`` metres."""
+        return soft_project_to_map(
+            features,
+            depth,
+            intrinsics,
+            pose,
+            world_shift,
+            self.map_size,
+            self.resolution,
+            self.ceiling_margin,
+            self.tau,
+            self.weights,
+            self.threshold,
+            self.pixels,
+        )
+
+    def extra_repr(self) -> str:
+        return (
+            f"map_size={self.map_size}, resolution={self.resolution}, ceiling_margin={self.ceiling_margin}, "
+            f"tau={self.tau}, weights={self.weights!r}, threshold={self.threshold}, pixels={self.pixels!r}"
+        )
+
+
+def cells_to_dense(
+    values: torch.Tensor, rows: torch.Tensor, frames: int, map_size: Sequence[int]
+) -> torch.Tensor:
+    """``(N, C, Hm, Wm)`` map of sparse cell features ``values`` ``(K, C)`` at ``rows`` ``(K,)``
+    (``n * Hm * Wm + cell``), zeros elsewhere; differentiable w.r.t. ``values``."""
+    check_tensor(values, "values")
+    height, width = check_map_size(map_size)
+    dense = values.new_zeros(frames * height * width, values.shape[1]).index_copy(0, rows, values)
+    return dense.reshape(frames, height, width, -1).permute(0, 3, 1, 2)
