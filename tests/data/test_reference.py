@@ -19,6 +19,8 @@ def test_floor_map_geometry() -> None:
     assert (floor.width, floor.height) == (1094, 569)
     assert floor.world_shift == pytest.approx((-4.88678, 0.0, -2.29368))
     assert len(floor_maps()) == 89
+    upper = floor_map("5q7pvUzZiYa_2")  # SMNet's y_min_value: the lowest labelled point, here an upper level
+    assert upper.y_min == pytest.approx(3.185058832168579, abs=1e-12)
 
 
 def test_unknown_scene_names_valid_ones() -> None:

@@ -19,7 +19,8 @@ class FloorMap:
     Attributes:
         width, height: map size in cells (``dim`` = [W, _, H] in ``semmap_GT_info.json``).
         world_shift: (x, y, z) metres subtracted from world points before dividing by the resolution.
-        y_min: lowest floor height of the scene, metres.
+        y_min: ``y_min_value``, metres: the lowest y of the floor's labelled object points on the map (0.0
+            when none); ``map_heights`` holds ``y - y_min + 1``.
     """
 
     width: int
