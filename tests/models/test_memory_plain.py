@@ -173,6 +173,16 @@ def test_gmlp_mixes_tokens_locally_only():
     assert (rows - 10).abs().max() <= 3 and (cols - 10).abs().max() <= 3  # within the 7x7 window
 
 
+def test_gmlp_gate_is_one_kernel_convolved_over_every_channel():
+    sgu = randomised("bigru_gmlp_conv").gmlp.sgu
+    z = torch.randn(2, 9, 8, 24, dtype=torch.float64)
+    u, v = z.chunk(2, dim=-1)
+    v = sgu.norm(v)
+    kernel = sgu.spatial_weight.view(1, 1, *sgu.spatial_weight.shape)
+    planes = [F.conv2d(v[..., c][:, None], kernel, sgu.spatial_bias, padding=3) for c in range(12)]
+    torch.testing.assert_close(sgu(z), u * torch.cat(planes, dim=1).permute(0, 2, 3, 1))
+
+
 def test_replace_keeps_latest_observation():
     memory = randomised("replace")
     features, indices, image_size, map_size = make_inputs(seed=6)

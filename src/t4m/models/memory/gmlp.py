@@ -52,11 +52,14 @@ class SpatialGatingUnit(nn.Module):
         """Gate the first half of ``z`` (B, Hm, Wm, F) by the token-mixed second half."""
         u, v = z.chunk(2, dim=-1)
         v = self.norm(v)
-        batch, height, width, half = v.shape
-        planes = v.permute(0, 3, 1, 2).reshape(batch * half, 1, height, width)
-        kernel = self.spatial_weight.view(1, 1, self.window, self.window)
-        mixed = F.conv2d(planes, kernel, self.spatial_bias, padding=self.window // 2)
-        return u * mixed.view(batch, half, height, width).permute(0, 2, 3, 1)
+        half = v.shape[-1]
+        # One kernel for every channel, run as a depthwise convolution over the channels-last view
+        # (B, F/2, Hm, Wm): a fast kernel on CPUs and GPUs alike, where B * F/2 single-channel planes are not.
+        kernel = self.spatial_weight.expand(half, 1, self.window, self.window)
+        planes = v.permute(0, 3, 1, 2)
+        bias = self.spatial_bias.expand(half)
+        mixed = F.conv2d(planes, kernel, bias, padding=self.window // 2, groups=half)
+        return u * mixed.permute(0, 2, 3, 1)
 
 
 class GMLPBlock(nn.Module):
