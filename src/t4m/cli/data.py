@@ -116,7 +116,13 @@ def _mesh_parsers(commands: argparse._SubParsersAction) -> None:
     )
     gt.add_argument("--replica", action="store_true", help="the folder holds Replica scenes")
     gt.add_argument("--resolution", type=float, default=0.02, help="metres per cell (default: 0.02)")
-    gt.add_argument("--compare", type=Path, default=None, help="folder of downloaded GT maps to diff against")
+    gt.add_argument(
+        "--compare",
+        type=Path,
+        default=None,
+        help="folder of downloaded GT maps (semmap/{env}.h5, semmap_GT_info.json) to diff labels, "
+        "map_heights and y_min_value against",
+    )
     for name, what in (("export-mp3d", "Matterport3D"), ("export-replica", "Replica")):
         export = commands.add_parser(
             name, help=f"write procedural scenes as {what}'s Habitat meshes, with tours (paths.json)"
