@@ -33,7 +33,7 @@ from t4m.constants import CLASS_NAMES
 from t4m.evaluation import evaluate_tours, flatten_floor_metrics, floor_tours, has_whole_floor
 from t4m.files import atomic_write_text
 from t4m.metrics import flatten_metrics
-from t4m.reporting import format_baseline, format_metrics_rich, format_scores
+from t4m.reporting import format_baseline, format_metrics_rich, format_scores, load_multirun
 from t4m.training.callbacks import SkippedCrops, StopOnNonFiniteLoss, StoreConfig
 from t4m.training.checkpoints import CHECKPOINT_DIR, find_checkpoint
 from t4m.training.label_stats import majority_label_results
@@ -140,8 +140,6 @@ def row_checkpoint(sweep_dir: str | Path, row: str | None) -> Path:
         ValueError: no row is set (``weights_from`` takes the checkpoint of the same row).
         FileNotFoundError: no job of the sweep ran that row, or it left no ``checkpoints/last.ckpt``.
     """
-    from t4m.cli.tables import load_multirun
-
     if not row:
         raise ValueError(
             "weights_from takes the checkpoint of the same table row of another sweep, but this run has no "
