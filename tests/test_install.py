@@ -90,7 +90,7 @@ def test_wheel_ships_every_config(install: dict) -> None:
     conf = install["clone"] / "src" / "t4m" / "conf"
     committed = {f"t4m/conf/{p.relative_to(conf).as_posix()}" for p in conf.rglob("*.yaml")}
     shipped = {n for n in zipfile.ZipFile(install["wheel"]).namelist() if n.startswith("t4m/conf/")}
-    assert {"t4m/conf/model/backbone/mit_b0.yaml", "t4m/conf/row/table1/trans4map.yaml"} <= committed
+    assert {"t4m/conf/model/encoder/mit_b0.yaml", "t4m/conf/row/table1/trans4map.yaml"} <= committed
     assert "t4m/conf/hydra/launcher/slurm.yaml" in committed
     assert shipped == committed
 
@@ -111,7 +111,7 @@ def test_cfg_job_composes_with_a_user_config_dir(install: dict) -> None:
     assert cfg["task_name"] == "train" and cfg["seed"] == 4321
     assert cfg["data"]["batch_size"] == 3  # the user's option ...
     assert cfg["data"]["_target_"].endswith("SyntheticWorldDataModule")  # ... on the packaged one
-    assert cfg["model"]["backbone"]["backbone"] == "mit_b0"
+    assert cfg["model"]["encoder"]["backbone"] == "mit_b0"
 
 
 def test_fast_dev_run_with_a_user_search_path(install: dict, tiny_world: Path) -> None:

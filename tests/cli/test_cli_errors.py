@@ -79,7 +79,7 @@ def test_train_help_lists_its_groups(monkeypatch, capsys) -> None:
     status, out, _ = _run(train.main, ["t4m-train", "--help"], monkeypatch, capsys)
     assert status == 0 and out.startswith("t4m-train: train a mapper")
     groups = out.split("== Config groups (group=option) ==")[1].split("==")[0]
-    for group in ("data:", "model:", "model/backbone:", "model/memory:", "callbacks:", "hydra/launcher:"):
+    for group in ("data:", "model:", "model/encoder:", "model/memory:", "callbacks:", "hydra/launcher:"):
         assert f"\n{group} " in groups, group
 
 

@@ -13,6 +13,7 @@ from omegaconf import DictConfig
 
 from t4m.cli import config
 from t4m.cli.config import build_trainer, instantiate_group
+from t4m.models.decoder import MapDecoder
 from tests.conftest import CONFIG_DIR
 
 
@@ -35,11 +36,11 @@ def test_data_options(option: str, tmp_path: Path) -> None:
     assert tuple(cfg.model.projector.map_size) == tuple(cfg.data.map_size)
 
 
-@pytest.mark.parametrize("option", _options("model/backbone"))
-def test_backbone_options(option: str, tmp_path: Path) -> None:
+@pytest.mark.parametrize("option", _options("model/encoder"))
+def test_encoder_options(option: str, tmp_path: Path) -> None:
     modality = ["model.modality=rgbd"] if option == "rednet" else []
-    cfg = _compose([f"model/backbone={option}", *modality], tmp_path)
-    encoder = hydra.utils.instantiate(cfg.model.backbone)
+    cfg = _compose([f"model/encoder={option}", *modality], tmp_path)
+    encoder = hydra.utils.instantiate(cfg.model.encoder)
     assert encoder.head is not None and sum(p.numel() for p in encoder.parameters()) > 1e6
 
 
@@ -49,6 +50,37 @@ def test_memory_options(option: str, tmp_path: Path) -> None:
     task = hydra.utils.instantiate(cfg.model)
     assert isinstance(task, L.LightningModule)
     assert task.net.decoder.layer[0].in_channels == task.net.memory.out_channels
+
+
+@pytest.mark.parametrize("option", sorted(p.stem for p in (CONFIG_DIR / "model/decoder").glob("*.yaml")))
+@pytest.mark.parametrize("model", ["trans4map", "smnet"])
+def test_decoder_options(model: str, option: str, tmp_path: Path) -> None:
+    cfg = _compose(
+        [f"model={model}", f"model/decoder={option}", "model/encoder=mit_b0", "model.modality=rgb"], tmp_path
+    )
+    decoder = hydra.utils.instantiate(cfg.model).net.decoder
+    assert isinstance(decoder, MapDecoder)
+    assert (decoder.in_channels, decoder.num_classes) == (cfg.model.memory.hidden_size, cfg.model.num_classes)
+    assert decoder.layer[0].algorithm == cfg.model.decoder.conv_algorithm
+
+
+def test_decoder_in_channels_follow_the_memory(tmp_path: Path) -> None:
+    cfg = _compose(["model/memory=bigru_concat", "model.num_classes=5"], tmp_path)
+    task = hydra.utils.instantiate(cfg.model)
+    assert (task.net.decoder.in_channels, task.net.decoder.num_classes) == (task.net.memory.out_channels, 5)
+    assert task.net.memory.out_channels == 2 * cfg.model.memory.hidden_size
+
+
+def test_default_decoder_keeps_the_initialisation(tmp_path: Path) -> None:
+    """model/decoder=default builds the decoder the task built without one, after the same parts: the same
+    random initial weights for the same seed."""
+    cfg = _compose([], tmp_path)
+    torch.manual_seed(0)
+    configured = hydra.utils.instantiate(cfg.model).state_dict()
+    torch.manual_seed(0)
+    plain = hydra.utils.instantiate(cfg.model, decoder=None).state_dict()
+    assert list(configured) == list(plain)
+    assert all(torch.equal(configured[k], plain[k]) for k in plain)
 
 
 @pytest.mark.parametrize("option", _options("model/optim"))
@@ -132,15 +164,15 @@ def test_modality_switch_builds_the_dual_modal_encoder(tmp_path: Path) -> None:
     task = hydra.utils.instantiate(_compose(["model.modality=rgbd"], tmp_path).model)
     assert task.net.encoder.modality == "rgbd"
     with pytest.raises(Exception, match=r"model\.modality"):
-        hydra.utils.instantiate(_compose(["model/backbone=rednet"], tmp_path).model)
-    mismatch = _compose(["model.backbone.modality=rgbd"], tmp_path)
+        hydra.utils.instantiate(_compose(["model/encoder=rednet"], tmp_path).model)
+    mismatch = _compose(["model.encoder.modality=rgbd"], tmp_path)
     with pytest.raises(Exception, match=r"model\.modality is 'rgb'"):
         hydra.utils.instantiate(mismatch.model)
 
 
 def test_unknown_option_lists_the_valid_ones(tmp_path: Path) -> None:
     with pytest.raises(Exception, match="mit_b0"):
-        _compose(["model/backbone=mit_b9"], tmp_path)
+        _compose(["model/encoder=mit_b9"], tmp_path)
 
 
 def _rows(table: str) -> list[str]:
@@ -157,8 +189,8 @@ def test_every_table_row_builds_its_model(experiment: str, row: str, tmp_path: P
     runs none."""
     paper = _compose([f"experiment={experiment}", f"row={row}"], tmp_path)
     assert paper.table_row == row.split("/")[1] and paper.data.frames in (4, 20)
-    if paper.model.backbone is not None:
-        assert str(paper.model.backbone.pretrained).startswith(str(Path(paper.paths.weights_dir)))
+    if paper.model.encoder is not None:
+        assert str(paper.model.encoder.pretrained).startswith(str(Path(paper.paths.weights_dir)))
     cfg = _compose([f"experiment={experiment}", f"row={row}", "debug=smoke"], tmp_path)
     assert cfg.data.frames == 2 and cfg.trainer.accelerator == "cpu" and cfg.debug_mode == "smoke"
     with torch.device("meta"):
@@ -179,7 +211,7 @@ def test_table_sweeps_name_existing_rows(tmp_path: Path) -> None:
 
 @pytest.mark.parametrize("source", ["imagenet", "ade20k", "sunrgbd"])
 def test_pretrain_options_name_a_weight_file_per_backbone(source: str, tmp_path: Path) -> None:
-    cfg = _compose([f"model/pretrain={source}", "model/backbone=mit_b3"], tmp_path)
-    assert cfg.model.backbone.pretrained == f"{cfg.paths.weights_dir}/{source}/mit_b3.pth"
+    cfg = _compose([f"model/pretrain={source}", "model/encoder=mit_b3"], tmp_path)
+    assert cfg.model.encoder.pretrained == f"{cfg.paths.weights_dir}/{source}/mit_b3.pth"
     with pytest.raises(Exception, match="pretrained backbone weights not found"):
         hydra.utils.instantiate(cfg.model)

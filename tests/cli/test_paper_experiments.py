@@ -17,7 +17,7 @@ import torch
 from t4m.cli.tables import main as tables
 
 NUMBER = re.compile(r"^[+-]?\d+\.\d+%?$")
-SMALL_BACKBONE = "model/backbone=mit_b0"
+SMALL_BACKBONE = "model/encoder=mit_b0"
 NO_CHECKPOINT = ("callbacks.last_checkpoint=null", "+trainer.enable_checkpointing=false")
 
 

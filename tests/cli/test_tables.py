@@ -14,16 +14,16 @@ from t4m.reporting import load_multirun, parse_overrides, sort_runs
 
 RUNS = {
     "0": (
-        ["model/backbone=mit_b1", "data=mp3d"],
+        ["model/encoder=mit_b1", "data=mp3d"],
         {"acc": 0.9012, "mrecall": 0.4, "mprecision": 0.5, "miou": 0.3},
     ),
     "1": (
-        ["model/backbone=mit_b2", "data=mp3d"],
+        ["model/encoder=mit_b2", "data=mp3d"],
         {"acc": 0.9134, "mrecall": 0.45, "mprecision": 0.55, "miou": 0.35, "iou/chair": 0.123456},
     ),
-    "2": (["model/backbone=mit_b3", "data=mp3d"], None),
+    "2": (["model/encoder=mit_b3", "data=mp3d"], None),
     "10": (
-        ["model/backbone=mit_b4", "+seed=3"],
+        ["model/encoder=mit_b4", "+seed=3"],
         {"acc": 0.8, "mrecall": 0.2, "mprecision": None, "miou": 0.25},
     ),
 }
@@ -54,7 +54,7 @@ def test_parse_overrides():
 def test_load_multirun_orders_jobs_numerically(tmp_path):
     runs = load_multirun(write_multirun(tmp_path))
     assert [run.name for run in runs] == ["0", "1", "2", "10"]
-    assert runs[1].overrides == {"model/backbone": "mit_b2", "data": "mp3d"}
+    assert runs[1].overrides == {"model/encoder": "mit_b2", "data": "mp3d"}
     assert runs[2].metrics == {} and runs[2].note == "(unfinished)"
     assert runs[3].metrics["mprecision"] != runs[3].metrics["mprecision"]  # null -> NaN
 
@@ -63,7 +63,7 @@ def test_default_table(tmp_path, capsys):
     write_multirun(tmp_path)
     assert main([str(tmp_path)]) == 0
     lines = table_lines(capsys.readouterr().out)
-    assert lines[0] == ["run", "model/backbone", "data", "+seed", "Acc", "mRecall", "mPrecision", "mIoU"]
+    assert lines[0] == ["run", "model/encoder", "data", "+seed", "Acc", "mRecall", "mPrecision", "mIoU"]
     assert all(rule.endswith(":") for rule in lines[1][-4:])  # metric columns are right-aligned
     assert lines[2] == ["0", "mit_b1", "mp3d", "—", "90.12", "40.00", "50.00", "30.00"]
     assert lines[3] == ["1", "mit_b2", "mp3d", "—", "91.34", "45.00", "55.00", "35.00"]
@@ -93,7 +93,7 @@ def test_metrics_sort_and_output(tmp_path, capsys):
 
 def test_sort_by_override_and_reverse(tmp_path, capsys):
     write_multirun(tmp_path)
-    assert main([str(tmp_path), "--sort", "model/backbone", "--reverse"]) == 0
+    assert main([str(tmp_path), "--sort", "model/encoder", "--reverse"]) == 0
     lines = table_lines(capsys.readouterr().out)
     assert [line[1] for line in lines[2:]] == ["mit_b4", "mit_b3", "mit_b2", "mit_b1"]
     runs = load_multirun(tmp_path)

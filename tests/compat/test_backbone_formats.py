@@ -1,4 +1,4 @@
-"""Backbone weight files of every supported format load into ``model.backbone.pretrained`` exactly."""
+"""Backbone weight files of every supported format load into ``model.encoder.pretrained`` exactly."""
 
 from __future__ import annotations
 
@@ -112,9 +112,9 @@ def test_pretrained_from_the_hydra_config(source: EgocentricEncoder, tmp_path: P
     torch.save({**mit_keys(source), **classifier()}, path)
     with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
         cfg = compose(
-            "train", overrides=[f"model.backbone.pretrained={path}", f"paths.output_dir={tmp_path}"]
+            "train", overrides=[f"model.encoder.pretrained={path}", f"paths.output_dir={tmp_path}"]
         )
-    encoder = hydra.utils.instantiate(cfg.model.backbone)
+    encoder = hydra.utils.instantiate(cfg.model.encoder)
     assert torch.equal(
         encoder.backbone.model.block4[1].mlp.fc2.weight, source.backbone.model.block4[1].mlp.fc2.weight
     )

@@ -34,7 +34,7 @@ def test_convert_then_load_reproduces_outputs(memory: str, tmp_path: Path, capsy
     checkpoint = load_checkpoint(out)
     assert torch.load(out, weights_only=True).keys() == checkpoint.keys()  # safe to read
     config = checkpoint[CONFIG_KEY]
-    assert config["model"]["backbone"]["backbone"] == "mit_b0"
+    assert config["model"]["encoder"]["backbone"] == "mit_b0"
     assert config["model"]["memory"]["name"] == memory
     assert config["model"]["projector"]["map_size"] == list(MAP)
     assert config["data"]["resolution"] == RESOLUTION
@@ -57,7 +57,7 @@ def test_convert_with_flags_that_do_not_fit(tmp_path: Path, capsys) -> None:
     published = tmp_path / "published.pth"
     save_published(tiny_model("bam"), published)
     with pytest.raises(SystemExit) as info:
-        main([str(published), str(tmp_path / "x.ckpt"), "--backbone", "mit_b1", "--map-size", "20", "20"])
+        main([str(published), str(tmp_path / "x.ckpt"), "--encoder", "mit_b1", "--map-size", "20", "20"])
     assert info.value.code == 1
     err = capsys.readouterr().err
     assert "t4m-convert: error: Cannot load" in err and "size mismatch" in err and str(published) in err

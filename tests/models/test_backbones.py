@@ -9,7 +9,6 @@ import hydra
 import pytest
 import timm
 import torch
-from omegaconf import OmegaConf
 
 from t4m.cli.config import model_option
 from t4m.models.backbones.fan import FAN_LEVEL_BLOCKS
@@ -17,8 +16,8 @@ from t4m.models.backbones.rednet import RedNetEncoder
 from t4m.models.encoder import EgocentricEncoder, build_encoder
 from tests.conftest import CONFIG_DIR
 
-BACKBONE_DIR = CONFIG_DIR / "model" / "backbone"
-CONFIGS = sorted(p.stem for p in BACKBONE_DIR.glob("*.yaml"))
+ENCODER_DIR = CONFIG_DIR / "model" / "encoder"
+CONFIGS = sorted(p.stem for p in ENCODER_DIR.glob("*.yaml") if not p.stem.startswith("_"))
 
 # Small versions of each family (same code paths, a fraction of the size) for forward/backward on the CPU.
 TINY: dict[str, dict] = {
@@ -44,7 +43,7 @@ EXPECTED = {
 
 
 def build_config(option: str, **overrides) -> torch.nn.Module:
-    cfg = model_option("backbone", option, "rgbd" if option == "rednet" else "rgb")
+    cfg = model_option("encoder", option, "rgbd" if option == "rednet" else "rgb")
     return hydra.utils.instantiate({**cfg, **overrides})
 
 
@@ -141,13 +140,9 @@ def test_rednet_published_parameter_count() -> None:
     )
 
 
-def test_generic_timm_config_uses_name_field() -> None:
-    cfg = OmegaConf.load(BACKBONE_DIR / "timm.yaml")
-    assert "name" in cfg and "backbone" not in cfg
-    encoder = build_config("timm", name="resnet18", head_dim=16)
+def test_generic_timm_config_takes_any_timm_backbone() -> None:
+    encoder = build_config("timm", backbone="resnet18", head_dim=16)
     assert encoder.backbone.feature_info.reduction() == [4, 8, 16, 32]
-    with pytest.raises(ValueError, match="give the backbone once"):
-        build_encoder("resnet18", name="resnet34")
     with pytest.raises(ValueError, match="modality must be one of"):
         build_encoder("mit_b0", modality="depth")
 
@@ -165,7 +160,12 @@ def test_no_network_connection(monkeypatch: pytest.MonkeyPatch) -> None:
 
 def test_configs_name_no_weight_file() -> None:
     for option in CONFIGS:
-        assert OmegaConf.load(BACKBONE_DIR / f"{option}.yaml").pretrained is None, option
+        assert model_option("encoder", option, "rgbd").get("pretrained") is None, option
+
+
+def test_base_builds_the_default_encoder() -> None:
+    """The group's shared base, selected alone (model/encoder=_base), is MiT-B0 as model/encoder=mit_b0."""
+    assert model_option("encoder", "_base") == model_option("encoder", "mit_b0")
 
 
 @pytest.mark.parametrize(

@@ -42,18 +42,18 @@ def compose_config(
     ``paths.output_dir`` (``${hydra:runtime.output_dir}`` outside a Hydra run) is set to ``output_dir``.
     """
     settings = [
-        f"model/backbone={arch['backbone']}",
+        f"model/encoder={arch['backbone']}",
         f"model/memory={arch['memory']}",
         f"data.map_size=[{int(map_size[0])},{int(map_size[1])}]",
         f"data.resolution={resolution}",
         f"paths.output_dir={output_dir}",
         f"model.num_classes={arch['num_classes']}",
-        f"model.backbone.out_channels={arch['ego_channels']}",
+        f"model.encoder.out_channels={arch['ego_channels']}",
         f"model.memory.in_channels={arch['ego_channels']}",
         f"model.memory.hidden_size={arch['hidden_size']}",
     ]
     if arch.get("head_dim") is not None:
-        settings.append(f"model.backbone.head_dim={arch['head_dim']}")
+        settings.append(f"model.encoder.head_dim={arch['head_dim']}")
     with initialize_config_dir(config_dir=config_dir(), version_base="1.3"):
         cfg = compose("train", overrides=[*settings, *overrides])
     return OmegaConf.to_container(cfg, resolve=True)
@@ -62,7 +62,7 @@ def compose_config(
 def convert(
     published: str | Path,
     out: str | Path,
-    backbone: str | None = None,
+    encoder: str | None = None,
     memory: str | None = None,
     map_size: Sequence[int] = (250, 250),
     resolution: float = MAP_RESOLUTION,
@@ -74,7 +74,8 @@ def convert(
     Args:
         published: the published ``.pth`` file (``model_state`` with ``module.*`` keys).
         out: where to write the t4m checkpoint (folders are created).
-        backbone, memory: override the inferred architecture (e.g. ``"mit_b2"``, ``"bam"``).
+        encoder, memory: override the inferred architecture: ``model/encoder`` and ``model/memory`` options
+            (e.g. ``"mit_b2"``, ``"bam"``).
         map_size: (Hm, Wm) cells of the predicted maps (stored as ``data.map_size``).
         resolution: metres per cell (``data.resolution``).
         overrides: extra Hydra overrides of the stored config (e.g. ``data=...``).
@@ -84,18 +85,18 @@ def convert(
         The path written.
 
     Raises:
-        FileNotFoundError / ValueError: unreadable file, or no MiT encoder and no ``backbone`` given.
+        FileNotFoundError / ValueError: unreadable file, or no MiT encoder and no ``encoder`` given.
         t4m.compat.CheckpointMismatchError: the weights do not fit the (inferred or given) architecture.
     """
     published, out = Path(published), Path(out)
     raw = read_checkpoint(published, trusted=trusted)
     state = published_to_t4m(unwrap_state_dict(raw, source=str(published)))
     arch = infer_published_config(state)
-    arch.update({k: v for k, v in dict(backbone=backbone, memory=memory).items() if v is not None})
+    arch.update({k: v for k, v in dict(backbone=encoder, memory=memory).items() if v is not None})
     if arch["backbone"] is None:
         raise ValueError(
             f"{published} holds no MiT encoder (SMNet checkpoints keep only the memory and decoder); "
-            "pass --backbone for a Trans4Map checkpoint whose encoder keys were not recognised"
+            "pass --encoder for a Trans4Map checkpoint whose encoder keys were not recognised"
         )
     config = compose_config(arch, map_size, resolution, out.parent.resolve(), overrides)
     task = hydra.utils.instantiate(OmegaConf.create(config["model"]))
@@ -118,7 +119,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("published", type=Path, help="published checkpoint (.pth with model_state)")
     parser.add_argument("out", type=Path, help="t4m checkpoint to write (.ckpt)")
-    parser.add_argument("--backbone", help="backbone config name, e.g. mit_b2 (default: inferred)")
+    parser.add_argument("--encoder", help="model/encoder option, e.g. mit_b2 (default: inferred)")
     parser.add_argument("--memory", help="memory config name, bam or gru (default: inferred)")
     parser.add_argument(
         "--map-size", type=int, nargs=2, default=(250, 250), metavar=("HM", "WM"), help="map cells"
@@ -140,7 +141,7 @@ def main(argv: Sequence[str] | None = None) -> None:
         out = convert(
             args.published,
             args.out,
-            backbone=args.backbone,
+            encoder=args.encoder,
             memory=args.memory,
             map_size=args.map_size,
             resolution=args.resolution,

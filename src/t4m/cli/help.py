@@ -19,11 +19,13 @@ GROUPS_RESOLVER = "t4m_groups"
 def format_groups(*groups: str) -> str:
     """One ``group: option, option, ...`` line per config group, in the order given; a group without
     options is left out. Options come from Hydra's whole search path, so a user's ``--config-dir`` or
-    ``hydra.searchpath`` folder shows its own beside the packaged ones."""
+    ``hydra.searchpath`` folder shows its own beside the packaged ones. Files whose name starts with ``_``
+    (a group's shared ``_base``, which its options extend) are not listed."""
     loader = GlobalHydra.instance().config_loader()
     lines = []
     for group in groups:
-        options = loader.get_group_options(group, results_filter=ObjectType.CONFIG)
+        found = loader.get_group_options(group, results_filter=ObjectType.CONFIG)
+        options = [option for option in found if not option.startswith("_")]
         if options:
             lines.append(f"{group}: {', '.join(options)}")
     return "\n".join(lines)

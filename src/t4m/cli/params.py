@@ -1,7 +1,7 @@
 """``t4m-params``: whole-model parameter counts of the rows of the paper's Table 4, beside the paper's values.
 
-Every model is composed from the same configs training uses (``conf/model/backbone/<row>.yaml``,
-``conf/model/memory/<memory>.yaml``) plus the 13-label :class:`~t4m.models.decoder.MapDecoder`, and built
+Every model is composed from the same configs training uses (``conf/model/encoder/<row>.yaml``,
+``conf/model/memory/<memory>.yaml``, ``conf/model/decoder/default.yaml``: the 13-label map decoder), and built
 on the meta device (no memory, no weights, a few seconds for all rows). Whole model = encoder + BAM memory +
 map decoder; the SMNet row is RedNet (with its 13-class output convs, as published: 81.95 M) + GRU + map
 decoder.
@@ -33,7 +33,6 @@ from torch import nn
 
 from t4m.cli.config import config_dir, model_option
 from t4m.constants import NUM_CLASSES
-from t4m.models.decoder import MapDecoder
 
 __all__ = ["TABLE4_ROWS", "Table4Row", "count_parameters", "main", "row_parameters"]
 
@@ -47,14 +46,14 @@ class Table4Row:
 
     Attributes:
         name: the row's label (method and backbone).
-        backbone: config name in ``conf/model/backbone``.
+        encoder: config name in ``conf/model/encoder``.
         memory: config name in ``conf/model/memory``.
         paper_m: the paper's parameter count, millions.
         overrides: extra encoder arguments for the count (RedNet: its 13-class output convs).
     """
 
     name: str
-    backbone: str
+    encoder: str
     memory: str
     paper_m: float
     overrides: tuple[tuple[str, object], ...] = ()
@@ -84,14 +83,14 @@ def count_parameters(module: nn.Module) -> int:
 def row_parameters(row: Table4Row, conf: Path | None = None) -> int:
     """Whole-model parameter count of a Table 4 row, built from the configs on the meta device."""
     conf = Path(conf or config_dir())
-    modality = "rgbd" if row.backbone == "rednet" else "rgb"  # the paper's RGB-D SMNet, RGB Trans4Map
-    encoder_cfg = {**model_option("backbone", row.backbone, modality, conf), **dict(row.overrides)}
+    modality = "rgbd" if row.encoder == "rednet" else "rgb"  # the paper's RGB-D SMNet, RGB Trans4Map
+    encoder_cfg = {**model_option("encoder", row.encoder, modality, conf), **dict(row.overrides)}
     encoder_cfg["pretrained"] = None
     memory_cfg = model_option("memory", row.memory, conf=conf)
     with torch.device("meta"):
         encoder = hydra.utils.instantiate(encoder_cfg)
         memory = hydra.utils.instantiate(memory_cfg)
-        decoder = MapDecoder(memory.out_channels, NUM_CLASSES)
+        decoder = hydra.utils.instantiate(model_option("decoder", "default", conf=conf))(memory.out_channels)
     return count_parameters(encoder) + count_parameters(memory) + count_parameters(decoder)
 
 
@@ -117,7 +116,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         diff = counts[row.name] / row.paper_m - 1.0
         worst = max(worst, abs(diff))
         print(
-            f"| {row.name:<15} | {row.backbone:<10} | {row.memory:<6} | {counts[row.name]:>8.2f} | "
+            f"| {row.name:<15} | {row.encoder:<10} | {row.memory:<6} | {counts[row.name]:>8.2f} | "
             f"{row.paper_m:>9.1f} | {diff:>+6.1%} |"
         )
     print(f"largest difference {worst:.1%} (tolerance {TOLERANCE:.0%})")

@@ -304,14 +304,13 @@ def _build_rednet(
 
 
 def build_encoder(
-    backbone: str | None = None,
+    backbone: str = "mit_b0",
     pretrained: str | Path | None = None,
     head_dim: int = 256,
     out_channels: int = 64,
     drop_path_rate: float = 0.1,
     fuse: Literal["trans4map", "segformer"] = "trans4map",
     modality: Literal["rgb", "rgbd"] = "rgb",
-    name: str | None = None,
     pretrained_strict: bool = True,
     torch_compile: bool = False,
     **backbone_kwargs: Any,
@@ -334,7 +333,6 @@ def build_encoder(
         fuse: head fusion variant, see :mod:`t4m.models.heads`.
         modality: "rgb" (images only) or "rgbd" (a depth branch, additive fusion after every stage);
             ``rednet`` is always "rgbd".
-        name: alias of ``backbone`` (the field of the generic ``model/backbone=timm`` config); give one.
         pretrained_strict: refuse weights with missing, unexpected or mis-shaped keys (one error listing
             them); False loads what fits and logs what was skipped.
         torch_compile: compile the encoder's forward with ``torch.compile`` (``nn.Module.compile``: the
@@ -346,13 +344,9 @@ def build_encoder(
         ceil(W / 4)), or for ``rednet`` a :class:`RedNetEncoder` -> (N, 64, ceil(H / 2), ceil(W / 2)).
 
     Raises:
-        ValueError: unknown backbone name or modality, both or neither of ``backbone`` / ``name``, or a
-            backbone without the four pyramid strides.
+        ValueError: unknown backbone name or modality, or a backbone without the four pyramid strides.
         FileNotFoundError: ``pretrained`` is not a file.
     """
-    if backbone is not None and name is not None and backbone != name:
-        raise ValueError(f"give the backbone once: backbone={backbone!r} and its alias name={name!r} differ")
-    backbone = backbone or name or "mit_b0"
     if modality not in MODALITIES:
         raise ValueError(f"modality must be one of {MODALITIES}, got {modality!r}")
     if backbone != "rednet" and not timm.is_model(backbone):

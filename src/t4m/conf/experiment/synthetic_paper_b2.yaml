@@ -3,7 +3,7 @@
 # on the embedded world at paper size, on one GPU:  t4m-train experiment=synthetic_paper_b2
 defaults:
   - override /data: synthetic_paper
-  - override /model/backbone: mit_b2
+  - override /model/encoder: mit_b2
   - override /model/memory: bam
   - override /trainer: gpu
   - override /model/optim: paper

@@ -6,7 +6,7 @@
 # Also runs with data=synthetic_paper (the embedded world at paper size; tested on its val crops).
 defaults:
   - override /data: mp3d
-  - override /model/backbone: mit_b2
+  - override /model/encoder: mit_b2
   - override /model/memory: bam
   - override /trainer: gpu
   - override /model/optim: paper
@@ -26,18 +26,18 @@ table4_memory:
 table4_modality:      # SMNet's RedNet is RGB-D; every Trans4Map row of Table 4 is RGB only
   rednet: rgbd
 model:
-  modality: ${oc.select:table4_modality.${model.backbone.backbone},rgb}
+  modality: ${oc.select:table4_modality.${model.encoder.backbone},rgb}
   memory:
-    name: ${oc.select:table4_memory.${model.backbone.backbone},bam}
+    name: ${oc.select:table4_memory.${model.encoder.backbone},bam}
 
 hydra:
   sweeper:
     params:
-      model/backbone: rednet,convnext_t,convnext_s,fan_t,fan_s,swin_t,swin_s,mit_b1,mit_b2,mit_b3,mit_b4
+      model/encoder: rednet,convnext_t,convnext_s,fan_t,fan_s,swin_t,swin_s,mit_b1,mit_b2,mit_b3,mit_b4
 
 table:
   title: "Table 4: comparison of different backbones (#Param and mIoU on Matterport3D)"
-  match: model.backbone.backbone
+  match: model.encoder.backbone
   columns:
     - {header: Method, field: method}
     - {header: Backbone, field: backbone}

@@ -5,7 +5,7 @@
 # debug=smoke: every row in minutes on a CPU; data=synthetic_paper: the embedded world at paper size.
 defaults:
   - override /data: mp3d
-  - override /model/backbone: mit_b4
+  - override /model/encoder: mit_b4
   - override /model/pretrain: ade20k
   - override /trainer: gpu
   - override /model/optim: paper

@@ -3,7 +3,7 @@
 # then  t4m-tables logs/tiny_memories/multiruns/<date>
 defaults:
   - override /data: synthetic_tiny
-  - override /model/backbone: mit_b0
+  - override /model/encoder: mit_b0
   - override /trainer: cpu
 
 task_name: tiny_memories

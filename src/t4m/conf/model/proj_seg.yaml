@@ -2,7 +2,7 @@
 # image (the highest point's RGB per cell, and its height above the floor), then a 2D segmentation network (any
 # backbone + a per-pixel head) trained on those images with the map loss.
 defaults:
-  - backbone: mit_b0
+  - encoder: mit_b0
   - pretrain: none
   - optim: quickstart
   - _self_

@@ -3,7 +3,7 @@
 # map by the max-height rule (fusion=winner), or by a per-cell vote of all points' labels (fusion=vote:
 # label-histogram fusion, the paper's "Semantic SLAM" row). Validation and test score the projected map.
 defaults:
-  - backbone: mit_b0
+  - encoder: mit_b0
   - pretrain: none
   - optim: quickstart
   - _self_

@@ -1,10 +1,11 @@
 # Trans4Map (one-stage, paper Fig. 2 (d)): backbone + SegFormer head -> online projection -> memory -> map decoder.
 # One of the model group's pipelines (model=trans4map|smnet|seg_proj|proj_seg|seg_gt_proj), which all keep the
-# same part slots (backbone, pretrain, optim) so that a table-wide override composes for every row.
+# same part slots (encoder, pretrain, optim) so that a table-wide override composes for every row.
 defaults:
-  - backbone: mit_b0
+  - encoder: mit_b0
   - pretrain: none   # imagenet | ade20k | sunrgbd: local weight files under paths.weights_dir (Table 6)
   - memory: bam
+  - decoder: default   # direct: nn.Conv2d's convolutions, as the published code
   # quickstart: the from-scratch laptop default; paper: the published recipe, which every paper
   # experiment (conf/experiment/table*.yaml) selects with `override /model/optim: paper`.
   - optim: quickstart

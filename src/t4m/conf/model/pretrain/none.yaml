@@ -1,3 +1,3 @@
-# @package model.backbone
-# No pre-training: the backbone starts from random weights (or from model.backbone.pretrained=PATH).
+# @package model.encoder
+# No pre-training: the backbone starts from random weights (or from model.encoder.pretrained=PATH).
 pretrained: null

@@ -3,7 +3,7 @@
 # (ImageNet pre-training).
 defaults:
   - override /model: proj_seg
-  - override /model/backbone: mit_b2
+  - override /model/encoder: mit_b2
   - override /model/pretrain: imagenet
 
 table_row: proj_seg

@@ -3,7 +3,7 @@
 # projected by the max-height rule.
 defaults:
   - override /model: seg_proj
-  - override /model/backbone: mit_b2
+  - override /model/encoder: mit_b2
   - override /model/pretrain: ade20k
 
 table_row: seg_proj

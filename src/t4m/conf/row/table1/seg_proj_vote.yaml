@@ -4,7 +4,7 @@
 # this way); the segmenter is the seg_proj row's.
 defaults:
   - override /model: seg_proj
-  - override /model/backbone: mit_b2
+  - override /model/encoder: mit_b2
   - override /model/pretrain: ade20k
 
 table_row: seg_proj_vote

@@ -3,7 +3,7 @@
 # end to end.
 defaults:
   - override /model: trans4map
-  - override /model/backbone: mit_b2
+  - override /model/encoder: mit_b2
   - override /model/pretrain: ade20k
   - override /model/memory: bam
 

@@ -2,7 +2,7 @@
 # Table 6 row 3: MiT-B2, ADE20K pre-training, 4 frames, RGB-D (paper: 40.15 mIoU).
 defaults:
   - override /model: trans4map
-  - override /model/backbone: mit_b2
+  - override /model/encoder: mit_b2
   - override /model/pretrain: ade20k
   - override /model/memory: bam
 

@@ -2,7 +2,7 @@
 # Table 6 row 1: MiT-B2, ImageNet pre-training, 4 frames, RGB (paper: 37.86 mIoU).
 defaults:
   - override /model: trans4map
-  - override /model/backbone: mit_b2
+  - override /model/encoder: mit_b2
   - override /model/pretrain: imagenet
   - override /model/memory: bam
 

@@ -2,7 +2,7 @@
 # Table 6 row 6: MiT-B3, ADE20K pre-training, 4 frames, RGB (paper: 38.78 mIoU).
 defaults:
   - override /model: trans4map
-  - override /model/backbone: mit_b3
+  - override /model/encoder: mit_b3
   - override /model/pretrain: ade20k
   - override /model/memory: bam
 

@@ -2,7 +2,7 @@
 # Table 6 row 9: MiT-B4, ADE20K pre-training, 20 frames, RGB (paper: 40.88 mIoU).
 defaults:
   - override /model: trans4map
-  - override /model/backbone: mit_b4
+  - override /model/encoder: mit_b4
   - override /model/pretrain: ade20k
   - override /model/memory: bam
 
