@@ -58,6 +58,12 @@ def _percent(value: object) -> float | None:
     return 100.0 * value
 
 
+def _record_cell(value: object, percent: bool) -> str | Cell:
+    if percent:
+        return Cell(_percent(value), None)
+    return MISSING if value is None else str(value)
+
+
 def records_table(
     rows: Sequence[Mapping[str, object]],
     columns: Sequence[str],
@@ -73,17 +79,7 @@ def records_table(
         percent: columns holding fractions, written as percent with 2 decimals (NaN -> "—") and right-aligned.
     """
     headers = headers or {}
-    cells: list[list[str | Cell]] = [
-        [
-            Cell(_percent(row.get(column)), None)
-            if column in percent
-            else MISSING
-            if row.get(column) is None
-            else str(row.get(column))
-            for column in columns
-        ]
-        for row in rows
-    ]
+    cells = [[_record_cell(row.get(column), column in percent) for column in columns] for row in rows]
     names = [headers.get(column, header(column)) for column in columns]
     return Table("", names, [column in percent for column in columns], cells)
 
