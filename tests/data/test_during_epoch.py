@@ -17,7 +17,8 @@ from torch.utils.data import TensorDataset
 from t4m.cli.train import train
 from t4m.data.datamodule import CropsDataModule
 from t4m.data.loading import CropLoader, EpochSampler, SkipUnreadable, collate_crops
-from t4m.data.smnet import CROPS_DIR, DatasetFormatError, SMNetCrops
+from t4m.data.smnet import DatasetFormatError, SMNetCrops
+from t4m.layout import CROPS_DIR
 from tests.conftest import CONFIG_DIR, TINY_SIZES
 
 

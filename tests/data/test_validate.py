@@ -11,8 +11,9 @@ import numpy as np
 import pytest
 
 from t4m.cli.data import main
+from t4m.data import validate
 from t4m.data.validate import Problem, check_dataset
-from t4m.layout import CROPS_DIR, SEMMAP_FILE, SEMMAP_INDEX_FILE
+from t4m.layout import CROP, CROPS_DIR, SEMMAP_FILE, SEMMAP_INDEX_FILE, Field, Record
 
 
 @pytest.fixture
@@ -132,7 +133,9 @@ def test_wrong_shapes(world: Path) -> None:
     _rewrite(world / SEMMAP_FILE, "observed_masks", masks[:, :50])
     problems = check_dataset(world)
     assert "'sensor_positions' has shape (4, 2), expected (T, 3)" in _messages(problems, crop)
-    assert "map sizes disagree: semantic_maps 100x100, observed_masks 50x100" in _messages(problems, SEMMAP_FILE)
+    assert "map sizes disagree: semantic_maps 100x100, observed_masks 50x100" in _messages(
+        problems, SEMMAP_FILE
+    )
 
 
 def test_every_fault_is_reported_at_once(world: Path) -> None:
@@ -173,3 +176,19 @@ def test_cli_clean_dataset_exits_0(tiny_world: Path, capsys: pytest.CaptureFixtu
 def test_cli_missing_folder(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["check", str(tmp_path / "nowhere")]) == 1
     assert "dataset folder not found" in capsys.readouterr().out
+
+
+def test_a_field_added_to_a_record_is_checked(world: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    extra = Field("confidence", ("T", "H", "W"), "float32", "", "per-pixel confidence", accepts="f")
+    monkeypatch.setattr(validate, "CROP", Record(CROP.name, CROP.path, (*CROP.fields, extra)))
+    crops = _crops(world)
+    with h5py.File(world / crops[0], "r+") as f:
+        frames, height, width = f["depth"].shape
+        f.create_dataset("confidence", data=np.zeros((frames, height, width - 1), np.int64))
+    problems = check_dataset(world)
+    size = f"{height}x{width}"
+    assert _messages(problems, crops[0]) == (
+        "'confidence' has dtype int64, expected a float type\n"
+        f"image sizes disagree: rgb {size}, depth {size}, semantic {size}, confidence {height}x{width - 1}"
+    )
+    assert _messages(problems, crops[1]) == "no 'confidence' dataset"

@@ -31,6 +31,8 @@ import torch
 from torch import Tensor
 from torch.utils.data import Dataset
 
+from t4m.layout import Sample
+
 __all__ = ["FEATURE_DTYPES", "FeatureCrops", "FeatureStore", "StoreStats", "file_digest", "state_digest"]
 
 FEATURE_DTYPES: tuple[str, ...] = ("float32", "float16")
@@ -245,7 +247,7 @@ class FeatureCrops(Dataset):
     def __len__(self) -> int:
         return len(self.crops)
 
-    def __getitem__(self, i: int) -> dict[str, Any]:
-        sample = self.crops.read(i, rgb=False)  # a fresh dict per call
+    def __getitem__(self, i: int) -> Sample:
+        sample: Sample = self.crops.read(i, rgb=False)  # a fresh dict per call
         sample["features"] = read_features(self.entries[self.crops.names[i]], sample["depth"].shape[0])
         return sample

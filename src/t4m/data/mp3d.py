@@ -44,10 +44,20 @@ from t4m.data.reference import (
     read_floor_maps,
     read_scene_splits,
 )
-from t4m.data.smnet import CROPS_DIR, DatasetFormatError, SMNetCrops
+from t4m.data.smnet import DatasetFormatError, SMNetCrops
 from t4m.files import build_once
 from t4m.geometry import project_to_map
-from t4m.layout import CROP_INFO_FILE, MAXH_PREFIX, TOURS_DIR, crop_env, floor_crop_shift, maxh_path
+from t4m.layout import (
+    CROP_INFO_FILE,
+    CROPS_DIR,
+    MAXH_PREFIX,
+    TOURS_DIR,
+    Sample,
+    crop_env,
+    floor_crop_shift,
+    maxh_path,
+)
+from t4m.layout.schema import MAXH_INDICES, MAXH_OUTLIERS
 
 __all__ = [
     "CROP_INFO_FILE",
@@ -110,8 +120,8 @@ def read_maxh_pixels(path: str | Path, frames: int | None, map_size: Sequence[in
     t = slice(0, frames)
     try:
         with h5py.File(path, "r") as f:
-            indices = torch.from_numpy(np.asarray(f["indices"][t]))
-            outliers = torch.from_numpy(np.asarray(f["masks_outliers"][t], dtype=bool))
+            indices = torch.from_numpy(np.asarray(f[MAXH_INDICES.key][t]))
+            outliers = torch.from_numpy(np.asarray(f[MAXH_OUTLIERS.key][t], dtype=bool))
     except (OSError, KeyError) as err:
         raise DatasetFormatError(f"Cannot read {path}: {err} (needs 'indices' and 'masks_outliers')") from err
     cells = int(map_size[0]) * int(map_size[1])
@@ -201,7 +211,7 @@ class Matterport3DCrops(SMNetCrops):
             )
         return floor_crop_shift(self.floors[env].world_shift, min_y, min_x, self.resolution)
 
-    def extend(self, sample: dict[str, Any], i: int) -> dict[str, Any]:
+    def extend(self, sample: Sample, i: int) -> Sample:
         if self.projection == "precomputed":
             path = maxh_path(self.root, self.split, self.names[i])
             indices = read_maxh_pixels(path, self.frames, self.map_size)
@@ -217,7 +227,7 @@ class Matterport3DCrops(SMNetCrops):
             sample["indices"] = indices
         return sample
 
-    def observed_without_mask(self, sample: dict[str, Any], path: Path) -> torch.Tensor:
+    def observed_without_mask(self, sample: Sample, path: Path) -> torch.Tensor:
         if "indices" in sample:
             return (sample["indices"] >= 0).any(dim=0).view(self.map_size)
         projection = project_to_map(

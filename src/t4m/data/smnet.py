@@ -16,7 +16,15 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset
 
-from t4m.layout import CROPS_DIR, SEMMAP_FILE, SEMMAP_INDEX_FILE, file_intrinsics, read_frames
+from t4m.layout import (
+    SEMMAP_FILE,
+    SEMMAP_INDEX_FILE,
+    Sample,
+    crop_path,
+    file_intrinsics,
+    read_frames,
+)
+from t4m.layout.schema import MAP_WORLD_SHIFT, OBSERVED_MASKS, SEMANTIC_MAPS
 
 
 class DatasetFormatError(ValueError):
@@ -56,12 +64,12 @@ class SMNetCrops(Dataset):
     Subclasses add keys with :meth:`extend` and supply ``observed`` for ground-truth files without
     ``observed_masks`` with :meth:`observed_without_mask`.
 
-    A sample is a dict with ``rgb`` (T, 3, H, W) uint8, ``depth`` (T, H, W) float32 metres (0 = no depth),
-    ``pose`` (T, 4, 4) float32 camera-to-world (OpenCV camera), ``intrinsics`` (3, 3) float32,
-    ``world_shift`` (3,) float32 metres, ``semmap`` (Hm, Wm) int64, ``observed`` (Hm, Wm) bool and ``name``;
-    crops that store per-pixel labels (the procedural world, the Matterport3D-like fixture, renders of meshes)
-    add ``semantic`` (T, H, W) uint8 with ``pixel_labels``: the frames' ground truth, which the egocentric
-    pipelines train on.
+    A sample is a :class:`t4m.layout.Sample`: ``rgb`` (T, 3, H, W) uint8, ``depth`` (T, H, W) float32
+    metres (0 = no depth), ``pose`` (T, 4, 4) float32 camera-to-world (OpenCV camera), ``intrinsics`` (3, 3)
+    float32, ``world_shift`` (3,) float32 metres, ``semmap`` (Hm, Wm) int64, ``observed`` (Hm, Wm) bool and
+    ``name``; crops that store per-pixel labels (the procedural world, the Matterport3D-like fixture, renders
+    of meshes) add ``semantic`` (T, H, W) uint8 with ``pixel_labels``: the frames' ground truth, which the
+    egocentric pipelines train on.
     """
 
     def __init__(
@@ -98,8 +106,8 @@ class SMNetCrops(Dataset):
         """Yield ``(semmap (Hm, Wm) int64, observed (Hm, Wm) bool)`` of every crop; frames are read only when
         the ground-truth file has no ``observed_masks``."""
         with h5py.File(self.root / SEMMAP_FILE, "r") as f:
-            maps = f["semantic_maps"]
-            masks = f.get("observed_masks")
+            maps = f[SEMANTIC_MAPS.key]
+            masks = f.get(OBSERVED_MASKS.key)
             for i, row in enumerate(self.rows):
                 observed = (
                     torch.from_numpy(np.asarray(masks[row], dtype=bool))
@@ -109,12 +117,13 @@ class SMNetCrops(Dataset):
                 yield torch.from_numpy(np.asarray(maps[row], dtype=np.int64)), observed
 
     def crop_path(self, name: str) -> Path:
-        return self.root / CROPS_DIR / f"{name}.h5"
+        """``{root}/smnet_training_data/{name}.h5``."""
+        return crop_path(self.root, name)
 
-    def __getitem__(self, i: int) -> dict[str, torch.Tensor | str]:
+    def __getitem__(self, i: int) -> Sample:
         return self.read(i)
 
-    def read(self, i: int, rgb: bool = True) -> dict[str, torch.Tensor | str]:
+    def read(self, i: int, rgb: bool = True) -> Sample:
         """Sample ``i``; ``rgb=False`` leaves the images unread (and out of the sample)."""
         name = self.names[i]
         path = _require(self.crop_path(name), "crop file")
@@ -123,10 +132,11 @@ class SMNetCrops(Dataset):
             with h5py.File(path, "r") as f:
                 frames = read_frames(f, t, rgb=rgb, labels=self.pixel_labels)
                 intrinsics = file_intrinsics(f, *frames["depth"].shape[-2:])
-                shift = np.asarray(f["map_world_shift"], dtype=np.float32) if "map_world_shift" in f else None
+                stored_shift = f.get(MAP_WORLD_SHIFT.key)
+                shift = np.asarray(stored_shift, dtype=np.float32) if stored_shift is not None else None
             with h5py.File(self.root / SEMMAP_FILE, "r") as f:
-                semmap = np.asarray(f["semantic_maps"][self.rows[i]], dtype=np.int64)
-                masks = f.get("observed_masks")
+                semmap = np.asarray(f[SEMANTIC_MAPS.key][self.rows[i]], dtype=np.int64)
+                masks = f.get(OBSERVED_MASKS.key)
                 observed = np.asarray(masks[self.rows[i]], dtype=bool) if masks is not None else None
         except (OSError, KeyError, ValueError) as err:
             raise DatasetFormatError(f"Cannot read {path}: {err}") from err
@@ -144,24 +154,24 @@ class SMNetCrops(Dataset):
                 "SMNet crops take it from info_training_data_crops.json and semmap_GT_info.json: read them "
                 "with data=mp3d (t4m.data.mp3d.Matterport3DDataModule)."
             )
-        sample: dict[str, torch.Tensor | str] = {
+        sample = Sample(
             **frames,
-            "intrinsics": intrinsics,
-            "world_shift": world_shift,
-            "semmap": torch.from_numpy(semmap),
-            "observed": torch.from_numpy(observed if observed is not None else np.zeros(0, dtype=bool)),
-            "name": name,
-        }
+            intrinsics=intrinsics,
+            world_shift=world_shift,
+            semmap=torch.from_numpy(semmap),
+            observed=torch.from_numpy(observed if observed is not None else np.zeros(0, dtype=bool)),
+            name=name,
+        )
         sample = self.extend(sample, i)
         if observed is None:
             sample["observed"] = self.observed_without_mask(sample, path)
         return sample
 
-    def extend(self, sample: dict[str, torch.Tensor | str], i: int) -> dict[str, torch.Tensor | str]:
+    def extend(self, sample: Sample, i: int) -> Sample:
         """Hook for subclasses: add keys to sample ``i`` (here: unchanged)."""
         return sample
 
-    def observed_without_mask(self, sample: dict[str, torch.Tensor | str], path: Path) -> torch.Tensor:
+    def observed_without_mask(self, sample: Sample, path: Path) -> torch.Tensor:
         """``observed`` (Hm, Wm) bool of a crop whose ground-truth row has no stored mask."""
         raise DatasetFormatError(
             f"{self.root / SEMMAP_FILE} has no 'observed_masks' (needed for crop {path.name}); write the "

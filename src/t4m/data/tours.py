@@ -2,12 +2,13 @@
 
 Layout under the dataset folder (docs/data.md):
 
-- ``tours/{env}.h5``: the scene's whole test tour with the per-frame datasets of a crop file: ``rgb``
-  (N, H, W, 3) uint8, ``depth`` (N, H, W) float32 in [0, 1] (x 10 m, 0 = none), ``sensor_positions``
-  (N, 3) metres, ``sensor_rotations`` (N, 4) Habitat quaternions x, y, z, w; optional ``intrinsics``
-  (3, 3) pixels (default: SMNet's preset for H x W) and ``semantic`` (N, H, W) per-pixel labels (needed by
-  the Seg. GT -> Proj. pipeline only). t4m's addition: the published pipeline renders tours
-  live with Habitat, so they are written once to disk (``t4m-data synth-mp3d`` for the synthetic stand-in).
+- ``tours/{env}.h5``: the scene's whole test tour (:data:`t4m.layout.TOUR`) with the per-frame datasets of a
+  crop file over its ``T`` frames: ``rgb`` (T, H, W, 3) uint8, ``depth`` (T, H, W) float32 in [0, 1]
+  (x 10 m, 0 = none), ``sensor_positions`` (T, 3) metres, ``sensor_rotations`` (T, 4) Habitat quaternions
+  x, y, z, w; optional ``intrinsics`` (3, 3) pixels (default: SMNet's preset for H x W) and ``semantic``
+  (T, H, W) per-pixel labels (needed by the Seg. GT -> Proj. pipeline only). t4m's addition: the published
+  pipeline renders tours live with Habitat, so they are written once to disk (``t4m-data synth-mp3d`` for
+  the synthetic stand-in).
 - ``semmap/{env}.h5``: ``map_semantic`` (H, W) whole-floor labels (SMNet's data release).
 - ``observed_masks/{env}.h5``: ``observed_map`` (H, W) bool (SMNet's data release).
 - ``semmap_GT_info.json``: floor map size ``dim`` = [W, _, H] cells and ``map_world_shift`` metres; the
@@ -32,7 +33,17 @@ from torch import Tensor
 
 from t4m.data.reference import FLOOR_INFO_FILE, FloorMap, read_floor_maps
 from t4m.data.smnet import DatasetFormatError
-from t4m.layout import FLOOR_SEMMAP_DIR, OBSERVED_DIR, TOURS_DIR, file_intrinsics, read_frames, scene_file
+from t4m.layout import (
+    FLOOR_SEMMAP_DIR,
+    OBSERVED_DIR,
+    TOUR,
+    TOURS_DIR,
+    Frames,
+    file_intrinsics,
+    read_frames,
+    scene_file,
+)
+from t4m.layout.schema import MAP_SEMANTIC, OBSERVED_MAP, RGB
 
 __all__ = ["FloorTour", "TourChunks", "WholeFloorTours", "tour_files"]
 
@@ -77,13 +88,13 @@ def _read_map(path: Path, key: str, dtype: type) -> np.ndarray:
         raise DatasetFormatError(f"Cannot read '{key}' of {path}: {err}") from err
 
 
-class TourChunks(Sequence[dict[str, Tensor]]):
+class TourChunks(Sequence[Frames]):
     """Lazy chunks of a tour file: ``[k]`` reads frames ``k * size .. (k + 1) * size - 1`` from disk.
 
-    Each chunk is a dict with a batch dimension of 1: ``rgb`` (1, t, 3, H, W) uint8, ``depth`` (1, t, H, W)
-    float32 metres (0 = no depth), ``pose`` (1, t, 4, 4) float32 OpenCV camera-to-world, and ``semantic``
-    (1, t, H, W) int64 per-pixel labels where the tour file stores them; t = ``size`` except for a shorter
-    last chunk. The file is opened per read and closed again.
+    Each chunk is a :class:`t4m.layout.Frames` with a batch dimension of 1: ``rgb`` (1, t, 3, H, W) uint8,
+    ``depth`` (1, t, H, W) float32 metres (0 = no depth), ``pose`` (1, t, 4, 4) float32 OpenCV
+    camera-to-world, and ``semantic`` (1, t, H, W) per-pixel labels as stored where the tour file has them;
+    t = ``size`` except for a shorter last chunk. The file is opened per read and closed again.
     """
 
     def __init__(self, path: str | Path, num_frames: int, size: int) -> None:
@@ -96,7 +107,7 @@ class TourChunks(Sequence[dict[str, Tensor]]):
     def __len__(self) -> int:
         return math.ceil(self.num_frames / self.size)
 
-    def __getitem__(self, k: int) -> dict[str, Tensor]:  # type: ignore[override]
+    def __getitem__(self, k: int) -> Frames:  # type: ignore[override]
         if isinstance(k, slice):
             raise TypeError("TourChunks takes one chunk index at a time, not a slice.")
         count = len(self)
@@ -111,7 +122,7 @@ class TourChunks(Sequence[dict[str, Tensor]]):
             raise DatasetFormatError(
                 f"Cannot read frames {frames.start}..{frames.stop - 1} of {self.path}: {err}"
             ) from err
-        return {key: value[None] for key, value in chunk.items()}
+        return Frames(**{key: value[None] for key, value in chunk.items()})
 
 
 class FloorTour:
@@ -139,17 +150,15 @@ class FloorTour:
         tour = files["tour"]
         try:
             with h5py.File(tour, "r") as f:
-                missing = [k for k in ("rgb", "depth", "sensor_positions", "sensor_rotations") if k not in f]
+                missing = [k for k in TOUR.required if k not in f]
                 if missing:
                     raise DatasetFormatError(
                         f"{tour} lacks the per-frame datasets {missing} of a tour file; it holds {sorted(f)}."
                     )
-                shapes = {
-                    k: tuple(f[k].shape) for k in ("rgb", "depth", "sensor_positions", "sensor_rotations")
-                }
+                shapes = {k: tuple(f[k].shape) for k in TOUR.required}
                 self._check_frames(shapes)
-                self.num_frames = shapes["rgb"][0]
-                self.image_size = shapes["rgb"][1:3]
+                self.num_frames = shapes[RGB.key][0]
+                self.image_size = shapes[RGB.key][1:3]
                 self.intrinsics = file_intrinsics(f, *self.image_size)
         except OSError as err:
             raise DatasetFormatError(f"Cannot read {tour}: {err}") from err
@@ -157,7 +166,7 @@ class FloorTour:
             raise DatasetFormatError(
                 f"{tour}: 'intrinsics' must be (3, 3), got {tuple(self.intrinsics.shape)}."
             )
-        for name, key in (("semmap", "map_semantic"), ("observed", "observed_map")):
+        for name, key in (("semmap", MAP_SEMANTIC.key), ("observed", OBSERVED_MAP.key)):
             shape = _dataset_shape(files[name], key, _PRODUCERS[name])
             if shape != self.map_size:
                 raise DatasetFormatError(
@@ -167,17 +176,25 @@ class FloorTour:
                 )
 
     def _check_frames(self, shapes: dict[str, tuple[int, ...]]) -> None:
+        """The required datasets' shapes fit the declared :data:`~t4m.layout.TOUR` record and share the
+        frame count ``T`` and image size ``H x W`` of ``rgb``."""
         tour = self.files["tour"]
-        rgb, depth = shapes["rgb"], shapes["depth"]
-        if len(rgb) != 4 or rgb[3] != 3:
-            raise DatasetFormatError(f"{tour}: 'rgb' must be (N, H, W, 3) uint8, got {rgb}.")
-        if rgb[0] == 0:
+        first = TOUR[RGB.key]
+        if not first.fits_shape(shapes[RGB.key]):
+            raise DatasetFormatError(
+                f"{tour}: 'rgb' must be {first.shape_text} uint8, got {shapes[RGB.key]}."
+            )
+        sizes = first.sizes(shapes[RGB.key])
+        if sizes["T"] == 0:
             raise DatasetFormatError(f"{tour} holds no frames.")
-        if depth != rgb[:3]:
-            raise DatasetFormatError(f"{tour}: 'depth' is {depth} but 'rgb' is {rgb}; expected (N, H, W).")
-        for key, width in (("sensor_positions", 3), ("sensor_rotations", 4)):
-            if shapes[key] != (rgb[0], width):
-                raise DatasetFormatError(f"{tour}: '{key}' is {shapes[key]}, expected ({rgb[0]}, {width}).")
+        for key in TOUR.required:
+            field = TOUR[key]
+            expected = tuple(sizes.get(d, d) if isinstance(d, str) else d for d in field.shape)
+            if shapes[key] != expected:
+                raise DatasetFormatError(
+                    f"{tour}: '{key}' is {shapes[key]}, expected {field.shape_text} = {expected} with 'rgb' "
+                    f"{shapes[RGB.key]}."
+                )
 
     def chunks(self, size: int | None = None) -> TourChunks:
         """The tour as a lazy sequence of chunks of ``size`` frames (default ``chunk_frames``)."""
@@ -186,12 +203,12 @@ class FloorTour:
     @cached_property
     def semmap(self) -> Tensor:
         """(H, W) int64 whole-floor ground-truth labels."""
-        return torch.from_numpy(_read_map(self.files["semmap"], "map_semantic", np.int64))
+        return torch.from_numpy(_read_map(self.files["semmap"], MAP_SEMANTIC.key, np.int64))
 
     @cached_property
     def observed(self) -> Tensor:
         """(H, W) bool, the floor cells the ground truth counts as observed."""
-        return torch.from_numpy(_read_map(self.files["observed"], "observed_map", bool))
+        return torch.from_numpy(_read_map(self.files["observed"], OBSERVED_MAP.key, bool))
 
     def __repr__(self) -> str:
         return (

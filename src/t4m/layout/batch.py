@@ -42,7 +42,7 @@ class _Crop(Frames):
     indices: NotRequired[
         Annotated[
             Tensor,
-            _spec(("T", "Hm*Wm"), "int64", "pixel", "precomputed projection: flat pixel per cell, -1 none"),
+            _spec(("T", "Hm * Wm"), "int64", "pixel", "precomputed projection: flat pixel per cell, -1 none"),
         ]
     ]
     features: NotRequired[

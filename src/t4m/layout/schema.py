@@ -125,7 +125,7 @@ class Field:
         return dtype.kind in self.accepts if self.accepts else dtype == np.dtype(self.dtype)
 
     def sizes(self, shape: tuple[int, ...]) -> dict[str, int]:
-        """``{symbol: size}`` of a shape that :meth:`fits_shape` (compound symbols, ``Hm*Wm``, left out)."""
+        """``{symbol: size}`` of a shape that :meth:`fits_shape` (compound ones, ``Hm * Wm``, left out)."""
         return {s: n for s, n in zip(self.shape, shape, strict=True) if isinstance(s, str) and s.isalnum()}
 
     def stored(self, array: object) -> np.ndarray:
@@ -248,7 +248,7 @@ MASKS_OUTLIERS = Field(
 
 MAXH_INDICES = Field(
     "indices",
-    ("T", "Hm*Wm"),
+    ("T", "Hm * Wm"),
     "int32",
     "rank",
     "per frame and crop cell, the max-height winner's rank among the frame's inlier pixels, -1 none",
