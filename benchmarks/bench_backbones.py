@@ -4,7 +4,7 @@
     python benchmarks/bench_backbones.py --quick              # 1 frame of 120x160, 1 timed run (CPU smoke)
     python benchmarks/bench_backbones.py --backbones mit_b2,swin_t --batch 8 --modality rgbd
 
-Backbones are the config names of ``conf/model/backbone`` (the encoders training builds, random weights).
+Backbones are the options of ``conf/model/encoder`` (the encoders training builds, random weights).
 Runs on CUDA when available (peak memory from ``torch.cuda.max_memory_allocated``), else on the CPU (peak
 memory: the growth of the process's maximum resident set size during the timed runs, a rough figure).
 Forward passes run under ``torch.inference_mode``. Prints a Markdown table, then one JSON line
@@ -28,7 +28,7 @@ from _record import add_record_options, emit  # benchmarks/_record.py, beside th
 import t4m  # noqa: F401  (registers t4m's backbones with timm)
 from t4m.cli.config import model_option
 
-CONF = Path(__file__).resolve().parents[1] / "conf" / "model" / "backbone"
+CONF = Path(__file__).resolve().parents[1] / "conf" / "model" / "encoder"
 DEFAULT_BACKBONES = (
     "rednet,convnext_t,convnext_s,fan_t,fan_s,swin_t,swin_s,mit_b0,mit_b1,mit_b2,mit_b3,mit_b4,mit_b5"
 )
@@ -36,7 +36,7 @@ DEFAULT_BACKBONES = (
 
 def build(name: str, modality: str | None, device: torch.device) -> torch.nn.Module:
     default = "rgbd" if name == "rednet" else "rgb"
-    cfg = model_option("backbone", name, modality if modality and name != "rednet" else default)
+    cfg = model_option("encoder", name, modality if modality and name != "rednet" else default)
     return hydra.utils.instantiate(cfg).to(device).eval()
 
 
@@ -101,9 +101,8 @@ def main(argv: list[str] | None = None) -> None:
     names = [n.strip() for n in args.backbones.split(",") if n.strip()]
     unknown = [n for n in names if not (CONF / f"{n}.yaml").is_file()]
     if unknown:
-        parser.error(
-            f"unknown backbone configs {unknown}; choose from {sorted(p.stem for p in CONF.glob('*.yaml'))}"
-        )
+        options = sorted(p.stem for p in CONF.glob("[!_]*.yaml"))
+        parser.error(f"unknown encoder configs {unknown}; choose from {options}")
     results = {}
     print(f"device {device}, batch {args.batch} x {args.height}x{args.width}, {args.runs} timed runs")
     print("| backbone | modality | params (M) | forward (ms) | ms/frame | peak (MiB) | output |")

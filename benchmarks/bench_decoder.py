@@ -5,9 +5,9 @@ Defaults: the paper's memory (B = 1, 256 channels, 250 x 250 cells); ``--batch 2
 default's. Modes, which take turns in one process (``--repeats`` rounds, each mode's median reported; freed
 host memory kept for reuse in every mode, :mod:`t4m.host_memory`, so that the comparison is like for like):
 
-- ``direct``: ``MapDecoder(conv_algorithm="direct")``, the published decoder;
-- ``auto``: ``MapDecoder()``, t4m's: the 7 x 7 convolution by FFT in float32 on the CPU, the direct
-  convolution under autocast and elsewhere (the JSON line says where it ran the FFT);
+- ``direct``: ``MapDecoder(conv_algorithm="direct")``, the published decoder (``model/decoder=direct``);
+- ``auto``: ``MapDecoder()``, t4m's (``model/decoder=default``): the 7 x 7 convolution by FFT in float32 on
+  the CPU, the direct convolution under autocast and elsewhere (the JSON line says where it ran the FFT);
 
 in float32 and, where the device has native bf16 (``--bf16`` forces it, ``--no-bf16`` skips it), under bf16
 autocast as ``trainer.precision=bf16-mixed`` runs them. Same weights and inputs in every mode.

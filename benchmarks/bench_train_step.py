@@ -8,14 +8,14 @@ Defaults are the paper's setting: MiT-B2 + BAM, 1 crop of 20 frames at 480x640 i
   which skip the published token transposes, and the published SegFormer head,
   :meth:`~t4m.models.heads.SegFormerHead.forward_published`), the published memory update
   (:mod:`t4m.models.memory.published`: upsampling to image size, inlier gather, GRUCell on the observed
-  rows), the decoder (``nn.Conv2d``'s direct convolutions), the loss on the observed cells, backward and
-  AdamW;
+  rows), the decoder (``nn.Conv2d``'s direct convolutions, ``model/decoder=direct``), the loss on the observed
+  cells, backward and AdamW;
 - ``t4m``: ``Trans4Map.forward`` as ``t4m-train`` runs it (the projection of depth to the map is part of the
   step; the decoder's 7 x 7 convolution by tiled FFT on the CPU in float32, :mod:`t4m.models.fft_conv`), the
   same loss, backward and t4m's optimiser (``conf/model/optim/paper.yaml``: the same AdamW with
   the fused kernel);
 - ``t4m_compiled`` (with ``--compile``): ``t4m`` with the encoder compiled by ``torch.compile``, as
-  ``model.backbone.torch_compile=true`` builds it (the memory's recurrence stays eager:
+  ``model.encoder.torch_compile=true`` builds it (the memory's recurrence stays eager:
   ``conf/trainer/gpu.yaml``); ``first_step_seconds`` in the JSON line gives each mode's first warm-up step,
   which for this mode includes compiling the encoder's forward and backward;
 
