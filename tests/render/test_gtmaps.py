@@ -9,6 +9,7 @@ from pathlib import Path
 
 import h5py
 import numpy as np
+import pytest
 import torch
 from rich.console import Console
 
@@ -54,7 +55,9 @@ def smnet_rasterise(
     y += 1.0
     index = (width * z + x).long()
     heights = torch.zeros(cells).scatter_reduce(0, index, y, "amax")
-    order = np.lexsort((y.numpy(), index.numpy()))  # by cell, then height: each cell's highest point last
+    # by cell, then height, then position: each cell's highest point last, the last of equally high ones
+    # (SMNet's scatter_max keeps the last index of a tie)
+    order = np.lexsort((y.numpy(), index.numpy()))
     last = order[np.r_[np.diff(index.numpy()[order]) != 0, True]]
     semantic[index.numpy()[last]], instance[index.numpy()[last]] = sem[last], obj[last]
     mask = np.zeros(cells, bool)
@@ -70,17 +73,22 @@ def smnet_rasterise(
 
 
 def _reference(mesh: SemanticMesh, labels: np.ndarray, shift: list[float], size: tuple[int, int]) -> tuple:
-    """SMNet's rasteriser on the object point cloud of the mesh's labelled faces (t4m's point sampling)."""
+    """SMNet's rasteriser on the object point cloud of the mesh's labelled faces, in SMNet's order (face by
+    face: its corners, then its grid; t4m's point sampling)."""
     face_label = np.array([labels[o] if 0 <= o < len(labels) else 0 for o in mesh.face_object], np.int64)
     chosen = np.flatnonzero(face_label > 0)
     points, owner = sample_faces(mesh.vertices, mesh.faces[chosen])
+    order = np.argsort(owner, kind="stable")
+    points, owner = points[order], owner[order]
     return smnet_rasterise(
         points, face_label[chosen][owner], mesh.face_object[chosen][owner], shift, size[1], size[0]
     )
 
 
-def _assert_as_smnet(mesh: SemanticMesh, labels: np.ndarray, shift: list[float], size: tuple[int, int]):
-    gt = gt_maps(mesh, labels, shift, size)
+def _assert_as_smnet(
+    mesh: SemanticMesh, labels: np.ndarray, shift: list[float], size: tuple[int, int], chunk: int = 1 << 22
+):
+    gt = gt_maps(mesh, labels, shift, size, points_per_chunk=chunk)
     semantic, instance, heights, mask, y_min = _reference(mesh, labels, shift, size)
     np.testing.assert_array_equal(gt.semantic, semantic)
     np.testing.assert_array_equal(gt.instance, instance)
@@ -122,10 +130,11 @@ RAISED = _boxes(
         ([-3.0, 3.8, 1.61], [-2.69, 3.84, 2.01]),  # a table top above it, overlapping in plan: it wins
         ([-5.0, 2.0, 1.5], [-4.5, 2.5, 1.7]),  # labelled but off the map: not in y_min
         ([-3.4, 1.0, 1.5], [-3.2, 1.2, 1.7]),  # below, on the map, but void
+        ([-2.9, 3.3, 1.41], [-2.6, 3.5, 1.7]),  # top level with the block's, overlapping it: ties
     ],
     [[[-3.9, 2.5, 1.6], [-3.3, 3.05, 1.6], [-3.3, 3.05, 1.8]]],  # a ramp from off the map onto it
 )
-RAISED_LABELS = np.array([3, 5, 2, 0, 7])
+RAISED_LABELS = np.array([3, 5, 2, 0, 4, 7])
 
 
 def test_floor_info_follows_houses_dim() -> None:
@@ -135,14 +144,17 @@ def test_floor_info_follows_houses_dim() -> None:
     assert "y_min_value" not in info  # it comes from the points
 
 
-def test_a_raised_floor_with_overlaps_and_half_cell_edges_is_smnets() -> None:
-    gt = _assert_as_smnet(RAISED, RAISED_LABELS, SHIFT, SIZE)
+@pytest.mark.parametrize("chunk", [1 << 22, 3000])
+def test_a_raised_floor_with_overlaps_and_half_cell_edges_is_smnets(chunk: int) -> None:
+    gt = _assert_as_smnet(RAISED, RAISED_LABELS, SHIFT, SIZE, chunk)
     assert (
         2.5 < gt.y_min < 3.05
     )  # the ramp's lowest point on the map, not the box bottom, the void or off-map
     top = gt.instance == 1
     assert top.any() and np.allclose(gt.heights[top], 3.84 - gt.y_min + 1.0)  # the higher object wins
     assert (gt.semantic[top] == 5).all() and ((gt.instance == 0) & gt.mask).any()
+    tie = (gt.heights == gt.heights[gt.instance == 4].max()) & gt.mask  # the level tops of objects 0 and 4
+    assert (gt.instance[tie] == 4).any() and (gt.instance[tie] == 0).any()
     assert (gt.heights[~gt.mask] == 0).all() and (gt.heights[gt.mask] >= 1.0).all()
     points, _ = sample_faces(RAISED.vertices, RAISED.faces[RAISED.face_object == 0])
     wide = np.round((points[:, 0].astype(np.float64) - SHIFT[0]) / RES)  # float64 arithmetic ...
@@ -152,9 +164,9 @@ def test_a_raised_floor_with_overlaps_and_half_cell_edges_is_smnets() -> None:
 
 
 def test_a_floor_without_labelled_objects() -> None:
-    gt = _assert_as_smnet(RAISED, np.zeros(5, np.int64), SHIFT, SIZE)
+    gt = _assert_as_smnet(RAISED, np.zeros(6, np.int64), SHIFT, SIZE)
     assert gt.y_min == 0.0 and not gt.mask.any() and not gt.heights.any() and (gt.instance == -1).all()
-    off_map = gt_maps(RAISED, np.array([0, 0, 2, 0, 0]), SHIFT, SIZE)  # labelled points, none on the map
+    off_map = gt_maps(RAISED, np.array([0, 0, 2, 0, 0, 0]), SHIFT, SIZE)  # labelled points, none on the map
     assert off_map.y_min == 0.0 and not off_map.mask.any()
 
 

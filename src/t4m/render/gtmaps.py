@@ -9,9 +9,10 @@
   ``round(x / res)`` in float32 (half to even), so points on a half-cell boundary fall as in SMNet's files.
   Points outside the map are dropped; ``y_min_value`` is the lowest y of the points left (0 when none).
 - The highest point of a cell gives its label (``map_semantic``), object id (``map_instance``, -1 none)
-  and height ``y - y_min_value + 1`` (``map_heights``, 0 where none); ``mask`` = some point fell in the
-  cell. Empty cells are found with :meth:`torch.Tensor.scatter_reduce` (``amax``), which needs no "argmax
-  of an empty cell" convention (the trap of SMNet's issue #11).
+  and height ``y - y_min_value + 1`` (``map_heights``, 0 where none); among points equally high, the one
+  of the face latest in the mesh wins (the last in SMNet's point cloud, as its ``scatter_max`` keeps);
+  ``mask`` = some point fell in the cell. Empty cells are found with :meth:`torch.Tensor.scatter_reduce`
+  (``amax``), which needs no "argmax of an empty cell" convention (the trap of SMNet's issue #11).
 """
 
 from __future__ import annotations
@@ -196,17 +197,15 @@ def gt_maps(
         inside, cell, y = point_cells(points, world_shift, map_size, resolution)
         if len(y) == 0:
             continue
-        owner = block[owner[inside.numpy()]]
+        face = torch.from_numpy(block[owner[inside.numpy()]])
         y_min = torch.minimum(y_min, y.min())
         chunk_best = torch.full((cells,), float("-inf"), dtype=torch.float32).scatter_reduce(
             0, cell, y, "amax"
         )
         top = y == chunk_best[cell]
-        winner = torch.full((cells,), -1, dtype=torch.long).scatter_reduce(
-            0, cell[top], torch.nonzero(top)[:, 0], "amax"
-        )
-        better = (winner >= 0) & (chunk_best > best)
-        pick = torch.from_numpy(owner)[winner[better]]
+        winner = torch.full((cells,), -1, dtype=torch.long).scatter_reduce(0, cell[top], face[top], "amax")
+        better = (winner >= 0) & (chunk_best >= best)  # later chunks hold later faces: they win ties
+        pick = winner[better]
         best[better] = chunk_best[better]
         best_label[better] = torch.from_numpy(face_label)[pick]
         best_object[better] = torch.from_numpy(objects)[pick]
