@@ -24,6 +24,7 @@ import torch
 from torch import Tensor, nn
 
 from t4m.geometry import check_shape
+from t4m.layout import Batch
 
 __all__ = ["DEFAULT_AUGMENT", "PhotometricAugment", "augment_batch", "build_augment"]
 
@@ -120,8 +121,8 @@ def build_augment(config: Mapping[str, Any] | None) -> PhotometricAugment | None
 
 
 @torch.no_grad()
-def augment_batch(augment: PhotometricAugment | None, batch: dict[str, Any]) -> dict[str, Any]:
+def augment_batch(augment: PhotometricAugment | None, batch: Batch) -> Batch:
     """``batch`` with its ``rgb`` augmented (a new dict; the other entries are shared)."""
     if augment is None:
         return batch
-    return {**batch, "rgb": augment(batch["rgb"])}
+    return Batch(**{**batch, "rgb": augment(batch["rgb"])})

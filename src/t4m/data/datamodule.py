@@ -12,13 +12,20 @@ import lightning as L
 
 from t4m.data.augment import augment_batch, build_augment
 from t4m.data.features import FeatureCrops
-from t4m.data.loading import CropLoader, EpochSampler, ShardSampler, SkipUnreadable, run_seed
+from t4m.data.loading import CropLoader, EmptyBatch, EpochSampler, ShardSampler, SkipUnreadable, run_seed
 from t4m.data.smnet import DatasetFormatError, SMNetCrops
 from t4m.data.validate import check_dataset
 from t4m.files import build_once
-from t4m.layout import CROPS_DIR, FLOOR_SEMMAP_DIR, MAXH_PREFIX, OBSERVED_DIR, TOURS_DIR
+from t4m.layout import (
+    CROP_SPLITS_FILE,
+    CROPS_DIR,
+    FLOOR_SEMMAP_DIR,
+    MAXH_PREFIX,
+    OBSERVED_DIR,
+    TOURS_DIR,
+    Batch,
+)
 
-SPLITS_FILE = "splits.json"
 WHOLE_FLOOR_DIRS = (f"{TOURS_DIR}/", f"{FLOOR_SEMMAP_DIR}/", f"{OBSERVED_DIR}/")
 
 
@@ -68,10 +75,10 @@ class CropsDataModule(L.LightningDataModule):
         self.stored_features: dict[str, dict[str, Path]] = {}
 
     def split_names(self) -> dict[str, list[str]]:
-        path = self.root / SPLITS_FILE
+        path = self.root / CROP_SPLITS_FILE
         if not path.exists():
             raise FileNotFoundError(
-                f"Split list not found: {path}. Each dataset folder needs a {SPLITS_FILE}."
+                f"Split list not found: {path}. Each dataset folder needs a {CROP_SPLITS_FILE}."
             )
         with path.open() as f:
             return json.load(f)
@@ -80,7 +87,7 @@ class CropsDataModule(L.LightningDataModule):
         """Names of the crops of ``split``, from ``splits.json`` (subclasses find them otherwise)."""
         splits = self.split_names()
         if split not in splits:
-            raise KeyError(f"Split '{split}' not in {self.root / SPLITS_FILE}; it has {sorted(splits)}.")
+            raise KeyError(f"Split '{split}' not in {self.root / CROP_SPLITS_FILE}; it has {sorted(splits)}.")
         return list(splits[split])
 
     def make_dataset(self, split: str, names: list[str]) -> SMNetCrops:
@@ -181,7 +188,9 @@ class CropsDataModule(L.LightningDataModule):
     def test_dataloader(self) -> CropLoader:
         return self.loader("test", shuffle=False)
 
-    def on_after_batch_transfer(self, batch: dict[str, Any], dataloader_idx: int) -> dict[str, Any]:
+    def on_after_batch_transfer(
+        self, batch: Batch | EmptyBatch | None, dataloader_idx: int
+    ) -> Batch | EmptyBatch | None:
         """Photometric augmentation of training batches, on the device they were moved to."""
         trainer = self.trainer
         # batches of stored features (the two-stage pipeline) have no rgb left to augment; a batch whose

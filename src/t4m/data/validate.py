@@ -36,6 +36,7 @@ from t4m.layout import (
     CROP,
     CROP_INFO_FILE,
     CROP_MAPS,
+    CROP_SPLITS_FILE,
     CROPS_DIR,
     FLOOR,
     FLOOR_INFO_FILE,
@@ -57,7 +58,6 @@ from t4m.layout.schema import MAP_WORLD_SHIFT, MAXH_INDICES, SEMANTIC_MAPS
 
 __all__ = ["Problem", "check_dataset", "summarise"]
 
-SPLITS_FILE = "splits.json"
 MAX_LISTED = 5
 """Frames or rows named in one message; the rest are counted."""
 
@@ -317,7 +317,7 @@ def _check_semmap(checker: _Checker, names: list[str] | None) -> tuple[int, int]
 
 def _check_splits(checker: _Checker, index: set[str] | None) -> dict[str, list[str]]:
     """Check ``splits.json`` (t4m's split lists, optional); return {crop name: [splits]}."""
-    path = checker.root / SPLITS_FILE
+    path = checker.root / CROP_SPLITS_FILE
     splits = checker.read_json(path, required=False)
     listed: dict[str, list[str]] = {}
     if splits is None:
@@ -505,7 +505,7 @@ def check_dataset(root: str | Path) -> list[Problem]:
         if index is not None and name in index:
             sources.append(f"{SEMMAP_INDEX_FILE} (row {index[name]})")
         if name in listed:
-            sources.append(f"{SPLITS_FILE} ({', '.join(listed[name])})")
+            sources.append(f"{CROP_SPLITS_FILE} ({', '.join(listed[name])})")
         checker.add(crops_dir / f"{name}.h5", f"missing: listed in {' and '.join(sources)}")
     for name, path in sorted(present.items()):
         if index is not None and name not in index:

@@ -30,6 +30,7 @@ from t4m.layout.frames import (
 )
 from t4m.layout.names import (
     CROP_INFO_FILE,
+    CROP_SPLITS_FILE,
     CROPS_DIR,
     FLOOR_INFO_FILE,
     FLOOR_SEMMAP_DIR,
@@ -61,6 +62,7 @@ __all__ = [
     "CROPS_DIR",
     "CROP_INFO_FILE",
     "CROP_MAPS",
+    "CROP_SPLITS_FILE",
     "FLOOR",
     "FLOOR_INFO_FILE",
     "FLOOR_OBSERVED",

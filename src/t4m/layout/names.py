@@ -15,6 +15,7 @@ import torch
 __all__ = [
     "CROPS_DIR",
     "CROP_INFO_FILE",
+    "CROP_SPLITS_FILE",
     "FLOOR_INFO_FILE",
     "FLOOR_SEMMAP_DIR",
     "MAXH_PREFIX",
@@ -50,6 +51,8 @@ OBSERVED_DIR = "observed_masks"
 """Whole-floor observed masks ``{env}.h5`` (``observed_map``)."""
 FLOOR_INFO_FILE = "semmap_GT_info.json"
 """Floor map geometry ``{env: {"dim": [W, _, H], "map_world_shift": [x, y, z], ...}}``."""
+CROP_SPLITS_FILE = "splits.json"
+"""t4m's crop lists of the procedural world ``{"train": [crop names], "val": [...], "test": [...]}``."""
 SPLITS_INFO_FILE = "envs_splits.json"
 """Scene splits ``{"train_envs": [...], "val_envs": [...], "test_envs": [...]}``."""
 
