@@ -79,8 +79,10 @@ def test_train_help_lists_its_groups(monkeypatch, capsys) -> None:
     status, out, _ = _run(train.main, ["t4m-train", "--help"], monkeypatch, capsys)
     assert status == 0 and out.startswith("t4m-train: train a mapper")
     groups = out.split("== Config groups (group=option) ==")[1].split("==")[0]
-    for group in ("data:", "model:", "model/encoder:", "model/memory:", "callbacks:", "hydra/launcher:"):
+    for group in ("data:", "model:", "model/encoder:", "model/memory:", "model/decoder:", "hydra/launcher:"):
         assert f"\n{group} " in groups, group
+    encoders = next(line for line in groups.splitlines() if line.startswith("model/encoder: "))
+    assert "mit_b0" in encoders and "_base" not in encoders  # a group's shared base is no option to list
 
 
 def test_train_help_lists_the_options_of_a_user_config_dir(tmp_path: Path, monkeypatch, capsys) -> None:

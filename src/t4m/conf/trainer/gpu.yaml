@@ -17,7 +17,7 @@
 #   encoder's are MiT's patch embeddings and depthwise 3x3 convolutions between transformer blocks, which
 #   work on token sequences, and stay as they are.
 # torch.compile is off: the memory's recurrence is a Python loop over the frames with data-dependent row
-#   counts (graph breaks at every step), so only the encoder compiles: +model.encoder.torch_compile=true
+#   counts (graph breaks at every step), so only the encoder compiles: model.encoder.torch_compile=true
 #   (first step: minutes). Leave it off unless `bench_train_step.py --compile` on your GPU shows a gain.
 defaults:
   - default
