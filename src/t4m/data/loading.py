@@ -27,6 +27,7 @@ import torch
 from torch.utils.data import DataLoader, Dataset, DistributedSampler, default_collate
 
 from t4m.data.smnet import DatasetFormatError
+from t4m.layout import Batch, Sample
 from t4m.ranks import world_and_rank
 
 __all__ = [
@@ -137,15 +138,16 @@ class SkipUnreadable(Dataset):
     def __len__(self) -> int:
         return len(self.dataset)  # type: ignore[arg-type]
 
-    def __getitem__(self, i: int) -> Any:
+    def __getitem__(self, i: int) -> Sample | UnreadableCrop:
         try:
             return self.dataset[i]
         except DatasetFormatError as err:
             return UnreadableCrop(str(self.dataset.names[i]), str(err))
 
 
-def collate_crops(samples: Sequence[Any]) -> tuple[Any, list[UnreadableCrop]]:
-    """``(default_collate(readable samples) or None, unreadable crops)``."""
+def collate_crops(samples: Sequence[Sample | UnreadableCrop]) -> tuple[Batch | None, list[UnreadableCrop]]:
+    """``(default_collate(readable samples) or None, unreadable crops)``: the :class:`t4m.layout.Batch` of
+    the readable samples."""
     bad = [s for s in samples if isinstance(s, UnreadableCrop)]
     good = [s for s in samples if not isinstance(s, UnreadableCrop)]
     return (default_collate(good) if good else None), bad
