@@ -1,4 +1,5 @@
-"""The paper's tables from finished runs, each measured value beside the paper's, as Markdown, CSV or LaTeX.
+"""The paper's tables from finished runs, each measured value beside the paper's (written by
+:func:`t4m.reporting.render` as Markdown, CSV or LaTeX).
 
 An experiment that reproduces a table (``conf/experiment/table*.yaml``) describes it in a ``table`` node with
 the paper's rows in the paper's order::
