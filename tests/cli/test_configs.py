@@ -64,11 +64,11 @@ def test_decoder_options(model: str, option: str, tmp_path: Path) -> None:
     assert decoder.layer[0].algorithm == cfg.model.decoder.conv_algorithm
 
 
-def test_decoder_in_channels_follow_the_memory(tmp_path: Path) -> None:
-    cfg = _compose(["model/memory=bigru_concat", "model.num_classes=5"], tmp_path)
+def test_decoder_follows_the_memory_and_the_labels(tmp_path: Path) -> None:
+    cfg = _compose(["model/memory=bigru_concat"], tmp_path)
     task = hydra.utils.instantiate(cfg.model)
-    assert (task.net.decoder.in_channels, task.net.decoder.num_classes) == (task.net.memory.out_channels, 5)
-    assert task.net.memory.out_channels == 2 * cfg.model.memory.hidden_size
+    assert task.net.decoder.in_channels == task.net.memory.out_channels == 2 * cfg.model.memory.hidden_size
+    assert _compose(["model.num_classes=5"], tmp_path).model.decoder.num_classes == 5
 
 
 def test_default_decoder_keeps_the_initialisation(tmp_path: Path) -> None:
