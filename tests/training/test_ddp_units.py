@@ -51,7 +51,7 @@ class _Unreadable(torch.utils.data.Dataset):
 
 
 @pytest.mark.parametrize("world", [1, 2])
-def test_a_training_batch_of_unreadable_crops_is_none_alone_and_a_stand_in_under_ddp(
+def test_a_batch_of_unreadable_crops_is_left_out_alone_and_a_stand_in_under_ddp(
     monkeypatch: pytest.MonkeyPatch, world: int
 ) -> None:
     _as_process(monkeypatch, world, 0)
@@ -59,13 +59,14 @@ def test_a_training_batch_of_unreadable_crops_is_none_alone_and_a_stand_in_under
     training = CropLoader(
         _Unreadable(), batch_size=1, sampler=EpochSampler(_Unreadable(), shuffle=False), keep_empty=True
     )
-    assert len(list(loader)) == 1  # evaluation leaves it out
-    batches = list(training)
-    assert isinstance(batches[0], dict)
+    evaluation, batches = list(loader), list(training)
+    assert isinstance(evaluation[0], dict) and isinstance(batches[0], dict)
     if world == 1:
+        assert len(evaluation) == 1  # evaluation leaves it out
         assert batches[1] is None  # Lightning skips the step
-    else:
-        assert isinstance(batches[1], EmptyBatch) and batches[1].crops == 1  # every process steps
+    else:  # every process steps
+        assert isinstance(evaluation[1], EmptyBatch) and evaluation[1].crops == 1
+        assert isinstance(batches[1], EmptyBatch) and batches[1].crops == 1
     assert [c.name for c in training.skipped] == ["b"]
 
 

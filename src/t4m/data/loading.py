@@ -12,8 +12,8 @@
 - :class:`SkipUnreadable` + :func:`collate_crops`: a crop that cannot be read becomes an
   :class:`UnreadableCrop` record instead of an error; the loader leaves it out of the batch and lists it
   in :attr:`CropLoader.skipped` (reported each epoch by :class:`t4m.training.callbacks.SkippedCrops`). A
-  training batch left with no crop becomes ``None`` (one process: Lightning skips the step) or, under DDP,
-  an :class:`EmptyBatch`, whose step every process still takes (see there).
+  batch left with no crop is, in one process, ``None`` in training (Lightning skips the step) and left out in
+  evaluation; under DDP it is an :class:`EmptyBatch`, whose step every process still takes (see there).
 """
 
 from __future__ import annotations
@@ -98,12 +98,13 @@ class ShardSampler(DistributedSampler):
 
 
 class EmptyBatch:
-    """What a DDP training loader yields for a batch whose crops were all unreadable (``data.skip_bad``).
+    """What a DDP loader yields for a batch whose crops were all unreadable (``data.skip_bad``).
 
-    One process cannot skip a step the others take (they would wait for it in the gradient all-reduce), so
-    every process steps: this one with a zero loss, whose gradient is zero for every parameter
-    (:func:`t4m.training.tasks.losses.zero_loss`), so the others' gradients are averaged with zeros, as for a
-    batch in which no cell is observed. The crops are counted as skipped (:attr:`CropLoader.skipped`).
+    One process cannot skip a step the others take (they would wait for it in the gradient all-reduce, and
+    in the buffer broadcast of the first evaluation step), so every process steps: in training with a zero
+    loss, whose gradient is zero for every parameter (:func:`t4m.training.tasks.losses.zero_loss`), so the
+    others' gradients are averaged with zeros, as for a batch in which no cell is observed; in evaluation
+    adding nothing to the metrics. The crops are counted as skipped (:attr:`CropLoader.skipped`).
 
     Attributes:
         crops: how many unreadable crops the batch had.
@@ -157,10 +158,10 @@ class CropLoader(DataLoader):
     """A DataLoader whose position within an epoch is saved in checkpoints and that drops unreadable crops.
 
     Takes DataLoader's arguments; its ``collate_fn`` must return ``(batch, unreadable crops)`` as
-    :func:`collate_crops` does (the default here). A batch whose crops were all unreadable is left out in
-    evaluation; in training (``keep_empty``) it is yielded as ``None`` in a single process (Lightning skips
-    the step but counts the batch, so epoch ends stay where they were) and as an :class:`EmptyBatch` under
-    DDP (every process takes the step).
+    :func:`collate_crops` does (the default here). A batch whose crops were all unreadable is an
+    :class:`EmptyBatch` under DDP (every process takes the step); in a single process it is yielded as
+    ``None`` in training (``keep_empty``: Lightning skips the step but counts the batch, so epoch ends stay
+    where they were) and left out in evaluation.
 
     Attributes:
         skipped: the unreadable crops met so far (the reporting callback empties it).
@@ -194,8 +195,10 @@ class CropLoader(DataLoader):
             self.skipped.extend(bad)
             if batch is not None:
                 yield batch
+            elif world_and_rank()[0] > 1:
+                yield EmptyBatch(len(bad))
             elif self.keep_empty:
-                yield EmptyBatch(len(bad)) if world_and_rank()[0] > 1 else None
+                yield None
 
     def state_dict(self) -> dict[str, int]:
         """``{"epoch", "batches"}``: the epoch and how many of its batches were drawn."""

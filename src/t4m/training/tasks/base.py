@@ -14,6 +14,7 @@ from torchmetrics import MeanMetric
 
 from t4m.constants import CLASS_NAMES, NUM_CLASSES
 from t4m.data.loading import EmptyBatch
+from t4m.layout import Batch
 from t4m.metrics import MapMetrics, flatten_metrics
 from t4m.models.decoder import MapDecoder
 from t4m.models.trans4map import Trans4MapOutput
@@ -23,7 +24,6 @@ from t4m.training.tasks.losses import balanced_class_weights, observed_cross_ent
 
 __all__ = [
     "FACTORIES",
-    "Batch",
     "MapTask",
     "Optimizer",
     "Scheduler",
@@ -32,7 +32,6 @@ __all__ = [
     "projection_args",
 ]
 
-Batch = dict[str, Any]
 Optimizer = Callable[..., torch.optim.Optimizer]
 Scheduler = Callable[..., torch.optim.lr_scheduler.LRScheduler]
 FACTORIES = ["optimizer", "scheduler"]
@@ -159,16 +158,18 @@ class MapTask(L.LightningModule):
         self.log("train/loss", loss, prog_bar=True, batch_size=crops, sync_dist=True)
         return loss
 
-    def _eval_step(self, batch: Batch, metrics: MapMetrics, loss_mean: MeanMetric) -> None:
+    def _eval_step(self, batch: Batch | EmptyBatch, metrics: MapMetrics, loss_mean: MeanMetric) -> None:
+        if isinstance(batch, EmptyBatch):  # every crop unreadable, under DDP: a step that adds nothing
+            return
         loss, out = self._loss(batch)
         metrics.update(out.logits.argmax(1), batch["semmap"], batch["observed"])
         if loss is not None:
             loss_mean.update(loss.detach(), weight=batch["depth"].shape[0])
 
-    def validation_step(self, batch: Batch, batch_idx: int) -> None:
+    def validation_step(self, batch: Batch | EmptyBatch, batch_idx: int) -> None:
         self._eval_step(batch, self.val_metrics, self.val_loss)
 
-    def test_step(self, batch: Batch, batch_idx: int) -> None:
+    def test_step(self, batch: Batch | EmptyBatch, batch_idx: int) -> None:
         self._eval_step(batch, self.test_metrics, self.test_loss)
 
     def _log_epoch(self, stage: str, metrics: MapMetrics, loss_mean: MeanMetric) -> None:

@@ -9,9 +9,10 @@ import torch
 
 from t4m.constants import NUM_CLASSES
 from t4m.geometry import MapProjector
+from t4m.layout import Batch
 from t4m.models.baselines import SegGtProj
 from t4m.models.trans4map import Trans4MapOutput
-from t4m.training.tasks.base import FACTORIES, Batch, MapTask, projection_args
+from t4m.training.tasks.base import FACTORIES, MapTask, projection_args
 
 __all__ = ["SegGtProjTask"]
 

@@ -11,11 +11,11 @@ from torch import nn
 
 from t4m.constants import NUM_CLASSES
 from t4m.geometry import MapProjector
+from t4m.layout import Batch
 from t4m.models.baselines import SegGtProj, Segmenter, SegProj
 from t4m.models.trans4map import Trans4MapOutput
 from t4m.training.tasks.base import (
     FACTORIES,
-    Batch,
     MapTask,
     Optimizer,
     Scheduler,

@@ -10,13 +10,13 @@ from torch import nn
 from t4m.constants import NUM_CLASSES
 from t4m.data.features import FEATURE_DTYPES, FeatureStore, StoreStats, state_digest
 from t4m.geometry import MapProjector
+from t4m.layout import Batch
 from t4m.models.baselines import SMNet
 from t4m.models.trans4map import Trans4MapOutput
 from t4m.ranks import gather_from_ranks
 from t4m.training.offline import load_run_encoder, store_crop_features
 from t4m.training.tasks.base import (
     FACTORIES,
-    Batch,
     MapTask,
     Optimizer,
     Scheduler,
