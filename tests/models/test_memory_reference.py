@@ -1,10 +1,15 @@
-"""Every registered memory's fast path against the plain and the published formulations.
+"""Every registered memory against the autograd path and the published formulation (tests parametrised over
+:func:`~t4m.models.memory.list_memories`: a new registration is tested without editing a list).
 
-The plain formulation: upsample every feature map to image size (``align_corners=True``), gather each
-frame's winning pixels, call the ``nn.GRUCell`` / ``nn.LSTMCell`` / ``nn.Linear`` modules once per step over
-the WHOLE map and keep the result only where the cell is observed (``torch.where``). The published one
-(:mod:`t4m.models.memory.published`, timed by ``benchmarks/bench_memory.py``) runs the modules on the
-observed rows only, read through the frame's inlier pixels.
+The autograd path (``scan(..., autograd=True)``, :mod:`t4m.models.memory.autograd`) steps every direction's
+rule through its modules (``nn.GRUCell``, ``nn.LSTMCell``, ``nn.Linear``, a ``cell`` memory's cell) on the
+observed rows, differentiated by autograd: the reference of the hand-written kernels. The published
+formulation (:mod:`t4m.models.memory.published`, timed by ``benchmarks/bench_memory.py``) reads the features
+through upsampled maps and the frames' inlier pixels, and writes the rows with boolean masks.
+
+The cases are float64, where the kernels and autograd differ only by the order of their sums (and the CPU
+kernels' tanh as 2 sigmoid(2x) - 1): 1e-10 relative leaves a margin of about six orders of magnitude over
+rounding, while a wrong or missing gradient term is off by O(1).
 """
 
 from __future__ import annotations
@@ -19,41 +24,31 @@ from t4m.models.decoder import MapDecoder
 from t4m.models.memory import build_memory, list_memories
 from t4m.models.memory.base import AllocentricMemory
 from t4m.models.memory.published import published_memory
+from t4m.models.memory.sampling import gather_observed
+from t4m.models.memory.scan import scan
 
 TABLE5 = ("gru", "gru_conv", "gru_2cells", "bigru_concat", "bigru_gmlp_concat", "bigru_gmlp_conv")
-ALL = (*TABLE5, "bigru_2cells_conv", "bam", "lstm", "replace")
+PUBLISHED = (*TABLE5, "bigru_2cells_conv", "bam", "lstm", "replace")
+"""The memories of the paper and the published code."""
+
+TOLERANCE = {"rtol": 1e-10, "atol": 1e-12}
 
 
-def plain_memory(
+def autograd_memory(
     memory: AllocentricMemory,
     features: Tensor,
     indices: Tensor,
     image_size: tuple[int, int],
     map_size: tuple[int, int],
 ) -> Tensor:
-    """Plain formulation of ``memory(features, indices, image_size, map_size)`` -> (B, out, Hm, Wm)."""
-    batch, steps = features.shape[:2]
-    cells = indices.shape[2]
-    mask = indices >= 0
-    items = torch.arange(batch, device=indices.device).repeat_interleave(cells)
-    outputs = []
-    for direction in memory.directions():
-        states = [
-            features.new_zeros(batch * cells, direction.rule.hidden_size)
-            for _ in range(direction.rule.num_states)
-        ]
-        for t in reversed(range(steps)) if direction.reverse else range(steps):
-            full = F.interpolate(features[:, t], size=image_size, mode="bilinear", align_corners=True)
-            x = full.flatten(2).transpose(1, 2)[items, indices[:, t].clamp(min=0).flatten()]  # (B M, C)
-            keep = mask[:, t].reshape(-1, 1)
-            new = direction.rule.step(x, states)
-            states = [torch.where(keep, n, s) for n, s in zip(new, states, strict=True)]
-        outputs.append(direction.rule.output(tuple(states)))
-    both = torch.cat(outputs, dim=1).view(batch, *map_size, -1).permute(0, 3, 1, 2)
-    return memory.head(both)
+    """``memory(features, indices, image_size, map_size)`` with every direction on the autograd path."""
+    observed = gather_observed(features, indices, image_size)
+    directions = memory.directions()
+    states = scan(directions, observed, indices.shape[0] * indices.shape[2], autograd=True)
+    return memory.finish(directions, states, indices.shape[0], map_size)
 
 
-def make_inputs(batch=2, steps=5, channels=5, feat=(7, 9), image=(26, 34), map_size=(5, 6), p=0.4, seed=0):
+def make_inputs(batch=2, steps=4, channels=5, feat=(7, 9), image=(26, 34), map_size=(5, 6), p=0.4, seed=0):
     """Random float64 features (B, T, C, h, w) and winners (B, T, Hm * Wm) with some empty frames."""
     gen = torch.Generator().manual_seed(seed)
     features = torch.randn(batch, steps, channels, *feat, generator=gen, dtype=torch.float64)
@@ -67,10 +62,10 @@ def make_inputs(batch=2, steps=5, channels=5, feat=(7, 9), image=(26, 34), map_s
     return features, indices, image, map_size
 
 
-def randomised(name: str, seed: int = 0, **cfg) -> AllocentricMemory:
+def randomised(name: str, seed: int = 0, hidden_size: int = 8, **cfg) -> AllocentricMemory:
     """A float64 memory with parameters ~ N(0, 0.5^2) (larger than the init: a sensitive comparison)."""
     torch.manual_seed(seed)
-    memory = build_memory(name, in_channels=5, hidden_size=6, **cfg).double()
+    memory = build_memory(name, in_channels=5, hidden_size=hidden_size, **cfg).double()
     with torch.no_grad():
         for param in memory.parameters():
             param.normal_(0.0, 0.5)
@@ -87,26 +82,26 @@ def rel(a: Tensor, b: Tensor) -> float:
 
 
 def test_every_variant_is_registered():
-    assert set(ALL) <= set(list_memories())
+    assert set(PUBLISHED) | {"cell"} <= set(list_memories())
 
 
-@pytest.mark.parametrize("name", ALL)
-def test_fast_path_matches_plain_formulation(name):
+@pytest.mark.parametrize("name", list_memories())
+def test_fast_path_matches_autograd_path(name):
     memory = randomised(name)
     features, indices, image_size, map_size = make_inputs(seed=3)
     features.requires_grad_(True)
     fast = memory(features, indices, image_size, map_size)
-    plain = plain_memory(memory, features, indices, image_size, map_size)
+    reference = autograd_memory(memory, features, indices, image_size, map_size)
     assert fast.shape == (2, memory.out_channels, *map_size)
-    assert rel(fast, plain) < 1e-5
-    weights = torch.randn_like(plain)
-    for got, expected in zip(
-        grads(fast, memory, features, weights), grads(plain, memory, features, weights), strict=True
-    ):
-        assert rel(got, expected) < 1e-5
+    torch.testing.assert_close(fast, reference, **TOLERANCE)
+    weights = torch.randn_like(reference)
+    got, expected = grads(fast, memory, features, weights), grads(reference, memory, features, weights)
+    assert all(g.abs().sum() > 0 for g in expected[:2])  # the features and the first parameter are reached
+    for name_, g, e in zip(["features", *dict(memory.named_parameters())], got, expected, strict=True):
+        torch.testing.assert_close(g, e, **TOLERANCE, msg=lambda m, n=name_: f"{n}: {m}")
 
 
-@pytest.mark.parametrize("name", ["gru_2cells", "bam", "lstm", "bigru_gmlp_conv"])
+@pytest.mark.parametrize("name", list_memories())
 @pytest.mark.parametrize("segment_steps", [None, 2])
 def test_checkpoint_matches_fast_path(name, segment_steps):
     memory = randomised(name, seed=1)
@@ -162,7 +157,7 @@ def test_gmlp_starts_as_identity_gate():
 
 
 def test_gmlp_mixes_tokens_locally_only():
-    memory = randomised("bigru_gmlp_conv")
+    memory = randomised("bigru_gmlp_conv", hidden_size=6)
     block = memory.gmlp
     x = torch.randn(1, 12, 20, 20, dtype=torch.float64, requires_grad=True)
     y = block(x)
@@ -174,7 +169,7 @@ def test_gmlp_mixes_tokens_locally_only():
 
 
 def test_gmlp_gate_is_one_kernel_convolved_over_every_channel():
-    sgu = randomised("bigru_gmlp_conv").gmlp.sgu
+    sgu = randomised("bigru_gmlp_conv", hidden_size=6).gmlp.sgu
     z = torch.randn(2, 9, 8, 24, dtype=torch.float64)
     u, v = z.chunk(2, dim=-1)
     v = sgu.norm(v)
@@ -199,7 +194,7 @@ def test_replace_keeps_latest_observation():
 def test_unknown_memory_lists_every_valid_name():
     with pytest.raises(ValueError, match="unknown memory 'gru3'") as info:
         build_memory("gru3")
-    for name in ALL:
+    for name in list_memories():
         assert name in str(info.value)
 
 
@@ -215,7 +210,7 @@ def published_layout(indices: Tensor, image_size: tuple[int, int], seed: int) ->
     return pixels_to_published_indices(indices, ~inliers), inliers
 
 
-@pytest.mark.parametrize("name", ALL)
+@pytest.mark.parametrize("name", list_memories())
 def test_published_formulation_matches_fast_path(name):
     memory = randomised(name, seed=2)
     features, indices, image_size, map_size = make_inputs(seed=9)

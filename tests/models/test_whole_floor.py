@@ -6,10 +6,10 @@ import pytest
 import torch
 
 from t4m.geometry import MapProjector, project_to_map
-from t4m.models.memory import build_memory
+from t4m.models.memory import build_memory, list_memories
 from t4m.models.memory.stream import MemoryChunk, stream_memory
 from t4m.models.trans4map import Trans4Map, build_trans4map
-from tests.models.test_memory_plain import make_inputs, randomised
+from tests.models.test_memory_reference import make_inputs, randomised
 from tests.models.test_trans4map import make_frames
 
 
@@ -32,7 +32,7 @@ def split(tensor: torch.Tensor, sizes: list[int]) -> list[torch.Tensor]:
     return list(tensor.split(sizes, dim=1))
 
 
-@pytest.mark.parametrize("name", ["gru", "bam", "bigru_2cells_conv", "lstm", "replace", "bigru_gmlp_conv"])
+@pytest.mark.parametrize("name", list_memories())
 def test_stream_memory_equals_all_in_memory(name):
     memory = randomised(name, seed=2).eval()
     features, indices, image, map_size = make_inputs(steps=7, map_size=(4, 9), seed=9)

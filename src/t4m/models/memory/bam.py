@@ -11,7 +11,7 @@ from t4m.constants import EGO_CHANNELS, HIDDEN_SIZE
 from t4m.models.memory.base import SAVED_GATES_MIB, AllocentricMemory
 from t4m.models.memory.gru_kernel import GRUStack, make_gru_cell
 from t4m.models.memory.registry import register_memory
-from t4m.models.memory.scan import Direction
+from t4m.models.memory.rules import Direction
 
 
 class BiGRU(AllocentricMemory):

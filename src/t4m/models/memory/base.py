@@ -9,9 +9,9 @@ import torch
 from torch import Tensor, nn
 
 from t4m.constants import EGO_CHANNELS, HIDDEN_SIZE
-from t4m.models.memory.rules import States
+from t4m.models.memory.rules import Direction, States
 from t4m.models.memory.sampling import ObservedEntries, observed_entries, read_observed
-from t4m.models.memory.scan import Direction, StepRows, scan, step_rows
+from t4m.models.memory.scan import StepRows, scan, step_rows
 
 SAVED_GATES_MIB: float | str = "auto"
 """Default memory for saved gates: ``"auto"``, :data:`AUTO_SAVED_GATES_FRACTION` of the device memory free

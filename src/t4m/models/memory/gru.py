@@ -9,7 +9,7 @@ from torch import Tensor, nn
 from t4m.models.memory.base import AllocentricMemory
 from t4m.models.memory.gru_kernel import GRUStack, make_gru_cell
 from t4m.models.memory.registry import register_memory
-from t4m.models.memory.scan import Direction
+from t4m.models.memory.rules import Direction
 
 
 class ForwardGRU(AllocentricMemory):

@@ -5,7 +5,7 @@ from __future__ import annotations
 from t4m.models.memory.base import AllocentricMemory
 from t4m.models.memory.lstm_kernel import LSTMRule, make_lstm_cell
 from t4m.models.memory.registry import register_memory
-from t4m.models.memory.scan import Direction
+from t4m.models.memory.rules import Direction
 
 
 @register_memory("lstm")

@@ -7,7 +7,7 @@ from torch import nn
 from t4m.models.memory.base import AllocentricMemory
 from t4m.models.memory.registry import register_memory
 from t4m.models.memory.replace_kernel import ReplaceRule
-from t4m.models.memory.scan import Direction
+from t4m.models.memory.rules import Direction
 
 
 @register_memory("replace")

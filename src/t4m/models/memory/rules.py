@@ -11,7 +11,7 @@ are also :class:`KernelRule`: :meth:`KernelRule.bind` gives the hand-written ker
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import Protocol, runtime_checkable
+from typing import NamedTuple, Protocol, runtime_checkable
 
 import torch
 from torch import Tensor, nn
@@ -101,3 +101,15 @@ class KernelRule(Rule, Protocol):
     def bind(self, product_dtype: torch.dtype, state_dtype: torch.dtype, ws: Workspace) -> Kernel:
         """The kernel with products in ``product_dtype`` and states in ``state_dtype``."""
         ...
+
+
+class Direction(NamedTuple):
+    """One recurrence of a memory.
+
+    Attributes:
+        rule: the update rule (its parameters belong to the memory module).
+        reverse: False for t = 0..T-1, True for t = T-1..0.
+    """
+
+    rule: Rule
+    reverse: bool

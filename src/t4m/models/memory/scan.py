@@ -18,10 +18,16 @@ them last and its kernel skips their hidden-side products (``rule.skips_zero_sta
 first observed once, so the saving is the distinct observed cells' share of all observations (a fifth for
 20 frames that each see a random quarter of the map).
 
-Gradients come from :class:`_MaskedRecurrence`, a hand-written backward that keeps one full-map gradient
-buffer per state and otherwise only the n_t rows of each step (its previous states); each step's gates are
-recomputed from those rows by the kernel, which also writes out their gradients. Memory: one (n_t, H)
-tensor per state and step instead of autograd's gate activations, and no map-size tensor per step.
+A rule without a hand-written kernel (not a :class:`~t4m.models.memory.rules.KernelRule`: the ``cell``
+memory's) runs the same steps through :func:`~t4m.models.memory.autograd.autograd_steps`, which autograd
+differentiates; ``autograd=True`` runs every rule so (the reference of the kernels). Checkpointing applies
+to both, saved gates to the kernels only.
+
+The kernels' gradients come from :class:`_MaskedRecurrence`, a hand-written backward that keeps one
+full-map gradient buffer per state and otherwise only the n_t rows of each step (its previous states); each
+step's gates are recomputed from those rows by the kernel, which also writes out their gradients. Memory:
+one (n_t, H) tensor per state and step instead of autograd's gate activations, and no map-size tensor per
+step.
 
 Within ``saved_gates_bytes`` the last steps of the forward keep their gates instead (``kernel.save()``:
 (n_t, 4H) per GRU layer, four times a step's previous rows): they are the first steps of the backward,
@@ -52,22 +58,11 @@ from torch.autograd.function import once_differentiable
 from torch.utils.checkpoint import checkpoint as torch_checkpoint
 
 from t4m.devices import bf16_supported
+from t4m.models.memory.autograd import autograd_steps
 from t4m.models.memory.kernel import with_ones
-from t4m.models.memory.rules import Kernel, Rule, States
+from t4m.models.memory.rules import Direction, Kernel, KernelRule, States
 from t4m.models.memory.sampling import ObservedFeatures
 from t4m.models.memory.workspace import Workspace
-
-
-class Direction(NamedTuple):
-    """One recurrence of a memory.
-
-    Attributes:
-        rule: the update rule (its parameters belong to the memory module).
-        reverse: False for t = 0..T-1, True for t = T-1..0.
-    """
-
-    rule: Rule
-    reverse: bool
 
 
 def zero_states(directions: Sequence[Direction], num_rows: int, like: Tensor) -> list[States]:
@@ -100,8 +95,12 @@ def scan(
     products: torch.dtype | None = None,
     saved_gates_bytes: int = 0,
     rows: StepRows | None = None,
+    autograd: bool = False,
 ) -> list[States]:
     """Run every direction's masked recurrence over the frames of ``observed``.
+
+    Directions whose rule is a :class:`~t4m.models.memory.rules.KernelRule` run its hand-written kernel,
+    the others :func:`~t4m.models.memory.autograd.autograd_steps`.
 
     Args:
         directions: the recurrences (rules and time directions).
@@ -116,6 +115,7 @@ def scan(
             skips recomputing them); 0 recomputes every step's. Ignored with ``checkpoint``.
         rows: :func:`step_rows` of the same directions and entries, found beforehand (from zero states
             only); None finds them here.
+        autograd: run every direction through autograd, kernels or not (the reference of the kernels).
 
     Returns:
         Each direction's final states, ``num_states`` tensors (num_rows, H); rows never observed keep their
@@ -125,7 +125,9 @@ def scan(
         raise ValueError("scan: precomputed step rows are those of a scan from zero states (initial=None)")
     state_dtype = torch.promote_types(observed.values.dtype, torch.float32)
     products = products or product_dtype(observed.values.device, state_dtype)
-    observed = observed._replace(values=with_ones(observed.values.to(products)))  # (K, C + 1)
+    fast = [isinstance(d.rule, KernelRule) and not autograd for d in directions]
+    kernel_values = with_ones(observed.values.to(products)) if any(fast) else None  # (K, C + 1)
+    plain_values = observed.values.to(state_dtype) if not all(fast) else None  # (K, C)
     if initial is None:
         states = zero_states(directions, num_rows, observed.values.new_empty((), dtype=state_dtype))
     else:
@@ -133,11 +135,15 @@ def scan(
     steps = len(observed.counts)
     sizes = [d.rule.num_states for d in directions]
 
-    def run(first: int, last: int, values: Tensor, cells: Tensor, *flat: Tensor) -> tuple[Tensor, ...]:
+    def run(
+        first: int, last: int, kernel_values: Tensor | None, plain_values: Tensor | None, cells: Tensor,
+        *flat: Tensor,
+    ) -> tuple[Tensor, ...]:  # fmt: skip
         new = _run_steps(
             directions,
+            fast,
             _regroup(flat, sizes),
-            values,
+            (kernel_values, plain_values),
             cells,
             observed.counts,
             (first, last),
@@ -149,12 +155,14 @@ def scan(
         return _flatten(new)
 
     if not (checkpoint and torch.is_grad_enabled()):
-        return _regroup(run(0, steps, observed.values, observed.cells, *_flatten(states)), sizes)
+        return _regroup(run(0, steps, kernel_values, plain_values, observed.cells, *_flatten(states)), sizes)
     segment = segment_steps or default_segment_steps(observed.counts, num_rows)
     flat = _flatten(states)
     for first in range(0, steps, segment):
         last = min(first + segment, steps)
-        flat = torch_checkpoint(run, first, last, observed.values, observed.cells, *flat, use_reentrant=False)
+        flat = torch_checkpoint(
+            run, first, last, kernel_values, plain_values, observed.cells, *flat, use_reentrant=False
+        )
     return _regroup(flat, sizes)
 
 
@@ -427,8 +435,9 @@ class _MaskedRecurrence(torch.autograd.Function):
 
 def _run_steps(
     directions: Sequence[Direction],
+    fast: Sequence[bool],
     states: Sequence[States],
-    values: Tensor,
+    values: tuple[Tensor | None, Tensor | None],
     cells: Tensor,
     counts: Sequence[int],
     span: tuple[int, int],
@@ -438,8 +447,56 @@ def _run_steps(
     rows: StepRows | None = None,
 ) -> list[States]:
     """Steps first..last-1 (``span``) of every direction; returns new state tensors (the inputs are not
-    modified). ``zero_initial``: the scan started from zero states (rows not observed yet still hold them);
-    ``saved_gates_bytes``, ``rows``: :func:`scan`'s."""
+    modified). The ``fast`` directions run their kernels on ``values[0]``, the features ``[x | 1]`` in
+    the products' dtype; the others autograd on ``values[1]``, the features (K, C). ``zero_initial``: the
+    scan started from zero states (rows not observed yet still hold them); ``saved_gates_bytes``, ``rows``:
+    :func:`scan`'s."""
+    kernel_ids = [d for d, f in enumerate(fast) if f]
+    plain_ids = [d for d, f in enumerate(fast) if not f]
+    new: list[States] = [()] * len(directions)
+    if kernel_ids:
+        part = _kernel_steps(
+            [directions[d] for d in kernel_ids],
+            [states[d] for d in kernel_ids],
+            values[0],
+            cells,
+            counts,
+            span,
+            product_dtype,
+            zero_initial,
+            saved_gates_bytes,
+            None if rows is None else tuple(rows[d] for d in kernel_ids),
+        )
+        for d, group in zip(kernel_ids, part, strict=True):
+            new[d] = group
+    if plain_ids:
+        part = autograd_steps(
+            [directions[d] for d in plain_ids],
+            [states[d] for d in plain_ids],
+            values[1],
+            cells,
+            counts,
+            span,
+            product_dtype,
+        )
+        for d, group in zip(plain_ids, part, strict=True):
+            new[d] = group
+    return new
+
+
+def _kernel_steps(
+    directions: Sequence[Direction],
+    states: Sequence[States],
+    values: Tensor,
+    cells: Tensor,
+    counts: Sequence[int],
+    span: tuple[int, int],
+    product_dtype: torch.dtype,
+    zero_initial: bool,
+    saved_gates_bytes: int,
+    rows: StepRows | None,
+) -> list[States]:
+    """:func:`_run_steps` of directions whose rules all have kernels, through :class:`_MaskedRecurrence`."""
     per_frame = tuple(cells.split(list(counts)))
     plan = _Plan(
         directions,

@@ -1,7 +1,4 @@
-# Table 5 row 6 "BiGRU + 2 GRUCells + Conv Fusion": two stacked cells per direction, 1x1 conv 512 -> 256.
-_target_: t4m.models.memory.build_memory
+# Table 5 row 6 "BiGRU + 2 GRUCells + Conv Fusion": two stacked cells per direction, 1x1 conv 2H -> H.
+defaults: [_base, _self_]
+
 name: bigru_2cells_conv
-in_channels: 64
-hidden_size: 256
-checkpoint: false
-saved_gates_mib: auto   # MiB of gates kept for backward; auto: a share of free CUDA memory, 0 on CPU

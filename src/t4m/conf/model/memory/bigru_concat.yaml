@@ -1,7 +1,4 @@
-# Table 5 row 3 "BiGRU + Concatenate": forward + backward GRU, 512 channels to the decoder.
-_target_: t4m.models.memory.build_memory
+# Table 5 row 3 "BiGRU + Concatenate": forward + backward GRU, 2H channels to the decoder.
+defaults: [_base, _self_]
+
 name: bigru_concat
-in_channels: 64
-hidden_size: 256
-checkpoint: false
-saved_gates_mib: auto   # MiB of gates kept for backward; auto: a share of free CUDA memory, 0 on CPU

@@ -1,7 +1,4 @@
-# Table 5 row 1 "GRU + Conv": forward GRU, then a 1x1 conv 256 -> 256.
-_target_: t4m.models.memory.build_memory
+# Table 5 row 1 "GRU + Conv": forward GRU, then a 1x1 conv H -> H.
+defaults: [_base, _self_]
+
 name: gru_conv
-in_channels: 64
-hidden_size: 256
-checkpoint: false
-saved_gates_mib: auto   # MiB of gates kept for backward; auto: a share of free CUDA memory, 0 on CPU
