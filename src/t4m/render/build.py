@@ -68,6 +68,7 @@ from t4m.layout import (
     write_json,
     write_tour,
 )
+from t4m.layout.schema import OBSERVED_MASKS, SEMANTIC_MAPS
 from t4m.progress import progress_bar
 from t4m.render.gtmaps import floor_info, gt_maps
 from t4m.render.matterport import house_files, read_house
@@ -329,8 +330,8 @@ def _build_scene(job: _Job, progress: Callable[[str, int], None]) -> int:
         write_h5(
             out / BUILD_DIR / f"{job.env}.h5",
             {
-                "semantic_maps": np.stack([r.semmap for r in records]),
-                "observed_masks": np.stack([r.observed for r in records]),
+                SEMANTIC_MAPS.key: np.stack([r.semmap for r in records]),
+                OBSERVED_MASKS.key: np.stack([r.observed for r in records]),
                 "dim": np.asarray([r.dim for r in records], dtype=np.int64),
             },
         )
@@ -355,7 +356,7 @@ def _scene_records(out: Path, env: str) -> list[CropRecord]:
     if not names:
         return []
     with h5py.File(out / BUILD_DIR / f"{env}.h5", "r") as f:
-        maps, masks, dims = f["semantic_maps"][()], f["observed_masks"][()], f["dim"][()]
+        maps, masks, dims = f[SEMANTIC_MAPS.key][()], f[OBSERVED_MASKS.key][()], f["dim"][()]
     return [
         CropRecord(n, tuple(int(v) for v in d), m, o)
         for n, d, m, o in zip(names, dims, maps, masks, strict=True)

@@ -31,6 +31,7 @@ from rich.table import Table
 from t4m.constants import CLASS_NAMES
 from t4m.data.reference import read_floor_maps
 from t4m.layout import FLOOR_INFO_FILE, FLOOR_SEMMAP_DIR, scene_file, write_floor_semmap, write_json
+from t4m.layout.schema import MAP_HEIGHTS, MAP_SEMANTIC
 from t4m.render.mesh import MeshFileError, SemanticMesh
 from t4m.render.scenes import SceneLoader
 
@@ -274,10 +275,11 @@ def read_downloaded(folder: Path, env: str) -> Downloaded:
         if path.is_file():
             try:
                 with h5py.File(path, "r") as f:
-                    semantic = np.asarray(f["map_semantic"], dtype=np.int64)
-                    heights = np.asarray(f["map_heights"], dtype=np.float32) if "map_heights" in f else None
+                    semantic = np.asarray(f[MAP_SEMANTIC.key], dtype=np.int64)
+                    stored = f.get(MAP_HEIGHTS.key)
+                    heights = None if stored is None else np.asarray(stored, dtype=np.float32)
             except (OSError, KeyError) as err:
-                raise ValueError(f"cannot read 'map_semantic' of {path}: {err}") from err
+                raise ValueError(f"cannot read '{MAP_SEMANTIC.key}' of {path}: {err}") from err
             floors = read_floor_maps(folder)
             return Downloaded(semantic, heights, floors[env].y_min if env in floors else None)
     raise FileNotFoundError(f"no downloaded ground truth for {env} in {folder} (semmap/{env}.h5 or {env}.h5)")

@@ -21,7 +21,15 @@ import numpy as np
 import torch
 from rich.progress import Progress
 
-from t4m.layout import CROPS_DIR, SEMMAP_FILE, SEMMAP_INDEX_FILE, read_semmaps, write_json, write_semmaps
+from t4m.layout import (
+    CROP_SPLITS_FILE,
+    CROPS_DIR,
+    SEMMAP_FILE,
+    SEMMAP_INDEX_FILE,
+    read_semmaps,
+    write_json,
+    write_semmaps,
+)
 from t4m.progress import progress_bar
 from t4m.world.ground_truth import crop_world_shift, observed_mask, topdown_labels
 from t4m.world.presets import WorldPreset, get_preset
@@ -180,7 +188,7 @@ def _commit_split(
     world["splits"].pop(split, None)
     write_json(world_path, world)  # the split is incomplete from here until the final write
 
-    splits = _read_json(root / "splits.json", {})
+    splits = _read_json(root / CROP_SPLITS_FILE, {})
     assert isinstance(splits, dict)
     crop_dir = root / CROPS_DIR
     crop_dir.mkdir(exist_ok=True)
@@ -202,7 +210,7 @@ def _commit_split(
     write_json(root / SEMMAP_INDEX_FILE, files)
 
     splits[split] = names
-    write_json(root / "splits.json", splits)
+    write_json(root / CROP_SPLITS_FILE, splits)
     world["splits"][split] = {"num_samples": len(names), "seed": int(seed)}
     write_json(world_path, world)
 
@@ -320,7 +328,7 @@ def dataset_is_complete(
     root = Path(root)
     try:
         world = json.loads((root / "world.json").read_text())
-        splits = json.loads((root / "splits.json").read_text())
+        splits = json.loads((root / CROP_SPLITS_FILE).read_text())
         index = set(json.loads((root / SEMMAP_INDEX_FILE).read_text()))
     except (OSError, ValueError):
         return False
