@@ -1,4 +1,5 @@
-"""Geometry: intrinsics, Habitat poses, unprojection, map cells, max-height winners and the soft projection.
+"""Geometry: intrinsics, Habitat poses, unprojection, map cells, max-height winners, the soft projection
+and pose refinement.
 
 Everything is batched over (B, T), device- and dtype-agnostic; conventions in docs/conventions.md and
 :mod:`t4m.geometry.projection`.
@@ -16,6 +17,7 @@ from t4m.geometry.checks import (
     check_tensor,
 )
 from t4m.geometry.intrinsics import SMNET_VFOV, intrinsics_from_fov, smnet_intrinsics
+from t4m.geometry.pose_refinement import PoseRefinement, reference_map, refine_poses
 from t4m.geometry.poses import camera_to_world_to_habitat, habitat_to_camera_to_world
 from t4m.geometry.projection import (
     MapProjection,
@@ -46,6 +48,7 @@ __all__ = [
     "SOFT_THRESHOLD",
     "MapProjection",
     "MapProjector",
+    "PoseRefinement",
     "SoftMapProjection",
     "SoftProjector",
     "SoftSplat",
@@ -66,6 +69,8 @@ __all__ = [
     "habitat_to_camera_to_world",
     "intrinsics_from_fov",
     "project_to_map",
+    "reference_map",
+    "refine_poses",
     "smnet_intrinsics",
     "soft_project_to_map",
     "soft_splat",

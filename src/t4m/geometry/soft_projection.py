@@ -86,6 +86,7 @@ class SoftSplat(NamedTuple):
         weights: ``(E,)`` normalised weights ``w(p, c) / mass(c)``: each row's entries sum to 1.
         mass: ``(N, Hm, Wm)`` weight mass per cell, 0 where no pixel reaches it; differentiable.
         observed: ``(N, Hm, Wm)`` bool, ``mass > threshold``.
+        points: ``(N, h, w, 3)`` world points in metres of the grid's pixels; differentiable.
         grid: ``(h, w)``, the pixel grid the entries index.
     """
 
@@ -95,6 +96,7 @@ class SoftSplat(NamedTuple):
     weights: torch.Tensor
     mass: torch.Tensor
     observed: torch.Tensor
+    points: torch.Tensor
     grid: tuple[int, int]
 
 
@@ -290,6 +292,7 @@ def soft_splat(
         weights=normalised,
         mass=mass.reshape(frames, *map_size),
         observed=observed.reshape(frames, *map_size),
+        points=points[:, 0],
         grid=grid,
     )
 
