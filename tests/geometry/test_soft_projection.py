@@ -9,6 +9,7 @@ import torch
 from kornia.geometry.liegroup import Se3
 
 from t4m.geometry import (
+    SOFT_THRESHOLD,
     SoftProjector,
     cells_to_dense,
     habitat_to_camera_to_world,
@@ -87,7 +88,8 @@ def test_weights_normalised_and_bounded() -> None:
     splat = soft_splat(depth[:, 0], intrinsics, pose[:, 0], shift, MAP, RES, tau=0.01)
     ones = splat_features(torch.ones(2, 1, 24, 32), splat)
     torch.testing.assert_close(ones, torch.ones_like(ones))  # a normalised weighted sum
-    assert bool((splat.mass[splat.observed] > 0.25).all()) and bool((splat.mass <= 1 + 1e-6).all())
+    assert bool((splat.mass[splat.observed] > SOFT_THRESHOLD).all()) and bool((splat.mass <= 1 + 1e-6).all())
+    assert bool((splat.mass[~splat.observed] <= SOFT_THRESHOLD).all())
 
 
 def test_bilinear_masses_of_one_point() -> None:

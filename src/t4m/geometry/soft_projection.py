@@ -70,8 +70,10 @@ Pixels = Literal["features", "image"]
 SOFT_TAU: float = 0.01
 """Default soft z-buffer temperature, metres: pixels 1 cm below a cell's highest weigh ``1/e`` as much."""
 
-SOFT_THRESHOLD: float = 0.25
-"""Default weight mass above which a cell counts as observed in a frame (mass lies in (0, 1])."""
+SOFT_THRESHOLD: float = 0.05
+"""Default weight mass above which a cell counts as observed in a frame. The mass lies in (0, 1]: it is the
+softmax-weighted mean of the bilinear weights, about 1/4 for a cell evenly covered by points of one
+height, so a threshold well below that keeps every covered cell."""
 
 
 class SoftSplat(NamedTuple):
