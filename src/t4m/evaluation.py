@@ -40,6 +40,7 @@ from torch import Tensor, nn
 from t4m.constants import CLASS_NAMES, NUM_CLASSES
 from t4m.data.tours import FloorTour, WholeFloorTours
 from t4m.files import atomic_path, atomic_write_text
+from t4m.layout.schema import PREDICTION
 from t4m.metrics import SCENE_KEYS, BoundaryF1, MapMetrics, flatten_metrics
 from t4m.reporting import format_floor_markdown, format_metrics_csv, format_scores
 from t4m.viz import save_map_panel
@@ -180,8 +181,8 @@ def write_prediction(output_dir: str | Path, env: str, semmap: Tensor, observed:
         raise ValueError(f"labels of {env} lie in [{labels.min()}, {labels.max()}]; uint8 holds 0..255.")
     path = Path(output_dir) / PREDICTIONS_DIR / f"{env}.h5"
     with atomic_path(path) as tmp, h5py.File(tmp, "w") as f:
-        f.create_dataset("semmap", data=labels.astype(np.uint8))
-        f.create_dataset("observed_map", data=observed.cpu().numpy().astype(bool))
+        for field, value in zip(PREDICTION, (labels, observed.cpu().numpy()), strict=True):
+            f.create_dataset(field.key, data=field.stored(value))
     return path
 
 

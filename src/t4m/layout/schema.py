@@ -45,6 +45,8 @@ __all__ = [
     "MAXH_OUTLIERS",
     "OBSERVED_MAP",
     "OBSERVED_MASKS",
+    "PREDICTED_SEMMAP",
+    "PREDICTION",
     "PROJECTION_INDICES",
     "RECORDS",
     "RGB",
@@ -323,6 +325,10 @@ OBSERVED_MAP = Field(
     values="binary",
 )
 
+PREDICTED_SEMMAP = Field(
+    "semmap", ("H", "W"), "uint8", "label", "t4m-eval: predicted label of every floor cell", values="labels"
+)
+
 FRAME_FIELDS = (RGB, DEPTH, SENSOR_POSITIONS, SENSOR_ROTATIONS, SEMANTIC, INTRINSICS)
 """The per-frame datasets crops and tours share (:func:`t4m.layout.read_frames` reads them)."""
 
@@ -348,4 +354,7 @@ FLOOR_OBSERVED = Record("floor observed cells", f"{OBSERVED_DIR}/{{env}}.h5", (O
 """The floor cells a scene's test tour observes."""
 
 RECORDS = (CROP, TOUR, MAXH, CROP_MAPS, FLOOR, FLOOR_OBSERVED)
+
+PREDICTION = Record("floor prediction", f"{FLOOR_SEMMAP_DIR}/{{env}}.h5", (PREDICTED_SEMMAP, OBSERVED_MAP))
+"""A scene's predicted floor map, as ``t4m-eval`` writes it under its output folder (not a dataset file)."""
 """Every HDF5 record of the layout."""
