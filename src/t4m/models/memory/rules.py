@@ -5,7 +5,8 @@ A rule updates the n map rows observed at one step from their features x (n, C) 
 modules, differentiated by autograd (:mod:`t4m.models.memory.autograd`). The GRU, LSTM and replace rules
 are also :class:`KernelRule`: :meth:`KernelRule.bind` gives the hand-written kernel of the fast path
 (:mod:`t4m.models.memory.gru_kernel`, :mod:`~t4m.models.memory.lstm_kernel`,
-:mod:`~t4m.models.memory.replace_kernel`), which the scan uses instead.
+:mod:`~t4m.models.memory.replace_kernel`), which the scan uses instead; a rule without one (the ``cell``
+memory's :class:`~t4m.models.memory.cell.CellRule`) runs on the autograd path only.
 """
 
 from __future__ import annotations
