@@ -111,9 +111,7 @@ def test_pretrained_from_the_hydra_config(source: EgocentricEncoder, tmp_path: P
     path = tmp_path / "mit_b0.pth"
     torch.save({**mit_keys(source), **classifier()}, path)
     with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
-        cfg = compose(
-            "train", overrides=[f"model.encoder.pretrained={path}", f"paths.output_dir={tmp_path}"]
-        )
+        cfg = compose("train", overrides=[f"model.encoder.pretrained={path}", f"paths.output_dir={tmp_path}"])
     encoder = hydra.utils.instantiate(cfg.model.encoder)
     assert torch.equal(
         encoder.backbone.model.block4[1].mlp.fc2.weight, source.backbone.model.block4[1].mlp.fc2.weight
