@@ -89,6 +89,17 @@ SECTIONS = {
         "python benchmarks/bench_memory.py --quick --repeats 2 --saved-gates-mib 4096\n"
         "python benchmarks/bench_memory.py                                     # and the full scaling table",
     ),
+    "bench_projection": Section(
+        "Soft against max-height projection: `bench_projection.py`",
+        "Forward + backward of the differentiable soft projection (`t4m.geometry.soft_project_to_map`: "
+        "bilinear splat under a soft z-buffer, gradients to features, depth and poses) against the "
+        "max-height winners the model projects with today (`t4m.geometry.project_to_map`, no gradients), "
+        "alone and followed by the same BAM memory, on ray-cast views of a box room at the paper's size "
+        "(T = 20, 480 x 640 into 250 x 250). The soft projection runs on the features' grid (`--pixels "
+        "image`: every pixel, the features upsampled); `entries` counts the (frame, cell) pairs it reads.",
+        "python benchmarks/bench_projection.py --quick --repeats 1             # T = 10, 240 x 320\n"
+        "python benchmarks/bench_projection.py --repeats 1 --pixels image      # paper size, every pixel",
+    ),
     "bench_decoder": Section(
         "The map decoder: `bench_decoder.py`",
         "Forward + backward of the map decoder, its convolutions direct (`nn.Conv2d`, the published "

@@ -69,6 +69,16 @@ def test_bench_memory_saved_gates_skip_the_recomputed_products(tmp_path: Path) -
     assert saved["flops"] < recomputed["flops"]  # the GEMMs of every step's gates run once, not twice
 
 
+def test_bench_projection_times_soft_against_max_height(tmp_path: Path) -> None:
+    args = ["--quick", "--repeats", "1", "--modes", "maxh_projection", "soft_projection"]
+    grid = run_benchmark("bench_projection.py", args, tmp_path)
+    image = run_benchmark("bench_projection.py", [*args, "--pixels", "image"], tmp_path)
+    assert grid["pixels"] == "features" and image["pixels"] == "image"
+    assert grid["soft_projection_vs_maxh_projection"] > 0
+    assert grid["entries"]["maxh_projection"] == image["entries"]["maxh_projection"]
+    assert grid["entries"]["soft_projection"] < image["entries"]["soft_projection"]  # 16 x fewer pixels
+
+
 def test_bench_decoder_against_the_direct_convolution(tmp_path: Path) -> None:
     args = ["--map", "12", "--channels", "16", "--repeats", "1", "--warmup", "1", "--bf16"]
     result = run_benchmark("bench_decoder.py", args, tmp_path)
