@@ -12,7 +12,7 @@ from hydra import compose, initialize_config_dir
 from omegaconf import DictConfig
 
 from t4m.cli import config
-from t4m.cli.config import build_trainer, instantiate_group
+from t4m.cli.config import build_trainer, instantiate_group, model_option
 from t4m.models.decoder import MapDecoder
 from tests.conftest import CONFIG_DIR
 
@@ -26,6 +26,13 @@ def _compose(overrides: list[str], tmp_path: Path, name: str = "train") -> DictC
         return compose(
             name, overrides=[*overrides, f"paths.output_dir={tmp_path}", f"paths.data_dir={tmp_path}"]
         )
+
+
+def test_model_option_reads_a_group_in_its_own_package_and_in_model_itself() -> None:
+    gru = model_option("memory", "gru")  # model.memory, with its _base's keys
+    assert gru["_target_"] == "t4m.models.memory.build_memory" and gru["name"] == "gru"
+    assert model_option("optim", "paper")["optimizer"]["lr"] == 6.0e-5  # optim files: `# @package model`
+    assert model_option("pretrain", "none") == {"encoder": {"pretrained": None}}
 
 
 @pytest.mark.parametrize("option", _options("data"))

@@ -65,7 +65,10 @@ def model_option(
     if not path.is_file():
         raise FileNotFoundError(f"no config {path}: {group} options are the yaml files in {path.parent}")
     with initialize_config_dir(config_dir=str(root), version_base="1.3"):
-        node = compose(f"model/{group}/{option}").model[group]
+        composed = compose(f"model/{group}/{option}").model
+    # a group file in the default package lands under model.<group>; one with `# @package model` (optim)
+    # in model itself
+    node = composed.get(group, composed)
     tree = OmegaConf.create({"model": {"modality": modality, "num_classes": NUM_CLASSES, group: node}})
     return OmegaConf.to_container(tree.model[group], resolve=True)
 
