@@ -8,8 +8,9 @@ walk) and 64 x 120 x 160 features (1/4 resolution, as the model's), a 250 x 250 
   the winners' features read from the 1/4 features (:func:`t4m.models.memory.sampling.gather_observed`);
 - ``soft_projection``: :func:`t4m.geometry.soft_project_to_map` on the features' grid, gradients to the
   features, depth and poses;
-- ``maxh``: ``maxh_projection`` then the memory (what the model runs today);
-- ``soft``: ``soft_projection`` then the same memory's recurrences on the soft cell features.
+- ``maxh``: ``maxh_projection`` then the memory (``model/projector=maxh``, the paper's);
+- ``soft``: the soft splat then the same memory on its entries (``model/projector=soft``:
+  :func:`t4m.geometry.soft_splat_sequences`, then the memory's ``plan`` and ``accumulate``).
 
 The modes take turns, ``--repeats`` rounds after one untimed warm-up round; each reports its median, and
 the observed (frame, cell) entries it read: the max-height projection observes the cells of every image
@@ -33,10 +34,9 @@ import time
 import torch
 from _record import add_record_options, emit  # benchmarks/_record.py, beside this script
 
-from t4m.geometry import project_to_map, smnet_intrinsics, soft_project_to_map
+from t4m.geometry import SoftRule, project_to_map, smnet_intrinsics, soft_project_to_map, soft_splat_sequences
 from t4m.models.memory import build_memory
-from t4m.models.memory.sampling import ObservedFeatures, gather_observed
-from t4m.models.memory.scan import scan
+from t4m.models.memory.sampling import gather_observed
 from t4m.world.raycast import camera_rays, intersect_boxes
 
 MODES = ("maxh_projection", "soft_projection", "maxh", "soft")
@@ -107,18 +107,16 @@ def run(
         else:
             out = gather_observed(features, indices, tuple(depth.shape[2:])).values
         entries = int((indices >= 0).sum())
+    elif mode == "soft":
+        rule = SoftRule(resolution, pixels=pixels)
+        splat = soft_splat_sequences(depth, intrinsics, pose, shift, map_size, rule, features.shape[-2:])
+        out = memory.accumulate(features, memory.plan(splat, map_size))
+        entries = sum(splat.counts)
     else:
         soft = soft_project_to_map(
-            features, depth, intrinsics, pose, shift, map_size, resolution, pixels=pixels
+            features, depth, intrinsics, pose, shift, map_size, SoftRule(resolution, pixels=pixels)
         )
-        entries = sum(soft.counts)
-        if mode == "soft":
-            directions = memory.directions()
-            observed = ObservedFeatures(soft.values, soft.cells, soft.counts)
-            states = scan(directions, observed, map_size[0] * map_size[1], saved_gates_bytes=0)
-            out = memory.finish(directions, states, 1, map_size)
-        else:
-            out = soft.values
+        out, entries = soft.values, sum(soft.counts)
     out.square().sum().backward()
     return time.perf_counter() - start, entries
 

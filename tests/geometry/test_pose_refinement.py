@@ -9,12 +9,12 @@ import torch
 import torch.nn.functional as F
 from kornia.geometry.liegroup import Se3
 
-from t4m.geometry import intrinsics_from_fov, reference_map, refine_poses
+from t4m.geometry import SoftRule, intrinsics_from_fov, reference_map, refine_poses
 from t4m.world.raycast import camera_rays, intersect_boxes
 
 SIZE = (120, 160)
 MAP = (64, 64)
-RES = 0.05
+RULE = SoftRule(resolution=0.05)
 SHIFT = torch.tensor([-1.6, 0.0, -1.6], dtype=torch.float64)
 # Three floor tiles and seven boxes of distinct labels and heights (metres, world y-up).
 LO = torch.tensor(
@@ -78,10 +78,16 @@ def test_recovers_a_10_cm_5_degree_perturbation(scene: dict[str, torch.Tensor]) 
     assert _errors(perturbed[1], truth[1]) == pytest.approx((0.1, 5.0), rel=1e-3)
     others = [0, 2]
     target = reference_map(
-        scene["features"][others], scene["depth"][others], scene["intrinsics"], truth[others], SHIFT, MAP, RES
+        scene["features"][others],
+        scene["depth"][others],
+        scene["intrinsics"],
+        truth[others],
+        SHIFT,
+        MAP,
+        RULE,
     )
     out = refine_poses(
-        scene["features"], scene["depth"], scene["intrinsics"], perturbed, SHIFT, MAP, target, [1], RES
+        scene["features"], scene["depth"], scene["intrinsics"], perturbed, SHIFT, MAP, target, [1], RULE
     )
     translation, rotation = _errors(out.pose[1], truth[1])
     assert translation < 0.02 and rotation < 1.0, (translation, rotation)
@@ -93,9 +99,9 @@ def test_recovers_a_10_cm_5_degree_perturbation(scene: dict[str, torch.Tensor]) 
 def test_default_target_is_the_frames_not_refined(scene: dict[str, torch.Tensor]) -> None:
     args = (scene["features"], scene["depth"], scene["intrinsics"], scene["pose"], SHIFT, MAP)
     features, depth, pose = scene["features"][:1], scene["depth"][:1], scene["pose"][:1]
-    target = reference_map(features, depth, scene["intrinsics"], pose, SHIFT, MAP, RES)
-    explicit = refine_poses(*args, target=target, frames=[1, 2], resolution=RES, steps=2)
-    default = refine_poses(*args, resolution=RES, steps=2)  # frame 0 is the reference
+    target = reference_map(features, depth, scene["intrinsics"], pose, SHIFT, MAP, RULE)
+    explicit = refine_poses(*args, target=target, frames=[1, 2], rule=RULE, steps=2)
+    default = refine_poses(*args, rule=RULE, steps=2)  # frame 0 is the reference
     assert default.losses == pytest.approx(explicit.losses)
 
 

@@ -11,6 +11,7 @@ from kornia.geometry.liegroup import Se3
 from t4m.geometry import (
     SOFT_THRESHOLD,
     SoftProjector,
+    SoftRule,
     cells_to_dense,
     habitat_to_camera_to_world,
     intrinsics_from_fov,
@@ -22,6 +23,7 @@ from t4m.geometry import (
 
 MAP = (40, 48)
 RES = 0.05
+RULE = SoftRule(RES)
 
 
 def _scene(
@@ -52,7 +54,9 @@ def test_hard_limit_with_nearest_weights_is_max_height(seed: int, tau: float) ->
     depth, intrinsics, pose, shift = _scene(seed=seed, dtype=torch.float64)
     features = torch.randn(*depth.shape[:2], 5, *depth.shape[2:], dtype=torch.float64)
     maxh = project_to_map(depth, intrinsics, pose, shift, MAP, RES)
-    soft = soft_project_to_map(features, depth, intrinsics, pose, shift, MAP, RES, tau=tau, weights="nearest")
+    soft = soft_project_to_map(
+        features, depth, intrinsics, pose, shift, MAP, SoftRule(RES, tau=tau, weights="nearest")
+    )
     expected, cells = _winner_features(features, maxh.indices)
     assert torch.equal(soft.observed, maxh.observed)
     assert torch.equal(soft.cells, cells)
@@ -73,19 +77,19 @@ def test_hard_z_buffer_breaks_ties_like_max_height() -> None:
     features = torch.tensor([1.0, 2.0]).reshape(1, 1, 1, 1, 2)
     maxh = project_to_map(depth, intrinsics, pose, shift, (20, 20), 0.1)
     soft = soft_project_to_map(
-        features, depth, intrinsics, pose, shift, (20, 20), 0.1, tau=0.0, weights="nearest"
+        features, depth, intrinsics, pose, shift, (20, 20), SoftRule(0.1, tau=0.0, weights="nearest")
     )
     assert int((maxh.indices >= 0).sum()) == 1 and int(maxh.indices.amax()) == 1
     assert soft.values.tolist() == [[2.0]]
     tied = soft_project_to_map(
-        features, depth, intrinsics, pose, shift, (20, 20), 0.1, tau=1e-6, weights="nearest"
+        features, depth, intrinsics, pose, shift, (20, 20), SoftRule(0.1, tau=1e-6, weights="nearest")
     )
     assert tied.values.tolist() == [[1.5]]  # tau -> 0 shares the weight of exactly tied pixels
 
 
 def test_weights_normalised_and_bounded() -> None:
     depth, intrinsics, pose, shift = _scene(seed=3)
-    splat = soft_splat(depth[:, 0], intrinsics, pose[:, 0], shift, MAP, RES, tau=0.01)
+    splat = soft_splat(depth[:, 0], intrinsics, pose[:, 0], shift, MAP, SoftRule(RES, tau=0.01))
     ones = splat_features(torch.ones(2, 1, 24, 32), splat)
     torch.testing.assert_close(ones, torch.ones_like(ones))  # a normalised weighted sum
     assert bool((splat.mass[splat.observed] > SOFT_THRESHOLD).all()) and bool((splat.mass <= 1 + 1e-6).all())
@@ -101,7 +105,7 @@ def test_bilinear_masses_of_one_point() -> None:
     pose[0, :3, 3] = torch.tensor([0.23, 1.0, 0.26], dtype=torch.float64)
     depth = torch.full((1, 1, 1), 0.2, dtype=torch.float64)
     splat = soft_splat(
-        depth, intrinsics, pose, torch.zeros(1, 3, dtype=torch.float64), (8, 8), 0.1, threshold=0.0
+        depth, intrinsics, pose, torch.zeros(1, 3, dtype=torch.float64), (8, 8), SoftRule(0.1, threshold=0.0)
     )
     expected = {(4, 2): 0.28, (4, 3): 0.12, (5, 2): 0.42, (5, 3): 0.18}
     assert [divmod(int(r), 8) for r in splat.rows] == list(expected)
@@ -124,9 +128,7 @@ def test_soft_z_buffer_is_a_softmax_of_heights() -> None:
         pose[None],
         torch.zeros(1, 3, dtype=torch.float64),
         (20, 20),
-        0.1,
-        tau=0.01,
-        weights="nearest",
+        SoftRule(0.1, tau=0.01, weights="nearest"),
     )
     high = 1 / (1 + math.exp(-2))
     torch.testing.assert_close(
@@ -163,7 +165,7 @@ def test_gradcheck_features_depth_pose_intrinsics() -> None:
     def run(features, depth, xi, intrinsics):
         corrected = pose @ Se3.exp(xi).matrix()[None]
         out = soft_project_to_map(
-            features, depth, intrinsics, corrected, shift, (30, 30), 0.1, tau=0.05, threshold=0.0
+            features, depth, intrinsics, corrected, shift, (30, 30), SoftRule(0.1, tau=0.05, threshold=0.0)
         )
         return out.values, out.mass[out.mass.detach() > 0]  # the reached cells: fewer outputs to check
 
@@ -175,7 +177,7 @@ def test_gradients_reach_every_input_in_float32() -> None:
     depth = depth.requires_grad_(True)
     pose = pose.clone().requires_grad_(True)
     features = torch.randn(2, 3, 4, 6, 8, requires_grad=True)
-    out = soft_project_to_map(features, depth, intrinsics, pose, shift, MAP, RES)
+    out = soft_project_to_map(features, depth, intrinsics, pose, shift, MAP, RULE)
     (out.values.square().sum() + out.mass.sum()).backward()
     for grad in (features.grad, depth.grad, pose.grad):
         assert grad is not None and bool(torch.isfinite(grad).all()) and bool((grad != 0).any())
@@ -189,27 +191,28 @@ def test_gradients_reach_every_input_in_float32() -> None:
         ({"threshold": 1.0}, ValueError, r"threshold must be in \[0, 1\)"),
         ({"pixels": "half"}, ValueError, "pixels must be"),
         ({"map_size": (0, 3)}, ValueError, "map_size"),
+        ({"resolution": 0.0}, ValueError, "resolution"),
     ],
 )
 def test_bad_options(change: dict, error: type, match: str) -> None:
     depth, intrinsics, pose, shift = _scene()
-    kwargs = {"map_size": MAP, "resolution": RES, **change}
+    options = {"map_size": MAP, "resolution": RES, **change}
     with pytest.raises(error, match=match):
-        soft_project_to_map(torch.zeros(2, 3, 4, 6, 8), depth, intrinsics, pose, shift, **kwargs)
+        SoftProjector(**options)(torch.zeros(2, 3, 4, 6, 8), depth, intrinsics, pose, shift)
 
 
 def test_bad_tensors() -> None:
     depth, intrinsics, pose, shift = _scene()
     features = torch.zeros(2, 3, 4, 6, 8)
     with pytest.raises(ValueError, match=r"features must have shape \(B, T, C, h, w\)"):
-        soft_project_to_map(features[0], depth, intrinsics, pose, shift, MAP, RES)
+        soft_project_to_map(features[0], depth, intrinsics, pose, shift, MAP, RULE)
     with pytest.raises(ValueError, match="T mismatch"):
-        soft_project_to_map(features, depth[:, :2], intrinsics, pose, shift, MAP, RES)
+        soft_project_to_map(features, depth[:, :2], intrinsics, pose, shift, MAP, RULE)
     with pytest.raises(ValueError, match="NaN"):
-        soft_project_to_map(features, depth.clone().fill_(float("nan")), intrinsics, pose, shift, MAP, RES)
+        soft_project_to_map(features, depth.clone().fill_(float("nan")), intrinsics, pose, shift, MAP, RULE)
     with pytest.raises(ValueError, match="not a rigid"):
-        soft_project_to_map(features, depth, intrinsics, pose * 2, shift, MAP, RES)
-    splat = soft_splat(depth[:, 0], intrinsics, pose[:, 0], shift, MAP, RES)
+        soft_project_to_map(features, depth, intrinsics, pose * 2, shift, MAP, RULE)
+    splat = soft_splat(depth[:, 0], intrinsics, pose[:, 0], shift, MAP, RULE)
     with pytest.raises(ValueError, match="features must be finite"):
         splat_features(torch.full((2, 4, 6, 8), float("nan")), splat)
     with pytest.raises(ValueError, match="N mismatch"):

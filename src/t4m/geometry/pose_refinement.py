@@ -19,14 +19,12 @@ import torch
 import torch.nn.functional as F
 from kornia.geometry.liegroup import Se3
 
-from t4m.constants import CEILING_MARGIN, MAP_RESOLUTION
 from t4m.geometry.checks import check_dim_match, check_map_size, check_positive, check_shape
 from t4m.geometry.projection import depth_to_camera_points
 from t4m.geometry.soft_projection import (
-    SOFT_TAU,
-    SOFT_THRESHOLD,
+    SOFT_RULE,
+    SoftRule,
     SoftSplat,
-    Weights,
     cells_to_dense,
     soft_splat,
     splat_features,
@@ -55,11 +53,7 @@ class PoseRefinement(NamedTuple):
 
 class _Options(NamedTuple):
     map_size: tuple[int, int]
-    resolution: float
-    ceiling_margin: float
-    tau: float
-    weights: Weights
-    threshold: float
+    rule: SoftRule
     height_scale: float | None
 
 
@@ -80,11 +74,7 @@ def _project(
         pose,
         world_shift.expand(frames, 3),
         options.map_size,
-        options.resolution,
-        options.ceiling_margin,
-        options.tau,
-        options.weights,
-        options.threshold,
+        options.rule,
         grid=tuple(features.shape[-2:]),
     )
     table = features.to(splat.points.dtype)
@@ -109,11 +99,7 @@ def reference_map(
     pose: torch.Tensor,
     world_shift: torch.Tensor,
     map_size: Sequence[int],
-    resolution: float = MAP_RESOLUTION,
-    ceiling_margin: float = CEILING_MARGIN,
-    tau: float = SOFT_TAU,
-    weights: Weights = "bilinear",
-    threshold: float = SOFT_THRESHOLD,
+    rule: SoftRule = SOFT_RULE,
     height_scale: float | None = HEIGHT_SCALE,
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """The map T frames agree on: their soft projections fused by weight mass, for :func:`refine_poses`.
@@ -125,14 +111,14 @@ def reference_map(
         intrinsics: ``(3, 3)`` or ``(T, 3, 3)`` pinhole matrices in pixels.
         pose: ``(T, 4, 4)`` camera-to-world matrices (metres).
         world_shift: ``(3,)`` metres, world ``[x, y, z]`` of map cell (0, 0).
-        map_size, resolution, ceiling_margin, tau, weights, threshold: as
-            :func:`~t4m.geometry.soft_projection.soft_splat`.
+        map_size: ``(Hm, Wm)`` cells.
+        rule: the soft projection's options (:class:`~t4m.geometry.soft_projection.SoftRule`).
         height_scale: metres; appends the channel ``height / height_scale``; None leaves it out.
 
     Returns:
         The map ``(C + 1, Hm, Wm)`` (``C`` without heights) and its observed mask ``(Hm, Wm)`` bool.
     """
-    options = _options(map_size, resolution, ceiling_margin, tau, weights, threshold, height_scale)
+    options = _options(map_size, rule, height_scale)
     _check_frames(features, depth, pose, world_shift)
     return _fuse(*_project(features, depth, intrinsics, pose, world_shift[None], options))
 
@@ -188,11 +174,7 @@ def refine_poses(
     map_size: Sequence[int],
     target: tuple[torch.Tensor, torch.Tensor] | None = None,
     frames: Sequence[int] | None = None,
-    resolution: float = MAP_RESOLUTION,
-    ceiling_margin: float = CEILING_MARGIN,
-    tau: float = SOFT_TAU,
-    weights: Weights = "bilinear",
-    threshold: float = SOFT_THRESHOLD,
+    rule: SoftRule = SOFT_RULE,
     height_scale: float | None = HEIGHT_SCALE,
     scales: Sequence[int] = (8, 4, 2, 1),
     steps: int = 150,
@@ -212,8 +194,7 @@ def refine_poses(
             (:func:`reference_map` of other frames, or a model's map; ``C' = C + 1`` with heights), or None
             for :func:`reference_map` of the frames not refined, at their initial poses.
         frames: indices of the frames to correct; default every frame with a target, else all but frame 0.
-        resolution, ceiling_margin, tau, weights, threshold: as
-            :func:`~t4m.geometry.soft_projection.soft_splat`.
+        rule: the soft projection's options (:class:`~t4m.geometry.soft_projection.SoftRule`).
         height_scale: metres per unit of the height channel, None for none (see :func:`reference_map`).
         scales: average-pooling sizes (cells) of the loss's levels.
         steps: Adam steps, the learning rate annealed to 0 over them (cosine).
@@ -222,7 +203,7 @@ def refine_poses(
     Returns:
         :class:`PoseRefinement`.
     """
-    options = _options(map_size, resolution, ceiling_margin, tau, weights, threshold, height_scale)
+    options = _options(map_size, rule, height_scale)
     _check_frames(features, depth, pose, world_shift)
     if isinstance(steps, bool) or not isinstance(steps, int) or steps < 1:
         raise ValueError(f"steps must be a positive int (optimiser steps), got {steps!r}")

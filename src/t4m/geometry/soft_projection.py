@@ -31,6 +31,7 @@ features of the observed cells only, ordered like the memory's reads
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass
 from typing import Literal, NamedTuple
 
 import torch
@@ -53,14 +54,18 @@ from t4m.geometry.checks import (
 from t4m.geometry.projection import _inliers, _pixel_centres, _transform, _unproject, world_to_cells
 
 __all__ = [
+    "SOFT_RULE",
     "SOFT_TAU",
     "SOFT_THRESHOLD",
+    "SequenceSplat",
     "SoftMapProjection",
     "SoftProjector",
+    "SoftRule",
     "SoftSplat",
     "cells_to_dense",
     "soft_project_to_map",
     "soft_splat",
+    "soft_splat_sequences",
     "splat_features",
 ]
 
@@ -122,20 +127,52 @@ class SoftMapProjection(NamedTuple):
     observed: torch.Tensor
 
 
-def _check_options(
-    tau: float, weights: str, threshold: float, pixels: str = "features"
-) -> tuple[float, float]:
-    tau = check_number(tau, "tau")
-    if not tau >= 0 or tau == float("inf"):
-        raise ValueError(f"tau must be a finite temperature >= 0 in metres (0: hard z-buffer), got {tau!r}")
-    if weights not in ("bilinear", "nearest"):
-        raise ValueError(f"weights must be 'bilinear' or 'nearest', got {weights!r}")
-    if pixels not in ("features", "image"):
-        raise ValueError(f"pixels must be 'features' (the features' grid) or 'image', got {pixels!r}")
-    threshold = check_number(threshold, "threshold")
-    if not 0 <= threshold < 1:
-        raise ValueError(f"threshold must be in [0, 1) (a weight mass), got {threshold!r}")
-    return tau, threshold
+@dataclass(frozen=True)
+class SoftRule:
+    """How the soft projection splats pixels into cells (every option checked when the rule is made).
+
+    Attributes:
+        resolution: metres per cell, > 0.
+        ceiling_margin: metres; points with ``Y > camera_Y + ceiling_margin`` are outliers.
+        tau: soft z-buffer temperature in metres, >= 0 (0: hard z-buffer).
+        weights: ``"bilinear"`` (4 cells) or ``"nearest"`` (the cell of the cell rule).
+        threshold: weight mass in [0, 1) above which a cell is observed.
+        pixels: ``"features"`` (the pixels on the features' grid) or ``"image"`` (every image pixel).
+    """
+
+    resolution: float = MAP_RESOLUTION
+    ceiling_margin: float = CEILING_MARGIN
+    tau: float = SOFT_TAU
+    weights: Weights = "bilinear"
+    threshold: float = SOFT_THRESHOLD
+    pixels: Pixels = "features"
+
+    def __post_init__(self) -> None:
+        check_positive(self.resolution, "resolution")
+        check_number(self.ceiling_margin, "ceiling_margin")
+        tau = check_number(self.tau, "tau")
+        if not tau >= 0 or tau == float("inf"):
+            raise ValueError(
+                f"tau must be a finite temperature >= 0 in metres (0: hard z-buffer), got {tau!r}"
+            )
+        if self.weights not in ("bilinear", "nearest"):
+            raise ValueError(f"weights must be 'bilinear' or 'nearest', got {self.weights!r}")
+        if self.pixels not in ("features", "image"):
+            raise ValueError(
+                f"pixels must be 'features' (the features' grid) or 'image', got {self.pixels!r}"
+            )
+        threshold = check_number(self.threshold, "threshold")
+        if not 0 <= threshold < 1:
+            raise ValueError(f"threshold must be in [0, 1) (a weight mass), got {threshold!r}")
+
+    def grid(self, feature_size: Sequence[int]) -> tuple[int, int] | None:
+        """The pixel grid splatted for features of ``feature_size`` ``(h, w)``: it, or None (every pixel)."""
+        return (int(feature_size[0]), int(feature_size[1])) if self.pixels == "features" else None
+
+
+SOFT_RULE = SoftRule()
+"""The default :class:`SoftRule`: 5 cm cells, 0.5 m ceiling margin, :data:`SOFT_TAU`, bilinear weights,
+:data:`SOFT_THRESHOLD`, the features' grid."""
 
 
 def _grid_pixels(grid: tuple[int, int], image: tuple[int, int], device: torch.device) -> torch.Tensor:
@@ -220,11 +257,7 @@ def soft_splat(
     pose: torch.Tensor,
     world_shift: torch.Tensor,
     map_size: Sequence[int],
-    resolution: float = MAP_RESOLUTION,
-    ceiling_margin: float = CEILING_MARGIN,
-    tau: float = SOFT_TAU,
-    weights: Weights = "bilinear",
-    threshold: float = SOFT_THRESHOLD,
+    rule: SoftRule = SOFT_RULE,
     grid: Sequence[int] | None = None,
 ) -> SoftSplat:
     """The soft projection's geometry for N frames (a flat batch, e.g. one step of B sequences).
@@ -235,11 +268,8 @@ def soft_splat(
         pose: ``(N, 4, 4)`` OpenCV camera-to-world matrices (metres).
         world_shift: ``(N, 3)`` metres, world ``[x, y, z]`` of each frame's map cell (0, 0).
         map_size: ``(Hm, Wm)`` cells.
-        resolution: metres per cell, > 0.
-        ceiling_margin: metres; points with ``Y > camera_Y + ceiling_margin`` are outliers.
-        tau: soft z-buffer temperature in metres, >= 0 (0: hard z-buffer).
-        weights: ``"bilinear"`` (4 cells) or ``"nearest"`` (the cell of the cell rule).
-        threshold: weight mass in [0, 1) above which a cell is observed.
+        rule: resolution, ceiling margin, temperature, weights and threshold (:class:`SoftRule`; its
+            ``pixels`` is ``grid``'s business here).
         grid: ``(h, w)`` pixel grid to sample (the features' size), or None for every image pixel.
 
     Returns:
@@ -256,9 +286,6 @@ def soft_splat(
     check_dim_match("N", "world_shift", world_shift.shape[0], "depth", sizes["N"])
     intrinsics = check_intrinsics(intrinsics, sizes["N"])
     map_size = check_map_size(map_size)
-    resolution = check_positive(resolution, "resolution")
-    ceiling_margin = check_number(ceiling_margin, "ceiling_margin")
-    tau, threshold = _check_options(tau, weights, threshold)
     image = (sizes["H"], sizes["W"])
     grid = image if grid is None else check_map_size(grid)
     frames, slots = sizes["N"], sizes["N"] * map_size[0] * map_size[1]
@@ -267,18 +294,18 @@ def soft_splat(
     centres = _pixel_centres(*image, depth).reshape(-1, 2)[flat]  # (h, w, 2)
     sampled = depth.reshape(frames, -1)[:, flat][:, None]  # (N, 1, h, w)
     points = _transform(_unproject(sampled, intrinsics, centres), pose[:, None])  # (N, 1, h, w, 3)
-    _, _, inside = world_to_cells(points, world_shift, map_size, resolution)
-    inlier = _inliers(sampled, points, pose[:, None], inside, ceiling_margin)
+    _, _, inside = world_to_cells(points, world_shift, map_size, rule.resolution)
+    inlier = _inliers(sampled, points, pose[:, None], inside, rule.ceiling_margin)
     keys, bilinear, heights, keep = _splat_entries(
-        points.flatten(1, 3), inlier.flatten(1), world_shift, map_size, resolution, weights
+        points.flatten(1, 3), inlier.flatten(1), world_shift, map_size, rule.resolution, rule.weights
     )
     corners = keys.shape[-1]
     keys, bilinear, heights, keep = (t.reshape(-1) for t in (keys, bilinear, heights, keep))
-    unnormalised, total = _soft_weights(keys, bilinear, heights, keep, slots, tau, corners)
+    unnormalised, total = _soft_weights(keys, bilinear, heights, keep, slots, rule.tau, corners)
     reached = torch.zeros(slots + 1, device=keys.device, dtype=unnormalised.dtype)
     reached = reached.index_add(0, keys, unnormalised)
     mass = torch.where(total > 0, reached / torch.where(total > 0, total, 1), 0)[:slots]
-    observed = mass.detach() > threshold
+    observed = mass.detach() > rule.threshold
 
     # the observed cells' entries, grouped by cell (entries of one cell contiguous, cells ascending)
     entry = torch.nonzero(observed[keys.clamp_max(slots - 1)] & (keys < slots)).squeeze(1)
@@ -299,6 +326,35 @@ def soft_splat(
     )
 
 
+def _check_features(features: torch.Tensor, shape: tuple[str, ...], frames: Sequence[int]) -> int:
+    """Check floating, finite ``features`` of ``shape`` whose leading sizes are ``frames``; -> channels."""
+    names = shape[: len(frames)]
+    sizes = check_shape(features, shape, "features", hint="egocentric features of the frames")
+    if not features.is_floating_point():
+        raise TypeError(f"features must be a floating-point tensor, got dtype {features.dtype}")
+    for name, size in zip(names, frames, strict=True):
+        check_dim_match(name, "features", sizes[name], "the splat", size)
+    if checks_values(features) and not bool(torch.isfinite(features).all()):
+        raise ValueError("features must be finite, got NaN or infinite entries")
+    return sizes["C"]
+
+
+def _bag(
+    features: torch.Tensor,
+    pixels: torch.Tensor,
+    offsets: torch.Tensor,
+    weights: torch.Tensor,
+    grid: tuple[int, int],
+) -> torch.Tensor:
+    """``(K, C)`` weighted sums of the rows ``pixels`` of the ``(N, C, h', w')`` features on the ``grid``
+    (bilinearly upsampled to it, ``align_corners=True``, where their size differs), one bag per offset."""
+    if tuple(features.shape[-2:]) != grid:
+        features = F.interpolate(features, size=grid, mode="bilinear", align_corners=True)
+    table = features.permute(0, 2, 3, 1).reshape(-1, features.shape[1])
+    # one bag per observed cell: autograd keeps the (E,) indices and weights, not (E, C) gathered rows
+    return F.embedding_bag(pixels, table, offsets, mode="sum", per_sample_weights=weights.to(table.dtype))
+
+
 def splat_features(features: torch.Tensor, splat: SoftSplat) -> torch.Tensor:
     """The normalised cell features of a :class:`SoftSplat`'s observed cells.
 
@@ -310,19 +366,103 @@ def splat_features(features: torch.Tensor, splat: SoftSplat) -> torch.Tensor:
         ``(K, C)`` feature of each of ``splat.rows``, ``sum_p w(p, c) f_p / mass(c)``; differentiable w.r.t.
         features and the splat's weights.
     """
-    sizes = check_shape(features, ("N", "C", "h", "w"), "features", hint="egocentric features of the frames")
-    if not features.is_floating_point():
-        raise TypeError(f"features must be a floating-point tensor, got dtype {features.dtype}")
-    frames = splat.mass.shape[0]
-    check_dim_match("N", "features", sizes["N"], "the splat", frames)
-    if checks_values(features) and not bool(torch.isfinite(features).all()):
-        raise ValueError("features must be finite, got NaN or infinite entries")
-    if tuple(features.shape[-2:]) != splat.grid:
-        features = F.interpolate(features, size=splat.grid, mode="bilinear", align_corners=True)
-    table = features.permute(0, 2, 3, 1).reshape(-1, sizes["C"])
-    weights = splat.weights.to(features.dtype)
-    # one bag per observed cell: autograd keeps the (E,) indices and weights, not (E, C) gathered rows
-    return F.embedding_bag(splat.pixels, table, splat.offsets, mode="sum", per_sample_weights=weights)
+    _check_features(features, ("N", "C", "h", "w"), (splat.mass.shape[0],))
+    return _bag(features, splat.pixels, splat.offsets, splat.weights, splat.grid)
+
+
+class SequenceSplat(NamedTuple):
+    """The soft projection's geometry of B sequences of T frames, laid out as the memory reads it (entries
+    sorted by frame t, then batch item b, then cell, like
+    :class:`t4m.models.memory.sampling.ObservedEntries`).
+
+    Attributes:
+        cells: ``(K,)`` long, row ``b * Hm * Wm + cell`` of each observed entry in a (B * Hm * Wm) map.
+        counts: T ints, entries of each frame (they sum to K).
+        offsets: ``(K,)`` long, start of each entry's pixels in ``pixels`` / ``weights``.
+        pixels: ``(E,)`` long, row ``(b * T + t) * h * w + p`` of each pixel of the (B * T) frames' grids.
+        weights: ``(E,)`` normalised weights (each entry's sum to 1); differentiable.
+        mass: ``(B, T, Hm, Wm)`` weight mass per frame and cell; differentiable.
+        observed: ``(B, Hm, Wm)`` bool, some frame observes the cell.
+        grid: ``(h, w)`` pixel grid the entries index.
+        batch_frames: ``(B, T)``.
+    """
+
+    cells: torch.Tensor
+    counts: list[int]
+    offsets: torch.Tensor
+    pixels: torch.Tensor
+    weights: torch.Tensor
+    mass: torch.Tensor
+    observed: torch.Tensor
+    grid: tuple[int, int]
+    batch_frames: tuple[int, int]
+
+    def read(self, features: torch.Tensor) -> torch.Tensor:
+        """``(K, C)`` normalised cell feature of every entry, from features ``(B, T, C, h', w')``
+        (bilinearly upsampled to the grid, ``align_corners=True``, where their size differs)."""
+        _check_features(features, ("B", "T", "C", "h", "w"), self.batch_frames)
+        return _bag(features.flatten(0, 1), self.pixels, self.offsets, self.weights, self.grid)
+
+
+def soft_splat_sequences(
+    depth: torch.Tensor,
+    intrinsics: torch.Tensor,
+    pose: torch.Tensor,
+    world_shift: torch.Tensor,
+    map_size: Sequence[int],
+    rule: SoftRule = SOFT_RULE,
+    feature_size: Sequence[int] | None = None,
+) -> SequenceSplat:
+    """:func:`soft_splat` of every frame of B sequences as one flat batch, in the memory's layout.
+
+    Args:
+        depth: ``(B, T, H, W)`` z-depth in metres (0 = no depth).
+        intrinsics: ``(3, 3)`` or ``(B, 3, 3)`` pinhole matrices in pixels.
+        pose: ``(B, T, 4, 4)`` OpenCV camera-to-world matrices (metres).
+        world_shift: ``(B, 3)`` metres, world ``[x, y, z]`` of map cell (0, 0).
+        map_size: ``(Hm, Wm)`` cells.
+        rule: the splat's options (:class:`SoftRule`).
+        feature_size: ``(h, w)`` of the features to be read; needed for ``rule.pixels == "features"``.
+
+    Returns:
+        :class:`SequenceSplat`.
+    """
+    sizes = check_shape(depth, ("B", "T", "H", "W"), "depth", hint="z-depth in metres, one map per frame")
+    check_shape(pose, ("B", "T", 4, 4), "pose", hint="one camera-to-world 4x4 matrix per frame")
+    check_shape(world_shift, ("B", 3), "world_shift", hint="world position [x, y, z] of cell (0, 0), metres")
+    for name, tensor in (("pose", pose), ("world_shift", world_shift)):
+        check_dim_match("B", name, tensor.shape[0], "depth", sizes["B"])
+    check_dim_match("T", "pose", pose.shape[1], "depth", sizes["T"])
+    if rule.pixels == "features" and feature_size is None:
+        raise ValueError("feature_size (h, w) is needed to splat the pixels on the features' grid")
+    batch, steps = sizes["B"], sizes["T"]
+    intrinsics = check_intrinsics(intrinsics, batch)
+    map_size = check_map_size(map_size)
+    splat = soft_splat(  # frame n = t * B + b: the rows come out sorted by t, then b, then cell
+        depth.transpose(0, 1).flatten(0, 1),
+        intrinsics if intrinsics.shape[0] == 1 else intrinsics.expand(steps, *intrinsics.shape).flatten(0, 1),
+        pose.transpose(0, 1).flatten(0, 1),
+        world_shift.expand(steps, batch, 3).flatten(0, 1),
+        map_size,
+        rule,
+        grid=None if feature_size is None else rule.grid(feature_size),
+    )
+    per_step = batch * map_size[0] * map_size[1]
+    counts = torch.bincount(torch.div(splat.rows, per_step, rounding_mode="floor"), minlength=steps)
+    grid_pixels = splat.grid[0] * splat.grid[1]
+    frame, pixel = torch.div(splat.pixels, grid_pixels, rounding_mode="floor"), splat.pixels % grid_pixels
+    b, t = frame % batch, torch.div(frame, batch, rounding_mode="floor")
+    return SequenceSplat(
+        cells=splat.rows % per_step,
+        counts=counts.tolist(),
+        offsets=splat.offsets,
+        pixels=(b * steps + t) * grid_pixels + pixel,  # rows of the (B * T) frames, as features.flatten(0, 1)
+        weights=splat.weights,
+        mass=splat.mass.reshape(steps, batch, *map_size).transpose(0, 1),
+        observed=splat.observed.reshape(steps, batch, *map_size).any(dim=0),
+        grid=splat.grid,
+        batch_frames=(batch, steps),
+    )
 
 
 def soft_project_to_map(
@@ -332,15 +472,9 @@ def soft_project_to_map(
     pose: torch.Tensor,
     world_shift: torch.Tensor,
     map_size: Sequence[int],
-    resolution: float = MAP_RESOLUTION,
-    ceiling_margin: float = CEILING_MARGIN,
-    tau: float = SOFT_TAU,
-    weights: Weights = "bilinear",
-    threshold: float = SOFT_THRESHOLD,
-    pixels: Pixels = "features",
+    rule: SoftRule = SOFT_RULE,
 ) -> SoftMapProjection:
-    """Soft projection of every frame of B sequences: :func:`soft_splat` then :func:`splat_features` on the
-    ``T * B`` frames as one flat batch (frame ``t * B + b``).
+    """Soft projection of every frame of B sequences: :func:`soft_splat_sequences`, then its cell features.
 
     Args:
         features: ``(B, T, C, h, w)`` egocentric features.
@@ -348,60 +482,32 @@ def soft_project_to_map(
         intrinsics: ``(3, 3)`` or ``(B, 3, 3)`` pinhole matrices in pixels.
         pose: ``(B, T, 4, 4)`` OpenCV camera-to-world matrices (metres).
         world_shift: ``(B, 3)`` metres, world ``[x, y, z]`` of map cell (0, 0).
-        map_size, resolution, ceiling_margin, tau, weights, threshold: as :func:`soft_splat`.
-        pixels: ``"features"`` (the pixels on the features' grid) or ``"image"`` (every pixel).
+        map_size: ``(Hm, Wm)`` cells.
+        rule: the splat's options (:class:`SoftRule`).
 
     Returns:
         :class:`SoftMapProjection` (values ``(K, C)``, cells ``(K,)``, counts, mass ``(B, T, Hm, Wm)``,
         observed ``(B, Hm, Wm)``).
     """
     sizes = check_shape(features, ("B", "T", "C", "h", "w"), "features", hint="egocentric features")
-    check_shape(depth, ("B", "T", "H", "W"), "depth", hint="z-depth in metres, one map per frame")
-    check_shape(pose, ("B", "T", 4, 4), "pose", hint="one camera-to-world 4x4 matrix per frame")
-    check_shape(world_shift, ("B", 3), "world_shift", hint="world position [x, y, z] of cell (0, 0), metres")
-    for name, tensor in (("depth", depth), ("pose", pose), ("world_shift", world_shift)):
-        check_dim_match("B", name, tensor.shape[0], "features", sizes["B"])
     for name, tensor in (("depth", depth), ("pose", pose)):
+        check_dim_match("B", name, tensor.shape[0], "features", sizes["B"])
         check_dim_match("T", name, tensor.shape[1], "features", sizes["T"])
-    _check_options(tau, weights, threshold, pixels)
-    batch, steps = sizes["B"], sizes["T"]
-    intrinsics = check_intrinsics(intrinsics, batch)
-    map_size = check_map_size(map_size)
-    splat = soft_splat(
-        depth.transpose(0, 1).flatten(0, 1),
-        intrinsics if intrinsics.shape[0] == 1 else intrinsics.expand(steps, *intrinsics.shape).flatten(0, 1),
-        pose.transpose(0, 1).flatten(0, 1),
-        world_shift.expand(steps, batch, 3).flatten(0, 1),
-        map_size,
-        resolution,
-        ceiling_margin,
-        tau,
-        weights,
-        threshold,
-        grid=(sizes["h"], sizes["w"]) if pixels == "features" else None,
+    splat = soft_splat_sequences(
+        depth, intrinsics, pose, world_shift, map_size, rule, (sizes["h"], sizes["w"])
     )
-    values = splat_features(features.transpose(0, 1).flatten(0, 1), splat)
-    per_step = batch * map_size[0] * map_size[1]
-    counts = torch.bincount(torch.div(splat.rows, per_step, rounding_mode="floor"), minlength=steps)
-    mass = splat.mass.reshape(steps, batch, *map_size).transpose(0, 1)
-    observed = splat.observed.reshape(steps, batch, *map_size).any(dim=0)
-    return SoftMapProjection(values, splat.rows % per_step, counts.tolist(), mass, observed)
+    return SoftMapProjection(splat.read(features), splat.cells, splat.counts, splat.mass, splat.observed)
 
 
 class SoftProjector(nn.Module):
     """The soft projection with its configuration held as module attributes (no parameters).
 
-    ``forward`` is :func:`soft_project_to_map` over (B, T); :meth:`splat` and :func:`splat_features` do one
-    flat batch of frames (e.g. one step of a memory's scan) at a time.
+    ``forward`` is :func:`soft_project_to_map` over (B, T); :meth:`splat_sequences` finds the geometry alone
+    (what a memory reads, :class:`SequenceSplat`), :meth:`splat` that of one flat batch of frames.
 
     Args:
         map_size: ``(Hm, Wm)`` cells.
-        resolution: metres per cell, > 0.
-        ceiling_margin: metres above the camera beyond which points are ceiling outliers.
-        tau: soft z-buffer temperature in metres, >= 0 (0: hard z-buffer).
-        weights: ``"bilinear"`` or ``"nearest"``.
-        threshold: weight mass in [0, 1) above which a cell is observed.
-        pixels: ``"features"`` (the features' grid) or ``"image"`` (every image pixel).
+        resolution, ceiling_margin, tau, weights, threshold, pixels: the :class:`SoftRule`.
     """
 
     def __init__(
@@ -416,11 +522,17 @@ class SoftProjector(nn.Module):
     ) -> None:
         super().__init__()
         self.map_size = check_map_size(map_size)
-        self.resolution = check_positive(resolution, "resolution")
-        self.ceiling_margin = check_number(ceiling_margin, "ceiling_margin")
-        self.tau, self.threshold = _check_options(tau, weights, threshold, pixels)
-        self.weights = weights
-        self.pixels = pixels
+        self.rule = SoftRule(resolution, ceiling_margin, tau, weights, threshold, pixels)
+
+    @property
+    def resolution(self) -> float:
+        """Metres per cell."""
+        return self.rule.resolution
+
+    @property
+    def ceiling_margin(self) -> float:
+        """Metres above the camera beyond which points are ceiling outliers."""
+        return self.rule.ceiling_margin
 
     def splat(
         self,
@@ -432,19 +544,23 @@ class SoftProjector(nn.Module):
     ) -> SoftSplat:
         """:func:`soft_splat` of N frames: depth ``(N, H, W)`` metres, intrinsics ``(3, 3)|(N, 3, 3)``, pose
         ``(N, 4, 4)``, world_shift ``(N, 3)`` metres; ``feature_size`` ``(h, w)`` of their features."""
-        return soft_splat(
-            depth,
-            intrinsics,
-            pose,
-            world_shift,
-            self.map_size,
-            self.resolution,
-            self.ceiling_margin,
-            self.tau,
-            self.weights,
-            self.threshold,
-            grid=tuple(feature_size) if self.pixels == "features" else None,
-        )
+        grid = self.rule.grid(feature_size)
+        return soft_splat(depth, intrinsics, pose, world_shift, self.map_size, self.rule, grid)
+
+    def splat_sequences(
+        self,
+        depth: torch.Tensor,
+        intrinsics: torch.Tensor,
+        pose: torch.Tensor,
+        world_shift: torch.Tensor,
+        feature_size: Sequence[int],
+        map_size: Sequence[int] | None = None,
+    ) -> SequenceSplat:
+        """:func:`soft_splat_sequences` of depth ``(B, T, H, W)`` metres, intrinsics ``(3, 3)|(B, 3, 3)``,
+        pose ``(B, T, 4, 4)``, world_shift ``(B, 3)`` metres, for features of ``feature_size`` ``(h, w)``,
+        onto this projector's map or ``map_size`` ``(Hm, Wm)`` (e.g. a whole floor)."""
+        size = self.map_size if map_size is None else map_size
+        return soft_splat_sequences(depth, intrinsics, pose, world_shift, size, self.rule, feature_size)
 
     def forward(
         self,
@@ -456,25 +572,13 @@ class SoftProjector(nn.Module):
     ) -> SoftMapProjection:
         """As :func:`soft_project_to_map`: features ``(B, T, C, h, w)``, depth ``(B, T, H, W)`` metres,
         intrinsics ``(3, 3)|(B, 3, 3)``, pose ``(B, T, 4, 4)``, world_shift ``(B, 3)`` metres."""
-        return soft_project_to_map(
-            features,
-            depth,
-            intrinsics,
-            pose,
-            world_shift,
-            self.map_size,
-            self.resolution,
-            self.ceiling_margin,
-            self.tau,
-            self.weights,
-            self.threshold,
-            self.pixels,
-        )
+        return soft_project_to_map(features, depth, intrinsics, pose, world_shift, self.map_size, self.rule)
 
     def extra_repr(self) -> str:
+        r = self.rule
         return (
-            f"map_size={self.map_size}, resolution={self.resolution}, ceiling_margin={self.ceiling_margin}, "
-            f"tau={self.tau}, weights={self.weights!r}, threshold={self.threshold}, pixels={self.pixels!r}"
+            f"map_size={self.map_size}, resolution={r.resolution}, ceiling_margin={r.ceiling_margin}, "
+            f"tau={r.tau}, weights={r.weights!r}, threshold={r.threshold}, pixels={r.pixels!r}"
         )
 
 
