@@ -114,10 +114,13 @@ def test_autograd_keeps_only_the_observed_rows_per_step():
 def test_streamed_tour_equals_the_whole_tour():
     memory = randomised("cell", seed=7, cell_class=LEAKY, bidirectional=True)
     features, indices, image_size, map_size = make_inputs(steps=4, seed=7)
-    chunks = [MemoryChunk(features[:, :2], indices[:, :2]), MemoryChunk(features[:, 2:], indices[:, 2:])]
+    chunks = [
+        MemoryChunk.from_indices(features[:, part], indices[:, part], image_size, map_size)
+        for part in (slice(0, 2), slice(2, None))
+    ]
     with torch.no_grad():
         expected = memory(features, indices, image_size, map_size)
-    got = stream_memory(memory, chunks, image_size, map_size).memory
+    got = stream_memory(memory, chunks, map_size).memory
     torch.testing.assert_close(got, expected, **TOLERANCE)
 
 

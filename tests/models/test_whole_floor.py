@@ -38,11 +38,14 @@ def test_stream_memory_equals_all_in_memory(name):
     features, indices, image, map_size = make_inputs(steps=7, map_size=(4, 9), seed=9)
     sizes = [3, 1, 3]
     chunks = CountingChunks(
-        [MemoryChunk(f, i) for f, i in zip(split(features, sizes), split(indices, sizes), strict=True)]
+        [
+            MemoryChunk.from_indices(f, i, image, map_size)
+            for f, i in zip(split(features, sizes), split(indices, sizes), strict=True)
+        ]
     )
     with torch.no_grad():
         expected = memory(features, indices, image, map_size)
-    got = stream_memory(memory, chunks, image, map_size)
+    got = stream_memory(memory, chunks, map_size)
     torch.testing.assert_close(got.memory, expected, rtol=1e-10, atol=1e-12)
     assert torch.equal(got.observed, (indices >= 0).any(dim=1).view(2, *map_size))
     backward = any(d.reverse for d in memory.directions())
@@ -52,10 +55,13 @@ def test_stream_memory_equals_all_in_memory(name):
 def test_stream_memory_rejects_empty_tours_and_wrong_maps():
     memory = build_memory("bam", in_channels=5, hidden_size=6)
     with pytest.raises(ValueError, match="at least one chunk"):
-        stream_memory(memory, [], (26, 34), (4, 9))
+        stream_memory(memory, [], (4, 9))
     features, indices, image, _ = make_inputs(steps=2, map_size=(4, 9))
     with pytest.raises(ValueError, match="map_size"):
-        stream_memory(memory, [MemoryChunk(features.float(), indices)], image, (5, 9))
+        MemoryChunk.from_indices(features.float(), indices, image, (5, 9))
+    chunk = MemoryChunk.from_indices(features.float(), indices, image, (4, 9))
+    with pytest.raises(ValueError, match=r"a map of \(4, 9\) cells, not the tour's \(5, 9\)"):
+        stream_memory(memory, [chunk], (5, 9))
 
 
 @pytest.mark.parametrize(("memory", "modality"), [("gru", "rgb"), ("bam", "rgb"), ("bam", "rgbd")])
@@ -103,7 +109,7 @@ def test_infer_tour_explains_missing_inputs():
     frames = make_frames(1, 2)
     with pytest.raises(ValueError, match="intrinsics and world_shift"):
         model.infer_tour([{"rgb": frames["rgb"], "depth": frames["depth"], "pose": frames["pose"]}], (20, 20))
-    with pytest.raises(ValueError, match="'indices' or both"):
+    with pytest.raises(ValueError, match="needs 'indices' or 'depth' and 'pose'"):
         model.infer_tour([{"rgb": frames["rgb"]}], (20, 20))
     with pytest.raises(ValueError, match="at least one chunk"):
         model.infer_tour([], (20, 20))

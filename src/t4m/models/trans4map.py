@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from typing import NamedTuple
 
 import torch
@@ -19,13 +19,19 @@ from t4m.constants import (
     IMAGENET_STD,
     NUM_CLASSES,
 )
-from t4m.geometry import MapProjector, check_dim_match, check_shape, project_to_map
+from t4m.geometry import MapProjector, SoftProjector, check_dim_match, check_shape, project_to_map
 from t4m.models.decoder import MapDecoder
+from t4m.models.depth import build_depth_head
 from t4m.models.encoder import build_encoder
 from t4m.models.grad_strides import match_gradient_strides
 from t4m.models.memory import build_memory
 from t4m.models.memory.base import MemoryPlan
+from t4m.models.memory.sampling import Entries
 from t4m.models.memory.stream import MemoryChunk, stream_memory
+
+Projector = MapProjector | SoftProjector
+"""The projections a Trans4Map maps with: the published max-height winners, or the differentiable soft
+splat."""
 
 
 class Trans4MapOutput(NamedTuple):
@@ -34,20 +40,22 @@ class Trans4MapOutput(NamedTuple):
     Attributes:
         logits: (B, num_classes, Hm, Wm) unnormalised class scores per map cell.
         observed: (B, Hm, Wm) bool, some frame sees the cell (losses and metrics use observed cells only).
+        depth: (B, T, H, W) metres, the depth the model predicted and mapped with (``model.depth=predicted``);
+            None where it maps with the given depth.
     """
 
     logits: Tensor
     observed: Tensor
+    depth: Tensor | None = None
 
 
 class _Projected(NamedTuple):
-    """What :meth:`Trans4Map._project` finds of the geometry: indices (B, T, Hm * Wm), observed
-    (B, Hm, Wm) and the memory's plan (its observed entries and step rows; None for a memory without
-    ``observe``)."""
+    """What :meth:`Trans4Map` finds of the geometry: observed (B, Hm, Wm), the memory's plan (its observed
+    entries and step rows) and, for a memory without ``plan``, the winners (B, T, Hm * Wm)."""
 
-    indices: Tensor
     observed: Tensor
     plan: MemoryPlan | None
+    indices: Tensor | None = None
 
 
 class FrameEncoder(nn.Module):
@@ -115,16 +123,45 @@ class Trans4Map(FrameEncoder):
         memory: a registered memory (``t4m.models.memory``): features (B, T, C, h, w) + winning pixels ->
             memory (B, M, Hm, Wm).
         decoder: memory (B, M, Hm, Wm) -> logits (B, num_classes, Hm, Wm) (:class:`MapDecoder`).
-        projector: :class:`t4m.geometry.MapProjector` giving the map size, resolution and ceiling margin.
+        projector: the map size, resolution and ceiling margin, and how pixels reach cells:
+            :class:`t4m.geometry.MapProjector` (the paper's max-height winners, computed before the frames
+            are encoded, no gradient) or :class:`t4m.geometry.SoftProjector` (the differentiable soft
+            splat: the map loss reaches depth, pose and intrinsics).
+        depth_head: a depth head (:mod:`t4m.models.depth`): the map is built from the depth it predicts
+            from the encoder's features instead of the given depth (which then only supervises it, through
+            :attr:`Trans4MapOutput.depth`); None maps with the given depth.
     """
 
     def __init__(
-        self, encoder: nn.Module, memory: nn.Module, decoder: nn.Module, projector: MapProjector
+        self,
+        encoder: nn.Module,
+        memory: nn.Module,
+        decoder: nn.Module,
+        projector: Projector,
+        depth_head: nn.Module | None = None,
     ) -> None:
         super().__init__(encoder)
+        if isinstance(projector, SoftProjector) and not hasattr(memory, "plan"):
+            raise ValueError(
+                f"the soft projector needs a memory that reads any projection's entries (an "
+                f"AllocentricMemory, with plan and accumulate); {type(memory).__name__} reads winners only: "
+                "use model/projector=maxh"
+            )
+        if depth_head is not None and self.uses_depth:
+            raise ValueError(
+                "model.depth=predicted maps from RGB alone, but this encoder is RGB-D (modality='rgbd'): "
+                "use model.modality=rgb, or model.depth=sensor"
+            )
         self.memory = match_gradient_strides(memory)  # as the encoder's (FrameEncoder)
         self.decoder = match_gradient_strides(decoder)
         self.projector = projector
+        self.depth_head = None if depth_head is None else match_gradient_strides(depth_head)
+
+    @property
+    def projects_after_encoding(self) -> bool:
+        """Whether the projection needs the encoder's output (the soft splat reads the features' grid, a
+        depth head predicts the depth); the max-height winners of given depth are found before it."""
+        return isinstance(self.projector, SoftProjector) or self.depth_head is not None
 
     @property
     def map_size(self) -> tuple[int, int]:
@@ -144,15 +181,17 @@ class Trans4Map(FrameEncoder):
 
         Args:
             rgb: (B, T, 3, H, W) uint8, or float in [0, 255].
-            depth: (B, T, H, W) z-depth in metres (0 = no depth).
+            depth: (B, T, H, W) z-depth in metres (0 = no depth); with a depth head, only its supervision.
             pose: (B, T, 4, 4) OpenCV camera-to-world matrices (metres).
             intrinsics: (3, 3) or (B, 3, 3) pinhole matrices in pixels.
             world_shift: (B, 3) metres, world [x, y, z] of map cell (0, 0) (y ignored).
             indices: optional precomputed (B, T, Hm * Wm) long winning pixel per cell (v * W + u, -1 none);
-                when given, depth/pose/intrinsics/world_shift are not projected again.
+                when given, the max-height projector does not project depth/pose/intrinsics/world_shift
+                again (ignored by the soft projector and with a depth head, which project what they see).
 
         Returns:
-            :class:`Trans4MapOutput` with logits (B, num_classes, Hm, Wm) and observed (B, Hm, Wm) bool.
+            :class:`Trans4MapOutput` with logits (B, num_classes, Hm, Wm), observed (B, Hm, Wm) bool and,
+            with a depth head, the predicted depth (B, T, H, W) metres.
 
         Raises:
             ValueError: on malformed or mutually inconsistent shapes (the message names the tensors).
@@ -165,8 +204,9 @@ class Trans4Map(FrameEncoder):
                 f"image sizes disagree: rgb frames are (H, W) = {(height, width)} but depth maps are "
                 f"{tuple(depth.shape[2:])}; pass depth at the RGB resolution"
             )
-        projected = self._project(depth, pose, intrinsics, world_shift, indices)
-        return self._map(self.encode(rgb, depth), projected, (height, width))
+        return self._accumulate(
+            lambda: self.encode(rgb, depth), depth, pose, intrinsics, world_shift, indices, (height, width)
+        )
 
     def map_features(
         self,
@@ -190,8 +230,70 @@ class Trans4Map(FrameEncoder):
         """
         sizes = check_shape(features, ("B", "T", "C", "h", "w"), "features", hint="egocentric features")
         _check_geometry(depth, pose, world_shift, "features", sizes)
-        projected = self._project(depth, pose, intrinsics, world_shift, indices)
-        return self._map(features, projected, tuple(depth.shape[2:]))
+        image_size = (int(depth.shape[2]), int(depth.shape[3]))
+        return self._accumulate(lambda: features, depth, pose, intrinsics, world_shift, indices, image_size)
+
+    def predict_depth(self, features: Tensor, image_size: tuple[int, int]) -> Tensor:
+        """(B, T, H, W) metres: the depth head's depth of every pixel of frames with features
+        (B, T, C, h, w) and images of ``image_size`` (H, W)."""
+        if self.depth_head is None:
+            raise ValueError("this model has no depth head (model.depth=sensor): it maps the given depth")
+        depth = self.depth_head(features.flatten(0, 1), image_size)
+        return depth.view(*features.shape[:2], *depth.shape[1:])
+
+    def _accumulate(
+        self,
+        encode: Callable[[], Tensor],
+        depth: Tensor,
+        pose: Tensor,
+        intrinsics: Tensor,
+        world_shift: Tensor,
+        indices: Tensor | None,
+        image_size: tuple[int, int],
+    ) -> Trans4MapOutput:
+        """Project, ``encode`` (-> features (B, T, C, h, w)), accumulate and decode, projecting before the
+        encoder where the projection allows (:attr:`projects_after_encoding`)."""
+        if not self.projects_after_encoding:
+            projected = self._project(depth, pose, intrinsics, world_shift, indices)
+            return self._map(encode(), projected, image_size)
+        features = encode()
+        predicted = None if self.depth_head is None else self.predict_depth(features, image_size)
+        entries, observed = self.entries(
+            features, depth if predicted is None else predicted, pose, intrinsics, world_shift, self.map_size
+        )
+        projected = _Projected(observed, self.memory.plan(entries, self.map_size))
+        return self._map(features, projected, image_size)._replace(depth=predicted)
+
+    def entries(
+        self,
+        features: Tensor,
+        depth: Tensor,
+        pose: Tensor,
+        intrinsics: Tensor,
+        world_shift: Tensor,
+        map_size: tuple[int, int],
+    ) -> tuple[Entries, Tensor]:
+        """The memory's entries of frames with ``features`` (B, T, C, h, w) projected by this model's
+        projector from ``depth`` (B, T, H, W) metres, pose (B, T, 4, 4), intrinsics (3, 3) or (B, 3, 3)
+        and world_shift (B, 3) metres onto a map of ``map_size`` (Hm, Wm) cells, and the observed cells
+        (B, Hm, Wm) bool."""
+        if isinstance(self.projector, SoftProjector):
+            splat = self.projector.splat_sequences(
+                depth, intrinsics, pose, world_shift, features.shape[-2:], map_size
+            )
+            return splat, splat.observed
+        with torch.no_grad():  # the winners are discrete: no gradient reaches depth or pose through them
+            indices = project_to_map(
+                depth.detach(),
+                intrinsics,
+                pose,
+                world_shift,
+                map_size,
+                self.projector.resolution,
+                self.projector.ceiling_margin,
+            ).indices
+        chunk = MemoryChunk.from_indices(features, indices, tuple(depth.shape[-2:]), map_size)
+        return chunk.entries, chunk.observed
 
     def _project(
         self,
@@ -201,9 +303,9 @@ class Trans4Map(FrameEncoder):
         world_shift: Tensor,
         indices: Tensor | None,
     ) -> _Projected:
-        """Everything that depends on the geometry alone: winning pixels, observed cells and the memory's
-        plan. Run before the frames are encoded, so that its reads of values on the host (the entries'
-        counts, the steps' row counts) do not wait for the encoder's queued work."""
+        """Everything the max-height winners of given depth decide: observed cells and the memory's plan.
+        Run before the frames are encoded, so that its reads of values on the host (the entries' counts,
+        the steps' row counts) do not wait for the encoder's queued work."""
         batch, steps, height, width = depth.shape
         map_h, map_w = self.map_size
         if indices is None:
@@ -220,13 +322,16 @@ class Trans4Map(FrameEncoder):
             )
             observed = (indices >= 0).any(dim=1).view(batch, map_h, map_w)
         observe = getattr(self.memory, "observe", None)
-        plan = observe(indices, (height, width), (map_h, map_w)) if observe is not None else None
-        return _Projected(indices, observed, plan)
+        if observe is None:  # a memory of winners only: memory(features, indices, image_size, map_size)
+            return _Projected(observed, None, indices)
+        return _Projected(observed, observe(indices, (height, width), (map_h, map_w)))
 
     def _map(self, features: Tensor, projected: _Projected, image_size: tuple[int, int]) -> Trans4MapOutput:
-        """Memory and decoder of encoded ``features`` (B, T, C, h, w) on :meth:`_project`'s result."""
-        extra = {} if projected.plan is None else {"plan": projected.plan}
-        memory = self.memory(features, projected.indices, image_size, self.map_size, **extra)
+        """Memory and decoder of encoded ``features`` (B, T, C, h, w) on a projection's result."""
+        if projected.plan is None:
+            memory = self.memory(features, projected.indices, image_size, self.map_size)
+        else:
+            memory = self.memory.accumulate(features, projected.plan)
         return Trans4MapOutput(logits=self.decoder(memory), observed=projected.observed)
 
     @torch.no_grad()
@@ -240,12 +345,12 @@ class Trans4Map(FrameEncoder):
         """Forward-only prediction of a whole tour streamed in chunks of frames (bounded memory).
 
         Every chunk holds ``rgb`` (B, t, 3, H, W) and either ``depth`` (B, t, H, W) metres + ``pose``
-        (B, t, 4, 4) (projected here with this model's resolution and ceiling margin onto ``map_size``) or
-        precomputed ``indices`` (B, t, Hm * Wm). Only the memory's map states and one chunk are held at a
-        time: the chunks are encoded one by one in time order for the forward recurrence and, for
-        bidirectional memories, encoded again in reverse order for the backward one
-        (:func:`t4m.models.memory.stream.stream_memory`). The result equals ``forward`` on the concatenated
-        frames of a tour small enough for both.
+        (B, t, 4, 4) (projected here with this model's projector onto ``map_size``; with a depth head,
+        ``pose`` alone) or the max-height projector's precomputed ``indices`` (B, t, Hm * Wm). Only the
+        memory's map states and one chunk are held at a time: the chunks are encoded one by one in time
+        order for the forward recurrence and, for bidirectional memories, encoded again in reverse order
+        for the backward one (:func:`t4m.models.memory.stream.stream_memory`). The result equals
+        ``forward`` on the concatenated frames of a tour small enough for both.
 
         Args:
             chunks: the tour's chunks in time order (needs ``len`` and indexing; it is read twice for
@@ -264,9 +369,8 @@ class Trans4Map(FrameEncoder):
         size = (int(map_size[0]), int(map_size[1]))
         if len(chunks) == 0:
             raise ValueError("infer_tour needs at least one chunk of frames")
-        height, width = chunks[0]["rgb"].shape[-2:]
         encoded = _EncodedChunks(self, chunks, size, intrinsics, world_shift)
-        streamed = stream_memory(self.memory, encoded, (int(height), int(width)), size)
+        streamed = stream_memory(self.memory, encoded, size)
         return Trans4MapOutput(logits=self.decoder(streamed.memory), observed=streamed.observed)
 
 
@@ -306,30 +410,31 @@ class _EncodedChunks(Sequence[MemoryChunk]):
 
     def __getitem__(self, k: int) -> MemoryChunk:  # type: ignore[override]
         chunk = self.chunks[k]
+        model = self.model
         if "rgb" not in chunk:
             raise ValueError(f"tour chunk {k} has no 'rgb' (B, t, 3, H, W); keys: {sorted(chunk)}")
         rgb = chunk["rgb"]
         check_shape(rgb, ("B", "T", 3, "H", "W"), f"chunk {k} rgb", hint="the chunk's RGB frames")
-        indices = chunk.get("indices")
-        if indices is None:
-            if "depth" not in chunk or "pose" not in chunk:
-                raise ValueError(f"tour chunk {k} needs 'indices' or both 'depth' and 'pose'")
-            if self.intrinsics is None or self.world_shift is None:
-                raise ValueError("infer_tour needs intrinsics and world_shift for chunks with depth and pose")
-            indices = project_to_map(
-                chunk["depth"],
-                self.intrinsics,
-                chunk["pose"],
-                self.world_shift,
-                self.map_size,
-                self.model.projector.resolution,
-                self.model.projector.ceiling_margin,
-            ).indices
-        if self.model.uses_depth and "depth" not in chunk:
+        image_size = (int(rgb.shape[-2]), int(rgb.shape[-1]))
+        if model.uses_depth and "depth" not in chunk:
             raise ValueError(
                 f"tour chunk {k} has no 'depth' (B, t, H, W), which this RGB-D model's encoder needs"
             )
-        return MemoryChunk(self.model.encode(rgb, chunk.get("depth")), indices)
+        features = model.encode(rgb, chunk.get("depth"))
+        indices = None if model.projects_after_encoding else chunk.get("indices")
+        if indices is not None:
+            return MemoryChunk.from_indices(features, indices, image_size, self.map_size)
+        needed = ("pose",) if model.depth_head is not None else ("depth", "pose")
+        if any(key not in chunk for key in needed):
+            precomputed = "" if model.projects_after_encoding else "'indices' or "
+            raise ValueError(f"tour chunk {k} needs {precomputed}{' and '.join(map(repr, needed))}")
+        if self.intrinsics is None or self.world_shift is None:
+            raise ValueError("infer_tour needs intrinsics and world_shift for chunks it projects")
+        depth = chunk["depth"] if model.depth_head is None else model.predict_depth(features, image_size)
+        entries, observed = model.entries(
+            features, depth, chunk["pose"], self.intrinsics, self.world_shift, self.map_size
+        )
+        return MemoryChunk(features, entries, observed)
 
 
 def build_trans4map(
@@ -347,8 +452,11 @@ def build_trans4map(
     ceiling_margin: float = CEILING_MARGIN,
     modality: str = "rgb",
     decoder_kwargs: Mapping[str, object] | None = None,
+    projector: str = "maxh",
+    soft_kwargs: Mapping[str, object] | None = None,
+    depth_head: str | None = None,
 ) -> Trans4Map:
-    """Build a Trans4Map from plain keyword arguments (the entry point of the Hydra model configs).
+    """Build a Trans4Map from plain keyword arguments (Python's counterpart of the Hydra model configs).
 
     Args:
         backbone: timm name of the backbone (e.g. ``"mit_b2"``).
@@ -367,7 +475,14 @@ def build_trans4map(
         modality: "rgb" or "rgbd" (a depth branch in the encoder, fed the normalised depth).
         decoder_kwargs: extra keyword arguments of :class:`~t4m.models.decoder.MapDecoder` (e.g.
             ``conv_algorithm="direct"``).
+        projector: ``"maxh"`` (the paper's max-height winners) or ``"soft"`` (the differentiable splat).
+        soft_kwargs: extra keyword arguments of :class:`t4m.geometry.SoftProjector` (``tau``, ``weights``,
+            ``threshold``, ``pixels``).
+        depth_head: a registered depth head (``"conv"``, :mod:`t4m.models.depth`) to map from predicted
+            depth, or None to map with the given depth.
     """
+    if projector not in ("maxh", "soft"):
+        raise ValueError(f"projector must be 'maxh' or 'soft', got {projector!r}")
     encoder = build_encoder(
         backbone,
         pretrained,
@@ -378,5 +493,10 @@ def build_trans4map(
     )
     mem = build_memory(memory, in_channels=ego_channels, hidden_size=hidden_size, **dict(memory_kwargs or {}))
     decoder = MapDecoder(mem.out_channels, num_classes, **dict(decoder_kwargs or {}))
-    projector = MapProjector(tuple(int(s) for s in map_size), resolution, ceiling_margin)
-    return Trans4Map(encoder, mem, decoder, projector)
+    size = tuple(int(s) for s in map_size)
+    if projector == "soft":
+        projection: Projector = SoftProjector(size, resolution, ceiling_margin, **dict(soft_kwargs or {}))
+    else:
+        projection = MapProjector(size, resolution, ceiling_margin)
+    head = None if depth_head is None else build_depth_head(depth_head, in_channels=ego_channels)
+    return Trans4Map(encoder, mem, decoder, projection, head)

@@ -44,6 +44,12 @@ class TopDownMapper(nn.Module):
 
     def __init__(self, projector: MapProjector, vote_classes: int | None = None) -> None:
         super().__init__()
+        if not isinstance(projector, MapProjector):
+            raise ValueError(
+                f"{type(self).__name__} fuses pixels by the max-height rule and takes a MapProjector, not "
+                f"{type(projector).__name__}: use model/projector=maxh (the soft projector is for "
+                "model=trans4map and model=smnet)"
+            )
         self.projector = projector
         self.vote_classes = vote_classes
 

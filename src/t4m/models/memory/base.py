@@ -10,7 +10,7 @@ from torch import Tensor, nn
 
 from t4m.constants import EGO_CHANNELS, HIDDEN_SIZE
 from t4m.models.memory.rules import Direction, States
-from t4m.models.memory.sampling import ObservedEntries, observed_entries, read_observed
+from t4m.models.memory.sampling import Entries, observed_entries, read_observed
 from t4m.models.memory.scan import StepRows, scan, step_rows
 
 SAVED_GATES_MIB: float | str = "auto"
@@ -36,11 +36,17 @@ def saved_gates_bytes(saved_gates_mib: float | str, device: torch.device) -> int
 
 
 class MemoryPlan(NamedTuple):
-    """What a memory's forward needs of the winning pixels alone (:meth:`AllocentricMemory.observe`): the
-    observed entries and every direction's step rows."""
+    """What a memory needs of the projection alone (:meth:`AllocentricMemory.plan`): the observed entries
+    (max-height winners or a soft splat), every direction's step rows and the (Hm, Wm) map they are on."""
 
-    entries: ObservedEntries
+    entries: Entries
     rows: StepRows
+    map_size: tuple[int, int]
+
+    @property
+    def num_rows(self) -> int:
+        """Rows B * Hm * Wm of the flattened map states."""
+        return self.entries.batch_frames[0] * self.map_size[0] * self.map_size[1]
 
 
 def check_indices_shape(indices: Tensor, map_size: tuple[int, int]) -> None:
@@ -60,8 +66,9 @@ def to_map(state: Tensor, batch: int, map_size: tuple[int, int]) -> Tensor:
 class AllocentricMemory(nn.Module, abc.ABC):
     """Base class: D masked recurrences (:meth:`directions`) over the observed cells, then :meth:`head`.
 
-    ``forward`` reads the features of the observed (batch, frame, cell) entries (:meth:`observe`) straight
-    from the 1/4 feature maps (:func:`~t4m.models.memory.sampling.read_observed`), runs the recurrences
+    :meth:`accumulate` reads the features of the observed (batch, frame, cell) entries of a projection's
+    :meth:`plan` (the max-height winners', ``forward``'s input, or the soft projection's) straight from the
+    1/4 feature maps (:func:`~t4m.models.memory.sampling.read_observed`), runs the recurrences
     with the fast scan (:func:`~t4m.models.memory.scan.scan`: zero initial state, only the cells observed
     at step t update at step t), concatenates the directions' final memories (forward first) into
     (B, D * hidden_size, Hm, Wm) and applies the head. Subclasses create the parameters (with the
@@ -121,15 +128,27 @@ class AllocentricMemory(nn.Module, abc.ABC):
         """(B, D * hidden_size, Hm, Wm) concatenated memories -> (B, out_channels, Hm, Wm); identity here."""
         return memory
 
+    def plan(self, entries: Entries, map_size: tuple[int, int]) -> MemoryPlan:
+        """The plan of ``entries`` (:func:`~t4m.models.memory.scan.step_rows` of every direction): what
+        :meth:`accumulate` needs of the projection alone, found before the frames are encoded where the
+        projection allows, so that its waits for values on the host do not wait for the encoder too.
+
+        Args:
+            entries: the observed entries, of the max-height winners
+                (:class:`~t4m.models.memory.sampling.ObservedEntries`) or of the soft projection
+                (:class:`t4m.geometry.SequenceSplat`).
+            map_size: (Hm, Wm) in cells.
+        """
+        map_size = (int(map_size[0]), int(map_size[1]))
+        num_rows = entries.batch_frames[0] * map_size[0] * map_size[1]
+        rows = step_rows(self.directions(), entries.cells, entries.counts, num_rows)
+        return MemoryPlan(entries, rows, map_size)
+
     def observe(self, indices: Tensor, image_size: tuple[int, int], map_size: tuple[int, int]) -> MemoryPlan:
-        """The observed entries of ``indices`` (:func:`~t4m.models.memory.sampling.observed_entries`) and
-        the steps' rows (:func:`~t4m.models.memory.scan.step_rows`): what :meth:`forward` needs of the
-        projection alone, found before the frames are encoded so that its waits for values on the host do
-        not wait for the encoder too."""
+        """The plan of the max-height winners ``indices`` (B, T, Hm * Wm) of frames of ``image_size`` (H, W)
+        (:func:`~t4m.models.memory.sampling.observed_entries`, then :meth:`plan`)."""
         check_indices_shape(indices, map_size)
-        entries = observed_entries(indices, image_size)
-        num_rows = indices.shape[0] * indices.shape[2]
-        return MemoryPlan(entries, step_rows(self.directions(), entries.cells, entries.counts, num_rows))
+        return self.plan(observed_entries(indices, image_size), map_size)
 
     def forward(
         self,
@@ -139,7 +158,7 @@ class AllocentricMemory(nn.Module, abc.ABC):
         map_size: tuple[int, int],
         plan: MemoryPlan | None = None,
     ) -> Tensor:
-        """Accumulate egocentric features into the allocentric memory.
+        """Accumulate egocentric features into the allocentric memory at the max-height winners.
 
         Args:
             features: (B, T, C, h, w) egocentric features.
@@ -152,24 +171,37 @@ class AllocentricMemory(nn.Module, abc.ABC):
             (B, out_channels, Hm, Wm) memory; never-observed cells hold the head of the zero state.
         """
         check_indices_shape(indices, map_size)
+        plan = self.observe(indices, image_size, map_size) if plan is None else plan
+        return self.accumulate(features, plan)
+
+    def accumulate(self, features: Tensor, plan: MemoryPlan) -> Tensor:
+        """Accumulate egocentric features into the allocentric memory at any projection's entries (the one
+        interface of the max-height and the soft projections).
+
+        Args:
+            features: (B, T, C, h, w) egocentric features.
+            plan: :meth:`plan` (or :meth:`observe`) of the frames' projection onto a (Hm, Wm) map.
+
+        Returns:
+            (B, out_channels, Hm, Wm) memory; never-observed cells hold the head of the zero state.
+        """
         if features.ndim == 5 and features.shape[2] != self.in_channels:
             raise ValueError(
                 f"features must have in_channels = {self.in_channels} channels (B, T, C, h, w), got shape "
                 f"{tuple(features.shape)}"
             )
-        entries = observed_entries(indices, image_size) if plan is None else plan.entries
-        observed = read_observed(features, entries)
+        observed = read_observed(features, plan.entries)
         directions = self.directions()
         states = scan(
             directions,
             observed,
-            indices.shape[0] * indices.shape[2],
+            plan.num_rows,
             checkpoint=self.checkpoint,
             segment_steps=self.segment_steps,
             saved_gates_bytes=saved_gates_bytes(self.saved_gates_mib, features.device),
-            rows=None if plan is None else plan.rows,
+            rows=plan.rows,
         )
-        return self.finish(directions, states, indices.shape[0], map_size)
+        return self.finish(directions, states, plan.entries.batch_frames[0], plan.map_size)
 
     def finish(
         self, directions: list[Direction], states: list[States], batch: int, map_size: tuple[int, int]

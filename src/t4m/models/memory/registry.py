@@ -2,44 +2,19 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable
-from typing import TypeVar
+from t4m.models.registry import Registry
 
-from torch import nn
+_REGISTRY = Registry("memory")
 
-MemoryT = TypeVar("MemoryT", bound=type[nn.Module])
-
-MEMORIES: dict[str, type[nn.Module]] = {}
+MEMORIES = _REGISTRY.classes
 """Registered memory classes by name (``"gru"``, ``"bam"``, ...)."""
 
+register_memory = _REGISTRY.register
+"""Class decorator adding a memory module to :data:`MEMORIES` under a name (ValueError if taken)."""
 
-def register_memory(name: str) -> Callable[[MemoryT], MemoryT]:
-    """Class decorator adding a memory module to :data:`MEMORIES` under ``name``.
+list_memories = _REGISTRY.names
+"""Names of all registered memories, sorted."""
 
-    Raises:
-        ValueError: if ``name`` is already registered.
-    """
-
-    def decorator(cls: MemoryT) -> MemoryT:
-        if name in MEMORIES:
-            raise ValueError(f"memory {name!r} is already registered (by {MEMORIES[name].__qualname__})")
-        MEMORIES[name] = cls
-        return cls
-
-    return decorator
-
-
-def list_memories() -> list[str]:
-    """Names of all registered memories, sorted."""
-    return sorted(MEMORIES)
-
-
-def build_memory(name: str, **cfg: object) -> nn.Module:
-    """Instantiate the memory registered as ``name`` with keyword arguments ``cfg``.
-
-    Raises:
-        ValueError: if no memory is registered under ``name`` (the message lists the valid names).
-    """
-    if name not in MEMORIES:
-        raise ValueError(f"unknown memory {name!r}; valid names: {', '.join(list_memories())}")
-    return MEMORIES[name](**cfg)
+build_memory = _REGISTRY.build
+"""``build_memory(name, **cfg)``: instantiate the memory registered as ``name`` (ValueError if unknown, with
+the valid names)."""

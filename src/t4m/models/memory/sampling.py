@@ -12,7 +12,7 @@ ever built.
 
 from __future__ import annotations
 
-from typing import NamedTuple
+from typing import NamedTuple, Protocol
 
 import torch
 import torch.nn.functional as F
@@ -96,10 +96,32 @@ def sample_pixels(features: Tensor, frames: Tensor, pixels: Tensor, image_size: 
     return F.embedding_bag(rows, table, per_sample_weights=weights, mode="sum")
 
 
+class Entries(Protocol):
+    """What a memory reads of a projection, found before the features exist: the observed (batch, frame,
+    cell) entries sorted by frame t, then batch item b, then cell, and how to read their features.
+
+    Two kinds: :class:`ObservedEntries` (the max-height winners, read bilinearly at the winning pixel) and
+    :class:`t4m.geometry.SequenceSplat` (the soft projection, a weighted sum of pixels per entry).
+
+    Attributes:
+        cells: (K,) long, row of the entry in a flattened (B * Hm * Wm) map: ``b * Hm * Wm + cell``.
+        counts: T ints, number of entries of each frame (they sum to K).
+        batch_frames: (B, T) of the frames.
+    """
+
+    cells: Tensor
+    counts: list[int]
+    batch_frames: tuple[int, int]
+
+    def read(self, features: Tensor) -> Tensor:
+        """(K, C) feature of every entry from the frames' features (B, T, C, h, w)."""
+        ...
+
+
 class ObservedEntries(NamedTuple):
-    """The observed (batch, frame, cell) entries of a projection, before any feature is read: what depends on
-    the winning pixels alone (it waits for their values on the host), so it can be found before the frames
-    are encoded.
+    """The observed (batch, frame, cell) entries of max-height winners, before any feature is read: what
+    depends on the winning pixels alone (it waits for their values on the host), so it can be found before
+    the frames are encoded. An :class:`Entries`.
 
     Attributes:
         frames: (K,) long, row ``b * T + t`` of the entry's frame in the (B * T) feature maps.
@@ -116,6 +138,11 @@ class ObservedEntries(NamedTuple):
     counts: list[int]
     image_size: tuple[int, int]
     batch_frames: tuple[int, int]
+
+    def read(self, features: Tensor) -> Tensor:
+        """(K, C) features (B, T, C, h, w) read bilinearly at each entry's winning pixel
+        (:func:`sample_pixels`)."""
+        return sample_pixels(features.flatten(0, 1), self.frames, self.pixels, self.image_size)
 
 
 def observed_entries(indices: Tensor, image_size: tuple[int, int]) -> ObservedEntries:
@@ -152,8 +179,9 @@ def observed_entries(indices: Tensor, image_size: tuple[int, int]) -> ObservedEn
     )
 
 
-def read_observed(features: Tensor, entries: ObservedEntries) -> ObservedFeatures:
-    """Read the egocentric feature of every entry of :func:`observed_entries` at its winning pixel.
+def read_observed(features: Tensor, entries: Entries) -> ObservedFeatures:
+    """Read the egocentric feature of every entry (:meth:`Entries.read`: at its winning pixel, or the
+    soft projection's weighted sum).
 
     Args:
         features: (B, T, C, h, w) egocentric feature maps (typically h = ceil(H / 4), w = ceil(W / 4)) of the
@@ -166,11 +194,10 @@ def read_observed(features: Tensor, entries: ObservedEntries) -> ObservedFeature
         raise ValueError(f"features must be (B, T, C, h, w), got shape {tuple(features.shape)}")
     if tuple(features.shape[:2]) != entries.batch_frames:
         raise ValueError(
-            f"indices (B, T) = {entries.batch_frames} must match features (B, T) = "
+            f"the projection's frames (B, T) = {entries.batch_frames} must match features (B, T) = "
             f"{tuple(features.shape[:2])}"
         )
-    values = sample_pixels(features.flatten(0, 1), entries.frames, entries.pixels, entries.image_size)
-    return ObservedFeatures(values=values, cells=entries.cells, counts=entries.counts)
+    return ObservedFeatures(values=entries.read(features), cells=entries.cells, counts=entries.counts)
 
 
 def gather_observed(features: Tensor, indices: Tensor, image_size: tuple[int, int]) -> ObservedFeatures:

@@ -1,6 +1,7 @@
 """Forward-only accumulation of a whole tour streamed in chunks of frames, in bounded memory.
 
-A tour of any length is given as a sequence of chunks (each a few frames' features and winning pixels).
+A tour of any length is given as a sequence of chunks (each a few frames' features and the entries of their
+projection, max-height winners or soft).
 Only the map states (D x ``num_states`` tensors of B * Hm * Wm x H) and one chunk are held at a time:
 
 1. forward pass: the forward directions run over the chunks in order, each chunk's frames t = 0..t_k-1,
@@ -8,7 +9,7 @@ Only the map states (D x ``num_states`` tensors of B * Hm * Wm x H) and one chun
 2. backward pass (bidirectional memories only): the chunks are read again in reverse order and the
    backward directions run over each chunk's frames t = t_k-1..0.
 
-This is exactly the update sequence of the all-in-memory ``memory(features, indices, ...)`` on the
+This is exactly the update sequence of the all-in-memory ``memory.accumulate(features, plan)`` on the
 concatenated frames, so the result is the same (up to floating-point summation order); then the memory's
 head applies once. The chunk sequence only needs ``len`` and indexing (e.g. a lazy loader that reads chunk
 k from disk on ``chunks[k]``), so that it can be read twice, the second time backwards.
@@ -23,20 +24,34 @@ import torch
 from torch import Tensor
 
 from t4m.models.memory.base import AllocentricMemory, check_indices_shape
-from t4m.models.memory.sampling import gather_observed
+from t4m.models.memory.sampling import Entries, observed_entries, read_observed
 from t4m.models.memory.scan import scan, zero_states
 
 
 class MemoryChunk(NamedTuple):
-    """A chunk of a tour as the memory reads it.
+    """A chunk of a tour as the memory reads it (:meth:`from_indices` for max-height winners).
 
     Attributes:
         features: (B, t, C, h, w) egocentric features of t consecutive frames.
-        indices: (B, t, Hm * Wm) long flat pixel index (v * W + u) of each cell's winning pixel, -1 none.
+        entries: the observed entries of their projection onto the (Hm, Wm) map
+            (:class:`~t4m.models.memory.sampling.ObservedEntries` or :class:`t4m.geometry.SequenceSplat`).
+        observed: (B, Hm, Wm) bool, some frame of the chunk sees the cell.
     """
 
     features: Tensor
-    indices: Tensor
+    entries: Entries
+    observed: Tensor
+
+    @classmethod
+    def from_indices(
+        cls, features: Tensor, indices: Tensor, image_size: tuple[int, int], map_size: tuple[int, int]
+    ) -> MemoryChunk:
+        """The chunk of features (B, t, C, h, w) and their max-height winners ``indices`` (B, t, Hm * Wm)
+        (flat pixels v * W + u of (H, W) = ``image_size`` frames, -1 none) on a (Hm, Wm) = ``map_size``
+        map."""
+        check_indices_shape(indices, map_size)
+        observed = (indices >= 0).any(dim=1).view(indices.shape[0], *map_size)
+        return cls(features, observed_entries(indices, image_size), observed)
 
 
 class StreamedMemory(NamedTuple):
@@ -53,10 +68,7 @@ class StreamedMemory(NamedTuple):
 
 @torch.no_grad()
 def stream_memory(
-    memory: AllocentricMemory,
-    chunks: Sequence[MemoryChunk],
-    image_size: tuple[int, int],
-    map_size: tuple[int, int],
+    memory: AllocentricMemory, chunks: Sequence[MemoryChunk], map_size: tuple[int, int]
 ) -> StreamedMemory:
     """Accumulate a tour chunk by chunk (forward pass, then a reverse pass for the backward directions).
 
@@ -64,14 +76,13 @@ def stream_memory(
         memory: any registered memory (an :class:`~t4m.models.memory.base.AllocentricMemory`).
         chunks: the tour's chunks in time order; read once forwards and, for bidirectional memories, once
             backwards (``chunks[k]`` for k = K-1..0).
-        image_size: (H, W) of the frames, in pixels.
         map_size: (Hm, Wm) of the map, in cells (any size, e.g. a whole floor).
 
     Returns:
         :class:`StreamedMemory`: memory (B, out_channels, Hm, Wm) and observed (B, Hm, Wm).
 
     Raises:
-        ValueError: if there are no chunks or a chunk's shapes disagree with the map size.
+        ValueError: if there are no chunks or a chunk's map disagrees with the map size.
     """
     if len(chunks) == 0:
         raise ValueError("stream_memory needs at least one chunk of frames")
@@ -87,10 +98,14 @@ def stream_memory(
         order = range(len(chunks) - 1, -1, -1) if reverse else range(len(chunks))
         for k in order:
             chunk = chunks[k]
-            check_indices_shape(chunk.indices, map_size)
-            batch = chunk.indices.shape[0]
-            rows = batch * chunk.indices.shape[2]
-            entries = gather_observed(chunk.features, chunk.indices, image_size)
+            batch = chunk.entries.batch_frames[0]
+            if tuple(chunk.observed.shape) != (batch, *map_size):
+                raise ValueError(
+                    f"tour chunk {k} is projected onto a map of {tuple(chunk.observed.shape[1:])} cells, "
+                    f"not the tour's {tuple(map_size)}"
+                )
+            rows = batch * map_size[0] * map_size[1]
+            entries = read_observed(chunk.features, chunk.entries)
             part = [directions[d] for d in selected]
             initial = [states[d] for d in selected]
             if initial[0] is None:
@@ -98,8 +113,7 @@ def stream_memory(
             for d, new in zip(selected, scan(part, entries, rows, initial), strict=True):
                 states[d] = new
             if first_pass:
-                seen = (chunk.indices >= 0).any(dim=1)
-                observed = seen if observed is None else observed | seen
+                observed = chunk.observed if observed is None else observed | chunk.observed
         first_pass = False
     out = memory.finish(directions, states, batch, map_size)
-    return StreamedMemory(memory=out, observed=observed.view(batch, *map_size))
+    return StreamedMemory(memory=out, observed=observed)
