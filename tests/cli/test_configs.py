@@ -71,6 +71,24 @@ def test_decoder_options(model: str, option: str, tmp_path: Path) -> None:
     assert decoder.layer[0].algorithm == cfg.model.decoder.conv_algorithm
 
 
+@pytest.mark.parametrize("option", _options("model/projector"))
+@pytest.mark.parametrize("depth", ["sensor", "predicted"])
+def test_projector_and_depth_options(option: str, depth: str, tmp_path: Path) -> None:
+    cfg = _compose([f"model/projector={option}", f"model.depth={depth}"], tmp_path)
+    net = hydra.utils.instantiate(cfg.model).net
+    assert type(net.projector).__name__ == {"maxh": "MapProjector", "soft": "SoftProjector"}[option]
+    assert tuple(net.projector.map_size) == tuple(cfg.data.map_size)
+    assert net.projector.resolution == cfg.data.resolution
+    assert (net.depth_head is not None) == (depth == "predicted")
+    assert net.projects_after_encoding == (option == "soft" or depth == "predicted")
+
+
+def test_the_soft_projector_is_refused_by_pipelines_that_fuse_labels(tmp_path: Path) -> None:
+    cfg = _compose(["model=seg_gt_proj", "model/projector=soft"], tmp_path)
+    with pytest.raises(Exception, match="model/projector=maxh"):
+        hydra.utils.instantiate(cfg.model)
+
+
 def test_decoder_follows_the_memory_and_the_labels(tmp_path: Path) -> None:
     cfg = _compose(["model/memory=bigru_concat"], tmp_path)
     task = hydra.utils.instantiate(cfg.model)
@@ -188,15 +206,17 @@ def _rows(table: str) -> list[str]:
 
 @pytest.mark.parametrize(
     ("experiment", "row"),
-    [("table1_mp3d", row) for row in _rows("table1")] + [("table6_sources", row) for row in _rows("table6")],
+    [("table1_mp3d", row) for row in _rows("table1")]
+    + [("table6_sources", row) for row in _rows("table6")]
+    + [("rgb_only", row) for row in _rows("rgb_only")],
 )
 def test_every_table_row_builds_its_model(experiment: str, row: str, tmp_path: Path) -> None:
     """Each row of the paper tables composes (with and without debug=smoke) and builds its pipeline (on the
     meta device: no memory, no initialisation); the paper's rows name local pre-trained weight files, smoke
     runs none."""
     paper = _compose([f"experiment={experiment}", f"row={row}"], tmp_path)
-    assert paper.table_row == row.split("/")[1] and paper.data.frames in (4, 20)
-    if paper.model.encoder is not None:
+    assert paper.table_row == row.split("/")[1] and paper.data.frames in (None, 4, 20)
+    if paper.model.encoder is not None and experiment != "rgb_only":  # rgb_only trains from scratch
         assert str(paper.model.encoder.pretrained).startswith(str(Path(paper.paths.weights_dir)))
     cfg = _compose([f"experiment={experiment}", f"row={row}", "debug=smoke"], tmp_path)
     assert cfg.data.frames == 2 and cfg.trainer.accelerator == "cpu" and cfg.debug_mode == "smoke"
@@ -207,7 +227,7 @@ def test_every_table_row_builds_its_model(experiment: str, row: str, tmp_path: P
 
 
 def test_table_sweeps_name_existing_rows(tmp_path: Path) -> None:
-    for experiment in ("table1_mp3d", "table2_replica", "table3_resources", "table6_sources"):
+    for experiment in ("table1_mp3d", "table2_replica", "table3_resources", "table6_sources", "rgb_only"):
         with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
             cfg = compose("train", overrides=[f"experiment={experiment}"], return_hydra_config=True)
         rows = str(cfg.hydra.sweeper.params.row).split(",")

@@ -37,7 +37,7 @@ hydra:
       ${hydra.help.header}
 
       == Config groups (group=option) ==
-      ${t4m_groups:data,model,model/encoder,model/memory,model/decoder,model/optim,model/pretrain,trainer,logger,callbacks,experiment,debug,hydra/launcher}
+      ${t4m_groups:data,model,model/encoder,model/memory,model/decoder,model/projector,model/optim,model/pretrain,trainer,logger,callbacks,experiment,debug,hydra/launcher}
 
       == Config (override any key: key=value) ==
       $CONFIG

@@ -159,9 +159,12 @@ def flatten_metrics(
 
     Returns ``{prefix+"acc", prefix+"mrecall", prefix+"mprecision", prefix+"miou"}`` plus
     ``prefix+"iou/<class name>"``, ``prefix+"recall/<class name>"`` and ``prefix+"precision/<class name>"``
-    as Python floats (fractions, NaN kept); the confusion matrix is left out.
+    as Python floats (fractions, NaN kept), then any other scalar entry (e.g. :class:`DepthErrors
+    <t4m.metrics.depth.DepthErrors>`'); the confusion matrix is left out.
     """
     flat = {prefix + key: float(results[key]) for key in SUMMARY_KEYS if key in results}
+    known = {*SUMMARY_KEYS, *PER_CLASS_KEYS}
+    others = {key: value for key, value in results.items() if key not in known and value.ndim == 0}
     for key in PER_CLASS_KEYS:
         if key not in results:
             continue
@@ -172,4 +175,5 @@ def flatten_metrics(
             )
         pairs = zip(class_names, values, strict=True)
         flat.update({f"{prefix}{key}/{name}": float(value) for name, value in pairs})
+    flat.update({prefix + key: float(value) for key, value in others.items()})
     return flat

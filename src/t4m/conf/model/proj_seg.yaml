@@ -5,14 +5,10 @@ defaults:
   - encoder: mit_b0
   - pretrain: none
   - optim: quickstart
+  - projector: maxh    # the max-height rule (the soft projector is for the memory pipelines)
   - _self_
 
 _target_: t4m.training.tasks.ProjSegTask
 modality: rgbd        # rgbd: RGB + height (the height map in the depth branch) | rgb: the image alone
 num_classes: 13
 exclude_labels: []
-projector:
-  _target_: t4m.geometry.MapProjector
-  map_size: ${data.map_size}
-  resolution: ${data.resolution}
-  ceiling_margin: 0.5

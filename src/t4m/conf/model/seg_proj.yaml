@@ -6,6 +6,7 @@ defaults:
   - encoder: mit_b0
   - pretrain: none
   - optim: quickstart
+  - projector: maxh    # the max-height rule (the soft projector is for the memory pipelines)
   - _self_
 
 _target_: t4m.training.tasks.SegProjTask
@@ -13,8 +14,3 @@ modality: rgb         # rgbd: the segmenter's encoder takes depth too
 fusion: winner        # winner | vote
 num_classes: 13
 exclude_labels: []
-projector:
-  _target_: t4m.geometry.MapProjector
-  map_size: ${data.map_size}
-  resolution: ${data.resolution}
-  ceiling_margin: 0.5

@@ -9,6 +9,7 @@ defaults:
   - pretrain: none
   - memory: gru
   - decoder: default
+  - projector: maxh
   - optim: quickstart
   - _self_
 
@@ -20,8 +21,3 @@ encoder_from: null
 chunk_frames: 8          # frames encoded at a time while storing
 num_classes: 13
 exclude_labels: []
-projector:
-  _target_: t4m.geometry.MapProjector
-  map_size: ${data.map_size}
-  resolution: ${data.resolution}
-  ceiling_margin: 0.5

@@ -6,6 +6,7 @@ defaults:
   - pretrain: none   # imagenet | ade20k | sunrgbd: local weight files under paths.weights_dir (Table 6)
   - memory: bam
   - decoder: default   # direct: nn.Conv2d's convolutions, as the published code
+  - projector: maxh    # the paper's max-height winners | soft: the differentiable splat
   # quickstart: the from-scratch laptop default; paper: the published recipe, which every paper
   # experiment (conf/experiment/table*.yaml) selects with `override /model/optim: paper`.
   - optim: quickstart
@@ -16,8 +17,11 @@ _target_: t4m.training.tasks.Trans4MapTask
 modality: rgb
 num_classes: 13
 exclude_labels: []
-projector:
-  _target_: t4m.geometry.MapProjector
-  map_size: ${data.map_size}
-  resolution: ${data.resolution}
-  ceiling_margin: 0.5
+# sensor: map with the given depth | predicted: map from RGB alone, with the depth the depth head predicts from
+# the encoder's features (the given depth then only supervises it, where it is > 0)
+depth: sensor
+depth_head:
+  _target_: t4m.models.depth.build_depth_head
+  _partial_: true      # built by the task, on the encoder's channels, with model.depth=predicted only
+  name: conv           # a registered depth head (t4m.models.depth): conv | linear
+depth_loss: 1.0        # weight of the depth head's L1 loss (metres) beside the map loss; 0: the map loss alone

@@ -158,13 +158,17 @@ class MapTask(L.LightningModule):
         self.log("train/loss", loss, prog_bar=True, batch_size=crops, sync_dist=True)
         return loss
 
-    def _eval_step(self, batch: Batch | EmptyBatch, metrics: MapMetrics, loss_mean: MeanMetric) -> None:
+    def _eval_step(
+        self, batch: Batch | EmptyBatch, metrics: MapMetrics, loss_mean: MeanMetric
+    ) -> Trans4MapOutput | None:
+        """Update ``metrics`` and ``loss_mean`` with a batch; -> its map output (None for an empty batch)."""
         if isinstance(batch, EmptyBatch):  # every crop unreadable, under DDP: a step that adds nothing
-            return
+            return None
         loss, out = self._loss(batch)
         metrics.update(out.logits.argmax(1), batch["semmap"], batch["observed"])
         if loss is not None:
             loss_mean.update(loss.detach(), weight=batch["depth"].shape[0])
+        return out
 
     def validation_step(self, batch: Batch | EmptyBatch, batch_idx: int) -> None:
         self._eval_step(batch, self.val_metrics, self.val_loss)

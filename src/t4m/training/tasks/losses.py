@@ -1,5 +1,5 @@
-"""The losses the mapping tasks share: the map cross-entropy on observed cells, its class weights, and the
-zero loss of a DDP step without crops."""
+"""The losses the mapping tasks share: the map cross-entropy on observed cells, its class weights, the depth
+head's L1 loss, and the zero loss of a DDP step without crops."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-__all__ = ["balanced_class_weights", "observed_cross_entropy", "zero_loss"]
+__all__ = ["balanced_class_weights", "depth_l1", "observed_cross_entropy", "zero_loss"]
 
 
 def observed_cross_entropy(
@@ -33,6 +33,13 @@ def observed_cross_entropy(
     if class_weights is not None:
         weight = weight * class_weights.to(loss.dtype)[target]
     return (loss * weight).sum() / weight.sum().clamp_min(torch.finfo(loss.dtype).tiny)
+
+
+def depth_l1(pred: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+    """Mean absolute error in metres of predicted depth ``pred`` against ``target`` (both (..., H, W)) over
+    the pixels where ``target > 0``; zero (with a gradient path) where there are none."""
+    valid = (target > 0).to(pred.dtype)
+    return ((pred - target.to(pred.dtype)).abs() * valid).sum() / valid.sum().clamp_min(1)
 
 
 def zero_loss(module: nn.Module) -> torch.Tensor:
