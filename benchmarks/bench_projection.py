@@ -12,10 +12,11 @@ walk) and 64 x 120 x 160 features (1/4 resolution, as the model's), a 250 x 250 
 - ``soft``: the soft splat then the same memory on its entries (``model/projector=soft``:
   :func:`t4m.geometry.soft_splat_sequences`, then the memory's ``plan`` and ``accumulate``).
 
-The modes take turns, ``--repeats`` rounds after one untimed warm-up round; each reports its median, and
-the observed (frame, cell) entries it read: the max-height projection observes the cells of every image
-pixel, the soft one on the features' grid those its 16 times fewer pixels reach (``--pixels image``: every
-pixel, the features upsampled).
+The modes take turns, ``--repeats`` rounds after one untimed warm-up round; each reports its median, the
+MiB its forward saved for backward (distinct storages autograd keeps, the training memory beside the
+inputs), and the observed (frame, cell) entries it read: the max-height projection observes the cells of
+every image pixel, the soft one on the features' grid those its 16 times fewer pixels reach
+(``--pixels image``: every pixel, the features upsampled).
 
     python benchmarks/bench_projection.py            # paper size
     python benchmarks/bench_projection.py --quick    # T = 10, 240 x 320 images into 125 x 125 cells of 4 cm
@@ -89,10 +90,38 @@ def make_inputs(steps: int, image: tuple[int, int]) -> tuple[torch.Tensor, torch
     return depth, pose[None], intrinsics
 
 
+class SavedBytes:
+    """Bytes of the distinct storages autograd saves for backward while active (what a training forward
+    holds until its backward, beside the inputs)."""
+
+    def __init__(self) -> None:
+        self.storages: dict[int, int] = {}
+        self.hooks = torch.autograd.graph.saved_tensors_hooks(self.pack, lambda tensor: tensor)
+
+    def pack(self, tensor: torch.Tensor) -> torch.Tensor:
+        storage = tensor.untyped_storage()
+        self.storages[storage.data_ptr()] = storage.nbytes()
+        return tensor
+
+    @property
+    def total(self) -> int:
+        return sum(self.storages.values())
+
+
 def run(
     mode: str, inputs, memory, map_size: tuple[int, int], resolution: float, pixels: str
+) -> tuple[float, int, int]:
+    """Seconds of one forward + backward of ``mode``, the observed (frame, cell) entries it read and the
+    bytes its forward saved for backward."""
+    saved = SavedBytes()
+    with saved.hooks:
+        seconds, entries = _run(mode, inputs, memory, map_size, resolution, pixels)
+    return seconds, entries, saved.total
+
+
+def _run(
+    mode: str, inputs, memory, map_size: tuple[int, int], resolution: float, pixels: str
 ) -> tuple[float, int]:
-    """Seconds of one forward + backward of ``mode``, and the observed (frame, cell) entries it read."""
     depth, pose, intrinsics, features = inputs
     shift = torch.zeros(1, 3)
     features = features.detach().requires_grad_(True)
@@ -144,9 +173,11 @@ def main() -> None:
     map_size = (map_side, map_side)
     times: dict[str, list[float]] = {mode: [] for mode in args.modes}
     entries: dict[str, int] = {}
+    saved: dict[str, float] = {}
     for round_ in range(args.repeats + 1):
         for mode in args.modes:
-            seconds, entries[mode] = run(mode, inputs, memory, map_size, resolution, args.pixels)
+            seconds, entries[mode], saved_bytes = run(mode, inputs, memory, map_size, resolution, args.pixels)
+            saved[mode] = round(saved_bytes / 2**20, 1)
             if round_ > 0:
                 times[mode].append(seconds)
     median = {mode: statistics.median(values) for mode, values in times.items()}
@@ -154,9 +185,9 @@ def main() -> None:
         f"T = {steps}, {image[0]} x {image[1]} images, 64 x {image[0] // 4} x {image[1] // 4} features, "
         f"{map_side} x {map_side} map, soft pixels: {args.pixels}, {torch.get_num_threads()} threads"
     )
-    print(f"{'mode':<18}{'seconds':>10}{'entries':>10}")
+    print(f"{'mode':<18}{'seconds':>10}{'entries':>10}{'saved MiB':>11}")
     for mode, seconds in median.items():
-        print(f"{mode:<18}{seconds:>10.3f}{entries[mode]:>10}")
+        print(f"{mode:<18}{seconds:>10.3f}{entries[mode]:>10}{saved[mode]:>11.1f}")
     figures: dict[str, object] = {
         "frames": steps,
         "image": list(image),
@@ -165,6 +196,7 @@ def main() -> None:
         "threads": torch.get_num_threads(),
         "seconds": median,
         "entries": entries,
+        "saved_mib": saved,
     }
     if "soft" in median and "maxh" in median:
         figures["soft_vs_maxh"] = round(median["soft"] / median["maxh"], 3)

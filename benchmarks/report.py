@@ -91,12 +91,13 @@ SECTIONS = {
     ),
     "bench_projection": Section(
         "Soft against max-height projection: `bench_projection.py`",
-        "Forward + backward of the differentiable soft projection (`t4m.geometry.soft_project_to_map`: "
-        "bilinear splat under a soft z-buffer, gradients to features, depth and poses) against the "
-        "max-height winners the model projects with today (`t4m.geometry.project_to_map`, no gradients), "
-        "alone and followed by the same BAM memory, on ray-cast views of a box room at the paper's size "
-        "(T = 20, 480 x 640 into 250 x 250). The soft projection runs on the features' grid (`--pixels "
-        "image`: every pixel, the features upsampled); `entries` counts the (frame, cell) pairs it reads.",
+        "Forward + backward of the differentiable soft projection (`model/projector=soft`, "
+        "`t4m.geometry.soft_splat_sequences`: bilinear splat under a soft z-buffer, gradients to features, "
+        "depth and poses) against the paper's max-height winners (`model/projector=maxh`, "
+        "`t4m.geometry.project_to_map`, no gradients), alone and followed by the same BAM memory, on "
+        "ray-cast views of a box room at the paper's size (T = 20, 480 x 640 into 250 x 250). The soft "
+        "projection runs on the features' grid (`--pixels image`: every pixel, the features upsampled); "
+        "`entries` counts the (frame, cell) pairs it reads, `saved_mib` what its forward keeps for backward.",
         "python benchmarks/bench_projection.py --quick --repeats 1             # T = 10, 240 x 320\n"
         "python benchmarks/bench_projection.py --repeats 1 --pixels image      # paper size, every pixel",
     ),

@@ -77,6 +77,7 @@ def test_bench_projection_times_soft_against_max_height(tmp_path: Path) -> None:
     assert grid["soft_projection_vs_maxh_projection"] > 0
     assert grid["entries"]["maxh_projection"] == image["entries"]["maxh_projection"]
     assert grid["entries"]["soft_projection"] < image["entries"]["soft_projection"]  # 16 x fewer pixels
+    assert 0 < grid["saved_mib"]["soft_projection"] < image["saved_mib"]["soft_projection"]
 
 
 def test_bench_decoder_against_the_direct_convolution(tmp_path: Path) -> None:

@@ -413,7 +413,7 @@ def soft_splat_sequences(
     rule: SoftRule = SOFT_RULE,
     feature_size: Sequence[int] | None = None,
 ) -> SequenceSplat:
-    """:func:`soft_splat` of every frame of B sequences as one flat batch, in the memory's layout.
+    """:func:`soft_splat` of every frame of B sequences, one time step at a time, in the memory's layout.
 
     Args:
         depth: ``(B, T, H, W)`` z-depth in metres (0 = no depth).
@@ -438,29 +438,29 @@ def soft_splat_sequences(
     batch, steps = sizes["B"], sizes["T"]
     intrinsics = check_intrinsics(intrinsics, batch)
     map_size = check_map_size(map_size)
-    splat = soft_splat(  # frame n = t * B + b: the rows come out sorted by t, then b, then cell
-        depth.transpose(0, 1).flatten(0, 1),
-        intrinsics if intrinsics.shape[0] == 1 else intrinsics.expand(steps, *intrinsics.shape).flatten(0, 1),
-        pose.transpose(0, 1).flatten(0, 1),
-        world_shift.expand(steps, batch, 3).flatten(0, 1),
-        map_size,
-        rule,
-        grid=None if feature_size is None else rule.grid(feature_size),
-    )
-    per_step = batch * map_size[0] * map_size[1]
-    counts = torch.bincount(torch.div(splat.rows, per_step, rounding_mode="floor"), minlength=steps)
-    grid_pixels = splat.grid[0] * splat.grid[1]
-    frame, pixel = torch.div(splat.pixels, grid_pixels, rounding_mode="floor"), splat.pixels % grid_pixels
-    b, t = frame % batch, torch.div(frame, batch, rounding_mode="floor")
+    grid = None if feature_size is None else rule.grid(feature_size)
+    # one time step (B frames) at a time: the splat's working memory is one step's, whatever T is
+    splats = [
+        soft_splat(depth[:, t], intrinsics, pose[:, t], world_shift, map_size, rule, grid)
+        for t in range(steps)
+    ]
+    grid = splats[0].grid
+    grid_pixels = grid[0] * grid[1]
+    pixels, offsets, start = [], [], 0
+    for t, splat in enumerate(splats):  # entry rows b * P + p of step t -> (b * T + t) * P + p
+        b = torch.div(splat.pixels, grid_pixels, rounding_mode="floor")
+        pixels.append((b * steps + t) * grid_pixels + splat.pixels % grid_pixels)
+        offsets.append(splat.offsets + start)
+        start += splat.pixels.numel()
     return SequenceSplat(
-        cells=splat.rows % per_step,
-        counts=counts.tolist(),
-        offsets=splat.offsets,
-        pixels=(b * steps + t) * grid_pixels + pixel,  # rows of the (B * T) frames, as features.flatten(0, 1)
-        weights=splat.weights,
-        mass=splat.mass.reshape(steps, batch, *map_size).transpose(0, 1),
-        observed=splat.observed.reshape(steps, batch, *map_size).any(dim=0),
-        grid=splat.grid,
+        cells=torch.cat([splat.rows for splat in splats]),
+        counts=[splat.rows.numel() for splat in splats],
+        offsets=torch.cat(offsets),
+        pixels=torch.cat(pixels),
+        weights=torch.cat([splat.weights for splat in splats]),
+        mass=torch.stack([splat.mass for splat in splats], dim=1),
+        observed=torch.stack([splat.observed for splat in splats]).any(dim=0),
+        grid=grid,
         batch_frames=(batch, steps),
     )
 
