@@ -22,11 +22,16 @@ TINY = {
     "quickstart.ipynb": {"NUM_TRAIN": 4, "NUM_VAL": 2, "MAX_EPOCHS": 1},
     "compare_parts.ipynb": {"NUM_TRAIN": 4, "NUM_VAL": 2, "MAX_EPOCHS": 1},
     "whole_floor.ipynb": {"TEST_SCENES": 1, "TOUR_FRAMES": 4, "CHUNK_FRAMES": 4},
+    "differentiable.ipynb": {"NUM_TRAIN": 4, "NUM_VAL": 2, "MAX_EPOCHS": 1},
 }
 """Per notebook, the values the test gives its parameters (whole_floor also gets CKPT_PATH)."""
-FIGURES = {"quickstart.ipynb": 2, "compare_parts.ipynb": 2, "whole_floor.ipynb": 2}
+FIGURES = {"quickstart.ipynb": 2, "compare_parts.ipynb": 2, "whole_floor.ipynb": 2, "differentiable.ipynb": 6}
 """Per notebook, the PNG figures it draws at least (frames, curves, maps)."""
 MAX_BYTES = 1_500_000
+DIFFERENTIABLE = (
+    "print(json.dumps({'hard': hard_equals_max_height, 'pose': refinement, 'depth': depth_error}))"
+)
+"""A cell appended to differentiable.ipynb: its hard-limit check, pose errors and depth error, as JSON."""
 
 
 def _outputs(notebook: nbformat.NotebookNode) -> list[dict]:
@@ -48,6 +53,16 @@ def _parameters_cell(notebook: nbformat.NotebookNode) -> nbformat.NotebookNode:
 def _metric_tables(metrics: dict) -> list[dict]:
     """A notebook's ``metrics``: ``{name: fraction}``, or ``{part: {name: fraction}}`` for compared parts."""
     return list(metrics.values()) if all(isinstance(v, dict) for v in metrics.values()) else [metrics]
+
+
+def _check_differentiable(found: dict) -> None:
+    """differentiable.ipynb: the hard soft projection is the max-height map, the refinement recovers the
+    10 cm / 5 degree perturbation, and the depth predicted from RGB has a finite error in metres."""
+    assert found["hard"] is True
+    pose = found["pose"]
+    assert (pose["before_cm"], pose["before_deg"]) == pytest.approx((10, 5), rel=1e-3)
+    assert pose["after_cm"] < 2 and pose["after_deg"] < 1, pose
+    assert 0 < found["depth"]["depth_mae"] < 10 and math.isfinite(found["depth"]["depth_absrel"])
 
 
 @pytest.fixture(scope="module")
@@ -92,6 +107,8 @@ def test_notebook_runs(path: Path, tmp_path: Path, request: pytest.FixtureReques
         values["CKPT_PATH"] = str(request.getfixturevalue("trained_checkpoint"))
     cell = _parameters_cell(notebook)
     cell.source += "".join(f"\n{name} = {value!r}" for name, value in values.items())
+    if path.name == "differentiable.ipynb":
+        notebook.cells.append(nbformat.v4.new_code_cell(f"import json\n{DIFFERENTIABLE}"))
     notebook.cells.append(nbformat.v4.new_code_cell("import json\nprint(json.dumps(metrics))"))
     NotebookClient(
         notebook, timeout=600, kernel_name="python3", resources={"metadata": {"path": tmp_path}}
@@ -101,3 +118,5 @@ def test_notebook_runs(path: Path, tmp_path: Path, request: pytest.FixtureReques
     for table in _metric_tables(json.loads(notebook.cells[-1].outputs[0]["text"])):
         assert 0.0 <= table["acc"] <= 1.0 and 0.0 <= table["miou"] <= 1.0
         assert all(math.isnan(v) or 0.0 <= v <= 1.0 for v in table.values())  # NaN: a class-less mean
+    if path.name == "differentiable.ipynb":
+        _check_differentiable(json.loads(notebook.cells[-2].outputs[0]["text"]))
