@@ -54,3 +54,18 @@ def test_readme_builds_a_model_and_a_timm_backbone() -> None:
     exec(compile(_block("build_trans4map("), "README.md", "exec"), scope)
     assert scope["model"].map_size == (250, 250)
     assert [info["reduction"] for info in scope["features"].feature_info] == [4, 8, 16, 32]
+
+
+def test_readme_refines_a_drifting_pose(tiny_world: Path) -> None:
+    code = _replace(
+        _block("refine_poses("),
+        {
+            '"data/synthetic_tiny"': repr(str(tiny_world)),
+            "resolution=0.05)": f"resolution=0.05, num_train={TINY_SIZES['train']}, "
+            f"num_val={TINY_SIZES['val']})",
+        },
+    )
+    scope: dict = {}
+    exec(compile(code, "README.md", "exec"), scope)
+    before = 100 * float((scope["poses"][1, :3, 3] - scope["truth"][1, :3, 3]).norm())
+    assert before == pytest.approx(10.0, rel=1e-3) and scope["error_cm"] < before / 2

@@ -1,20 +1,25 @@
-"""Pose refinement recovers a perturbed frame of a fixed box scene seen by three cameras."""
+"""Pose refinement recovers a perturbed frame of a fixed box scene seen by three cameras, and reduces one of
+a procedural-world crop."""
 
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import pytest
 import torch
 import torch.nn.functional as F
 from kornia.geometry.liegroup import Se3
 
+from t4m.data.datamodule import SyntheticWorldDataModule
 from t4m.geometry import SoftRule, intrinsics_from_fov, reference_map, refine_poses
 from t4m.world.raycast import camera_rays, intersect_boxes
+from tests.conftest import TINY_SIZES
 
+TINY_SPLITS = {"num_train": TINY_SIZES["train"], "num_val": TINY_SIZES["val"]}
 SIZE = (120, 160)
 MAP = (64, 64)
-RULE = SoftRule(resolution=0.05)
+RULE = SoftRule(resolution=0.05, tau=1.0)  # the refinement's temperature (REFINE_RULE), 5 cm cells
 SHIFT = torch.tensor([-1.6, 0.0, -1.6], dtype=torch.float64)
 # Three floor tiles and seven boxes of distinct labels and heights (metres, world y-up).
 LO = torch.tensor(
@@ -117,3 +122,29 @@ def test_bad_arguments(scene: dict[str, torch.Tensor]) -> None:
         refine_poses(*args, height_scale=0.0)
     with pytest.raises(ValueError, match="steps must be"):
         refine_poses(*args, steps=0)
+
+
+def test_reduces_a_perturbation_on_the_procedural_world(tiny_world: Path) -> None:
+    """Frame 1 of the first tiny-world validation crop, 10 cm and 5 degrees off, refined against the map of
+    the crop's other frames with the default rule: most of the error goes (the crop's low-resolution,
+    mostly floor-and-wall views leave a few centimetres)."""
+    data = SyntheticWorldDataModule(tiny_world, map_size=(100, 100), resolution=0.05, **TINY_SPLITS)
+    crop = data.dataset("val")[0]
+    features = F.one_hot(crop["semantic"].long(), 13).permute(0, 3, 1, 2).double()
+    truth = crop["pose"].double()
+    drift = torch.tensor([[0.06, 0.0, 0.08, 0.0, math.radians(5), 0.0]], dtype=torch.float64)
+    perturbed = truth.clone()
+    perturbed[1] = truth[1] @ Se3.exp(drift).matrix()[0].detach()
+    assert _errors(perturbed[1], truth[1]) == pytest.approx((0.1, 5.0), rel=1e-3)
+    out = refine_poses(
+        features,
+        crop["depth"].double(),
+        crop["intrinsics"].double(),
+        perturbed,
+        crop["world_shift"].double(),
+        (100, 100),
+        frames=[1],
+        rule=SoftRule(0.05, tau=1.0),
+    )
+    translation, rotation = _errors(out.pose[1], truth[1])
+    assert translation < 0.05 and rotation < 2.0, (translation, rotation)

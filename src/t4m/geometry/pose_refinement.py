@@ -22,7 +22,6 @@ from kornia.geometry.liegroup import Se3
 from t4m.geometry.checks import check_dim_match, check_map_size, check_positive, check_shape
 from t4m.geometry.projection import depth_to_camera_points
 from t4m.geometry.soft_projection import (
-    SOFT_RULE,
     SoftRule,
     SoftSplat,
     cells_to_dense,
@@ -34,6 +33,14 @@ __all__ = ["PoseRefinement", "reference_map", "refine_poses"]
 
 HEIGHT_SCALE: float = 0.3
 """Metres of height that weigh in the refinement's loss as much as a feature difference of 1."""
+
+REFINE_RULE = SoftRule(tau=1.0)
+"""The refinement's default soft projection: a temperature of 1 m makes each cell nearly the mean of the
+pixels reaching it, a smoother function of the pose than the sharp z-buffer mapping uses (which leaves
+more local minima on scenes of large flat surfaces)."""
+
+REFINE_SCALES: tuple[int, ...] = (16, 8, 4, 2, 1)
+"""Average-pooling sizes (cells) of the refinement loss's levels, coarse to fine."""
 
 
 class PoseRefinement(NamedTuple):
@@ -99,7 +106,7 @@ def reference_map(
     pose: torch.Tensor,
     world_shift: torch.Tensor,
     map_size: Sequence[int],
-    rule: SoftRule = SOFT_RULE,
+    rule: SoftRule = REFINE_RULE,
     height_scale: float | None = HEIGHT_SCALE,
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """The map T frames agree on: their soft projections fused by weight mass, for :func:`refine_poses`.
@@ -174,9 +181,9 @@ def refine_poses(
     map_size: Sequence[int],
     target: tuple[torch.Tensor, torch.Tensor] | None = None,
     frames: Sequence[int] | None = None,
-    rule: SoftRule = SOFT_RULE,
+    rule: SoftRule = REFINE_RULE,
     height_scale: float | None = HEIGHT_SCALE,
-    scales: Sequence[int] = (8, 4, 2, 1),
+    scales: Sequence[int] = REFINE_SCALES,
     steps: int = 150,
     lr: float = 0.01,
 ) -> PoseRefinement:
