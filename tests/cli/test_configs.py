@@ -83,6 +83,14 @@ def test_projector_and_depth_options(option: str, depth: str, tmp_path: Path) ->
     assert net.projects_after_encoding == (option == "soft" or depth == "predicted")
 
 
+def test_a_depth_head_nothing_trains_is_refused(tmp_path: Path) -> None:
+    cfg = _compose(["model.depth=predicted", "model.depth_loss=0"], tmp_path)
+    with pytest.raises(Exception, match="trains nothing of the depth head"):
+        hydra.utils.instantiate(cfg.model)
+    cfg = _compose(["model.depth=predicted", "model.depth_loss=0", "model/projector=soft"], tmp_path)
+    assert hydra.utils.instantiate(cfg.model).predicts_depth
+
+
 def test_the_soft_projector_is_refused_by_pipelines_that_fuse_labels(tmp_path: Path) -> None:
     cfg = _compose(["model=seg_gt_proj", "model/projector=soft"], tmp_path)
     with pytest.raises(Exception, match="model/projector=maxh"):

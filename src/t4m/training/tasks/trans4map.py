@@ -9,6 +9,7 @@ from torch import nn
 
 from t4m.constants import NUM_CLASSES
 from t4m.data.loading import EmptyBatch
+from t4m.geometry import SoftProjector
 from t4m.layout import Batch
 from t4m.metrics import DepthErrors
 from t4m.models.trans4map import Projector, Trans4Map, Trans4MapOutput
@@ -73,6 +74,12 @@ class Trans4MapTask(MapTask):
         if depth == "predicted" and depth_head is None:
             raise ValueError(
                 "model.depth=predicted needs a depth head: set model.depth_head (t4m.models.depth)"
+            )
+        if depth == "predicted" and depth_loss == 0 and not isinstance(projector, SoftProjector):
+            raise ValueError(
+                "model.depth=predicted with model/projector=maxh and model.depth_loss=0 trains nothing of "
+                "the depth head (no gradient crosses the max-height winners): use model/projector=soft, or "
+                "a model.depth_loss > 0"
             )
         head = depth_head(in_channels=memory.in_channels) if depth == "predicted" else None
         decoder = build_decoder(decoder, memory, num_classes)
