@@ -51,7 +51,8 @@ class Trans4MapOutput(NamedTuple):
 
 class _Projected(NamedTuple):
     """What :meth:`Trans4Map` finds of the geometry: observed (B, Hm, Wm), the memory's plan (its observed
-    entries and step rows) and, for a memory without ``plan``, the winners (B, T, Hm * Wm)."""
+    entries and step rows; None for a memory of winners only) and the max-height winners (B, T, Hm * Wm),
+    None for the soft projection."""
 
     observed: Tensor
     plan: MemoryPlan | None
@@ -324,14 +325,12 @@ class Trans4Map(FrameEncoder):
         observe = getattr(self.memory, "observe", None)
         if observe is None:  # a memory of winners only: memory(features, indices, image_size, map_size)
             return _Projected(observed, None, indices)
-        return _Projected(observed, observe(indices, (height, width), (map_h, map_w)))
+        return _Projected(observed, observe(indices, (height, width), (map_h, map_w)), indices)
 
     def _map(self, features: Tensor, projected: _Projected, image_size: tuple[int, int]) -> Trans4MapOutput:
         """Memory and decoder of encoded ``features`` (B, T, C, h, w) on a projection's result."""
-        if projected.plan is None:
-            memory = self.memory(features, projected.indices, image_size, self.map_size)
-        else:
-            memory = self.memory.accumulate(features, projected.plan)
+        extra = {} if projected.plan is None else {"plan": projected.plan}  # a memory of winners: no plan
+        memory = self.memory(features, projected.indices, image_size, self.map_size, **extra)
         return Trans4MapOutput(logits=self.decoder(memory), observed=projected.observed)
 
     @torch.no_grad()

@@ -153,25 +153,32 @@ class AllocentricMemory(nn.Module, abc.ABC):
     def forward(
         self,
         features: Tensor,
-        indices: Tensor,
+        indices: Tensor | None,
         image_size: tuple[int, int],
         map_size: tuple[int, int],
         plan: MemoryPlan | None = None,
     ) -> Tensor:
-        """Accumulate egocentric features into the allocentric memory at the max-height winners.
+        """Accumulate egocentric features into the allocentric memory (:meth:`accumulate` through the
+        module's call, so that its hooks run).
 
         Args:
             features: (B, T, C, h, w) egocentric features.
-            indices: (B, T, Hm * Wm) long flat pixel index (v * W + u) of each cell's winning pixel, or -1.
+            indices: (B, T, Hm * Wm) long flat pixel index (v * W + u) of each cell's winning pixel, or -1;
+                None with a ``plan`` of another projection (the soft one's).
             image_size: (H, W) of the frames the indices refer to, in pixels.
             map_size: (Hm, Wm) in cells.
-            plan: :meth:`observe` of the same indices, found earlier; None finds it here.
+            plan: :meth:`plan` of the frames' projection (:meth:`observe` of the same indices), found
+                earlier; None finds it here from ``indices``.
 
         Returns:
             (B, out_channels, Hm, Wm) memory; never-observed cells hold the head of the zero state.
         """
-        check_indices_shape(indices, map_size)
-        plan = self.observe(indices, image_size, map_size) if plan is None else plan
+        if indices is not None:
+            check_indices_shape(indices, map_size)
+        if plan is None:
+            if indices is None:
+                raise ValueError("pass the winners indices (B, T, Hm * Wm), or the plan of a projection")
+            plan = self.observe(indices, image_size, map_size)
         return self.accumulate(features, plan)
 
     def accumulate(self, features: Tensor, plan: MemoryPlan) -> Tensor:
