@@ -245,3 +245,14 @@ def test_flatten_metrics_default_names():
     assert "iou/chair" in flat and "acc" in flat and "confusion" not in flat
     with pytest.raises(ValueError, match="13 classes but 4 names"):
         flatten_metrics(metric.compute(), class_names=NAMES4)
+
+
+def test_flatten_metrics_keeps_other_scalars_and_skips_the_rest() -> None:
+    results = {
+        "acc": torch.tensor(0.5),
+        "miou": torch.tensor(0.25),
+        "depth_mae": torch.tensor(0.75),
+        "confusion": torch.zeros(13, 13),
+        "scenes": {"env": {"acc": 0.5}},
+    }
+    assert flatten_metrics(results, prefix="val/") == {"val/acc": 0.5, "val/miou": 0.25, "val/depth_mae": 0.75}

@@ -164,7 +164,11 @@ def flatten_metrics(
     """
     flat = {prefix + key: float(results[key]) for key in SUMMARY_KEYS if key in results}
     known = {*SUMMARY_KEYS, *PER_CLASS_KEYS}
-    others = {key: value for key, value in results.items() if key not in known and value.ndim == 0}
+    others = {
+        key: value
+        for key, value in results.items()
+        if key not in known and isinstance(value, Tensor) and value.ndim == 0
+    }
     for key in PER_CLASS_KEYS:
         if key not in results:
             continue
