@@ -59,13 +59,13 @@ SECTIONS = {
     ),
     "rgb_only": Section(
         "Mapping from RGB alone: `t4m-train -m experiment=rgb_only`",
-        "The three rows of `experiment=rgb_only` (MiT-B0 + BAM, the default run's 6 epochs on the embedded "
-        "procedural world, each job trained then tested on the validation crops): the sensor's depth "
-        "projected by max height (the paper's), the sensor's depth through the soft projection, and the "
-        "depth a depth head predicts from the frames (trained by the map loss through the soft projection "
-        "plus the L1 depth loss; mapped and tested on predicted depth only). mIoU and Acc in %, the depth "
-        "error over the pixels with sensor depth; one seed each, so differences of a few points are within "
-        "what seeds move (see the default run above).",
+        "The three rows of `experiment=rgb_only` (MiT-B0 + BAM on the embedded procedural world, by "
+        "default the default run's 6 epochs on 160 crops; each job trained, then tested on the validation "
+        "crops): the sensor's depth projected by max height (the paper's), the sensor's depth through the "
+        "soft projection, and the depth a depth head predicts from the frames (trained by the map loss "
+        "through the soft projection plus the L1 depth loss; mapped and tested on predicted depth only). "
+        "mIoU and Acc in %, the depth error over the pixels with sensor depth; one seed each, so "
+        "differences of a few points are within what seeds move (see the default run above).",
         "t4m-train -m experiment=rgb_only\n"
         "t4m-tables logs/rgb_only/multiruns/<date>\n"
         "t4m-train -m experiment=rgb_only seed=1,2,3          # three seeds per row",

@@ -38,4 +38,4 @@ def test_rgb_only_table(tiny_world: Path, tmp_path: Path, capsys) -> None:
     ]
     assert all(NUMBER.match(measured(row[3])) for row in body), body  # mIoU
     assert NUMBER.match(body[2][4]) and NUMBER.match(body[2][5]) and body[0][4] == "—", body
-    assert "Mapping from RGB alone" in out
+    assert "Mapping from RGB alone" in out and "the paper's value" not in out  # no paper rows

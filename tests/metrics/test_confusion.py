@@ -255,4 +255,8 @@ def test_flatten_metrics_keeps_other_scalars_and_skips_the_rest() -> None:
         "confusion": torch.zeros(13, 13),
         "scenes": {"env": {"acc": 0.5}},
     }
-    assert flatten_metrics(results, prefix="val/") == {"val/acc": 0.5, "val/miou": 0.25, "val/depth_mae": 0.75}
+    assert flatten_metrics(results, prefix="val/") == {
+        "val/acc": 0.5,
+        "val/miou": 0.25,
+        "val/depth_mae": 0.75,
+    }

@@ -135,7 +135,8 @@ def row_table(runs: Sequence[Run], spec: DictConfig) -> Table:
 
 
 def _notes(runs: Sequence[Run], spec: DictConfig) -> list[str]:
-    notes = ["Each value: t4m's measurement (the paper's value)."]
+    has_paper = any(row.get("paper") for row in spec.get("rows") or [])
+    notes = ["Each value: t4m's measurement (the paper's value)."] if has_paper else []
     unfinished = [run.name for run in runs if not run.metrics]
     if unfinished:
         notes.append(f"Unfinished runs: {', '.join(unfinished)}.")
