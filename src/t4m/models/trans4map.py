@@ -258,14 +258,35 @@ class Trans4Map(FrameEncoder):
             projected = self._project(depth, pose, intrinsics, world_shift, indices)
             return self._map(encode(), projected, image_size)
         features = encode()
-        predicted = None if self.depth_head is None else self.predict_depth(features, image_size)
-        entries, observed = self.entries(
-            features, depth if predicted is None else predicted, pose, intrinsics, world_shift, self.map_size
+        entries, observed, predicted = self.entries(
+            features, depth, pose, intrinsics, world_shift, image_size, self.map_size
         )
         projected = _Projected(observed, self.memory.plan(entries, self.map_size))
         return self._map(features, projected, image_size)._replace(depth=predicted)
 
     def entries(
+        self,
+        features: Tensor,
+        depth: Tensor | None,
+        pose: Tensor,
+        intrinsics: Tensor,
+        world_shift: Tensor,
+        image_size: tuple[int, int],
+        map_size: tuple[int, int],
+    ) -> tuple[Entries, Tensor, Tensor | None]:
+        """The memory's entries of frames with ``features`` (B, T, C, h, w) and images of ``image_size``
+        (H, W) projected by this model's projector onto a map of ``map_size`` (Hm, Wm) cells, the observed
+        cells (B, Hm, Wm) bool, and the predicted depth (B, T, H, W) metres (None without a depth head).
+
+        The depth projected is the depth head's, or else ``depth`` (B, T, H, W) metres; pose (B, T, 4, 4),
+        intrinsics (3, 3) or (B, 3, 3), world_shift (B, 3) metres."""
+        predicted = None if self.depth_head is None else self.predict_depth(features, image_size)
+        depth = depth if predicted is None else predicted
+        if depth is None:
+            raise ValueError("this model maps the given depth (model.depth=sensor): pass depth (B, T, H, W)")
+        return (*self._entries(features, depth, pose, intrinsics, world_shift, map_size), predicted)
+
+    def _entries(
         self,
         features: Tensor,
         depth: Tensor,
@@ -274,10 +295,6 @@ class Trans4Map(FrameEncoder):
         world_shift: Tensor,
         map_size: tuple[int, int],
     ) -> tuple[Entries, Tensor]:
-        """The memory's entries of frames with ``features`` (B, T, C, h, w) projected by this model's
-        projector from ``depth`` (B, T, H, W) metres, pose (B, T, 4, 4), intrinsics (3, 3) or (B, 3, 3)
-        and world_shift (B, 3) metres onto a map of ``map_size`` (Hm, Wm) cells, and the observed cells
-        (B, Hm, Wm) bool."""
         if isinstance(self.projector, SoftProjector):
             splat = self.projector.splat_sequences(
                 depth, intrinsics, pose, world_shift, features.shape[-2:], map_size
@@ -429,9 +446,14 @@ class _EncodedChunks(Sequence[MemoryChunk]):
             raise ValueError(f"tour chunk {k} needs {precomputed}{' and '.join(map(repr, needed))}")
         if self.intrinsics is None or self.world_shift is None:
             raise ValueError("infer_tour needs intrinsics and world_shift for chunks it projects")
-        depth = chunk["depth"] if model.depth_head is None else model.predict_depth(features, image_size)
-        entries, observed = model.entries(
-            features, depth, chunk["pose"], self.intrinsics, self.world_shift, self.map_size
+        entries, observed, _ = model.entries(
+            features,
+            chunk.get("depth"),
+            chunk["pose"],
+            self.intrinsics,
+            self.world_shift,
+            image_size,
+            self.map_size,
         )
         return MemoryChunk(features, entries, observed)
 
