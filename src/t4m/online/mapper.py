@@ -1,0 +1,346 @@
+"""Per-frame mapping on a robot: :class:`OnlineMapper` feeds a trained Trans4Map one frame at a time and
+answers the current map at any moment, in memory that does not grow with the frames.
+
+The forward directions of the memory (every direction of a causal memory such as ``gru``) carry their map
+states from step to step, so their result after t frames is exactly the offline model's on those t frames.
+The backward direction of a bidirectional memory (``bam`` and the other BiGRU rows) reads the frames last to
+first, which no online mapper can do for a tour that has not ended: :meth:`OnlineMapper.map` runs it over the
+``window`` most recent frames only (their encoded features are kept), from a zero state. That is an
+approximation of the offline memory, exact while the window covers every frame so far.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any, NamedTuple
+
+import torch
+from torch import Tensor
+
+from t4m.geometry import check_shape
+from t4m.models.memory.base import AllocentricMemory
+from t4m.models.memory.rules import Direction, States
+from t4m.models.memory.sampling import Entries, read_observed
+from t4m.models.memory.scan import scan, zero_states
+from t4m.models.trans4map import Trans4Map
+
+__all__ = ["WINDOW", "OnlineMap", "OnlineMapper"]
+
+WINDOW: int = 20
+"""Default frames the backward direction of a bidirectional memory reads at :meth:`OnlineMapper.map` (the
+paper's sequence length)."""
+
+STATE_FORMAT: str = "t4m-online-mapper/1"
+"""Tag of the files :meth:`OnlineMapper.save` writes."""
+
+
+class OnlineMap(NamedTuple):
+    """The map an :class:`OnlineMapper` holds now.
+
+    Attributes:
+        logits: (B, num_classes, Hm, Wm) class scores per cell.
+        labels: (B, Hm, Wm) long, the best class of each cell (meaningful where ``observed``).
+        observed: (B, Hm, Wm) bool, some frame so far sees the cell.
+        world_shift: (B, 3) metres, world [x, y, z] of cell (0, 0).
+    """
+
+    logits: Tensor
+    labels: Tensor
+    observed: Tensor
+    world_shift: Tensor
+
+
+class _Frame(NamedTuple):
+    """A frame kept for the backward direction: its features (B, 1, C, h, w), geometry (depth (B, 1, H, W)
+    or None, pose (B, 1, 4, 4), intrinsics, the image's (H, W)) and its entries on the current map (None
+    after the map grows, until needed)."""
+
+    features: Tensor
+    depth: Tensor | None
+    pose: Tensor
+    intrinsics: Tensor
+    image_size: tuple[int, int]
+    entries: Entries | None
+
+
+class OnlineMapper:
+    """Map one frame at a time with a trained Trans4Map, holding only the memory's map states.
+
+    Args:
+        model: a :class:`~t4m.models.trans4map.Trans4Map` (e.g. :func:`t4m.load_model` of a checkpoint);
+            put in eval mode. Any projector (max-height or soft) and depth source (sensor or depth head).
+        window: frames the backward direction of a bidirectional memory reads at :meth:`map` (>= 1);
+            unused by causal memories, which keep no frames.
+
+    Call :meth:`reset` before the first :meth:`step`. Inputs may carry a leading batch dimension B
+    (several agents mapping at once) or not (one agent, B = 1); outputs always have it.
+    """
+
+    def __init__(self, model: Trans4Map, window: int = WINDOW) -> None:
+        if not isinstance(model, Trans4Map):
+            raise TypeError(f"OnlineMapper wraps a t4m Trans4Map, got {type(model).__name__}")
+        if not isinstance(model.memory, AllocentricMemory):
+            raise TypeError(
+                f"OnlineMapper needs a memory of masked recurrences (an AllocentricMemory), got "
+                f"{type(model.memory).__name__}"
+            )
+        if isinstance(window, bool) or not isinstance(window, int) or window < 1:
+            raise ValueError(f"window must be a positive number of frames, got {window!r}")
+        self.model = model.eval()
+        self.window = window
+        self._directions: list[Direction] = model.memory.directions()
+        self._frames: deque[_Frame] = deque(maxlen=window if self.bidirectional else 0)
+        self._states: list[States] | None = None
+        self._observed: Tensor | None = None
+        self._world_shift: Tensor | None = None
+        self._map_size: tuple[int, int] = (0, 0)
+        self.steps = 0
+
+    @property
+    def bidirectional(self) -> bool:
+        """Whether the memory has a backward direction (then :meth:`map` reads the kept frames)."""
+        return any(d.reverse for d in self._directions)
+
+    @property
+    def map_size(self) -> tuple[int, int]:
+        """(Hm, Wm) cells of the current map."""
+        self._check_started()
+        return self._map_size
+
+    @property
+    def world_shift(self) -> Tensor:
+        """(B, 3) metres, world [x, y, z] of cell (0, 0) of the current map."""
+        self._check_started()
+        return self._world_shift
+
+    def reset(self, map_size: Sequence[int], world_shift: Tensor) -> None:
+        """Start a new map of ``map_size`` (Hm, Wm) cells whose cell (0, 0) is at ``world_shift`` (3,) or
+        (B, 3) metres (world [x, y, z], y ignored), forgetting every frame."""
+        size = _map_size(map_size)
+        shift = _batched(world_shift, None, "world_shift", (3,), "world [x, y, z] of cell (0, 0), metres")
+        device = next(self.model.parameters()).device
+        shift = shift.to(device=device, dtype=torch.float32)
+        rows = shift.shape[0] * size[0] * size[1]
+        # states stay float32 under autocast too (the scan keeps them so)
+        self._states = zero_states(self._directions, rows, shift.new_empty(()))
+        self._observed = torch.zeros(shift.shape[0], *size, dtype=torch.bool, device=device)
+        self._world_shift = shift
+        self._map_size = size
+        self._frames.clear()
+        self.steps = 0
+
+    @torch.no_grad()
+    def step(self, rgb: Tensor, depth: Tensor | None, pose: Tensor, intrinsics: Tensor) -> None:
+        """Add one frame: encode it, project it and update the forward states of the cells it sees.
+
+        Args:
+            rgb: (3, H, W) or (B, 3, H, W) uint8, or float in [0, 255].
+            depth: (H, W) or (B, H, W) z-depth in metres (0 = no depth); None for a model with a depth head.
+            pose: (4, 4) or (B, 4, 4) OpenCV camera-to-world matrix (metres).
+            intrinsics: (3, 3) or (B, 3, 3) pinhole matrix in pixels.
+        """
+        self._check_started()
+        batch = self._world_shift.shape[0]
+        rgb = _batched(rgb, batch, "rgb", (3, "H", "W"), "one RGB frame per agent")[:, None]
+        image_size = (int(rgb.shape[-2]), int(rgb.shape[-1]))
+        if depth is not None:
+            depth = _batched(depth, batch, "depth", image_size, "z-depth in metres, the RGB's size")[:, None]
+        pose = _batched(pose, batch, "pose", (4, 4), "camera-to-world matrix, metres")[:, None]
+        if intrinsics.ndim not in (2, 3):
+            raise ValueError(f"intrinsics must have shape (3, 3) or (B, 3, 3), got {tuple(intrinsics.shape)}")
+        frame = _Frame(self.model.encode(rgb, depth), depth, pose, intrinsics, image_size, None)
+        entries, seen = self._project(frame)
+        features = frame.features
+        forward = [k for k, d in enumerate(self._directions) if not d.reverse]
+        if forward:
+            part = [self._directions[k] for k in forward]
+            initial = [self._states[k] for k in forward]
+            new = scan(part, read_observed(features, entries), self._rows, initial)
+            for k, states in zip(forward, new, strict=True):
+                self._states[k] = states
+        self._observed |= seen
+        self._frames.append(frame._replace(entries=entries))
+        self.steps += 1
+
+    @torch.no_grad()
+    def memory(self) -> Tensor:
+        """(B, out_channels, Hm, Wm) the memory of the frames so far, before the decoder: the forward
+        states, and the backward direction of a bidirectional memory run over the last ``window`` frames from
+        a zero state; then the memory's head."""
+        self._check_started()
+        states = list(self._states)
+        backward = [k for k, d in enumerate(self._directions) if d.reverse]
+        if backward:
+            part = [self._directions[k] for k in backward]
+            carried = zero_states(part, self._rows, states[0][0])
+            for k in range(len(self._frames) - 1, -1, -1):
+                frame = self._frame_entries(k)
+                carried = scan(part, read_observed(frame.features, frame.entries), self._rows, carried)
+            for k, new in zip(backward, carried, strict=True):
+                states[k] = new
+        return self.model.memory.finish(self._directions, states, self._world_shift.shape[0], self._map_size)
+
+    @torch.no_grad()
+    def map(self) -> OnlineMap:
+        """The map of the frames so far: :meth:`memory`, decoded."""
+        logits = self.model.decoder(self.memory())
+        return OnlineMap(logits, logits.argmax(dim=1), self._observed.clone(), self._world_shift.clone())
+
+    def grow(self, map_size: Sequence[int], offset: Sequence[int] = (0, 0)) -> None:
+        """Enlarge the map to ``map_size`` (Hm', Wm') cells, the current map's cell (0, 0) landing on cell
+        ``offset`` (rows, cols) of the new one: the states are padded with zeros (cells not seen yet) and the
+        world shift moves by ``offset`` cells, so every cell seen so far keeps its place in the world."""
+        self._check_started()
+        size = _map_size(map_size)
+        top, left = (int(v) for v in offset)
+        old = self._map_size
+        if top < 0 or left < 0 or top + old[0] > size[0] or left + old[1] > size[1]:
+            raise ValueError(
+                f"grow: the current {old} map at offset {(top, left)} must fit inside the new {size} map "
+                "(offset >= 0; the map only grows)"
+            )
+        batch = self._world_shift.shape[0]
+
+        def pad(x: Tensor) -> Tensor:  # (B * Hm * Wm, ...) rows -> the new map's rows
+            grid = x.view(batch, *old, *x.shape[1:])
+            out = x.new_zeros(batch, *size, *x.shape[1:])
+            out[:, top : top + old[0], left : left + old[1]] = grid
+            return out.view(batch * size[0] * size[1], *x.shape[1:])
+
+        self._states = [tuple(pad(s) for s in group) for group in self._states]
+        self._observed = pad(self._observed.view(-1)).view(batch, *size)
+        resolution = self.model.projector.resolution
+        self._world_shift = self._world_shift - self._world_shift.new_tensor(
+            [left * resolution, 0.0, top * resolution]
+        )
+        self._map_size = size
+        self._frames = deque((f._replace(entries=None) for f in self._frames), maxlen=self._frames.maxlen)
+
+    def state_dict(self) -> dict[str, Any]:
+        """Everything :meth:`load_state_dict` needs to go on mapping where this mapper is now (tensors on the
+        CPU; the model's weights are not included)."""
+        self._check_started()
+        return {
+            "format": STATE_FORMAT,
+            "map_size": list(self._map_size),
+            "world_shift": self._world_shift.cpu(),
+            "observed": self._observed.cpu(),
+            "states": [[s.cpu() for s in group] for group in self._states],
+            "steps": self.steps,
+            "window": self.window,
+            "frames": [
+                {
+                    "features": f.features.cpu(),
+                    "depth": None if f.depth is None else f.depth.cpu(),
+                    "pose": f.pose.cpu(),
+                    "intrinsics": f.intrinsics.cpu(),
+                    "image_size": list(f.image_size),
+                }
+                for f in self._frames
+            ],
+        }
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        """Restore a :meth:`state_dict` taken from a mapper of the same model (ValueError otherwise)."""
+        if not isinstance(state, dict) or state.get("format") != STATE_FORMAT:
+            raise ValueError(f"not an OnlineMapper state (expected format {STATE_FORMAT!r})")
+        shapes = [[(d.rule.hidden_size,)] * d.rule.num_states for d in self._directions]
+        stored = [[tuple(s.shape[1:]) for s in group] for group in state["states"]]
+        if stored != shapes:
+            raise ValueError(
+                f"the state's memory directions hold states of {stored} channels, this model's memory "
+                f"{shapes}: load it into a mapper of the model that wrote it"
+            )
+        device = next(self.model.parameters()).device
+        self._map_size = _map_size(state["map_size"])
+        self._world_shift = state["world_shift"].to(device)
+        self._observed = state["observed"].to(device)
+        self._states = [tuple(s.to(device) for s in group) for group in state["states"]]
+        self.steps = int(state["steps"])
+        frames = (
+            _Frame(
+                f["features"].to(device),
+                None if f["depth"] is None else f["depth"].to(device),
+                f["pose"].to(device),
+                f["intrinsics"].to(device),
+                tuple(int(v) for v in f["image_size"]),
+                None,
+            )
+            for f in state["frames"]
+        )
+        self._frames = deque(frames, maxlen=self._frames.maxlen)
+
+    def save(self, path: str | Path) -> None:
+        """Write :meth:`state_dict` to ``path`` (``torch.save``)."""
+        torch.save(self.state_dict(), Path(path))
+
+    def load(self, path: str | Path) -> None:
+        """Go on from the state :meth:`save` wrote to ``path``."""
+        path = Path(path)
+        if not path.is_file():
+            raise FileNotFoundError(f"no OnlineMapper state at {path}: write one with OnlineMapper.save")
+        try:
+            state = torch.load(path, map_location="cpu", weights_only=True)
+        except Exception as error:  # a truncated or foreign file: torch raises several kinds
+            raise ValueError(f"{path} is not a readable OnlineMapper state ({error})") from None
+        self.load_state_dict(state)
+
+    def held_bytes(self) -> int:
+        """Bytes of the tensors the mapper holds between steps (states, observed cells, kept frames)."""
+        self._check_started()
+        tensors = [s for group in self._states for s in group] + [self._observed, self._world_shift]
+        for frame in self._frames:
+            kept = (frame.features, frame.depth, frame.pose, frame.intrinsics, *(frame.entries or ()))
+            tensors += [t for t in kept if isinstance(t, Tensor)]
+        return sum(t.numel() * t.element_size() for t in tensors)
+
+    def _check_started(self) -> None:
+        if self._states is None:
+            raise RuntimeError("call OnlineMapper.reset(map_size, world_shift) before mapping")
+
+    @property
+    def _rows(self) -> int:
+        """Rows B * Hm * Wm of the map states."""
+        return self._world_shift.shape[0] * self._map_size[0] * self._map_size[1]
+
+    def _project(self, frame: _Frame) -> tuple[Entries, Tensor]:
+        """The memory's entries of a frame on the current map, and the (B, Hm, Wm) cells it observes."""
+        entries, observed, _ = self.model.entries(
+            frame.features,
+            frame.depth,
+            frame.pose,
+            frame.intrinsics,
+            self._world_shift,
+            frame.image_size,
+            self._map_size,
+        )
+        return entries, observed
+
+    def _frame_entries(self, k: int) -> _Frame:
+        """Kept frame k with its entries on the current map (projected again after :meth:`grow`)."""
+        frame = self._frames[k]
+        if frame.entries is None:
+            frame = frame._replace(entries=self._project(frame)[0])
+            self._frames[k] = frame
+        return frame
+
+
+def _map_size(map_size: Sequence[int]) -> tuple[int, int]:
+    size = tuple(int(s) for s in map_size)
+    if len(size) != 2 or min(size) < 1:
+        raise ValueError(f"map_size must be (Hm, Wm) positive cells, got {tuple(map_size)}")
+    return size
+
+
+def _batched(x: Tensor, batch: int | None, name: str, shape: Sequence[int | str], hint: str) -> Tensor:
+    """``x`` of ``shape`` or (B, *shape) -> (B, *shape), B = ``batch`` (the mapper's agents; None: any)."""
+    if isinstance(x, Tensor) and x.ndim == len(shape):
+        x = x[None]
+    check_shape(x, ("B", *shape), name, hint=hint)
+    if batch is not None and x.shape[0] != batch:
+        raise ValueError(
+            f"{name} has {x.shape[0]} agents (leading B), the map has {batch} (reset's world_shift)"
+        )
+    return x
