@@ -44,7 +44,10 @@ def set_debug_checks(enabled: bool) -> None:
 
 
 def checks_values(x: torch.Tensor) -> bool:
-    """Whether value checks run for ``x``: for CPU tensors always, elsewhere in debug mode only."""
+    """Whether value checks run for ``x``: for CPU tensors always, elsewhere in debug mode only; never while
+    a graph is traced for export or compilation (a traced value has no value to check)."""
+    if torch.compiler.is_compiling() or torch.compiler.is_exporting():
+        return False
     return x.device.type == "cpu" or _debug
 
 
