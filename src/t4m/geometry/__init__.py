@@ -1,5 +1,5 @@
-"""Geometry: intrinsics, Habitat poses, unprojection, map cells, max-height winners, the soft projection
-and pose refinement.
+"""Geometry: intrinsics, Habitat poses, unprojection (pinhole and equirectangular), map cells, max-height
+winners, the soft projection and pose refinement.
 
 Everything is batched over (B, T), device- and dtype-agnostic; conventions in docs/conventions.md and
 :mod:`t4m.geometry.projection`.
@@ -15,6 +15,17 @@ from t4m.geometry.checks import (
     check_rigid_pose,
     check_shape,
     check_tensor,
+)
+from t4m.geometry.equirect import (
+    CAMERA_MODELS,
+    CameraModel,
+    DepthKind,
+    camera_points_to_equirect,
+    check_camera,
+    equirect_angles,
+    equirect_directions,
+    equirect_rays,
+    equirect_to_camera_points,
 )
 from t4m.geometry.intrinsics import SMNET_VFOV, intrinsics_from_fov, smnet_intrinsics
 from t4m.geometry.pose_refinement import PoseRefinement, reference_map, refine_poses
@@ -47,10 +58,13 @@ from t4m.geometry.soft_projection import (
 )
 
 __all__ = [
+    "CAMERA_MODELS",
     "SMNET_VFOV",
     "SOFT_RULE",
     "SOFT_TAU",
     "SOFT_THRESHOLD",
+    "CameraModel",
+    "DepthKind",
     "MapProjection",
     "MapProjector",
     "PoseRefinement",
@@ -59,9 +73,11 @@ __all__ = [
     "SoftProjector",
     "SoftRule",
     "SoftSplat",
+    "camera_points_to_equirect",
     "camera_to_world",
     "camera_to_world_to_habitat",
     "cells_to_dense",
+    "check_camera",
     "check_depth",
     "check_dim_match",
     "check_intrinsics",
@@ -73,6 +89,10 @@ __all__ = [
     "check_tensor",
     "depth_to_camera_points",
     "depth_to_world_points",
+    "equirect_angles",
+    "equirect_directions",
+    "equirect_rays",
+    "equirect_to_camera_points",
     "habitat_to_camera_to_world",
     "intrinsics_from_fov",
     "project_to_map",
