@@ -1,4 +1,5 @@
-"""The equirectangular camera model on hand-computed points: angles, rays, both depth kinds, round trip."""
+"""The equirectangular camera model on hand-computed points (angles, rays, both depth kinds, round trip) and
+the projectors' ``camera="equirect"``."""
 
 from __future__ import annotations
 
@@ -8,12 +9,18 @@ import pytest
 import torch
 
 from t4m.geometry import (
+    MapProjector,
+    SoftProjector,
+    SoftRule,
     camera_points_to_equirect,
+    camera_to_world,
     check_camera,
     equirect_angles,
     equirect_directions,
     equirect_rays,
     equirect_to_camera_points,
+    project_to_map,
+    soft_project_to_map,
 )
 
 PI = math.pi
@@ -108,3 +115,44 @@ def test_bad_input_says_what_to_pass() -> None:
         equirect_to_camera_points(torch.ones(1, 1, 3, 6), depth_kind="ray")  # type: ignore[arg-type]
     with pytest.raises(ValueError, match="camera must be one of"):
         check_camera("fisheye")
+
+
+def _level_pose(x: float, height: float, z: float, yaw: float) -> torch.Tensor:
+    """(1, 1, 4, 4) float64 pose of a level camera at (x, height, z) looking along (sin yaw, 0, cos yaw)."""
+    sin, cos = math.sin(yaw), math.cos(yaw)
+    rotation = torch.tensor([[-cos, 0.0, sin], [0.0, -1.0, 0.0], [sin, 0.0, cos]], dtype=torch.float64)
+    pose = torch.eye(4, dtype=torch.float64)
+    pose[:3, :3], pose[:3, 3] = rotation, torch.tensor([x, height, z], dtype=torch.float64)
+    return pose[None, None]
+
+
+def test_projectors_unproject_panoramas_along_their_rays() -> None:
+    # a panorama 1 m above the floor, looking along +x; ranges that put every pixel below the horizon on the
+    # floor (range = 1 / sin(-lat)), none above it
+    height, width = 16, 32
+    _, latitude = equirect_angles(height, width, dtype=torch.float64)
+    depth = torch.where(latitude < 0, 1 / torch.sin(-latitude).clamp_min(1e-3), 0).clamp_max(10.0)[None, None]
+    pose = _level_pose(2.0, 1.0, 2.0, PI / 2)
+    shift = torch.zeros(1, 3, dtype=torch.float64)
+    unused = torch.full((3, 3), 5.0, dtype=torch.float64)  # any finite (3, 3): equirect reads no intrinsics
+    projection = MapProjector((40, 40), 0.1, camera="equirect")(depth, unused, pose, shift)
+    expected = camera_to_world(equirect_to_camera_points(depth), pose)
+    torch.testing.assert_close(projection.points, expected)
+    floor = projection.points[projection.inlier]
+    torch.testing.assert_close(floor[:, 1], torch.zeros_like(floor[:, 1]), rtol=0, atol=1e-9)
+    # the pixel straight ahead and below the horizon lands in front of the camera (+x), the one at the left
+    # edge (behind) at -x: the panorama sees all around
+    column = projection.points[0, 0, -1, :, 0] - 2.0
+    assert float(column[width // 2]) > 0 and float(column[0]) < 0
+    assert projection.observed.sum() > 100
+    # the soft projector's hard limit picks the same winners on the same cells
+    features = torch.randn(1, 1, 3, height, width, dtype=torch.float64)
+    rule = SoftRule(0.1, tau=0.0, weights="nearest", pixels="image", camera="equirect")
+    soft = soft_project_to_map(features, depth, unused, pose, shift, (40, 40), rule)
+    assert torch.equal(soft.observed, projection.observed)
+    soft_module = SoftProjector((40, 40), 0.1, tau=0.0, weights="nearest", pixels="image", camera="equirect")
+    assert soft_module.camera == "equirect" and "camera='equirect'" in repr(soft_module)
+    assert torch.equal(soft_module(features, depth, unused, pose, shift).observed, projection.observed)
+    # the same depth read as pinhole z-depth lands elsewhere
+    pinhole = project_to_map(depth, torch.eye(3, dtype=torch.float64), pose, shift, (40, 40), 0.1)
+    assert not torch.equal(pinhole.observed, projection.observed)

@@ -6,6 +6,9 @@ Conventions (docs/conventions.md, "Frames" and "Map cells"):
   ``(u + 0.5, v + 0.5)``: its ray is ``((u + 0.5 - cx) / fx, (v + 0.5 - cy) / fy, 1)``. kornia puts pixel
   centres at integer coordinates, so the pixel grid handed to kornia here is shifted by +0.5 explicitly.
 - Depth is z-depth in metres, 0 = no depth. Poses are camera-to-world ``(4, 4)`` matrices; the world is y-up.
+- ``camera="equirect"`` (360-degree panoramas, :mod:`t4m.geometry.equirect`) unprojects each pixel along its
+  longitude/latitude ray instead, with depth the range along the ray; intrinsics are then checked for
+  shape but not read.
 - Map cell of a world point: ``col = round((X - shift_x) / res)``, ``row = round((Z - shift_z) / res)``,
   ``flat = row * Wm + col`` (``torch.round``: halves round to even).
 - Pixel flat index: ``v * W + u`` over all pixels of the frame.
@@ -36,6 +39,7 @@ from t4m.geometry.checks import (
     check_tensor,
     checks_values,
 )
+from t4m.geometry.equirect import CameraModel, _equirect_unproject, check_camera
 
 __all__ = [
     "MapProjection",
@@ -109,6 +113,22 @@ def _unproject(
     pixels = pixels.to(device=depth.device, dtype=depth.dtype)[None, None]  # (1, 1, H, W, 2)
     with torch.autocast(depth.device.type, enabled=False):
         return unproject_points(pixels, depth[..., None], intrinsics[:, None, None, None])
+
+
+def _camera_points(
+    depth: torch.Tensor,
+    intrinsics: torch.Tensor,
+    camera: str,
+    pixels: torch.Tensor | None = None,
+    image_size: tuple[int, int] | None = None,
+) -> torch.Tensor:
+    """Unchecked camera-frame points ``(..., h, w, 3)`` of depth ``(B or N, T or 1, h, w)`` metres under the
+    camera model: :func:`_unproject` (pinhole, z-depth) or the equirectangular unprojection of range depth
+    (``intrinsics`` unread) at ``pixels`` of an ``image_size`` panorama (default: depth's own pixels)."""
+    if camera == "equirect":
+        size = (depth.shape[-2], depth.shape[-1]) if image_size is None else image_size
+        return _equirect_unproject(depth.to(_geometry_dtype(depth)), size, pixels)
+    return _unproject(depth, intrinsics, pixels)
 
 
 def _transform(points: torch.Tensor, pose: torch.Tensor) -> torch.Tensor:
@@ -251,20 +271,23 @@ def project_to_map(
     map_size: Sequence[int],
     resolution: float = MAP_RESOLUTION,
     ceiling_margin: float = CEILING_MARGIN,
+    camera: CameraModel = "pinhole",
 ) -> MapProjection:
     """Project every frame's pixels to the map and pick each cell's max-height winner per frame.
 
     Vectorised over batch and frames (one scatter for all of them).
 
     Args:
-        depth: ``(B, T, H, W)`` z-depth in metres, finite, >= 0 (0 = no depth).
-        intrinsics: ``(3, 3)`` or ``(B, 3, 3)`` pinhole matrices in pixels.
+        depth: ``(B, T, H, W)`` metres, finite, >= 0 (0 = no depth): z-depth for the pinhole camera, the
+            range along the pixel's ray for the equirectangular one.
+        intrinsics: ``(3, 3)`` or ``(B, 3, 3)`` pinhole matrices in pixels (not read for ``equirect``).
         pose: ``(B, T, 4, 4)`` OpenCV camera-to-world matrices (metres).
         world_shift: ``(B, 3)`` metres, world ``[x, y, z]`` of map cell (0, 0) (y ignored).
         map_size: ``(Hm, Wm)`` cells.
         resolution: metres per cell, > 0.
         ceiling_margin: metres; points with ``Y > camera_Y + ceiling_margin`` are outliers
             (``camera_Y = pose[..., 1, 3]``).
+        camera: ``"pinhole"`` or ``"equirect"`` (360-degree panoramas, :mod:`t4m.geometry.equirect`).
 
     Returns:
         :class:`MapProjection`: indices ``(B, T, Hm*Wm)``, observed ``(B, Hm, Wm)``,
@@ -275,8 +298,9 @@ def project_to_map(
     intrinsics = check_intrinsics(intrinsics, sizes["B"])
     height, width = check_map_size(map_size)
     ceiling_margin = check_number(ceiling_margin, "ceiling_margin")
+    camera = check_camera(camera)
     batch, frames, image_h, image_w = sizes["B"], sizes["T"], sizes["H"], sizes["W"]
-    points = _transform(_unproject(depth, intrinsics), pose)
+    points = _transform(_camera_points(depth, intrinsics, camera), pose)
     rows, cols, inside = world_to_cells(points, world_shift, (height, width), resolution)
     inlier = _inliers(depth, points, pose, inside, ceiling_margin)
     winners = _highest_per_cell(
@@ -376,6 +400,8 @@ class MapProjector(nn.Module):
         map_size: ``(Hm, Wm)`` cells.
         resolution: metres per cell, > 0.
         ceiling_margin: metres above the camera beyond which points are ceiling outliers.
+        camera: the frames' camera model, ``"pinhole"`` (z-depth, intrinsics) or ``"equirect"`` (360-degree
+            panoramas, range depth; the intrinsics passed are not read).
     """
 
     def __init__(
@@ -383,11 +409,13 @@ class MapProjector(nn.Module):
         map_size: Sequence[int],
         resolution: float = MAP_RESOLUTION,
         ceiling_margin: float = CEILING_MARGIN,
+        camera: CameraModel = "pinhole",
     ) -> None:
         super().__init__()
         self.map_size = check_map_size(map_size)
         self.resolution = check_positive(resolution, "resolution")
         self.ceiling_margin = check_number(ceiling_margin, "ceiling_margin")
+        self.camera = check_camera(camera)
 
     def forward(
         self, depth: torch.Tensor, intrinsics: torch.Tensor, pose: torch.Tensor, world_shift: torch.Tensor
@@ -395,8 +423,18 @@ class MapProjector(nn.Module):
         """As :func:`project_to_map`: depth ``(B, T, H, W)`` metres, intrinsics ``(3, 3)|(B, 3, 3)``,
         pose ``(B, T, 4, 4)``, world_shift ``(B, 3)`` metres -> :class:`MapProjection`."""
         return project_to_map(
-            depth, intrinsics, pose, world_shift, self.map_size, self.resolution, self.ceiling_margin
+            depth,
+            intrinsics,
+            pose,
+            world_shift,
+            self.map_size,
+            self.resolution,
+            self.ceiling_margin,
+            self.camera,
         )
 
     def extra_repr(self) -> str:
-        return f"map_size={self.map_size}, resolution={self.resolution}, ceiling_margin={self.ceiling_margin}"
+        return (
+            f"map_size={self.map_size}, resolution={self.resolution}, ceiling_margin={self.ceiling_margin}, "
+            f"camera={self.camera!r}"
+        )

@@ -51,7 +51,8 @@ from t4m.geometry.checks import (
     check_tensor,
     checks_values,
 )
-from t4m.geometry.projection import _inliers, _pixel_centres, _transform, _unproject, world_to_cells
+from t4m.geometry.equirect import CameraModel, check_camera
+from t4m.geometry.projection import _camera_points, _inliers, _pixel_centres, _transform, world_to_cells
 
 __all__ = [
     "SOFT_RULE",
@@ -138,6 +139,8 @@ class SoftRule:
         weights: ``"bilinear"`` (4 cells) or ``"nearest"`` (the cell of the cell rule).
         threshold: weight mass in [0, 1) above which a cell is observed.
         pixels: ``"features"`` (the pixels on the features' grid) or ``"image"`` (every image pixel).
+        camera: the frames' camera model, ``"pinhole"`` (z-depth, intrinsics) or ``"equirect"`` (360-degree
+            panoramas, range depth; intrinsics not read), as :func:`~t4m.geometry.project_to_map`'s.
     """
 
     resolution: float = MAP_RESOLUTION
@@ -146,6 +149,7 @@ class SoftRule:
     weights: Weights = "bilinear"
     threshold: float = SOFT_THRESHOLD
     pixels: Pixels = "features"
+    camera: CameraModel = "pinhole"
 
     def __post_init__(self) -> None:
         check_positive(self.resolution, "resolution")
@@ -164,6 +168,7 @@ class SoftRule:
         threshold = check_number(self.threshold, "threshold")
         if not 0 <= threshold < 1:
             raise ValueError(f"threshold must be in [0, 1) (a weight mass), got {threshold!r}")
+        check_camera(self.camera)
 
     def grid(self, feature_size: Sequence[int]) -> tuple[int, int] | None:
         """The pixel grid splatted for features of ``feature_size`` ``(h, w)``: it, or None (every pixel)."""
@@ -263,7 +268,8 @@ def soft_splat(
     """The soft projection's geometry for N frames (a flat batch, e.g. one step of B sequences).
 
     Args:
-        depth: ``(N, H, W)`` z-depth in metres, finite, >= 0 (0 = no depth).
+        depth: ``(N, H, W)`` metres, finite, >= 0 (0 = no depth): z-depth, or the range along the ray for
+            ``rule.camera == "equirect"``.
         intrinsics: ``(3, 3)`` or ``(N, 3, 3)`` pinhole matrices in pixels of the ``H x W`` image.
         pose: ``(N, 4, 4)`` OpenCV camera-to-world matrices (metres).
         world_shift: ``(N, 3)`` metres, world ``[x, y, z]`` of each frame's map cell (0, 0).
@@ -293,7 +299,7 @@ def soft_splat(
     flat = _grid_pixels(grid, image, depth.device)  # (h, w) image pixel of each grid point
     centres = _pixel_centres(*image, depth).reshape(-1, 2)[flat]  # (h, w, 2)
     sampled = depth.reshape(frames, -1)[:, flat][:, None]  # (N, 1, h, w)
-    points = _transform(_unproject(sampled, intrinsics, centres), pose[:, None])  # (N, 1, h, w, 3)
+    points = _transform(_camera_points(sampled, intrinsics, rule.camera, centres, image), pose[:, None])
     _, _, inside = world_to_cells(points, world_shift, map_size, rule.resolution)
     inlier = _inliers(sampled, points, pose[:, None], inside, rule.ceiling_margin)
     keys, bilinear, heights, keep = _splat_entries(
@@ -416,7 +422,7 @@ def soft_splat_sequences(
     """:func:`soft_splat` of every frame of B sequences, one time step at a time, in the memory's layout.
 
     Args:
-        depth: ``(B, T, H, W)`` z-depth in metres (0 = no depth).
+        depth: ``(B, T, H, W)`` z-depth in metres (0 = no depth; range for ``rule.camera == "equirect"``).
         intrinsics: ``(3, 3)`` or ``(B, 3, 3)`` pinhole matrices in pixels.
         pose: ``(B, T, 4, 4)`` OpenCV camera-to-world matrices (metres).
         world_shift: ``(B, 3)`` metres, world ``[x, y, z]`` of map cell (0, 0).
@@ -478,7 +484,7 @@ def soft_project_to_map(
 
     Args:
         features: ``(B, T, C, h, w)`` egocentric features.
-        depth: ``(B, T, H, W)`` z-depth in metres (0 = no depth).
+        depth: ``(B, T, H, W)`` z-depth in metres (0 = no depth; range for ``rule.camera == "equirect"``).
         intrinsics: ``(3, 3)`` or ``(B, 3, 3)`` pinhole matrices in pixels.
         pose: ``(B, T, 4, 4)`` OpenCV camera-to-world matrices (metres).
         world_shift: ``(B, 3)`` metres, world ``[x, y, z]`` of map cell (0, 0).
@@ -507,7 +513,7 @@ class SoftProjector(nn.Module):
 
     Args:
         map_size: ``(Hm, Wm)`` cells.
-        resolution, ceiling_margin, tau, weights, threshold, pixels: the :class:`SoftRule`.
+        resolution, ceiling_margin, tau, weights, threshold, pixels, camera: the :class:`SoftRule`.
     """
 
     def __init__(
@@ -519,10 +525,11 @@ class SoftProjector(nn.Module):
         weights: Weights = "bilinear",
         threshold: float = SOFT_THRESHOLD,
         pixels: Pixels = "features",
+        camera: CameraModel = "pinhole",
     ) -> None:
         super().__init__()
         self.map_size = check_map_size(map_size)
-        self.rule = SoftRule(resolution, ceiling_margin, tau, weights, threshold, pixels)
+        self.rule = SoftRule(resolution, ceiling_margin, tau, weights, threshold, pixels, camera)
 
     @property
     def resolution(self) -> float:
@@ -533,6 +540,11 @@ class SoftProjector(nn.Module):
     def ceiling_margin(self) -> float:
         """Metres above the camera beyond which points are ceiling outliers."""
         return self.rule.ceiling_margin
+
+    @property
+    def camera(self) -> str:
+        """The frames' camera model (``"pinhole"`` or ``"equirect"``)."""
+        return self.rule.camera
 
     def splat(
         self,
@@ -578,7 +590,8 @@ class SoftProjector(nn.Module):
         r = self.rule
         return (
             f"map_size={self.map_size}, resolution={r.resolution}, ceiling_margin={r.ceiling_margin}, "
-            f"tau={r.tau}, weights={r.weights!r}, threshold={r.threshold}, pixels={r.pixels!r}"
+            f"tau={r.tau}, weights={r.weights!r}, threshold={r.threshold}, pixels={r.pixels!r}, "
+            f"camera={r.camera!r}"
         )
 
 

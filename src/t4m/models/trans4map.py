@@ -309,6 +309,7 @@ class Trans4Map(FrameEncoder):
                 map_size,
                 self.projector.resolution,
                 self.projector.ceiling_margin,
+                self.projector.camera,
             ).indices
         chunk = MemoryChunk.from_indices(features, indices, tuple(depth.shape[-2:]), map_size)
         return chunk.entries, chunk.observed
