@@ -1,0 +1,148 @@
+"""Run a mapper exported by ``t4m-export ... --format onnx`` on a recorded sequence, without t4m.
+
+Needs numpy, onnxruntime and h5py only. The sequence is a crop file of the SMNet layout (what
+``t4m-data build`` writes for the procedural world: ``rgb`` (T, H, W, 3) uint8, ``depth`` (T, H, W) z-depth
+divided by Habitat's 10 m,
+Habitat sensor states ``sensor_positions`` (T, 3) / ``sensor_rotations`` (T, 4) quaternions x, y, z, w,
+``intrinsics`` (3, 3) and ``map_world_shift`` (3,)):
+
+    python examples/run_exported_mapper.py EXPORTED_DIR CROP.h5 --out map.npy
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from collections import deque
+from pathlib import Path
+
+import numpy as np
+
+HABITAT_MAX_DEPTH = 10.0
+"""Metres of stored depth 1.0 (SMNet's files store depth / 10 m)."""
+
+
+class ExportedMapper:
+    """The online mapper of an exported folder: the forward states carried from frame to frame, the backward
+    direction (bidirectional memories) run over the ``window`` most recent frames at :meth:`map`."""
+
+    def __init__(self, folder: str | Path, window: int | None = None) -> None:
+        import onnxruntime
+
+        self.folder = Path(folder)
+        self.manifest = json.loads((self.folder / "mapper.json").read_text())
+        if self.manifest["format"] != "onnx":
+            raise ValueError(
+                f"{self.folder} holds {self.manifest['format']} graphs; export with --format onnx"
+            )
+        self.sessions = {
+            name: onnxruntime.InferenceSession(
+                str(self.folder / graph["file"]), providers=["CPUExecutionProvider"]
+            )
+            for name, graph in self.manifest["graphs"].items()
+        }
+        self.window = int(window or self.manifest["window"])
+        rows = self.manifest["map_size"][0] * self.manifest["map_size"][1]
+        self.zeros = {
+            n: np.zeros((rows, self.manifest["hidden_size"]), np.float32) for n in self.manifest["states"]
+        }
+
+    def reset(self, world_shift: np.ndarray) -> None:
+        """A new map whose cell (0, 0) is at world ``world_shift`` (3,) metres."""
+        self.world_shift = np.asarray(world_shift, np.float32).reshape(1, 3)
+        self.states = dict(self.zeros)
+        self.observed = np.zeros((1, *self.manifest["map_size"]), bool)
+        self.frames: deque = deque(maxlen=self.window if "step_backward" in self.sessions else 0)
+
+    def _step(
+        self, graph: str, features: np.ndarray, geometry: tuple, states: dict
+    ) -> tuple[dict, np.ndarray]:
+        spec = self.manifest["graphs"][graph]
+        names = spec["inputs"][5:]
+        feeds = dict(zip(spec["inputs"][:5], (features, *geometry, self.world_shift), strict=True))
+        feeds.update({n: states[n] for n in names})
+        *new, seen = self.sessions[graph].run(spec["outputs"], feeds)
+        return dict(zip(names, new, strict=True)), seen
+
+    def step(self, rgb: np.ndarray, depth: np.ndarray, pose: np.ndarray, intrinsics: np.ndarray) -> None:
+        """Add one frame: rgb (3, H, W) uint8, depth (H, W) metres, pose (4, 4) OpenCV camera-to-world,
+        intrinsics (3, 3) pixels."""
+        encoder = self.manifest["graphs"]["encoder"]
+        inputs = {"rgb": rgb[None], "depth": depth[None].astype(np.float32)}
+        (features,) = self.sessions["encoder"].run(None, {n: inputs[n] for n in encoder["inputs"]})
+        geometry = (
+            depth[None].astype(np.float32),
+            pose[None].astype(np.float32),
+            intrinsics.astype(np.float32),
+        )
+        new, seen = self._step("step", features, geometry, self.states)
+        self.states.update(new)
+        self.observed |= seen
+        self.frames.append((features, geometry))
+
+    def map(self) -> tuple[np.ndarray, np.ndarray]:
+        """logits (1, num_classes, Hm, Wm) and observed (1, Hm, Wm) of the frames so far."""
+        states = dict(self.states)
+        if "step_backward" in self.sessions:
+            backward = {n: self.zeros[n] for n in self.manifest["graphs"]["step_backward"]["inputs"][5:]}
+            for features, geometry in reversed(self.frames):
+                backward, _ = self._step("step_backward", features, geometry, backward)
+            states.update(backward)
+        (logits,) = self.sessions["decoder"].run(None, {n: states[n] for n in self.manifest["states"]})
+        return logits, self.observed.copy()
+
+
+def camera_to_world(position: np.ndarray, quaternion: np.ndarray) -> np.ndarray:
+    """(4, 4) OpenCV camera-to-world matrix of a Habitat sensor state (position (3,) metres, quaternion
+    (x, y, z, w) of an OpenGL-style camera): ``[[R(q), p], [0, 1]] @ diag(1, -1, -1, 1)``."""
+    x, y, z, w = np.asarray(quaternion, np.float64) / np.linalg.norm(quaternion)
+    rotation = np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+        ]
+    )
+    pose = np.eye(4)
+    pose[:3, :3], pose[:3, 3] = rotation, position
+    return pose @ np.diag([1.0, -1.0, -1.0, 1.0])
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("exported", type=Path, help="folder t4m-export wrote (--format onnx)")
+    parser.add_argument("crop", type=Path, help="a crop file (.h5) of the SMNet layout")
+    parser.add_argument("--out", type=Path, default=None, help="write the labels (Hm, Wm) int, -1 unobserved")
+    args = parser.parse_args()
+    import h5py
+
+    with h5py.File(args.crop, "r") as crop:
+        rgb, depth = crop["rgb"][()], crop["depth"][()] * HABITAT_MAX_DEPTH
+        positions, rotations = crop["sensor_positions"][()], crop["sensor_rotations"][()]
+        intrinsics, world_shift = crop["intrinsics"][()], crop["map_world_shift"][()]
+    mapper = ExportedMapper(args.exported)
+    if list(rgb.shape[1:3]) != mapper.manifest["image_size"]:
+        raise SystemExit(
+            f"the crop's frames are {rgb.shape[1:3]}, the graphs take {mapper.manifest['image_size']}"
+        )
+    mapper.reset(world_shift)
+    start = time.perf_counter()
+    for t in range(len(rgb)):
+        mapper.step(
+            rgb[t].transpose(2, 0, 1), depth[t], camera_to_world(positions[t], rotations[t]), intrinsics
+        )
+    stepped = time.perf_counter()
+    logits, observed = mapper.map()
+    done = time.perf_counter()
+    labels = np.where(observed[0], logits[0].argmax(axis=0), -1)
+    print(
+        f"{len(rgb)} frames at {len(rgb) / (stepped - start):.1f} frames/s, map() {done - stepped:.3f} s, "
+        f"{int(observed.sum())} cells observed"
+    )
+    if args.out is not None:
+        np.save(args.out, labels)
+
+
+if __name__ == "__main__":
+    main()

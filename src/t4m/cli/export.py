@@ -1,0 +1,60 @@
+"""``t4m-export CKPT OUT``: a trained checkpoint -> the encoder, per-frame step and decoder graphs of an
+online mapper (ONNX or ``torch.export``) for a fixed image and map size
+(:func:`t4m.online.export.export_mapper`)."""
+
+from __future__ import annotations
+
+import argparse
+from collections.abc import Sequence
+from pathlib import Path
+
+from t4m.compat.loading import CheckpointMismatchError
+from t4m.online.mapper import WINDOW
+
+EXPORT_EXTRA = "pip install 't4m[export]' (from a checkout: pip install -e \".[export]\")"
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="t4m-export",
+        description="Export a t4m-train checkpoint as the graphs of an online mapper: encoder, step "
+        "(max-height projection + memory update of one frame) and decoder, with a mapper.json; "
+        "examples/run_exported_mapper.py runs them with ONNX Runtime.",
+    )
+    parser.add_argument("ckpt", type=Path, help="t4m checkpoint (.ckpt of t4m-train or t4m-convert)")
+    parser.add_argument("out", type=Path, help="folder to write the graphs and mapper.json to")
+    parser.add_argument("--format", choices=("onnx", "torch-export"), default="onnx", help="graph format")
+    parser.add_argument(
+        "--image-size", type=int, nargs=2, default=(480, 640), metavar=("H", "W"), help="frame pixels"
+    )
+    parser.add_argument(
+        "--map-size",
+        type=int,
+        nargs=2,
+        default=None,
+        metavar=("HM", "WM"),
+        help="map cells (default: the run's)",
+    )
+    parser.add_argument("--window", type=int, default=WINDOW, help="frames the backward direction reads")
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> None:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    from t4m.load import load_model
+    from t4m.online.export import export_mapper
+
+    try:
+        model = load_model(args.ckpt)
+        map_size = args.map_size or model.map_size
+        manifest = export_mapper(model, args.out, args.image_size, map_size, args.format, args.window)
+    except ModuleNotFoundError as err:
+        parser.exit(1, f"t4m-export: error: --format onnx needs {err.name}: {EXPORT_EXTRA}\n")
+    except (FileNotFoundError, ValueError, TypeError, RuntimeError, CheckpointMismatchError) as err:
+        parser.exit(1, f"t4m-export: error: {err}\n")
+    print(f"wrote {manifest.parent} ({', '.join(sorted(p.name for p in manifest.parent.iterdir()))})")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,270 @@
+"""Export of a trained Trans4Map as the three graphs an online mapper runs, for a fixed image and map size.
+
+- ``encoder``: one frame's image (1, 3, H, W) uint8 (and depth (1, H, W) metres for RGB-D encoders) ->
+  egocentric features (1, C, h, w).
+- ``step``: one frame's features, depth, pose, intrinsics and the map's world shift, and the forward
+  directions' map states -> their new states and the (1, Hm, Wm) cells the frame observes. The max-height
+  projection and the memory update of :class:`~t4m.online.OnlineMapper`, dense over the map: every cell runs
+  the update rule, and the cells the frame does not observe keep their state (the masked recurrence's
+  result, with the sizes fixed for the graph).
+- ``step_backward`` (bidirectional memories only): the same for the backward directions, which the mapper
+  runs over its window of kept features, last frame first, from zero states.
+- ``decoder``: every direction's states -> the memory's head and the map decoder -> logits
+  (1, num_classes, Hm, Wm).
+
+``mapper.json`` beside them lists the graphs' inputs and outputs, the map's resolution and the window, for a
+runtime that does not import t4m (``examples/run_exported_mapper.py``).
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Literal
+
+import torch
+import torch.nn.functional as F
+from torch import Tensor, nn
+
+from t4m.geometry import MapProjector, project_to_map
+from t4m.models.fft_conv import FFTConv2d
+from t4m.models.memory.base import AllocentricMemory
+from t4m.models.memory.rules import Direction
+from t4m.models.memory.sampling import pixel_to_grid
+from t4m.models.trans4map import Trans4Map
+from t4m.online.mapper import WINDOW
+
+__all__ = ["DecoderGraph", "EncoderGraph", "ExportFormat", "StepGraph", "export_mapper"]
+
+ExportFormat = Literal["onnx", "torch-export"]
+
+ONNX_OPSET: int = 18
+"""ONNX opset of the exported graphs (18: ScatterElements with max reduction, the max-height winners)."""
+
+MANIFEST: str = "mapper.json"
+"""The exported folder's description of its graphs."""
+
+
+def _state_names(directions: Sequence[Direction], reverse: bool | None) -> list[str]:
+    """Names ``state_{d}_{k}`` of the k-th state of direction d, for the directions of one time direction
+    (``reverse``) or all (None)."""
+    return [
+        f"state_{d}_{k}"
+        for d, direction in enumerate(directions)
+        if reverse is None or direction.reverse == reverse
+        for k in range(direction.rule.num_states)
+    ]
+
+
+class EncoderGraph(nn.Module):
+    """One frame -> egocentric features: rgb (1, 3, H, W) uint8 [, depth (1, H, W) metres] -> (1, C, h, w)."""
+
+    def __init__(self, model: Trans4Map) -> None:
+        super().__init__()
+        self.model = model
+
+    def forward(self, rgb: Tensor, depth: Tensor | None = None) -> Tensor:
+        return self.model.encode(rgb[:, None], None if depth is None else depth[:, None])[:, 0]
+
+
+class StepGraph(nn.Module):
+    """One frame's max-height projection and memory update, dense over a fixed map.
+
+    Args:
+        model: the Trans4Map (a max-height projector and a memory of masked recurrences).
+        reverse: update the backward directions (True) or the forward ones (False).
+        map_size: (Hm, Wm) cells.
+        image_size: (H, W) pixels of the frames.
+    """
+
+    def __init__(
+        self, model: Trans4Map, reverse: bool, map_size: tuple[int, int], image_size: tuple[int, int]
+    ) -> None:
+        super().__init__()
+        self.memory = model.memory
+        self.projector = model.projector
+        self.reverse = reverse
+        self.map_size = map_size
+        self.image_size = image_size
+
+    def forward(
+        self,
+        features: Tensor,
+        depth: Tensor,
+        pose: Tensor,
+        intrinsics: Tensor,
+        world_shift: Tensor,
+        *states: Tensor,
+    ) -> tuple[Tensor, ...]:
+        """features (1, C, h, w), depth (1, H, W) metres, pose (1, 4, 4), intrinsics (3, 3), world_shift
+        (1, 3) metres, the directions' states ((Hm * Wm, hidden) each) -> their new states, then the observed
+        cells (1, Hm, Wm) bool."""
+        projector = self.projector
+        winners = project_to_map(
+            depth[:, None],
+            intrinsics,
+            pose[:, None],
+            world_shift,
+            self.map_size,
+            projector.resolution,
+            projector.ceiling_margin,
+        ).indices[0, 0]  # (Hm * Wm,)
+        seen = winners >= 0
+        # grid_sample reads what sample_pixels reads (bilinear, align_corners=True); the graph uses it
+        # because ONNX has no weighted embedding_bag
+        grid = pixel_to_grid(winners.clamp_min(0), self.image_size, features.dtype)
+        x = F.grid_sample(features, grid[None, None], mode="bilinear", align_corners=True)[0, :, 0].T
+        new: list[Tensor] = []
+        remaining = list(states)
+        for direction in self.memory.directions():
+            if direction.reverse != self.reverse:
+                continue
+            count = direction.rule.num_states
+            old, remaining = remaining[:count], remaining[count:]
+            updated = direction.rule.step(x, old)
+            new += [torch.where(seen[:, None], u, h) for u, h in zip(updated, old, strict=True)]
+        return (*new, seen.view(1, *self.map_size))
+
+
+class DecoderGraph(nn.Module):
+    """Every direction's states ((Hm * Wm, hidden) each, forward directions first as the memory lists them)
+    -> logits (1, num_classes, Hm, Wm)."""
+
+    def __init__(self, model: Trans4Map, map_size: tuple[int, int]) -> None:
+        super().__init__()
+        self.memory = model.memory
+        # direct convolutions: the exporters trace no complex-valued FFT tiling, and a runtime picks its
+        # own convolution algorithm
+        self.decoder = copy.deepcopy(model.decoder)
+        for module in self.decoder.modules():
+            if isinstance(module, FFTConv2d):
+                module.algorithm = "direct"
+        self.map_size = map_size
+
+    def forward(self, *states: Tensor) -> Tensor:
+        directions = self.memory.directions()
+        grouped, remaining = [], list(states)
+        for direction in directions:
+            grouped.append(tuple(remaining[: direction.rule.num_states]))
+            remaining = remaining[direction.rule.num_states :]
+        return self.decoder(self.memory.finish(directions, grouped, 1, self.map_size))
+
+
+def _check_exportable(model: Trans4Map) -> None:
+    if not isinstance(model, Trans4Map):
+        raise TypeError(f"export takes a t4m Trans4Map, got {type(model).__name__}")
+    if not isinstance(model.projector, MapProjector) or model.depth_head is not None:
+        raise ValueError(
+            "export writes the max-height projection of given depth (model/projector=maxh, "
+            "model.depth=sensor); this model uses the soft projection or a depth head"
+        )
+    if not isinstance(model.memory, AllocentricMemory):
+        raise ValueError(f"export needs a memory of masked recurrences, got {type(model.memory).__name__}")
+
+
+def _write(
+    module: nn.Module,
+    args: tuple[Tensor, ...],
+    names: tuple[list[str], list[str]],
+    path: Path,
+    fmt: ExportFormat,
+) -> Path:
+    """Export ``module`` called on ``args`` to ``path`` (``.onnx`` or ``.pt2``, named inputs/outputs)."""
+    module = module.eval()
+    if fmt == "onnx":
+        target = path.with_suffix(".onnx")
+        torch.onnx.export(
+            module,
+            args,
+            target,
+            input_names=names[0],
+            output_names=names[1],
+            opset_version=ONNX_OPSET,
+            dynamo=True,
+            external_data=False,
+            verbose=False,
+        )
+        return target
+    target = path.with_suffix(".pt2")
+    torch.export.save(torch.export.export(module, args), target)
+    return target
+
+
+@torch.no_grad()
+def export_mapper(
+    model: Trans4Map,
+    out_dir: str | Path,
+    image_size: Sequence[int],
+    map_size: Sequence[int],
+    fmt: ExportFormat = "onnx",
+    window: int = WINDOW,
+) -> Path:
+    """Write the encoder, step(s) and decoder graphs of ``model`` and their ``mapper.json`` to ``out_dir``.
+
+    Args:
+        model: a Trans4Map with the max-height projector and sensor depth.
+        out_dir: folder to write (created).
+        image_size: (H, W) pixels of the frames the graphs take.
+        map_size: (Hm, Wm) cells of the map they update.
+        fmt: ``"onnx"`` (``.onnx`` files, opset :data:`ONNX_OPSET`; needs the ``t4m[export]`` extra) or
+            ``"torch-export"`` (``torch.export`` programs, ``.pt2``).
+        window: frames the backward direction reads (written to ``mapper.json`` for the runtime).
+
+    Returns:
+        The path of ``mapper.json``.
+    """
+    _check_exportable(model)
+    if fmt not in ("onnx", "torch-export"):
+        raise ValueError(f"format must be 'onnx' or 'torch-export', got {fmt!r}")
+    image = (int(image_size[0]), int(image_size[1]))
+    size = (int(map_size[0]), int(map_size[1]))
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    model = model.eval()
+    device = next(model.parameters()).device
+    directions = model.memory.directions()
+    rgb = torch.zeros(1, 3, *image, dtype=torch.uint8, device=device)
+    depth = torch.ones(1, *image, device=device)
+    encoder_inputs = (rgb, depth) if model.uses_depth else (rgb,)
+    features = EncoderGraph(model)(*encoder_inputs)
+    geometry = (
+        features,
+        depth,
+        torch.eye(4, device=device)[None],
+        torch.eye(3, device=device),
+        torch.zeros(1, 3, device=device),
+    )
+    geometry_names = ["features", "depth", "pose", "intrinsics", "world_shift"]
+    rows = size[0] * size[1]
+    graphs: dict[str, dict[str, object]] = {}
+
+    def add(name: str, module: nn.Module, args: tuple[Tensor, ...], inputs: list[str], outputs: list[str]):
+        path = _write(module, args, (inputs, outputs), out / name, fmt)
+        graphs[name] = {"file": path.name, "inputs": inputs, "outputs": outputs}
+
+    add("encoder", EncoderGraph(model), encoder_inputs, ["rgb", "depth"][: len(encoder_inputs)], ["features"])
+    for reverse, name in ((False, "step"), (True, "step_backward")):
+        names = _state_names(directions, reverse)
+        if not names:
+            continue
+        states = tuple(torch.zeros(rows, model.memory.hidden_size, device=device) for _ in names)
+        step = StepGraph(model, reverse, size, image)
+        add(name, step, (*geometry, *states), geometry_names + names, [f"new_{n}" for n in names] + ["seen"])
+    all_states = _state_names(directions, None)
+    zeros = tuple(torch.zeros(rows, model.memory.hidden_size, device=device) for _ in all_states)
+    add("decoder", DecoderGraph(model, size), zeros, all_states, ["logits"])
+    manifest = {
+        "format": fmt,
+        "image_size": list(image),
+        "map_size": list(size),
+        "resolution": model.projector.resolution,
+        "hidden_size": model.memory.hidden_size,
+        "window": window,
+        "states": all_states,
+        "graphs": graphs,
+    }
+    path = out / MANIFEST
+    path.write_text(json.dumps(manifest, indent=2) + "\n")
+    return path

@@ -1,0 +1,80 @@
+"""Exported mappers: ONNX Runtime running the exported graphs frame by frame equals OnlineMapper, and
+t4m-export writes them from a checkpoint."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+from pathlib import Path
+
+import pytest
+import torch
+
+from t4m.models.trans4map import build_trans4map
+from t4m.online import OnlineMapper
+from t4m.online.export import export_mapper
+from tests.conftest import REPO
+from tests.models.test_trans4map import IMAGE, MAP, RESOLUTION, make_frames
+from tests.test_load_model import save_run
+
+STEPS = 4
+
+
+def _example():
+    """examples/run_exported_mapper.py, the runtime without t4m."""
+    spec = importlib.util.spec_from_file_location(
+        "run_exported_mapper", REPO / "examples/run_exported_mapper.py"
+    )
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+@pytest.mark.parametrize("memory", ["gru", "bam"])
+def test_onnx_runtime_equals_the_online_mapper(memory: str, tmp_path: Path) -> None:
+    torch.manual_seed(0)
+    model = build_trans4map("mit_b0", memory, map_size=MAP, resolution=RESOLUTION).eval()
+    export_mapper(model, tmp_path, IMAGE, MAP, "onnx", window=STEPS)
+    frames = make_frames(1, STEPS, seed=6)
+    mapper = OnlineMapper(model, window=STEPS)
+    mapper.reset(MAP, frames["world_shift"])
+    exported = _example().ExportedMapper(tmp_path)
+    exported.reset(frames["world_shift"][0].numpy())
+    for t in range(STEPS):
+        args = (frames["rgb"][0, t], frames["depth"][0, t], frames["pose"][0, t], frames["intrinsics"])
+        mapper.step(*args)
+        exported.step(*(a.numpy() for a in args))
+    logits, observed = exported.map()
+    expected = mapper.map()
+    torch.testing.assert_close(torch.from_numpy(logits), expected.logits, rtol=1e-4, atol=1e-4)
+    assert torch.equal(torch.from_numpy(observed), expected.observed)
+
+
+def test_camera_to_world_of_the_example_is_t4m_s() -> None:
+    from t4m.geometry import habitat_to_camera_to_world
+
+    position, quaternion = torch.tensor([0.3, 1.2, -2.0]), torch.tensor([0.1, 0.7, -0.2, 0.6])
+    expected = habitat_to_camera_to_world(position.double(), quaternion.double())
+    got = _example().camera_to_world(position.numpy(), quaternion.numpy())
+    torch.testing.assert_close(torch.from_numpy(got), expected)
+
+
+def test_t4m_export_writes_the_graphs_of_a_checkpoint(tmp_path: Path) -> None:
+    from t4m.cli.export import main
+
+    ckpt, _ = save_run(tmp_path / "run", ["model/memory=gru"], map_size=MAP)
+    main([str(ckpt), str(tmp_path / "out"), "--format", "torch-export", "--image-size", *map(str, IMAGE)])
+    manifest = json.loads((tmp_path / "out" / "mapper.json").read_text())
+    assert manifest["map_size"] == list(MAP) and manifest["image_size"] == list(IMAGE)
+    assert sorted(manifest["graphs"]) == ["decoder", "encoder", "step"]  # gru: no backward direction
+    encoder = torch.export.load(tmp_path / "out" / manifest["graphs"]["encoder"]["file"]).module()
+    rgb = make_frames(1, 1)["rgb"][:, 0]
+    model = __import__("t4m").load_model(ckpt)
+    with torch.no_grad():
+        torch.testing.assert_close(encoder(rgb), model.encode(rgb[:, None])[:, 0], rtol=1e-5, atol=1e-5)
+
+
+def test_soft_models_are_refused(tmp_path: Path) -> None:
+    model = build_trans4map("mit_b0", "gru", map_size=MAP, resolution=RESOLUTION, projector="soft")
+    with pytest.raises(ValueError, match="max-height projection of given depth"):
+        export_mapper(model, tmp_path, IMAGE, MAP)
