@@ -16,6 +16,7 @@ from t4m.data.loading import CropLoader, EmptyBatch, EpochSampler, ShardSampler,
 from t4m.data.smnet import DatasetFormatError, SMNetCrops
 from t4m.data.validate import check_dataset
 from t4m.files import build_once
+from t4m.geometry import check_camera
 from t4m.layout import (
     CROP_SPLITS_FILE,
     CROPS_DIR,
@@ -39,6 +40,8 @@ class CropsDataModule(L.LightningDataModule):
         num_workers: DataLoader worker processes.
         map_size: (Hm, Wm) cells the model predicts; checked against the stored ground truth.
         resolution: metres per cell (documentation of the data; the model's projector uses the same value).
+        camera: the frames' camera model, ``"pinhole"`` (z-depth) or ``"equirect"`` (360-degree panoramas,
+            range depth); documentation of the data as ``resolution``, which ``model/projector`` reads.
         skip_bad: check the folder first (as ``t4m-data check``) and leave out, with a warning that counts
             them, the crops whose files have problems; a crop that still fails to read during an epoch
             (corrupted after the check) is skipped too and counted in the epoch's log
@@ -60,9 +63,11 @@ class CropsDataModule(L.LightningDataModule):
         resolution: float = 0.02,
         skip_bad: bool = False,
         augment: Mapping[str, Any] | None = None,
+        camera: str = "pinhole",
     ) -> None:
         super().__init__()
         self.root = Path(root)
+        self.camera = check_camera(camera)
         self.frames = frames
         self.batch_size = batch_size
         self.num_workers = num_workers
@@ -205,7 +210,8 @@ class SyntheticWorldDataModule(CropsDataModule):
     """The embedded procedurally generated indoor world; built on first use, then read from disk.
 
     Args:
-        preset: world preset name (``tiny`` or ``paper``, see :mod:`t4m.world.presets`).
+        preset: world preset name (``tiny``, ``paper``, ``tiny_pano``, ``tiny_narrow``, see
+            :mod:`t4m.world.presets`); its camera must be ``camera``.
         num_train, num_val: crops generated per split.
         seed: world seed; the same seed gives the same bytes.
         Other arguments as :class:`CropsDataModule`.
@@ -221,6 +227,14 @@ class SyntheticWorldDataModule(CropsDataModule):
         **kwargs,
     ) -> None:
         super().__init__(root, **kwargs)
+        from t4m.world import get_preset
+
+        spec = get_preset(preset)
+        if spec.camera != self.camera:
+            raise ValueError(
+                f"world preset {preset!r} renders {spec.camera} frames but data.camera is {self.camera!r}; "
+                f"set data.camera={spec.camera} (the projector reads it)"
+            )
         self.preset = preset
         self.sizes = {"train": num_train, "val": num_val}
         self.seed = seed

@@ -22,7 +22,7 @@ from t4m.world.ground_truth import crop_world_shift, observed_mask, projected_la
 from t4m.world.presets import PRESETS, WorldPreset, get_preset
 from t4m.world.raycast import Frames, render
 from t4m.world.scene import Scene, SceneObject, generate_scene, scene_from_boxes
-from t4m.world.trajectory import Trajectory, pose_from_yaw, random_walk
+from t4m.world.trajectory import Trajectory, look_around, pose_from_yaw, random_walk
 from t4m.world.writer import Crop, read_crop
 
 __all__ = [
@@ -41,6 +41,7 @@ __all__ = [
     "generate_scene",
     "generate_split",
     "get_preset",
+    "look_around",
     "observed_mask",
     "pose_from_yaw",
     "projected_labels",

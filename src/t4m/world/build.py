@@ -35,7 +35,7 @@ from t4m.world.ground_truth import crop_world_shift, observed_mask, topdown_labe
 from t4m.world.presets import WorldPreset, get_preset
 from t4m.world.raycast import render
 from t4m.world.scene import Scene, generate_scene
-from t4m.world.trajectory import random_walk
+from t4m.world.trajectory import look_around, random_walk
 from t4m.world.writer import Crop, write_crop
 
 __all__ = [
@@ -96,7 +96,9 @@ def generate_crop(
 ) -> Crop:
     """Walk, render and compute the ground truth of one crop.
 
-    Walks are redrawn (up to 4 times) while fewer than 3% of the observed cells hold an object.
+    Walks are redrawn (up to 4 times) while fewer than 3% of the observed cells hold an object. The walk
+    has ``preset.waypoints`` waypoints; the crop is placed by them and at each the camera renders
+    ``preset.views`` frames (:func:`~t4m.world.trajectory.look_around`) with the preset's camera.
 
     Args:
         scene: the scene.
@@ -112,24 +114,28 @@ def generate_crop(
     best: Crop | None = None
     best_share = -1.0
     for _ in range(_WALK_TRIES):
-        walk = random_walk(scene, preset.num_frames, generator)
+        walk = random_walk(scene, preset.waypoints, generator)
         jitter = 0.1 * preset.map_size[0] * preset.resolution
         shift = crop_world_shift(
             walk.positions, walk.yaw, preset.map_size, preset.resolution, jitter=jitter, generator=generator
         )
         semmap = topdown_labels(scene, shift, preset.map_size, preset.resolution)
+        pose = look_around(walk, preset.views).pose
         frames = render(
             scene,
-            walk.pose.to(device or "cpu"),
+            pose.to(device or "cpu"),
             intrinsics,
             preset.height,
             preset.width,
             generator,
             tile=preset.tile,
             pairs_per_chunk=preset.pairs_per_chunk,
+            camera=preset.camera,
         )
-        depth, pose = frames.depth.cpu(), walk.pose
-        observed = observed_mask(depth, pose, intrinsics, shift, preset.map_size, preset.resolution)
+        depth = frames.depth.cpu()
+        observed = observed_mask(
+            depth, pose, intrinsics, shift, preset.map_size, preset.resolution, camera=preset.camera
+        )
         share = float((semmap[observed] > 0).float().mean()) if bool(observed.any()) else 0.0
         if share > best_share:
             best_share = share

@@ -142,17 +142,19 @@ def observed_mask(
     map_size: Sequence[int],
     resolution: float,
     ceiling_margin: float = CEILING_MARGIN,
+    camera: str = "pinhole",
 ) -> torch.Tensor:
     """Cells hit by at least one inlier pixel of the frames (t4m.geometry.project_to_map).
 
     Args:
-        depth: ``(T, H, W)`` z-depth in metres (0 = none).
+        depth: ``(T, H, W)`` metres (0 = none): z-depth, or the range along the ray for panoramas.
         pose: ``(T, 4, 4)`` camera-to-world matrices.
-        intrinsics: ``(3, 3)`` pixels.
+        intrinsics: ``(3, 3)`` pixels (not read for panoramas).
         world_shift: ``(3,)`` metres.
         map_size: ``(Hm, Wm)`` cells.
         resolution: metres per cell.
         ceiling_margin: metres above the camera beyond which points are ceiling outliers.
+        camera: the frames' camera model, ``"pinhole"`` or ``"equirect"``.
 
     Returns:
         ``(Hm, Wm)`` bool.
@@ -165,6 +167,7 @@ def observed_mask(
         map_size,
         resolution,
         ceiling_margin,
+        camera,
     )
     return projection.observed[0]
 
@@ -178,12 +181,13 @@ def projected_labels(
     map_size: Sequence[int],
     resolution: float,
     ceiling_margin: float = CEILING_MARGIN,
+    camera: str = "pinhole",
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """Seg GT -> Proj: per-pixel labels projected to the map (highest inlier point per cell, all frames).
 
     Args:
         label: ``(T, H, W)`` integer labels per pixel.
-        depth, pose, intrinsics, world_shift, map_size, resolution, ceiling_margin: as in
+        depth, pose, intrinsics, world_shift, map_size, resolution, ceiling_margin, camera: as in
             :func:`observed_mask`.
 
     Returns:
@@ -191,7 +195,7 @@ def projected_labels(
     """
     shift = world_shift[None].to(torch.float32)
     projection = project_to_map(
-        depth[None], intrinsics, pose[None], shift, map_size, resolution, ceiling_margin
+        depth[None], intrinsics, pose[None], shift, map_size, resolution, ceiling_margin, camera
     )
     flat = top_down_labels(projection.points, projection.inlier, label[None], shift, map_size, resolution)
     rows, cols = int(map_size[0]), int(map_size[1])

@@ -1,9 +1,11 @@
-"""Vectorised torch ray caster for box scenes: rgb, z-depth and per-pixel labels of posed pinhole cameras.
+"""Vectorised torch ray caster for box scenes: rgb, depth and per-pixel labels of posed cameras.
 
-Rays follow the t4m camera convention (OpenCV, pixel centres at ``(u + 0.5, v + 0.5)``): the ray of pixel
-``(u, v)`` is ``R @ ((u + 0.5 - cx) / fx, (v + 0.5 - cy) / fy, 1)`` from the camera centre, so the ray
-parameter of a hit is directly its z-depth along the optical axis. Intersections use the slab method over
-all rays x all boxes, in chunks of rays that bound memory.
+Rays follow the t4m camera convention (OpenCV, pixel centres at ``(u + 0.5, v + 0.5)``): for a pinhole the
+ray of pixel ``(u, v)`` is ``R @ ((u + 0.5 - cx) / fx, (v + 0.5 - cy) / fy, 1)`` from the camera centre, so
+the ray parameter of a hit is directly its z-depth along the optical axis; for an equirectangular panorama
+(``camera="equirect"``, :mod:`t4m.geometry.equirect`) it is ``R`` times the pixel's unit ray, so the ray
+parameter is the range. Intersections use the slab method over all rays x all boxes, in chunks of rays
+that bound memory.
 """
 
 from __future__ import annotations
@@ -13,6 +15,7 @@ from typing import NamedTuple
 import torch
 
 from t4m.constants import HABITAT_MAX_DEPTH
+from t4m.geometry import check_camera, equirect_rays
 from t4m.world.materials import shade_texture
 from t4m.world.scene import Scene
 
@@ -29,7 +32,8 @@ class Frames(NamedTuple):
 
     Attributes:
         rgb: ``(T, H, W, 3)`` uint8.
-        depth: ``(T, H, W)`` float32 z-depth in metres, 0 where nothing is hit, at most ``max_depth``.
+        depth: ``(T, H, W)`` float32 metres (z-depth, or the range along the ray for panoramas), 0 where
+            nothing is hit, at most ``max_depth``.
         label: ``(T, H, W)`` int64 label of the hit box (0 = void, also where nothing is hit).
     """
 
@@ -53,34 +57,38 @@ class HitRecord(NamedTuple):
 
 
 def camera_rays(
-    pose: torch.Tensor, intrinsics: torch.Tensor, height: int, width: int
+    pose: torch.Tensor, intrinsics: torch.Tensor, height: int, width: int, camera: str = "pinhole"
 ) -> tuple[torch.Tensor, torch.Tensor]:
-    """World-frame rays of every pixel, scaled so that the ray parameter is z-depth.
+    """World-frame rays of every pixel, scaled so that the ray parameter is the frame's depth.
 
     Args:
         pose: ``(T, 4, 4)`` OpenCV camera-to-world matrices (metres).
-        intrinsics: ``(3, 3)`` pinhole matrix in pixels.
+        intrinsics: ``(3, 3)`` pinhole matrix in pixels (not read for ``camera="equirect"``).
         height: image height H in pixels.
         width: image width W in pixels.
+        camera: ``"pinhole"`` or ``"equirect"`` (a 360-degree panorama).
 
     Returns:
-        origins ``(T, H, W, 3)`` and directions ``(T, H, W, 3)`` in world metres (directions have unit
-        camera-frame z).
+        origins ``(T, H, W, 3)`` and directions ``(T, H, W, 3)`` in world metres (pinhole: directions have
+        unit camera-frame z, the ray parameter is z-depth; equirect: unit directions, it is the range).
     """
     if pose.ndim != 3 or pose.shape[-2:] != (4, 4):
         raise ValueError(f"pose must have shape (T, 4, 4), got {tuple(pose.shape)}")
     if intrinsics.shape != (3, 3):
         raise ValueError(f"intrinsics must have shape (3, 3), got {tuple(intrinsics.shape)}")
     pose = pose.to(torch.float32)
-    k = intrinsics.to(device=pose.device, dtype=torch.float32)
-    v, u = torch.meshgrid(
-        torch.arange(height, device=pose.device, dtype=torch.float32),
-        torch.arange(width, device=pose.device, dtype=torch.float32),
-        indexing="ij",
-    )
-    cam = torch.stack(
-        [(u + 0.5 - k[0, 2]) / k[0, 0], (v + 0.5 - k[1, 2]) / k[1, 1], torch.ones_like(u)], dim=-1
-    )
+    if check_camera(camera) == "equirect":
+        cam = equirect_rays(height, width, device=pose.device)
+    else:
+        k = intrinsics.to(device=pose.device, dtype=torch.float32)
+        v, u = torch.meshgrid(
+            torch.arange(height, device=pose.device, dtype=torch.float32),
+            torch.arange(width, device=pose.device, dtype=torch.float32),
+            indexing="ij",
+        )
+        cam = torch.stack(
+            [(u + 0.5 - k[0, 2]) / k[0, 0], (v + 0.5 - k[1, 2]) / k[1, 1], torch.ones_like(u)], dim=-1
+        )
     directions = torch.einsum("tij,hwj->thwi", pose[:, :3, :3], cam)
     origins = pose[:, None, None, :3, 3].expand_as(directions)
     return origins, directions
@@ -197,6 +205,7 @@ def cast_frames(
     width: int,
     tile: int = 32,
     pairs_per_chunk: int = 1 << 21,
+    camera: str = "pinhole",
 ) -> tuple[torch.Tensor, torch.Tensor, HitRecord]:
     """Cast every pixel ray of T cameras, tile by tile, each tile against the boxes it can see.
 
@@ -209,12 +218,14 @@ def cast_frames(
         width: image width W.
         tile: tile side in pixels.
         pairs_per_chunk: ray-box pairs per chunk of :func:`intersect_boxes`.
+        camera: ``"pinhole"`` or ``"equirect"``; a panorama's tiles are cast against every box (the
+            culling projects box corners through the pinhole).
 
     Returns:
         origins ``(T*H*W, 3)``, directions ``(T*H*W, 3)`` (row-major over t, v, u), and the
         :class:`HitRecord` of every ray, its box indices into the scene's boxes.
     """
-    origins, directions = camera_rays(pose, intrinsics, height, width)
+    origins, directions = camera_rays(pose, intrinsics, height, width, camera)
     frames = origins.shape[0]
     k = intrinsics.to(device=pose.device, dtype=torch.float32)
     tiles = _tiles(height, width, tile)
@@ -222,7 +233,10 @@ def cast_frames(
     box_all = torch.full((frames, height, width), -1, dtype=torch.long, device=pose.device)
     axis_all = torch.zeros((frames, height, width), dtype=torch.long, device=pose.device)
     for f in range(frames):
-        visible = _tile_boxes(scene_lo, scene_hi, pose[f].to(torch.float32), k, tiles)
+        if camera == "equirect":
+            visible = torch.ones(tiles.shape[0], scene_lo.shape[0], dtype=torch.bool, device=pose.device)
+        else:
+            visible = _tile_boxes(scene_lo, scene_hi, pose[f].to(torch.float32), k, tiles)
         for index, (u0, v0, u1, v1) in enumerate(tiles.tolist()):
             boxes = visible[index].nonzero()[:, 0]
             if boxes.numel() == 0:
@@ -251,6 +265,7 @@ def render(
     noise_std: float = 0.012,
     tile: int = 32,
     pairs_per_chunk: int = 1 << 21,
+    camera: str = "pinhole",
 ) -> Frames:
     """Render rgb, depth and labels of a scene seen by posed cameras.
 
@@ -268,6 +283,8 @@ def render(
         noise_std: standard deviation of the rgb noise in [0, 1] units.
         tile: side in pixels of the image tiles whose rays are cast together against the boxes they can see.
         pairs_per_chunk: ray-box pairs per chunk of :func:`intersect_boxes`.
+        camera: ``"pinhole"`` (depth is z-depth) or ``"equirect"`` (360-degree panoramas; depth is the
+            range along each pixel's ray; ``intrinsics`` not read).
 
     Returns:
         :class:`Frames` with rgb ``(T, H, W, 3)`` uint8, depth ``(T, H, W)`` float32 metres and label
@@ -276,7 +293,7 @@ def render(
     device = pose.device
     lo = scene.lo.to(device)
     origins, directions, hits = cast_frames(
-        lo, scene.hi.to(device), pose, intrinsics, height, width, tile, pairs_per_chunk
+        lo, scene.hi.to(device), pose, intrinsics, height, width, tile, pairs_per_chunk, camera
     )
     frames = pose.shape[0]
     found = hits.box >= 0

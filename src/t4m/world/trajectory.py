@@ -17,7 +17,7 @@ import torch
 from t4m.constants import CAMERA_HEIGHT
 from t4m.world.scene import Scene
 
-__all__ = ["Trajectory", "pose_from_yaw", "random_walk"]
+__all__ = ["Trajectory", "look_around", "pose_from_yaw", "random_walk"]
 
 
 class Trajectory(NamedTuple):
@@ -131,3 +131,25 @@ def random_walk(
     positions_t = torch.tensor(positions, dtype=torch.float32)
     yaw_t = torch.tensor(yaws, dtype=torch.float32)
     return Trajectory(positions=positions_t, yaw=yaw_t, pose=pose_from_yaw(positions_t, yaw_t))
+
+
+def look_around(walk: Trajectory, views: int) -> Trajectory:
+    """The frames of a walk that turns to ``views`` headings at each waypoint.
+
+    Args:
+        walk: T waypoints.
+        views: headings per waypoint, ``2 pi / views`` apart, the waypoint's own heading first, then turning
+            right (decreasing yaw), so that view k looks where a panorama at the waypoint has longitude
+            ``2 pi k / views``.
+
+    Returns:
+        :class:`Trajectory` of ``T * views`` frames, waypoint-major; ``walk`` itself for ``views == 1``.
+    """
+    if views < 1:
+        raise ValueError(f"views must be >= 1 frames per waypoint, got {views}")
+    if views == 1:
+        return walk
+    turns = torch.arange(views, dtype=walk.yaw.dtype) * (2 * math.pi / views)
+    yaw = (walk.yaw[:, None] - turns).reshape(-1)
+    positions = walk.positions.repeat_interleave(views, dim=0)
+    return Trajectory(positions=positions, yaw=yaw, pose=pose_from_yaw(positions, yaw))
