@@ -25,6 +25,7 @@ from typing import Any, Literal
 
 import timm
 import torch
+import torch.nn.functional as F
 from timm.models._features import FeatureGetterNet
 from torch import nn
 
@@ -42,6 +43,7 @@ from t4m.models.backbones.pyramid import (
     one_channel_stem,
 )
 from t4m.models.backbones.rednet import RedNetEncoder
+from t4m.models.backbones.wrap import wrap_width_padding
 from t4m.models.heads import SegFormerHead
 
 __all__ = [
@@ -96,6 +98,10 @@ class EgocentricEncoder(nn.Module):
         depth_backbone: for RGB-D, the depth branch (same architecture, 1 input channel); else None.
         level_norms: LayerNorms of the levels (Swin, ConvNeXt) or None.
         modality: "rgb" or "rgbd".
+        wrap: the images are 360-degree panoramas whose left and right edges meet: the backbones'
+            convolutions pad the width circularly (:mod:`t4m.models.backbones.wrap`, done by
+            :func:`build_encoder`) and the head resizes each level with its wrapped-around neighbours, so
+            that the width must be a multiple of the deepest stride.
 
     Forward:
         images: (N, 3, H, W) float, ImageNet-normalised.
@@ -110,9 +116,11 @@ class EgocentricEncoder(nn.Module):
         head: SegFormerHead,
         depth_backbone: nn.Module | None = None,
         adapter: BackboneAdapter | None = None,
+        wrap: bool = False,
     ) -> None:
         super().__init__()
         adapter = adapter or BackboneAdapter()
+        self.wrap = bool(wrap)
         self.backbone = backbone
         self.head = head
         self.depth_backbone = depth_backbone
@@ -166,15 +174,39 @@ class EgocentricEncoder(nn.Module):
                 "this encoder is RGB only (modality='rgb'): build it with modality='rgbd' for depth"
             )
         height, width = images.shape[-2:]
+        multiple = math.lcm(max(self.reductions), self.pad_multiple)
+        if self.wrap and (width % multiple or any(max(self.reductions) % r for r in self.reductions)):
+            raise ValueError(
+                f"encoder wrap=true needs panoramas whose width is a multiple of {multiple} (the deepest "
+                f"stride and the backbone's input padding), got {width}: resize the frames, or set wrap=false"
+            )
         if self.pad_multiple > 1:
             pad = (0, -width % self.pad_multiple, 0, -height % self.pad_multiple)
             images = nn.functional.pad(images, pad)
             depth = None if depth is None else nn.functional.pad(depth, pad)
         levels = self._to_nchw(self._levels(images, depth), height, width)
         size = None
-        if self.reductions[0] != OUTPUT_STRIDE and max(self.reductions) == min(self.reductions):
-            size = (math.ceil(height / OUTPUT_STRIDE), math.ceil(width / OUTPUT_STRIDE))  # single-scale (FAN)
-        return self.head(levels, size=size)
+        single_scale = self.reductions[0] != OUTPUT_STRIDE and max(self.reductions) == min(self.reductions)
+        if single_scale:
+            size = (math.ceil(height / OUTPUT_STRIDE), math.ceil(width / OUTPUT_STRIDE))  # (FAN)
+        if not self.wrap:
+            return self.head(levels, size=size)
+        return self._wrapped_head(levels, size, OUTPUT_STRIDE if single_scale else self.reductions[0])
+
+    def _wrapped_head(
+        self, levels: list[torch.Tensor], size: tuple[int, int] | None, out_stride: int
+    ) -> torch.Tensor:
+        """The head over levels padded circularly along the width by ``deepest / r_i`` columns (one column
+        of the deepest level: what a bilinear resize reads beyond an edge), output cropped back: each
+        resize then interpolates across the seam as inside the image. Levels (N, C_i, h_i, w_i) of an image
+        whose width :meth:`forward` checked to be a multiple of the deepest stride."""
+        deepest = max(self.reductions)
+        pads = [deepest // r for r in self.reductions]
+        levels = [F.pad(x, (p, p, 0, 0), mode="circular") for x, p in zip(levels, pads, strict=True)]
+        crop = deepest // out_stride
+        if size is not None:
+            size = (size[0], size[1] + 2 * crop)
+        return self.head(levels, size=size)[..., crop:-crop]
 
     @torch.no_grad()
     def init_depth_from_rgb(self) -> None:
@@ -313,6 +345,7 @@ def build_encoder(
     modality: Literal["rgb", "rgbd"] = "rgb",
     pretrained_strict: bool = True,
     torch_compile: bool = False,
+    wrap: bool = False,
     **backbone_kwargs: Any,
 ) -> EgocentricEncoder | RedNetEncoder:
     """Build the egocentric encoder.
@@ -337,6 +370,9 @@ def build_encoder(
             them); False loads what fits and logs what was skipped.
         torch_compile: compile the encoder's forward with ``torch.compile`` (``nn.Module.compile``: the
             parameter names stay as they are); the first step takes minutes. See ``conf/trainer/gpu.yaml``.
+        wrap: the frames are 360-degree panoramas: convolutions pad the width circularly and the head
+            resizes across the seam (:class:`EgocentricEncoder`'s ``wrap``; exact roll equivariance for MiT,
+            partial for backbones with other width-dependent layers). Not for ``rednet``.
         **backbone_kwargs: passed to ``timm.create_model`` (for ``rednet``: :class:`RedNetEncoder`).
 
     Returns:
@@ -359,6 +395,8 @@ def build_encoder(
         raise FileNotFoundError(f"pretrained backbone weights not found: {pretrained} is not a file")
     pretrained = None if pretrained is None else Path(pretrained)
     if backbone == "rednet":
+        if wrap:
+            raise ValueError("rednet cannot wrap panoramas around (wrap=true): choose another backbone")
         if modality != "rgbd":
             raise ValueError(
                 "rednet is SMNet's RGB-D encoder: it needs modality='rgbd' (in Hydra: model.modality=rgbd)"
@@ -379,7 +417,11 @@ def build_encoder(
     head = SegFormerHead(
         net.feature_info.channels(), embed_dim=head_dim, out_channels=out_channels, fuse=fuse
     )
-    encoder = EgocentricEncoder(net, head, depth_backbone=depth_net, adapter=adapter)
+    if wrap:
+        for branch in (net, depth_net):
+            if branch is not None:
+                wrap_width_padding(branch)
+    encoder = EgocentricEncoder(net, head, depth_backbone=depth_net, adapter=adapter, wrap=wrap)
     rgbd_pretrained = depth_net is not None and pretrained is not None
     if rgbd_pretrained and load_depth_branch(depth_net, pretrained, pretrained_strict) is None:
         encoder.init_depth_from_rgb()

@@ -10,3 +10,4 @@ out_channels: 64
 drop_path_rate: 0.1
 modality: ${model.modality}  # set model.modality=rgbd for the dual-modal encoder (paper Sec. 3.2)
 torch_compile: false  # true: the encoder's forward compiled by torch.compile (see conf/trainer/gpu.yaml)
+wrap: false           # true: 360-degree panoramas; convolutions pad the width circularly (not for rednet)
