@@ -216,7 +216,8 @@ def _rows(table: str) -> list[str]:
     ("experiment", "row"),
     [("table1_mp3d", row) for row in _rows("table1")]
     + [("table6_sources", row) for row in _rows("table6")]
-    + [("rgb_only", row) for row in _rows("rgb_only")],
+    + [("rgb_only", row) for row in _rows("rgb_only")]
+    + [("pano_vs_narrow", row) for row in _rows("pano_vs_narrow")],
 )
 def test_every_table_row_builds_its_model(experiment: str, row: str, tmp_path: Path) -> None:
     """Each row of the paper tables composes (with and without debug=smoke) and builds its pipeline (on the
@@ -224,7 +225,8 @@ def test_every_table_row_builds_its_model(experiment: str, row: str, tmp_path: P
     runs none."""
     paper = _compose([f"experiment={experiment}", f"row={row}"], tmp_path)
     assert paper.table_row == row.split("/")[1] and paper.data.frames in (None, 4, 20)
-    if paper.model.encoder is not None and experiment != "rgb_only":  # rgb_only trains from scratch
+    from_scratch = ("rgb_only", "pano_vs_narrow")  # experiments that train from scratch
+    if paper.model.encoder is not None and experiment not in from_scratch:
         assert str(paper.model.encoder.pretrained).startswith(str(Path(paper.paths.weights_dir)))
     cfg = _compose([f"experiment={experiment}", f"row={row}", "debug=smoke"], tmp_path)
     assert cfg.data.frames == 2 and cfg.trainer.accelerator == "cpu" and cfg.debug_mode == "smoke"
@@ -235,7 +237,15 @@ def test_every_table_row_builds_its_model(experiment: str, row: str, tmp_path: P
 
 
 def test_table_sweeps_name_existing_rows(tmp_path: Path) -> None:
-    for experiment in ("table1_mp3d", "table2_replica", "table3_resources", "table6_sources", "rgb_only"):
+    experiments = (
+        "table1_mp3d",
+        "table2_replica",
+        "table3_resources",
+        "table6_sources",
+        "rgb_only",
+        "pano_vs_narrow",
+    )
+    for experiment in experiments:
         with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
             cfg = compose("train", overrides=[f"experiment={experiment}"], return_hydra_config=True)
         rows = str(cfg.hydra.sweeper.params.row).split(",")
