@@ -5,10 +5,13 @@ from __future__ import annotations
 
 import math
 
+import hydra
 import pytest
 import torch
+from hydra import compose, initialize_config_dir
 
-from t4m.geometry import equirect_angles
+from t4m.geometry import MapProjector, equirect_angles
+from t4m.models.baselines import SegGtProj
 from t4m.world import (
     PRESETS,
     Crop,
@@ -22,6 +25,7 @@ from t4m.world import (
     render,
     scene_from_boxes,
 )
+from tests.conftest import CONFIG_DIR
 
 
 @pytest.fixture(scope="module")
@@ -100,11 +104,6 @@ def test_pinhole_presets_describe_themselves_without_camera_keys() -> None:
 
 
 def test_data_synthetic_pano_sets_the_projectors_camera(tmp_path) -> None:
-    import hydra
-    from hydra import compose, initialize_config_dir
-
-    from tests.conftest import CONFIG_DIR
-
     with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
         for data, camera in (("synthetic_pano", "equirect"), ("synthetic_narrow", "pinhole")):
             for projector in ("maxh", "soft"):
@@ -118,3 +117,16 @@ def test_data_synthetic_pano_sets_the_projectors_camera(tmp_path) -> None:
         )
     with pytest.raises(Exception, match=r"renders equirect frames but data\.camera is 'pinhole'"):
         hydra.utils.instantiate(mismatch.data)
+
+
+def test_seg_gt_proj_model_projects_panoramas(pano_crops) -> None:
+    """``model=seg_gt_proj`` with the equirect projector gives the hand projection of the labels."""
+    spec = get_preset("tiny_pano")
+    crop = pano_crops[0]
+    model = SegGtProj(MapProjector(spec.map_size, spec.resolution, camera="equirect"))
+    frames = {"depth": crop.depth[None], "pose": crop.pose[None], "semantic": crop.label[None]}
+    out = model(frames, crop.intrinsics, crop.world_shift[None].to(torch.float32))
+    args = (crop.depth, crop.pose, crop.intrinsics, crop.world_shift, spec.map_size, spec.resolution)
+    projected, observed = projected_labels(crop.label, *args, camera="equirect")
+    assert torch.equal(out.observed[0], observed)
+    assert torch.equal(out.logits[0].argmax(0)[observed], projected[observed])

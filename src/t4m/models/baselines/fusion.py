@@ -21,7 +21,7 @@ from collections.abc import Sequence
 import torch
 from torch import Tensor
 
-from t4m.geometry import check_shape, project_to_map, top_down_winners, world_to_cells
+from t4m.geometry import check_camera, check_shape, project_to_map, top_down_winners, world_to_cells
 
 __all__ = ["FUSIONS", "TopDownFusion", "check_fusion", "check_labels"]
 
@@ -55,6 +55,7 @@ class TopDownFusion:
         resolution: metres per cell.
         ceiling_margin: metres above the camera beyond which points are ceiling outliers.
         num_classes: count a label histogram per cell (for ``vote``) over this many labels; None: none.
+        camera: the frames' camera model, ``"pinhole"`` or ``"equirect"`` (panoramas, range depth).
 
     After :meth:`add`, :attr:`payload` (B, K, Hm, Wm) holds each cell's winner values (0 where no point
     fell), :attr:`height` (B, Hm, Wm) the winner's world height Y in metres (-inf there), :attr:`observed`
@@ -68,8 +69,10 @@ class TopDownFusion:
         resolution: float,
         ceiling_margin: float,
         num_classes: int | None = None,
+        camera: str = "pinhole",
     ) -> None:
         self.map_size = (int(map_size[0]), int(map_size[1]))
+        self.camera = check_camera(camera)
         self.resolution = float(resolution)
         self.ceiling_margin = float(ceiling_margin)
         self.num_classes = num_classes
@@ -90,8 +93,8 @@ class TopDownFusion:
 
         Args:
             values: (B, t, K, H, W) per-pixel payload (any dtype), e.g. labels (K = 1) or RGB + height.
-            depth: (B, t, H, W) z-depth in metres (0 = none).
-            intrinsics: (3, 3) or (B, 3, 3) pixels.
+            depth: (B, t, H, W) z-depth in metres (0 = none; the range along the ray for panoramas).
+            intrinsics: (3, 3) or (B, 3, 3) pixels (not read for panoramas).
             pose: (B, t, 4, 4) OpenCV camera-to-world.
             world_shift: (B, 3) metres, world [x, y, z] of map cell (0, 0).
             labels: (B, t, H, W) integer labels in [0, num_classes) that vote, when ``num_classes`` is set.
@@ -102,7 +105,14 @@ class TopDownFusion:
             values, (batch, sizes["T"], "K", sizes["H"], sizes["W"]), "values", hint="per-pixel payload"
         )
         projection = project_to_map(
-            depth, intrinsics, pose, world_shift, self.map_size, self.resolution, self.ceiling_margin
+            depth,
+            intrinsics,
+            pose,
+            world_shift,
+            self.map_size,
+            self.resolution,
+            self.ceiling_margin,
+            self.camera,
         )
         winners = top_down_winners(
             projection.points, projection.inlier, world_shift, self.map_size, self.resolution

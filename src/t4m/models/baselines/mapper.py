@@ -38,7 +38,7 @@ class TopDownMapper(nn.Module):
     Subclasses give :meth:`pixel_values` (what each pixel carries) and :meth:`decode` (fused map -> logits).
 
     Args:
-        projector: map size (of training crops), resolution and ceiling margin.
+        projector: map size (of training crops), resolution, ceiling margin and camera model.
         vote_classes: labels counted per cell (label-histogram fusion), or None.
     """
 
@@ -100,7 +100,11 @@ class TopDownMapper(nn.Module):
         self, chunks: Sequence[Frames], map_size: Sequence[int], intrinsics: Tensor, world_shift: Tensor
     ) -> Trans4MapOutput:
         fused = TopDownFusion(
-            map_size, self.projector.resolution, self.projector.ceiling_margin, self.vote_classes
+            map_size,
+            self.projector.resolution,
+            self.projector.ceiling_margin,
+            self.vote_classes,
+            self.projector.camera,
         )
         for k in range(len(chunks)):
             chunk = chunks[k]
