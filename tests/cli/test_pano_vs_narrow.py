@@ -37,8 +37,8 @@ def test_pano_vs_narrow_table(tmp_path: Path, capsys) -> None:
     roots = [p for p in (tmp_path / "data").iterdir() if p.is_dir()]
     worlds = {p.name: json.loads((p / "world.json").read_text()) for p in roots}
     assert {name: world["preset"]["name"] for name, world in worlds.items()} == {
-        "synthetic_pano": "tiny_pano",
-        "synthetic_narrow": "tiny_narrow",
+        "synthetic_tiny_pano": "tiny_pano",
+        "synthetic_tiny_narrow": "tiny_narrow",
     }
     jobs = sorted(p for p in folder.iterdir() if p.is_dir())
     metrics = [json.loads((job / "metrics.json").read_text()) for job in jobs]

@@ -25,6 +25,7 @@ from t4m.world import (
     render,
     scene_from_boxes,
 )
+from t4m.world.mp3d_like import write_mp3d_like
 from tests.conftest import CONFIG_DIR
 
 
@@ -130,3 +131,10 @@ def test_seg_gt_proj_model_projects_panoramas(pano_crops) -> None:
     projected, observed = projected_labels(crop.label, *args, camera="equirect")
     assert torch.equal(out.observed[0], observed)
     assert torch.equal(out.logits[0].argmax(0)[observed], projected[observed])
+
+
+def test_the_matterport3d_like_fixture_refuses_panorama_presets(tmp_path) -> None:
+    with pytest.raises(ValueError, match="pinhole camera, one frame per waypoint"):
+        write_mp3d_like(tmp_path, preset="tiny_pano")
+    with pytest.raises(ValueError, match="'tiny_narrow' is not such a preset"):
+        write_mp3d_like(tmp_path, preset="tiny_narrow")

@@ -20,7 +20,11 @@ def _parser() -> argparse.ArgumentParser:
     synth = commands.add_parser(
         "synth", help="generate the procedural indoor world in the SMNet layout (deterministic for a seed)"
     )
-    synth.add_argument("--preset", default="tiny", help="world preset: tiny (CPU) or paper (default: tiny)")
+    synth.add_argument(
+        "--preset",
+        default="tiny",
+        help="world preset: tiny (CPU), paper, tiny_pano (panoramas) or tiny_narrow (default: tiny)",
+    )
     synth.add_argument(
         "--root", type=Path, default=None, help="output folder (default: data/synthetic_PRESET)"
     )

@@ -244,6 +244,11 @@ def write_mp3d_like(
         ``root``.
     """
     spec = get_preset(preset)
+    if spec.camera != "pinhole" or spec.views != 1:
+        raise ValueError(
+            f"the Matterport3D-like fixture is rendered by SMNet's pinhole camera, one frame per waypoint; "
+            f"preset {spec.name!r} is not such a preset: use tiny or paper"
+        )
     envs = dict(DEFAULT_ENVS if envs is None else envs)
     names = env_names(envs)
     for value, what in ((crops_per_env, "crops_per_env"), (tour_frames, "tour_frames")):

@@ -4,5 +4,5 @@ defaults:
   - synthetic_tiny
   - _self_
 
-root: ${paths.data_dir}/synthetic_narrow
+root: ${paths.data_dir}/synthetic_tiny_narrow
 preset: tiny_narrow

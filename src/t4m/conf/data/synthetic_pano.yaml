@@ -5,6 +5,6 @@ defaults:
   - synthetic_tiny
   - _self_
 
-root: ${paths.data_dir}/synthetic_pano
+root: ${paths.data_dir}/synthetic_tiny_pano
 preset: tiny_pano
 camera: equirect
