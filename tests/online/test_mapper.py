@@ -36,14 +36,18 @@ def _run(mapper: OnlineMapper, frames: dict[str, torch.Tensor], steps: range, de
 )
 def test_frame_by_frame_equals_the_offline_model(memory: str, kwargs: dict) -> None:
     """Causal memories exactly; bidirectional ones while the window covers every frame (soft projection and
-    a depth head included)."""
+    a depth head included). map() after every step decodes only what changed, to the same scores."""
     model = _model(memory, **kwargs)
     frames = make_frames(2, STEPS, seed=3)
     with torch.no_grad():
         offline = model(**frames)
     mapper = OnlineMapper(model, window=STEPS)
     mapper.reset(MAP, frames["world_shift"])
-    _run(mapper, frames, range(STEPS), depth="depth_head" not in kwargs)
+    for t in range(STEPS):
+        _run(mapper, frames, range(t, t + 1), depth="depth_head" not in kwargs)
+        partial = mapper.map()
+    with torch.no_grad():
+        torch.testing.assert_close(partial.logits, model.decoder(mapper.memory()), rtol=1e-5, atol=1e-5)
     online = mapper.map()
     torch.testing.assert_close(online.logits, offline.logits, rtol=1e-5, atol=1e-5)
     assert torch.equal(online.observed, offline.observed)
@@ -65,6 +69,8 @@ def test_a_short_window_is_the_offline_backward_over_the_last_frames() -> None:
     with torch.no_grad():
         for name in ("weight_ih", "weight_hh", "bias_ih", "bias_hh"):
             getattr(model.memory.rnn_r, name).zero_()
+        mapper.reset(MAP, frames["world_shift"][0])
+        _run(mapper, frames, range(STEPS))
         torch.testing.assert_close(mapper.map().logits, model(**frames).logits, rtol=1e-5, atol=1e-5)
 
 
@@ -160,3 +166,20 @@ def test_bad_input_says_what_is_wrong() -> None:
         OnlineMapper(model, window=0)
     with pytest.raises(TypeError, match="wraps a t4m Trans4Map"):
         OnlineMapper(torch.nn.Linear(2, 2))
+    with pytest.raises(ValueError, match="precision must be"):
+        OnlineMapper(model, precision="fp16")
+
+
+def test_a_partial_decode_covers_the_decoder_s_reach() -> None:
+    """One frame seen after a full decode: only its box (and the decoder's reach) is decoded again, and the
+    scores equal a whole-map decode (a crop missing the reach would differ at its edges)."""
+    model = _model("gru")
+    frames = make_frames(1, 2, seed=8)
+    mapper = OnlineMapper(model)
+    mapper.reset((40, 40), frames["world_shift"] - torch.tensor([0.5, 0.0, 0.5]))
+    assert mapper._reach == model.decoder.receptive_radius == 6
+    _run(mapper, frames, range(1))
+    mapper.map()
+    _run(mapper, frames, range(1, 2))
+    with torch.no_grad():
+        torch.testing.assert_close(mapper.map().logits, model.decoder(mapper.memory()), rtol=1e-5, atol=1e-5)

@@ -58,6 +58,12 @@ class MapDecoder(nn.Module):
             *conv_bn_relu(48, 48, 3, conv_algorithm), nn.Conv2d(48, num_classes, 1, bias=True)
         )
 
+    @property
+    def receptive_radius(self) -> int:
+        """Cells on each side of a cell whose memory its class scores read (the convolutions' half-widths
+        summed): what a decode of part of the map must include around the cells it wants."""
+        return sum(m.kernel_size[0] // 2 * m.dilation[0] for m in self.modules() if isinstance(m, nn.Conv2d))
+
     def forward(self, memory: Tensor) -> Tensor:
         """Decode the memory.
 

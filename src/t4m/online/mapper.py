@@ -11,14 +11,17 @@ approximation of the offline memory, exact while the window covers every frame s
 
 from __future__ import annotations
 
+import warnings
 from collections import deque
 from collections.abc import Sequence
+from contextlib import AbstractContextManager, nullcontext
 from pathlib import Path
-from typing import Any, NamedTuple
+from typing import Any, Literal, NamedTuple
 
 import torch
 from torch import Tensor
 
+from t4m.devices import bf16_supported
 from t4m.geometry import check_shape
 from t4m.models.memory.base import AllocentricMemory
 from t4m.models.memory.rules import Direction, States
@@ -31,6 +34,8 @@ __all__ = ["WINDOW", "OnlineMap", "OnlineMapper"]
 WINDOW: int = 20
 """Default frames the backward direction of a bidirectional memory reads at :meth:`OnlineMapper.map` (the
 paper's sequence length)."""
+
+Precision = Literal["fp32", "bf16"]
 
 STATE_FORMAT: str = "t4m-online-mapper/1"
 """Tag of the files :meth:`OnlineMapper.save` writes."""
@@ -52,10 +57,18 @@ class OnlineMap(NamedTuple):
     world_shift: Tensor
 
 
+class _Decoded:
+    """The last answer of :meth:`OnlineMapper.map`: logits (B, C, Hm, Wm), the (B, Hm, Wm) cells whose
+    forward states changed since, the cells the backward direction's frames reached then, and the step."""
+
+    def __init__(self, logits: Tensor, changed: Tensor, reached: Tensor, steps: int) -> None:
+        self.logits, self.changed, self.reached, self.steps = logits, changed, reached, steps
+
+
 class _Frame(NamedTuple):
     """A frame kept for the backward direction: its features (B, 1, C, h, w), geometry (depth (B, 1, H, W)
-    or None, pose (B, 1, 4, 4), intrinsics, the image's (H, W)) and its entries on the current map (None
-    after the map grows, until needed)."""
+    or None, pose (B, 1, 4, 4), intrinsics, the image's (H, W)), its entries on the current map and the
+    (B, Hm, Wm) cells they reach (both None after the map grows, until needed)."""
 
     features: Tensor
     depth: Tensor | None
@@ -63,6 +76,7 @@ class _Frame(NamedTuple):
     intrinsics: Tensor
     image_size: tuple[int, int]
     entries: Entries | None
+    seen: Tensor | None
 
 
 class OnlineMapper:
@@ -73,12 +87,18 @@ class OnlineMapper:
             put in eval mode. Any projector (max-height or soft) and depth source (sensor or depth head).
         window: frames the backward direction of a bidirectional memory reads at :meth:`map` (>= 1);
             unused by causal memories, which keep no frames.
+        precision: ``"fp32"``, or ``"bf16"`` (``torch.autocast`` on the model's device; where the device has
+            no native bf16 products, which makes them slower than float32, it maps in float32 and warns).
+
+    :meth:`map` decodes only the part of the map whose memory changed since its last call (with the
+    decoder's reach around it), and keeps the rest of its previous answer: the same class scores as
+    decoding the whole map.
 
     Call :meth:`reset` before the first :meth:`step`. Inputs may carry a leading batch dimension B
     (several agents mapping at once) or not (one agent, B = 1); outputs always have it.
     """
 
-    def __init__(self, model: Trans4Map, window: int = WINDOW) -> None:
+    def __init__(self, model: Trans4Map, window: int = WINDOW, precision: Precision = "fp32") -> None:
         if not isinstance(model, Trans4Map):
             raise TypeError(f"OnlineMapper wraps a t4m Trans4Map, got {type(model).__name__}")
         if not isinstance(model.memory, AllocentricMemory):
@@ -88,8 +108,19 @@ class OnlineMapper:
             )
         if isinstance(window, bool) or not isinstance(window, int) or window < 1:
             raise ValueError(f"window must be a positive number of frames, got {window!r}")
+        if precision not in ("fp32", "bf16"):
+            raise ValueError(f"precision must be 'fp32' or 'bf16', got {precision!r}")
         self.model = model.eval()
         self.window = window
+        device = next(model.parameters()).device
+        if precision == "bf16" and not bf16_supported(device):
+            warnings.warn(
+                f"{device} has no native bf16 matrix products (slower than float32 there): mapping in fp32",
+                stacklevel=2,
+            )
+            precision = "fp32"
+        self.precision = precision
+        self._reach = _reach(model)
         self._directions: list[Direction] = model.memory.directions()
         self._frames: deque[_Frame] = deque(maxlen=window if self.bidirectional else 0)
         self._states: list[States] | None = None
@@ -97,6 +128,7 @@ class OnlineMapper:
         self._world_shift: Tensor | None = None
         self._map_size: tuple[int, int] = (0, 0)
         self.steps = 0
+        self._decoded: _Decoded | None = None
 
     @property
     def bidirectional(self) -> bool:
@@ -130,6 +162,11 @@ class OnlineMapper:
         self._map_size = size
         self._frames.clear()
         self.steps = 0
+        self._decoded = None
+
+    def _autocast(self) -> AbstractContextManager:
+        device = self._world_shift.device.type
+        return torch.autocast(device, dtype=torch.bfloat16) if self.precision == "bf16" else nullcontext()
 
     @torch.no_grad()
     def step(self, rgb: Tensor, depth: Tensor | None, pose: Tensor, intrinsics: Tensor) -> None:
@@ -150,19 +187,37 @@ class OnlineMapper:
         pose = _batched(pose, batch, "pose", (4, 4), "camera-to-world matrix, metres")[:, None]
         if intrinsics.ndim not in (2, 3):
             raise ValueError(f"intrinsics must have shape (3, 3) or (B, 3, 3), got {tuple(intrinsics.shape)}")
-        frame = _Frame(self.model.encode(rgb, depth), depth, pose, intrinsics, image_size, None)
-        entries, seen = self._project(frame)
-        features = frame.features
-        forward = [k for k, d in enumerate(self._directions) if not d.reverse]
-        if forward:
+        with self._autocast():
+            frame = _Frame(self.model.encode(rgb, depth), depth, pose, intrinsics, image_size, None, None)
+            entries, seen = self._project(frame)
+            forward = [k for k, d in enumerate(self._directions) if not d.reverse]
             part = [self._directions[k] for k in forward]
             initial = [self._states[k] for k in forward]
-            new = scan(part, read_observed(features, entries), self._rows, initial)
-            for k, states in zip(forward, new, strict=True):
-                self._states[k] = states
+            new = scan(part, read_observed(frame.features, entries), self._rows, initial)
+        for k, states in zip(forward, new, strict=True):
+            self._states[k] = states
         self._observed |= seen
-        self._frames.append(frame._replace(entries=entries))
+        if self._decoded is not None:
+            self._decoded.changed |= seen
+        self._frames.append(frame._replace(entries=entries, seen=seen))
         self.steps += 1
+
+    def _all_states(self) -> tuple[list[States], Tensor]:
+        """Every direction's states now (a bidirectional memory's backward ones run over the kept frames,
+        last first, from zero states) and the (B, Hm, Wm) cells those frames reach."""
+        states = list(self._states)
+        reached = torch.zeros_like(self._observed)
+        backward = [k for k, d in enumerate(self._directions) if d.reverse]
+        if backward:
+            part = [self._directions[k] for k in backward]
+            carried = zero_states(part, self._rows, states[0][0])
+            for k in range(len(self._frames) - 1, -1, -1):
+                frame = self._projected_frame(k)
+                carried = scan(part, read_observed(frame.features, frame.entries), self._rows, carried)
+                reached |= frame.seen
+            for k, new in zip(backward, carried, strict=True):
+                states[k] = new
+        return states, reached
 
     @torch.no_grad()
     def memory(self) -> Tensor:
@@ -170,23 +225,55 @@ class OnlineMapper:
         states, and the backward direction of a bidirectional memory run over the last ``window`` frames from
         a zero state; then the memory's head."""
         self._check_started()
-        states = list(self._states)
-        backward = [k for k, d in enumerate(self._directions) if d.reverse]
-        if backward:
-            part = [self._directions[k] for k in backward]
-            carried = zero_states(part, self._rows, states[0][0])
-            for k in range(len(self._frames) - 1, -1, -1):
-                frame = self._frame_entries(k)
-                carried = scan(part, read_observed(frame.features, frame.entries), self._rows, carried)
-            for k, new in zip(backward, carried, strict=True):
-                states[k] = new
-        return self.model.memory.finish(self._directions, states, self._world_shift.shape[0], self._map_size)
+        with self._autocast():
+            states, _ = self._all_states()
+            return self.model.memory.finish(self._directions, states, self._batch, self._map_size)
 
     @torch.no_grad()
     def map(self) -> OnlineMap:
-        """The map of the frames so far: :meth:`memory`, decoded."""
-        logits = self.model.decoder(self.memory())
+        """The map of the frames so far: :meth:`memory`, decoded where it changed since the last call."""
+        self._check_started()
+        decoded = self._decoded
+        if decoded is None or decoded.steps != self.steps:
+            with self._autocast():
+                states, reached = self._all_states()
+                if decoded is None or self._reach is None:
+                    memory = self.model.memory.finish(self._directions, states, self._batch, self._map_size)
+                    logits = self.model.decoder(memory).float()
+                else:
+                    logits = decoded.logits
+                    self._decode_part(states, decoded.changed | decoded.reached | reached, logits)
+            self._decoded = _Decoded(logits, torch.zeros_like(self._observed), reached, self.steps)
+        logits = self._decoded.logits.clone()
         return OnlineMap(logits, logits.argmax(dim=1), self._observed.clone(), self._world_shift.clone())
+
+    def _decode_part(self, states: list[States], changed: Tensor, logits: Tensor) -> None:
+        """Decode into ``logits`` (B, C, Hm, Wm) the box around the ``changed`` cells (B, Hm, Wm) grown by
+        the head's and decoder's reach, from the states of that box grown once more by it (so that the
+        convolutions' zero padding at the crop's edges does not reach the cells written)."""
+        rows = torch.nonzero(changed.any(dim=0).any(dim=1)).squeeze(1)
+        if rows.numel() == 0:
+            return
+        cols = torch.nonzero(changed.any(dim=0).any(dim=0)).squeeze(1)
+        reach, (height, width) = self._reach, self._map_size
+        wanted = _grow_box(
+            (int(rows[0]), int(rows[-1]) + 1, int(cols[0]), int(cols[-1]) + 1), reach, height, width
+        )
+        read = _grow_box(wanted, reach, height, width)
+        top, bottom, left, right = read
+        size = (bottom - top, right - left)
+        batch = self._batch
+
+        def crop(state: Tensor) -> Tensor:
+            grid = state.view(batch, height, width, state.shape[1])[:, top:bottom, left:right]
+            return grid.reshape(-1, state.shape[1])
+
+        cropped = [tuple(crop(s) for s in group) for group in states]
+        part = self.model.decoder(self.model.memory.finish(self._directions, cropped, batch, size)).float()
+        w_top, w_bottom, w_left, w_right = wanted
+        logits[:, :, w_top:w_bottom, w_left:w_right] = part[
+            :, :, w_top - top : w_bottom - top, w_left - left : w_right - left
+        ]
 
     def grow(self, map_size: Sequence[int], offset: Sequence[int] = (0, 0)) -> None:
         """Enlarge the map to ``map_size`` (Hm', Wm') cells, the current map's cell (0, 0) landing on cell
@@ -216,7 +303,10 @@ class OnlineMapper:
             [left * resolution, 0.0, top * resolution]
         )
         self._map_size = size
-        self._frames = deque((f._replace(entries=None) for f in self._frames), maxlen=self._frames.maxlen)
+        self._frames = deque(
+            (f._replace(entries=None, seen=None) for f in self._frames), maxlen=self._frames.maxlen
+        )
+        self._decoded = None
 
     def state_dict(self) -> dict[str, Any]:
         """Everything :meth:`load_state_dict` needs to go on mapping where this mapper is now (tensors on the
@@ -267,10 +357,12 @@ class OnlineMapper:
                 f["intrinsics"].to(device),
                 tuple(int(v) for v in f["image_size"]),
                 None,
+                None,
             )
             for f in state["frames"]
         )
         self._frames = deque(frames, maxlen=self._frames.maxlen)
+        self._decoded = None
 
     def save(self, path: str | Path) -> None:
         """Write :meth:`state_dict` to ``path`` (``torch.save``)."""
@@ -292,7 +384,14 @@ class OnlineMapper:
         self._check_started()
         tensors = [s for group in self._states for s in group] + [self._observed, self._world_shift]
         for frame in self._frames:
-            kept = (frame.features, frame.depth, frame.pose, frame.intrinsics, *(frame.entries or ()))
+            kept = (
+                frame.features,
+                frame.depth,
+                frame.pose,
+                frame.intrinsics,
+                frame.seen,
+                *(frame.entries or ()),
+            )
             tensors += [t for t in kept if isinstance(t, Tensor)]
         return sum(t.numel() * t.element_size() for t in tensors)
 
@@ -301,9 +400,14 @@ class OnlineMapper:
             raise RuntimeError("call OnlineMapper.reset(map_size, world_shift) before mapping")
 
     @property
+    def _batch(self) -> int:
+        """B, the agents mapped at once."""
+        return self._world_shift.shape[0]
+
+    @property
     def _rows(self) -> int:
         """Rows B * Hm * Wm of the map states."""
-        return self._world_shift.shape[0] * self._map_size[0] * self._map_size[1]
+        return self._batch * self._map_size[0] * self._map_size[1]
 
     def _project(self, frame: _Frame) -> tuple[Entries, Tensor]:
         """The memory's entries of a frame on the current map, and the (B, Hm, Wm) cells it observes."""
@@ -318,11 +422,12 @@ class OnlineMapper:
         )
         return entries, observed
 
-    def _frame_entries(self, k: int) -> _Frame:
+    def _projected_frame(self, k: int) -> _Frame:
         """Kept frame k with its entries on the current map (projected again after :meth:`grow`)."""
         frame = self._frames[k]
         if frame.entries is None:
-            frame = frame._replace(entries=self._project(frame)[0])
+            entries, seen = self._project(frame)
+            frame = frame._replace(entries=entries, seen=seen)
             self._frames[k] = frame
         return frame
 
@@ -344,3 +449,17 @@ def _batched(x: Tensor, batch: int | None, name: str, shape: Sequence[int | str]
             f"{name} has {x.shape[0]} agents (leading B), the map has {batch} (reset's world_shift)"
         )
     return x
+
+
+def _reach(model: Trans4Map) -> int | None:
+    """Cells of memory state on each side of a cell that its class scores read (the memory head's reach plus
+    the decoder's), or None where the model does not say (then :meth:`OnlineMapper.map` decodes it all)."""
+    head = getattr(model.memory, "head_radius", None)
+    decoder = getattr(model.decoder, "receptive_radius", None)
+    return None if head is None or decoder is None else int(head) + int(decoder)
+
+
+def _grow_box(box: tuple[int, int, int, int], by: int, height: int, width: int) -> tuple[int, int, int, int]:
+    """(top, bottom, left, right) cells, ends exclusive, grown by ``by`` cells and clipped to the map."""
+    top, bottom, left, right = box
+    return max(top - by, 0), min(bottom + by, height), max(left - by, 0), min(right + by, width)

@@ -90,6 +90,9 @@ class AllocentricMemory(nn.Module, abc.ABC):
 
     out_channels: int
 
+    head_radius: int = 0
+    """Cells on each side of a cell whose states :meth:`head` reads for it (0: a per-cell head)."""
+
     def __init__(
         self,
         in_channels: int = EGO_CHANNELS,

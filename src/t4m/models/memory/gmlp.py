@@ -47,6 +47,7 @@ class SpatialGatingUnit(nn.Module):
         self.spatial_weight = nn.Parameter(torch.zeros(window, window))
         self.spatial_bias = nn.Parameter(torch.ones(1))
         self.window = window
+        self.head_radius = window // 2  # the token mixing's reach
 
     def forward(self, z: Tensor) -> Tensor:
         """Gate the first half of ``z`` (B, Hm, Wm, F) by the token-mixed second half."""
