@@ -33,7 +33,7 @@ def test_readme_maps_a_crop_with_a_trained_checkpoint(
 ) -> None:
     ckpt, _ = save_run(tmp_path / "run", map_size=(100, 100))
     code = _replace(
-        _block("load_model("),
+        _block("map_figure("),
         {
             "logs/train/runs/RUN/checkpoints/last.ckpt": str(ckpt),
             '"data/synthetic_tiny"': repr(str(tiny_world)),
@@ -69,3 +69,23 @@ def test_readme_refines_a_drifting_pose(tiny_world: Path) -> None:
     exec(compile(code, "README.md", "exec"), scope)
     before = 100 * float((scope["poses"][1, :3, 3] - scope["truth"][1, :3, 3]).norm())
     assert before == pytest.approx(10.0, rel=1e-3) and scope["error_cm"] < before / 2
+
+
+def test_readme_maps_one_frame_at_a_time(
+    tiny_world: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    ckpt, _ = save_run(tmp_path / "run", map_size=(100, 100))
+    code = _replace(
+        _block("OnlineMapper(model"),
+        {
+            "logs/train/runs/RUN/checkpoints/last.ckpt": str(ckpt),
+            '"data/synthetic_tiny"': repr(str(tiny_world)),
+            "resolution=0.05)": f"resolution=0.05, num_train={TINY_SIZES['train']}, "
+            f"num_val={TINY_SIZES['val']})",
+        },
+    )
+    monkeypatch.chdir(tmp_path)
+    scope: dict = {}
+    exec(compile(code, "README.md", "exec"), scope)
+    assert scope["now"].logits.shape == (1, 13, 100, 100) and scope["now"].observed.any()
+    assert scope["mapper"].map_size == (140, 120) and (tmp_path / "mapper.pt").stat().st_size > 0

@@ -1,7 +1,8 @@
 """t4m: egocentric-to-allocentric semantic mapping (Trans4Map, WACV 2023).
 
 Importing the package registers t4m's backbones (MiT-B0..B5) in timm's model registry.
-:func:`load_model` rebuilds a trained model from a ``t4m-train`` checkpoint.
+:func:`load_model` rebuilds a trained model from a ``t4m-train`` checkpoint; :class:`OnlineMapper` maps
+with it one frame at a time.
 """
 
 from __future__ import annotations
@@ -16,7 +17,7 @@ if TYPE_CHECKING:
 
 __version__ = "0.1.0"
 
-__all__ = ["__version__", "load_model"]
+__all__ = ["OnlineMapper", "__version__", "load_model"]
 
 
 def load_model(ckpt_path: str | Path, map_location: str | torch.device = "cpu") -> torch.nn.Module:
@@ -24,3 +25,12 @@ def load_model(ckpt_path: str | Path, map_location: str | torch.device = "cpu") 
     from t4m.load import load_model as _load_model
 
     return _load_model(ckpt_path, map_location)
+
+
+def __getattr__(name: str) -> object:
+    """``t4m.OnlineMapper`` (:class:`t4m.online.OnlineMapper`), imported when first asked for."""
+    if name == "OnlineMapper":
+        from t4m.online import OnlineMapper
+
+        return OnlineMapper
+    raise AttributeError(f"module 't4m' has no attribute {name!r}")

@@ -7,13 +7,16 @@ import importlib.util
 import json
 from pathlib import Path
 
+import h5py
+import numpy as np
 import pytest
 import torch
 
+from t4m.layout import read_frames
 from t4m.models.trans4map import build_trans4map
 from t4m.online import OnlineMapper
 from t4m.online.export import export_mapper
-from tests.conftest import REPO
+from tests.conftest import REPO, run_python
 from tests.models.test_trans4map import IMAGE, MAP, RESOLUTION, make_frames
 from tests.test_load_model import save_run
 
@@ -78,3 +81,34 @@ def test_soft_models_are_refused(tmp_path: Path) -> None:
     model = build_trans4map("mit_b0", "gru", map_size=MAP, resolution=RESOLUTION, projector="soft")
     with pytest.raises(ValueError, match="max-height projection of given depth"):
         export_mapper(model, tmp_path, IMAGE, MAP)
+
+
+def test_the_example_maps_a_recorded_crop_without_t4m(tiny_world: Path, tmp_path: Path) -> None:
+    """t4m-export --format onnx of a checkpoint, then examples/run_exported_mapper.py on a tiny-world crop
+    (its labels agree with the torch model's on the observed cells)."""
+    from t4m.cli.export import main
+
+    ckpt, _ = save_run(tmp_path / "run", map_size=(100, 100))
+    main([str(ckpt), str(tmp_path / "out"), "--image-size", "96", "128", "--window", "4"])
+    crop = next((tiny_world / "smnet_training_data").glob("*.h5"))
+    done = run_python(
+        [
+            str(REPO / "examples/run_exported_mapper.py"),
+            str(tmp_path / "out"),
+            str(crop),
+            "--out",
+            str(tmp_path / "labels.npy"),
+        ]
+    )
+    assert "frames/s" in done.stdout
+    labels = torch.from_numpy(np.load(tmp_path / "labels.npy"))
+    with h5py.File(crop, "r") as file:
+        frames = read_frames(file)
+        intrinsics = torch.from_numpy(file["intrinsics"][()])
+        shift = torch.from_numpy(file["map_world_shift"][()]).float()
+    with torch.no_grad():
+        out = __import__("t4m").load_model(ckpt)(
+            frames["rgb"][None], frames["depth"][None], frames["pose"][None], intrinsics, shift[None]
+        )
+    expected = torch.where(out.observed[0], out.logits[0].argmax(0), -1)
+    assert (labels == expected).float().mean() > 0.99

@@ -1,0 +1,192 @@
+"""Frames per second of the online mapper's step, and the latency of its map, in torch and ONNX Runtime.
+
+For each backbone (MiT-B0, MiT-B2 by default, random weights), memory (``bam``, bidirectional, and
+``gru``, causal: its map() runs no backward direction), each precision (``fp32``;
+``bf16``: ``torch.autocast`` on the CPU, torch only) and each runtime (``torch``: :class:`t4m.OnlineMapper`;
+``onnx``: the graphs of :func:`t4m.online.export.export_mapper` run by ``examples/run_exported_mapper.py``'s
+ONNX Runtime mapper), ``--frames`` steps of 480 x 640 frames (depth ray-cast in a box room along a walk,
+random RGB) are timed into a 500 x 500 map of 2 cm cells after ``--warmup`` untimed ones. Then ``map()``
+(the backward direction over a full window of 20 frames, the memory's head, the decoder) is timed on a
+250 x 250 map: the first call (the whole map decoded) and the call after one more frame (the torch mapper
+decodes only what changed; the ONNX runtime decodes the whole map again). On a CPU without native bf16
+products the torch mapper runs ``bf16`` in fp32 (``ran_in``).
+
+    python benchmarks/bench_online.py                         # as above
+    python benchmarks/bench_online.py --quick                 # MiT-B0, 240 x 320 into 250 x 250, 3 frames
+    python benchmarks/bench_online.py --runtimes torch --precisions bf16 --backbones mit_b0
+
+Prints a table and, last, one JSON line: per ``backbone/memory/precision/runtime`` the frames per second
+of step and the seconds of the two map() calls.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib.util
+import itertools
+import tempfile
+import time
+from pathlib import Path
+
+import torch
+from _record import HERE, add_record_options, emit  # benchmarks/_record.py, beside this script
+from bench_projection import make_inputs
+
+from t4m.models.trans4map import build_trans4map
+from t4m.online import WINDOW, OnlineMapper
+from t4m.online.export import export_mapper
+
+RESOLUTION = 0.02
+"""Metres per cell of the maps (the paper's)."""
+
+
+def _exported_mapper_class() -> type:
+    """``ExportedMapper`` of examples/run_exported_mapper.py (the runtime that does not import t4m)."""
+    path = HERE.parent / "examples" / "run_exported_mapper.py"
+    spec = importlib.util.spec_from_file_location("run_exported_mapper", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module.ExportedMapper
+
+
+def _has_onnx() -> bool:
+    """Whether ONNX export and ONNX Runtime are installed (the ``export`` extra)."""
+    return all(importlib.util.find_spec(name) for name in ("onnx", "onnxscript", "onnxruntime"))
+
+
+def _frames(count: int, image: tuple[int, int]) -> list[tuple[torch.Tensor, ...]]:
+    """``count`` frames (rgb (3, H, W) uint8, depth (H, W) m, pose (4, 4), intrinsics (3, 3))."""
+    depth, pose, intrinsics = make_inputs(count, image)
+    rgb = torch.randint(
+        0, 256, (count, 3, *image), dtype=torch.uint8, generator=torch.Generator().manual_seed(0)
+    )
+    return [(rgb[t], depth[0, t], pose[0, t], intrinsics) for t in range(count)]
+
+
+def _shift(map_side: int) -> torch.Tensor:
+    """World shift of cell (0, 0) that centres a ``map_side`` map on the benchmark's room."""
+    room_centre = 2.5
+    return torch.tensor(
+        [room_centre - map_side * RESOLUTION / 2, 0.0, room_centre - map_side * RESOLUTION / 2]
+    )
+
+
+def _latency(mapper, frames, steps) -> tuple[float, float]:
+    """Seconds of the first map() after ``steps`` frames (the whole map decoded), and of map() after one
+    more frame (the torch mapper decodes only the part that changed)."""
+    for k in range(steps):
+        mapper.step(*frames[k % len(frames)])
+    start = time.perf_counter()
+    mapper.map()
+    full = time.perf_counter() - start
+    mapper.step(*frames[steps % len(frames)])
+    start = time.perf_counter()
+    mapper.map()
+    return full, time.perf_counter() - start
+
+
+def time_torch(model, frames, map_side, latency_side, precision, warmup) -> tuple[float, float, float, str]:
+    """Frames per second of step on a map_side map, the two map() latencies of :func:`_latency` on a
+    latency_side map, and the precision the mapper ran in."""
+    mapper = OnlineMapper(model, precision=precision)
+    mapper.reset((map_side, map_side), _shift(map_side))
+    for frame in frames[:warmup]:
+        mapper.step(*frame)
+    start = time.perf_counter()
+    for frame in frames[warmup:]:
+        mapper.step(*frame)
+    fps = (len(frames) - warmup) / (time.perf_counter() - start)
+    mapper.reset((latency_side, latency_side), _shift(latency_side))
+    return fps, *_latency(mapper, frames, WINDOW), mapper.precision
+
+
+def time_onnx(model, frames, map_side, latency_side, warmup, image) -> tuple[float, float, float, str]:
+    """As :func:`time_torch`, for the exported graphs in ONNX Runtime."""
+    runtime = _exported_mapper_class()
+    arrays = [tuple(x.numpy() for x in frame) for frame in frames]
+    with tempfile.TemporaryDirectory() as folder:
+        export_mapper(model, Path(folder) / "step", image, (map_side, map_side), "onnx")
+        mapper = runtime(Path(folder) / "step")
+        mapper.reset(_shift(map_side).numpy())
+        for frame in arrays[:warmup]:
+            mapper.step(*frame)
+        start = time.perf_counter()
+        for frame in arrays[warmup:]:
+            mapper.step(*frame)
+        fps = (len(frames) - warmup) / (time.perf_counter() - start)
+        export_mapper(model, Path(folder) / "map", image, (latency_side, latency_side), "onnx")
+        mapper = runtime(Path(folder) / "map")
+        mapper.reset(_shift(latency_side).numpy())
+        return fps, *_latency(mapper, arrays, WINDOW), "fp32"
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--quick", action="store_true", help="MiT-B0, 240 x 320 into 250 x 250, 3 frames")
+    parser.add_argument("--backbones", nargs="+", default=None, help="timm names (default mit_b0 mit_b2)")
+    parser.add_argument(
+        "--memories", nargs="+", default=["bam", "gru"], help="registered memories (bidirectional or causal)"
+    )
+    parser.add_argument("--precisions", nargs="+", choices=("fp32", "bf16"), default=["fp32", "bf16"])
+    parser.add_argument(
+        "--runtimes",
+        nargs="+",
+        choices=("torch", "onnx"),
+        default=None,
+        help="default: torch, and onnx where the export extra (pip install -e '.[export]') is installed",
+    )
+    parser.add_argument("--frames", type=int, default=None, help="timed steps (default 10; --quick 3)")
+    parser.add_argument("--warmup", type=int, default=2, help="untimed steps before them")
+    add_record_options(parser)
+    args = parser.parse_args()
+    image, map_side, latency_side = ((240, 320), 250, 250) if args.quick else ((480, 640), 500, 250)
+    backbones = args.backbones or (["mit_b0"] if args.quick else ["mit_b0", "mit_b2"])
+    timed = args.frames or (3 if args.quick else 10)
+    runtimes = args.runtimes or ["torch", *(["onnx"] if _has_onnx() else [])]
+    if "onnx" in runtimes and not _has_onnx():
+        parser.error("--runtimes onnx needs the export extra: pip install -e '.[export]'")
+    frames = _frames(timed + args.warmup, image)
+    results: dict[str, dict[str, float]] = {}
+    print(
+        f"{image[0]} x {image[1]} frames into {map_side} x {map_side} cells of {RESOLUTION} m; map() on "
+        f"{latency_side} x {latency_side} after {WINDOW} frames; {torch.get_num_threads()} threads"
+    )
+    header = ("backbone/memory/precision/runtime", "ran in", "step frames/s", "map() s", "next map() s")
+    print(f"{header[0]:<32}{header[1]:>7}{header[2]:>14}{header[3]:>9}{header[4]:>13}")
+    for backbone, memory in itertools.product(backbones, args.memories):
+        torch.manual_seed(0)
+        model = build_trans4map(backbone, memory, map_size=(map_side, map_side), resolution=RESOLUTION).eval()
+        for precision in args.precisions:
+            for runtime in runtimes:
+                if runtime == "onnx" and precision != "fp32":
+                    continue  # the exported graphs are float32: ONNX Runtime's CPU kernels have no bf16 GEMM
+                key = f"{backbone}/{memory}/{precision}/{runtime}"
+                if runtime == "torch":
+                    measured = time_torch(model, frames, map_side, latency_side, precision, args.warmup)
+                else:
+                    measured = time_onnx(model, frames, map_side, latency_side, args.warmup, image)
+                fps, full, after_step, ran_in = measured
+                results[key] = {
+                    "step_fps": round(fps, 3),
+                    "map_seconds": round(full, 3),
+                    "map_after_step_seconds": round(after_step, 3),
+                    "ran_in": ran_in,
+                }
+                print(f"{key:<32}{ran_in:>7}{fps:>14.2f}{full:>9.3f}{after_step:>13.3f}")
+    emit(
+        "bench_online",
+        {
+            "image": list(image),
+            "map": map_side,
+            "map_latency_cells": latency_side,
+            "window": WINDOW,
+            "frames": timed,
+            "threads": torch.get_num_threads(),
+            "results": results,
+        },
+        args,
+    )
+
+
+if __name__ == "__main__":
+    main()
