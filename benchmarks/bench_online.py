@@ -136,10 +136,15 @@ def main() -> None:
         help="default: torch, and onnx where the export extra (pip install -e '.[export]') is installed",
     )
     parser.add_argument("--frames", type=int, default=None, help="timed steps (default 10; --quick 3)")
+    parser.add_argument("--image", type=int, nargs=2, default=None, metavar=("H", "W"), help="frame pixels")
+    parser.add_argument("--map", type=int, default=None, help="cells of the step's square map (500)")
+    parser.add_argument("--latency-map", type=int, default=None, help="cells of map()'s square map (250)")
     parser.add_argument("--warmup", type=int, default=2, help="untimed steps before them")
     add_record_options(parser)
     args = parser.parse_args()
     image, map_side, latency_side = ((240, 320), 250, 250) if args.quick else ((480, 640), 500, 250)
+    image = tuple(args.image) if args.image else image
+    map_side, latency_side = args.map or map_side, args.latency_map or latency_side
     backbones = args.backbones or (["mit_b0"] if args.quick else ["mit_b0", "mit_b2"])
     timed = args.frames or (3 if args.quick else 10)
     runtimes = args.runtimes or ["torch", *(["onnx"] if _has_onnx() else [])]

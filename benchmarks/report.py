@@ -114,6 +114,19 @@ SECTIONS = {
         "python benchmarks/bench_projection.py --quick --repeats 1             # T = 10, 240 x 320\n"
         "python benchmarks/bench_projection.py --repeats 1 --pixels image      # paper size, every pixel",
     ),
+    "bench_online": Section(
+        "The online mapper: `bench_online.py`",
+        "Frames per second of `OnlineMapper.step` (one 480 x 640 frame encoded, projected by max height and "
+        "accumulated into a 500 x 500 map of 2 cm cells) and the seconds of `map()` on a 250 x 250 map after "
+        "20 frames: the first call, which decodes the whole map and, for `bam`, runs the backward "
+        "direction over the 20-frame window, and the call after one more frame, where the torch mapper "
+        "decodes only what changed (the ONNX Runtime example decodes all of it again). Random weights; "
+        "`ran_in` says whether bf16 ran as bf16 (a CPU without native bf16 products maps in fp32). `onnx` "
+        "is `examples/run_exported_mapper.py` on the graphs of `t4m-export` (the export extra).",
+        "python benchmarks/bench_online.py                                     # as recorded here\n"
+        "python benchmarks/bench_online.py --quick                             # 240 x 320 into 250 x 250\n"
+        "python benchmarks/bench_online.py --memories gru --runtimes torch --precisions bf16",
+    ),
     "bench_decoder": Section(
         "The map decoder: `bench_decoder.py`",
         "Forward + backward of the map decoder, its convolutions direct (`nn.Conv2d`, the published "

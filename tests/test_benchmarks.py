@@ -80,6 +80,22 @@ def test_bench_projection_times_soft_against_max_height(tmp_path: Path) -> None:
     assert 0 < grid["saved_mib"]["soft_projection"] < image["saved_mib"]["soft_projection"]
 
 
+def test_bench_online_times_step_and_map_in_torch_and_onnx_runtime(tmp_path: Path) -> None:
+    args = ["--backbones", "mit_b0", "--memories", "gru", "--image", "32", "48", "--map", "20"]
+    args += ["--latency-map", "20", "--frames", "1", "--warmup", "0", "--precisions", "fp32", "bf16"]
+    result = run_benchmark("bench_online.py", args, tmp_path)
+    assert set(result["results"]) == {
+        "mit_b0/gru/fp32/torch",
+        "mit_b0/gru/fp32/onnx",
+        "mit_b0/gru/bf16/torch",
+    }
+    for figures in result["results"].values():
+        assert (
+            figures["step_fps"] > 0 and figures["map_seconds"] > 0 and figures["map_after_step_seconds"] > 0
+        )
+    assert result["image"] == [32, 48] and result["map"] == 20 and result["map_latency_cells"] == 20
+
+
 def test_bench_decoder_against_the_direct_convolution(tmp_path: Path) -> None:
     args = ["--map", "12", "--channels", "16", "--repeats", "1", "--warmup", "1", "--bf16"]
     result = run_benchmark("bench_decoder.py", args, tmp_path)
