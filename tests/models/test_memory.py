@@ -534,3 +534,25 @@ def test_a_plan_found_before_the_features_gives_the_same_memory(checkpoint):
         out = memory(features, indices, image_size, map_size, plan=plan)
         results.append((out, *torch.autograd.grad(out.square().sum(), [features, *memory.parameters()])))
     assert all(torch.equal(a, b) for a, b in zip(*results, strict=True))
+
+
+@pytest.mark.parametrize("name", ["gru", "lstm", "cell"])
+def test_scan_in_place_updates_the_given_states(name: str) -> None:
+    """``in_place`` gives the copying scan's states and writes them into the initial tensors (kernel and
+    autograd paths); it refuses to run with gradients on."""
+    torch.manual_seed(0)
+    memory = build_memory(name, in_channels=8, hidden_size=16)
+    directions = memory.directions()
+    indices = torch.randint(-1, 24, (1, 3, 30))
+    observed = gather_observed(torch.randn(1, 3, 8, 4, 6), indices, (4, 6))
+    initial = [tuple(torch.randn(30, 16) for _ in range(d.rule.num_states)) for d in directions]
+    with torch.no_grad():
+        copied = scan(directions, observed, 30, initial)
+        kept = [tuple(s.clone() for s in group) for group in initial]
+        updated = scan(directions, observed, 30, kept, in_place=True)
+    for new, old, same in zip(updated, copied, kept, strict=True):
+        for a, b, c in zip(new, old, same, strict=True):
+            torch.testing.assert_close(a, b)
+            assert a.data_ptr() == c.data_ptr()
+    with pytest.raises(ValueError, match="in_place"):
+        scan(directions, observed, 30, initial, in_place=True)

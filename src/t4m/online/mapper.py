@@ -193,7 +193,7 @@ class OnlineMapper:
             forward = [k for k, d in enumerate(self._directions) if not d.reverse]
             part = [self._directions[k] for k in forward]
             initial = [self._states[k] for k in forward]
-            new = scan(part, read_observed(frame.features, entries), self._rows, initial)
+            new = scan(part, read_observed(frame.features, entries), self._rows, initial, in_place=True)
         for k, states in zip(forward, new, strict=True):
             self._states[k] = states
         self._observed |= seen

@@ -27,18 +27,21 @@ def autograd_steps(
     counts: Sequence[int],
     span: tuple[int, int],
     products: torch.dtype,
+    in_place: bool = False,
 ) -> list[States]:
     """Steps first..last-1 (``span``) of every direction, recorded by autograd.
 
     Args:
         directions: the recurrences (rules and time directions).
-        states: each direction's states, ``num_states`` tensors (num_rows, H); not modified.
+        states: each direction's states, ``num_states`` tensors (num_rows, H); not modified unless
+            ``in_place`` (updated themselves, without gradients).
         values: (K, C) features of the observed entries, sorted by frame.
         cells: (K,) long map rows of the entries.
         counts: T ints, entries per frame.
         span: (first, last) steps to run.
         products: dtype of the matrix products: the modules run under autocast to it when it differs from the
             states' dtype, else with autocast off.
+        in_place: see ``states``.
 
     Returns:
         Each direction's new states, (num_rows, H) tensors in the states' dtype. A direction with no observed
@@ -52,7 +55,7 @@ def autograd_steps(
     out = []
     with torch.autocast(device_type=values.device.type, dtype=products, enabled=low):
         for (rule, reverse), group in zip(directions, states, strict=True):
-            new = [s.clone() for s in group]
+            new = list(group) if in_place else [s.clone() for s in group]
             ran = False
             for i in range(first, last):
                 t = steps - 1 - i if reverse else i

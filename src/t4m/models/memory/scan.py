@@ -96,6 +96,7 @@ def scan(
     saved_gates_bytes: int = 0,
     rows: StepRows | None = None,
     autograd: bool = False,
+    in_place: bool = False,
 ) -> list[States]:
     """Run every direction's masked recurrence over the frames of ``observed``.
 
@@ -116,6 +117,8 @@ def scan(
         rows: :func:`step_rows` of the same directions and entries, found beforehand (from zero states
             only); None finds them here.
         autograd: run every direction through autograd, kernels or not (the reference of the kernels).
+        in_place: update the ``initial`` states themselves instead of copies (without gradients; an online
+            mapper's states, which nothing else reads, spared a full-map copy per frame).
 
     Returns:
         Each direction's final states, ``num_states`` tensors (num_rows, H); rows never observed keep their
@@ -123,6 +126,8 @@ def scan(
     """
     if rows is not None and initial is not None:
         raise ValueError("scan: precomputed step rows are those of a scan from zero states (initial=None)")
+    if in_place and (initial is None or torch.is_grad_enabled()):
+        raise ValueError("scan: in_place updates given initial states, with gradients off (torch.no_grad)")
     state_dtype = torch.promote_types(observed.values.dtype, torch.float32)
     products = products or product_dtype(observed.values.device, state_dtype)
     fast = [isinstance(d.rule, KernelRule) and not autograd for d in directions]
@@ -151,6 +156,7 @@ def scan(
             zero_initial=initial is None,
             saved_gates_bytes=0 if checkpoint else saved_gates_bytes,
             rows=rows,
+            in_place=in_place,
         )
         return _flatten(new)
 
@@ -324,12 +330,13 @@ def _reorder(x: Tensor, order: Tensor | None, ws: Workspace, name: str) -> Tenso
 
 
 def _advance(
-    plan: _Plan, values: Tensor, states: Sequence[States], keep: bool
+    plan: _Plan, values: Tensor, states: Sequence[States], keep: bool, in_place: bool = False
 ) -> tuple[list[States], list[Tensor], list[tuple[Tensor, ...]]]:
-    """Run the plan's steps on clones of ``states`` (no autograd); with ``keep``, also return the previous
-    rows of every step, stacked in step order (one (rows, H) tensor per direction and state), and the saved
-    gates of the last :meth:`_Plan.saved_steps` steps (``kernel.save()`` of each, in step order)."""
-    states = [tuple(s.clone() for s in group) for group in states]
+    """Run the plan's steps on clones of ``states`` (on ``states`` themselves ``in_place``; no autograd);
+    with ``keep``, also return the previous rows of every step, stacked in step order (one (rows, H) tensor
+    per direction and state), and the saved gates of the last :meth:`_Plan.saved_steps` steps
+    (``kernel.save()`` of each, in step order)."""
+    states = [tuple(group) if in_place else tuple(s.clone() for s in group) for group in states]
     pieces = values.split([len(c) for c in plan.cells])
     ws = plan.workspace(values.device)
     kernels = plan.kernels(ws)
@@ -445,12 +452,13 @@ def _run_steps(
     zero_initial: bool,
     saved_gates_bytes: int,
     rows: StepRows | None = None,
+    in_place: bool = False,
 ) -> list[States]:
     """Steps first..last-1 (``span``) of every direction; returns new state tensors (the inputs are not
-    modified). The ``fast`` directions run their kernels on ``values[0]``, the features ``[x | 1]`` in
-    the products' dtype; the others autograd on ``values[1]``, the features (K, C). ``zero_initial``: the
-    scan started from zero states (rows not observed yet still hold them); ``saved_gates_bytes``, ``rows``:
-    :func:`scan`'s."""
+    modified unless ``in_place``). The ``fast`` directions run their kernels on ``values[0]``, the features
+    ``[x | 1]`` in the products' dtype; the others autograd on ``values[1]``, the features (K, C).
+    ``zero_initial``: the scan started from zero states (rows not observed yet still hold them);
+    ``saved_gates_bytes``, ``rows``: :func:`scan`'s."""
     kernel_ids = [d for d, f in enumerate(fast) if f]
     plain_ids = [d for d, f in enumerate(fast) if not f]
     new: list[States] = [()] * len(directions)
@@ -466,6 +474,7 @@ def _run_steps(
             zero_initial,
             saved_gates_bytes,
             None if rows is None else tuple(rows[d] for d in kernel_ids),
+            in_place,
         )
         for d, group in zip(kernel_ids, part, strict=True):
             new[d] = group
@@ -478,6 +487,7 @@ def _run_steps(
             counts,
             span,
             product_dtype,
+            in_place,
         )
         for d, group in zip(plain_ids, part, strict=True):
             new[d] = group
@@ -495,6 +505,7 @@ def _kernel_steps(
     zero_initial: bool,
     saved_gates_bytes: int,
     rows: StepRows | None,
+    in_place: bool = False,
 ) -> list[States]:
     """:func:`_run_steps` of directions whose rules all have kernels, through :class:`_MaskedRecurrence`."""
     per_frame = tuple(cells.split(list(counts)))
@@ -513,5 +524,5 @@ def _kernel_steps(
     flat_states = _flatten(states)
     if not torch.is_grad_enabled() or not any(x.requires_grad for x in (values, *flat_states, *params)):
         with torch.no_grad():
-            return _advance(plan, values, states, keep=False)[0]
+            return _advance(plan, values, states, keep=False, in_place=in_place)[0]
     return _regroup(_MaskedRecurrence.apply(plan, values, *flat_states, *params), plan.sizes)
