@@ -29,4 +29,5 @@ table:
   rows:
     - {key: pano, camera: "equirectangular 64x128, wrapped", frames: 1}
     - {key: narrow, camera: "pinhole 32x64, 90 degrees", frames: 4}
-  note: "Both rows: 4 waypoints a crop, 8192 pixels per waypoint, 100x100 map cells of 5 cm."
+  note: "Both rows: 4 waypoints a crop, 8192 pixels per waypoint, 100x100 map cells of 5 cm; each is scored on the
+    cells its own frames observe (a panorama's are more, and farther away)."
