@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 import torch
 
+from t4m.geometry import MapProjector
 from t4m.layout import read_frames
 from t4m.models.trans4map import build_trans4map
 from t4m.online import OnlineMapper
@@ -33,10 +34,11 @@ def _example():
     return module
 
 
-@pytest.mark.parametrize("memory", ["gru", "bam"])
-def test_onnx_runtime_equals_the_online_mapper(memory: str, tmp_path: Path) -> None:
+@pytest.mark.parametrize(("memory", "camera"), [("gru", "pinhole"), ("bam", "pinhole"), ("gru", "equirect")])
+def test_onnx_runtime_equals_the_online_mapper(memory: str, camera: str, tmp_path: Path) -> None:
     torch.manual_seed(0)
     model = build_trans4map("mit_b0", memory, map_size=MAP, resolution=RESOLUTION).eval()
+    model.projector = MapProjector(MAP, RESOLUTION, camera=camera)  # equirect: the frames' depth is range
     export_mapper(model, tmp_path, IMAGE, MAP, "onnx", window=STEPS)
     frames = make_frames(1, STEPS, seed=6)
     mapper = OnlineMapper(model, window=STEPS)
@@ -50,7 +52,7 @@ def test_onnx_runtime_equals_the_online_mapper(memory: str, tmp_path: Path) -> N
     logits, observed = exported.map()
     expected = mapper.map()
     torch.testing.assert_close(torch.from_numpy(logits), expected.logits, rtol=1e-4, atol=1e-4)
-    assert torch.equal(torch.from_numpy(observed), expected.observed)
+    assert torch.equal(torch.from_numpy(observed), expected.observed) and expected.observed.any()
 
 
 def test_camera_to_world_of_the_example_is_t4m_s() -> None:

@@ -110,6 +110,7 @@ class StepGraph(nn.Module):
             self.map_size,
             projector.resolution,
             projector.ceiling_margin,
+            projector.camera,
         ).indices[0, 0]  # (Hm * Wm,)
         seen = winners >= 0
         # grid_sample reads what sample_pixels reads (bilinear, align_corners=True); the graph uses it
@@ -260,6 +261,7 @@ def export_mapper(
         "image_size": list(image),
         "map_size": list(size),
         "resolution": model.projector.resolution,
+        "camera": model.projector.camera,
         "hidden_size": model.memory.hidden_size,
         "window": window,
         "states": all_states,
