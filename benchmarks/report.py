@@ -70,6 +70,16 @@ SECTIONS = {
         "t4m-tables logs/rgb_only/multiruns/<date>\n"
         "t4m-train -m experiment=rgb_only seed=1,2,3          # three seeds per row",
     ),
+    "pano_vs_narrow": Section(
+        "One panorama against four narrow frames: `t4m-train -m experiment=pano_vs_narrow`",
+        "The two rows of `experiment=pano_vs_narrow` (MiT-B0 + BAM on the procedural world's tiny presets, "
+        "trained, then tested on the validation crops): one 64 x 128 equirectangular panorama per waypoint "
+        "(range depth, the encoder wrapping around the seam) against four 32 x 64 pinhole frames of 90 "
+        "degrees per waypoint, the same pixels. Acc and mIoU in %; each row is scored on the cells its own "
+        "frames observe (the panorama's reach farther), one seed each.",
+        "t4m-train -m experiment=pano_vs_narrow\n"
+        "t4m-tables logs/pano_vs_narrow/multiruns/<date>",
+    ),
     "bench_train_step": Section(
         "One training step: `bench_train_step.py`",
         "Forward, backward and the AdamW step of Trans4Map (MiT-B2 + BAM by default, synthetic frames), "
