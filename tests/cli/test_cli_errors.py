@@ -69,7 +69,10 @@ def test_eval_help_lists_only_its_groups(monkeypatch, capsys) -> None:
     status, out, _ = _run(evaluate.main, ["t4m-eval", "--help"], monkeypatch, capsys)
     assert status == 0 and out.startswith("t4m-eval: evaluate a t4m checkpoint")
     groups = out.split("== Config groups (group=option) ==")[1].split("==")[0]
-    assert "data: mp3d, mp3d_fixture, replica, synthetic_paper, synthetic_tiny" in groups
+    assert (
+        "data: mp3d, mp3d_fixture, replica, synthetic_narrow, synthetic_pano, synthetic_paper, synthetic_tiny"
+        in groups
+    )
     assert "trainer:" in groups
     assert "model" not in groups and "callbacks" not in groups and "logger" not in groups
     assert "Powered by Hydra" not in out
