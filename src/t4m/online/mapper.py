@@ -25,7 +25,7 @@ from t4m.devices import bf16_supported
 from t4m.geometry import check_shape
 from t4m.models.memory.base import AllocentricMemory
 from t4m.models.memory.rules import Direction, States
-from t4m.models.memory.sampling import Entries, read_observed
+from t4m.models.memory.sampling import Entries, ObservedFeatures, read_observed
 from t4m.models.memory.scan import scan, zero_states
 from t4m.models.trans4map import Trans4Map
 
@@ -208,15 +208,19 @@ class OnlineMapper:
         states = list(self._states)
         reached = torch.zeros_like(self._observed)
         backward = [k for k, d in enumerate(self._directions) if d.reverse]
-        if backward:
+        if backward and self._frames:  # none kept yet: the backward states are still the zero ones
+            frames = [self._projected_frame(k) for k in range(len(self._frames))]
+            read = [read_observed(frame.features, frame.entries) for frame in frames]
+            window = ObservedFeatures(  # the kept frames as one sequence: the scan runs them newest first
+                values=torch.cat([r.values for r in read]),
+                cells=torch.cat([r.cells for r in read]),
+                counts=[count for r in read for count in r.counts],
+            )
             part = [self._directions[k] for k in backward]
-            carried = zero_states(part, self._rows, states[0][0])
-            for k in range(len(self._frames) - 1, -1, -1):
-                frame = self._projected_frame(k)
-                carried = scan(part, read_observed(frame.features, frame.entries), self._rows, carried)
-                reached |= frame.seen
-            for k, new in zip(backward, carried, strict=True):
+            for k, new in zip(backward, scan(part, window, self._rows), strict=True):
                 states[k] = new
+            for frame in frames:
+                reached |= frame.seen
         return states, reached
 
     @torch.no_grad()
