@@ -28,22 +28,30 @@ def _replace(code: str, substitutions: dict[str, str]) -> str:
     return code
 
 
-def test_readme_maps_a_crop_with_a_trained_checkpoint(
-    tiny_world: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
-) -> None:
+def _tiny_world(root: Path) -> dict[str, str]:
+    """Substitutions that point a README example at the test's tiny world and its split sizes."""
+    sizes = f"num_train={TINY_SIZES['train']}, num_val={TINY_SIZES['val']}"
+    return {'"data/synthetic_tiny"': repr(str(root)), "resolution=0.05)": f"resolution=0.05, {sizes})"}
+
+
+def _run_on_a_checkpoint(
+    marker: str, tiny_world: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> dict:
+    """Run the README block with ``marker`` in ``tmp_path`` on a t4m-train checkpoint and the tiny world;
+    the block's variables."""
     ckpt, _ = save_run(tmp_path / "run", map_size=(100, 100))
-    code = _replace(
-        _block("map_figure("),
-        {
-            "logs/train/runs/RUN/checkpoints/last.ckpt": str(ckpt),
-            '"data/synthetic_tiny"': repr(str(tiny_world)),
-            "resolution=0.05)": f"resolution=0.05, num_train={TINY_SIZES['train']}, "
-            f"num_val={TINY_SIZES['val']})",
-        },
-    )
+    substitutions = {"logs/train/runs/RUN/checkpoints/last.ckpt": str(ckpt), **_tiny_world(tiny_world)}
+    code = _replace(_block(marker), substitutions)
     monkeypatch.chdir(tmp_path)
     scope: dict = {}
     exec(compile(code, "README.md", "exec"), scope)
+    return scope
+
+
+def test_readme_maps_a_crop_with_a_trained_checkpoint(
+    tiny_world: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    scope = _run_on_a_checkpoint("map_figure(", tiny_world, tmp_path, monkeypatch)
     assert scope["labels"].shape == (100, 100)
     assert scope["out"].observed.shape == (1, 100, 100) and scope["out"].observed.any()
     assert (tmp_path / "map.png").stat().st_size > 0
@@ -57,14 +65,7 @@ def test_readme_builds_a_model_and_a_timm_backbone() -> None:
 
 
 def test_readme_refines_a_drifting_pose(tiny_world: Path) -> None:
-    code = _replace(
-        _block("refine_poses("),
-        {
-            '"data/synthetic_tiny"': repr(str(tiny_world)),
-            "resolution=0.05)": f"resolution=0.05, num_train={TINY_SIZES['train']}, "
-            f"num_val={TINY_SIZES['val']})",
-        },
-    )
+    code = _replace(_block("refine_poses("), _tiny_world(tiny_world))
     scope: dict = {}
     exec(compile(code, "README.md", "exec"), scope)
     before = 100 * float((scope["poses"][1, :3, 3] - scope["truth"][1, :3, 3]).norm())
@@ -74,18 +75,6 @@ def test_readme_refines_a_drifting_pose(tiny_world: Path) -> None:
 def test_readme_maps_one_frame_at_a_time(
     tiny_world: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    ckpt, _ = save_run(tmp_path / "run", map_size=(100, 100))
-    code = _replace(
-        _block("OnlineMapper(model"),
-        {
-            "logs/train/runs/RUN/checkpoints/last.ckpt": str(ckpt),
-            '"data/synthetic_tiny"': repr(str(tiny_world)),
-            "resolution=0.05)": f"resolution=0.05, num_train={TINY_SIZES['train']}, "
-            f"num_val={TINY_SIZES['val']})",
-        },
-    )
-    monkeypatch.chdir(tmp_path)
-    scope: dict = {}
-    exec(compile(code, "README.md", "exec"), scope)
+    scope = _run_on_a_checkpoint("OnlineMapper(model", tiny_world, tmp_path, monkeypatch)
     assert scope["now"].logits.shape == (1, 13, 100, 100) and scope["now"].observed.any()
     assert scope["mapper"].map_size == (140, 120) and (tmp_path / "mapper.pt").stat().st_size > 0
