@@ -15,6 +15,7 @@ import warnings
 from collections import deque
 from collections.abc import Sequence
 from contextlib import AbstractContextManager, nullcontext
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal, NamedTuple
 
@@ -57,12 +58,15 @@ class OnlineMap(NamedTuple):
     world_shift: Tensor
 
 
+@dataclass
 class _Decoded:
     """The last answer of :meth:`OnlineMapper.map`: logits (B, C, Hm, Wm), the (B, Hm, Wm) cells whose
     forward states changed since, the cells the backward direction's frames reached then, and the step."""
 
-    def __init__(self, logits: Tensor, changed: Tensor, reached: Tensor, steps: int) -> None:
-        self.logits, self.changed, self.reached, self.steps = logits, changed, reached, steps
+    logits: Tensor
+    changed: Tensor
+    reached: Tensor
+    steps: int
 
 
 class _Frame(NamedTuple):
@@ -384,9 +388,12 @@ class OnlineMapper:
         self.load_state_dict(state)
 
     def held_bytes(self) -> int:
-        """Bytes of the tensors the mapper holds between steps (states, observed cells, kept frames)."""
+        """Bytes of the tensors the mapper holds between steps (states, observed cells, kept frames, the last
+        map)."""
         self._check_started()
         tensors = [s for group in self._states for s in group] + [self._observed, self._world_shift]
+        if self._decoded is not None:
+            tensors += [self._decoded.logits, self._decoded.changed, self._decoded.reached]
         for frame in self._frames:
             kept = (
                 frame.features,
