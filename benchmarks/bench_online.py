@@ -85,17 +85,22 @@ def _latency(mapper, frames, steps) -> tuple[float, float]:
     return full, time.perf_counter() - start
 
 
-def time_torch(model, frames, map_side, latency_side, precision, warmup) -> tuple[float, float, float, str]:
-    """Frames per second of step on a map_side map, the two map() latencies of :func:`_latency` on a
-    latency_side map, and the precision the mapper ran in."""
-    mapper = OnlineMapper(model, precision=precision)
-    mapper.reset((map_side, map_side), _shift(map_side))
+def _step_rate(mapper, frames, warmup) -> float:
+    """Frames per second of ``mapper.step`` over ``frames`` after ``warmup`` untimed ones."""
     for frame in frames[:warmup]:
         mapper.step(*frame)
     start = time.perf_counter()
     for frame in frames[warmup:]:
         mapper.step(*frame)
-    fps = (len(frames) - warmup) / (time.perf_counter() - start)
+    return (len(frames) - warmup) / (time.perf_counter() - start)
+
+
+def time_torch(model, frames, map_side, latency_side, precision, warmup) -> tuple[float, float, float, str]:
+    """Frames per second of step on a map_side map, the two map() latencies of :func:`_latency` on a
+    latency_side map, and the precision the mapper ran in."""
+    mapper = OnlineMapper(model, precision=precision)
+    mapper.reset((map_side, map_side), _shift(map_side))
+    fps = _step_rate(mapper, frames, warmup)
     mapper.reset((latency_side, latency_side), _shift(latency_side))
     return fps, *_latency(mapper, frames, WINDOW), mapper.precision
 
@@ -108,12 +113,7 @@ def time_onnx(model, frames, map_side, latency_side, warmup, image) -> tuple[flo
         export_mapper(model, Path(folder) / "step", image, (map_side, map_side), "onnx")
         mapper = runtime(Path(folder) / "step")
         mapper.reset(_shift(map_side).numpy())
-        for frame in arrays[:warmup]:
-            mapper.step(*frame)
-        start = time.perf_counter()
-        for frame in arrays[warmup:]:
-            mapper.step(*frame)
-        fps = (len(frames) - warmup) / (time.perf_counter() - start)
+        fps = _step_rate(mapper, arrays, warmup)
         export_mapper(model, Path(folder) / "map", image, (latency_side, latency_side), "onnx")
         mapper = runtime(Path(folder) / "map")
         mapper.reset(_shift(latency_side).numpy())

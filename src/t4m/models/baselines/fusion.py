@@ -21,7 +21,7 @@ from collections.abc import Sequence
 import torch
 from torch import Tensor
 
-from t4m.geometry import check_camera, check_shape, project_to_map, top_down_winners, world_to_cells
+from t4m.geometry import MapProjector, check_shape, top_down_winners, world_to_cells
 
 __all__ = ["FUSIONS", "TopDownFusion", "check_fusion", "check_labels"]
 
@@ -71,10 +71,9 @@ class TopDownFusion:
         num_classes: int | None = None,
         camera: str = "pinhole",
     ) -> None:
-        self.map_size = (int(map_size[0]), int(map_size[1]))
-        self.camera = check_camera(camera)
-        self.resolution = float(resolution)
-        self.ceiling_margin = float(ceiling_margin)
+        self.projector = MapProjector(map_size, resolution, ceiling_margin, camera)
+        self.map_size = self.projector.map_size
+        self.resolution = self.projector.resolution
         self.num_classes = num_classes
         self._payload: Tensor | None = None
         self._height: Tensor | None = None
@@ -104,16 +103,7 @@ class TopDownFusion:
         check_shape(
             values, (batch, sizes["T"], "K", sizes["H"], sizes["W"]), "values", hint="per-pixel payload"
         )
-        projection = project_to_map(
-            depth,
-            intrinsics,
-            pose,
-            world_shift,
-            self.map_size,
-            self.resolution,
-            self.ceiling_margin,
-            self.camera,
-        )
+        projection = self.projector(depth, intrinsics, pose, world_shift)
         winners = top_down_winners(
             projection.points, projection.inlier, world_shift, self.map_size, self.resolution
         )
