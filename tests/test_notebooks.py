@@ -57,11 +57,13 @@ def _metric_tables(metrics: dict) -> list[dict]:
 
 def _check_differentiable(found: dict) -> None:
     """differentiable.ipynb: the hard soft projection is the max-height map, the refinement recovers the
-    10 cm / 5 degree perturbation, and the depth predicted from RGB has a finite error in metres."""
+    10 cm / 5 degree perturbation (on the boxes and on a procedural-world crop), and the depth predicted
+    from RGB has a finite error in metres."""
     assert found["hard"] is True
     pose = found["pose"]
     assert (pose["before_cm"], pose["before_deg"]) == pytest.approx((10, 5), rel=1e-3)
     assert pose["after_cm"] < 2 and pose["after_deg"] < 1, pose
+    assert pose["crop_after_cm"] < 2 and pose["crop_after_deg"] < 1, pose
     assert 0 < found["depth"]["depth_mae"] < 10 and math.isfinite(found["depth"]["depth_absrel"])
 
 

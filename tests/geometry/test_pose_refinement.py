@@ -1,5 +1,5 @@
-"""Pose refinement recovers a perturbed frame of a fixed box scene seen by three cameras, and reduces one of
-a procedural-world crop."""
+"""Pose refinement recovers a perturbed frame of a fixed box scene seen by three cameras, and one of a
+procedural-world crop."""
 
 from __future__ import annotations
 
@@ -122,12 +122,19 @@ def test_bad_arguments(scene: dict[str, torch.Tensor]) -> None:
         refine_poses(*args, height_scale=0.0)
     with pytest.raises(ValueError, match="steps must be"):
         refine_poses(*args, steps=0)
+    with pytest.raises(ValueError, match="plane_weight must be >= 0"):
+        refine_poses(*args, plane_weight=-1.0)
+    holes = scene["depth"].clone()
+    holes[1] = 0
+    with pytest.raises(ValueError, match="a frame to refine has no valid depth"):
+        refine_poses(scene["features"], holes, *args[2:])
 
 
-def test_reduces_a_perturbation_on_the_procedural_world(tiny_world: Path) -> None:
-    """Frame 1 of the first tiny-world validation crop, 10 cm and 5 degrees off, refined against the map of
-    the crop's other frames with the default rule: most of the error goes (the crop's low-resolution,
-    mostly floor-and-wall views leave a few centimetres)."""
+@pytest.mark.parametrize("plane_weight", [10.0, 0.0], ids=["depth+map", "map-only"])
+def test_recovers_a_perturbation_on_the_procedural_world(tiny_world: Path, plane_weight: float) -> None:
+    """Frame 1 of the first tiny-world validation crop, 10 cm and 5 degrees off, refined against the crop's
+    other frames with the defaults: within 2 cm and 1 degree. On the map term alone most of the error goes
+    but a few centimetres stay (a cell's mean height and label mix depend on the view)."""
     data = SyntheticWorldDataModule(tiny_world, map_size=(100, 100), resolution=0.05, **TINY_SPLITS)
     crop = data.dataset("val")[0]
     features = F.one_hot(crop["semantic"].long(), 13).permute(0, 3, 1, 2).double()
@@ -145,6 +152,19 @@ def test_reduces_a_perturbation_on_the_procedural_world(tiny_world: Path) -> Non
         (100, 100),
         frames=[1],
         rule=SoftRule(0.05, tau=1.0),
+        plane_weight=plane_weight,
     )
     translation, rotation = _errors(out.pose[1], truth[1])
-    assert translation < 0.05 and rotation < 2.0, (translation, rotation)
+    bound = (0.02, 1.0) if plane_weight else (0.05, 2.0)
+    assert translation < bound[0] and rotation < bound[1], (translation, rotation)
+
+
+def test_plane_term_vanishes_on_a_copy_of_a_reference(scene: dict[str, torch.Tensor]) -> None:
+    """A frame refined at the pose of an identical reference frame lies on its surfaces: the point-to-plane
+    term is 0, so the loss equals the map term's alone and the optimum does not move."""
+    index = [0, 0]
+    args = [scene["features"][index], scene["depth"][index], scene["intrinsics"], scene["pose"][index]]
+    target = reference_map(*(arg[:1] if arg.ndim > 2 else arg for arg in args), SHIFT, MAP, RULE)
+    both = refine_poses(*args, SHIFT, MAP, target, [1], RULE, steps=1)
+    map_only = refine_poses(*args, SHIFT, MAP, target, [1], RULE, steps=1, plane_weight=0.0)
+    assert both.losses == pytest.approx(map_only.losses, abs=1e-12)

@@ -8,6 +8,13 @@ over the cells both observe, summed over coarse-to-fine average poolings of both
 see a misalignment of several cells, the finest one resolves it below a cell). A top-down map of labels is
 blind to a vertical shift, so by default the maps also carry each cell's height (world y / height_scale),
 which the frame's projection computes from its corrected pose.
+
+A per-cell mean height or label mix depends on where a frame sees the cell from, so a single frame never
+matches the others' fused map exactly: the map term's optimum sits a few centimetres off the truth on
+scenes of large flat surfaces. Where the reference frames' depth is at hand, a second, view-independent
+term removes that bias: the point-to-plane distance of the frame's points to the surfaces the reference
+frames see (each point looked up in a reference image by projecting it there, as dense ICP does), under a
+robust Geman-McClure penalty so that occluded points and wrong look-ups weigh little.
 """
 
 from __future__ import annotations
@@ -17,6 +24,7 @@ from typing import NamedTuple
 
 import torch
 import torch.nn.functional as F
+from kornia.filters import spatial_gradient
 from kornia.geometry.liegroup import Se3
 
 from t4m.geometry.checks import check_dim_match, check_map_size, check_positive, check_shape
@@ -41,6 +49,20 @@ more local minima on scenes of large flat surfaces)."""
 
 REFINE_SCALES: tuple[int, ...] = (16, 8, 4, 2, 1)
 """Average-pooling sizes (cells) of the refinement loss's levels, coarse to fine."""
+
+PLANE_SCALE: float = 0.02
+"""Metres: the point-to-plane distance at which the Geman-McClure penalty reaches half its ceiling, at
+the end of the refinement."""
+
+PLANE_SCALE_START: float = 0.1
+"""Metres: the penalty's scale at the start, wide enough that a frame 10 cm / 5 degrees off still feels
+the surfaces it should lie on."""
+
+PLANE_GATE: float = 0.3
+"""Metres: a point farther than this from the reference point it is looked up at is no match."""
+
+PLANE_POINTS: int = 4096
+"""Points per refined frame in the point-to-plane term (every k-th pixel with depth)."""
 
 
 class PoseRefinement(NamedTuple):
@@ -172,6 +194,78 @@ def _pooled_loss(
     return loss
 
 
+class _Surfaces(NamedTuple):
+    """The reference frames' surfaces for the point-to-plane term (camera frames, metres)."""
+
+    world_to_camera: torch.Tensor  # (R, 4, 4)
+    intrinsics: torch.Tensor  # (R, 3, 3)
+    points: torch.Tensor  # (R, H * W, 3)
+    normals: torch.Tensor  # (R, H * W, 3) unit, 0 at depth edges and holes
+    size: tuple[int, int]  # (H, W)
+
+
+def _surfaces(depth: torch.Tensor, intrinsics: torch.Tensor, pose: torch.Tensor) -> _Surfaces:
+    """Points and normals of R reference frames (depth ``(R, H, W)``); a pixel's normal is the cross
+    product of its point's image gradients, zeroed where a 3 x 3 neighbourhood has a hole or its depth spans
+    more than a tenth of the pixel's (an occlusion edge, where the gradient spans two surfaces)."""
+    frames, height, width = depth.shape
+    points = depth_to_camera_points(depth[:, None], intrinsics)[:, 0]  # (R, H, W, 3)
+    gradient = spatial_gradient(points.permute(0, 3, 1, 2), mode="diff")  # (R, 3, 2, H, W)
+    normals = torch.linalg.cross(gradient[:, :, 0], gradient[:, :, 1], dim=1)
+    normals = F.normalize(normals, dim=1).permute(0, 2, 3, 1)
+    near = -F.max_pool2d(-depth[:, None], 3, 1, 1)[:, 0]  # 0 next to a hole
+    far = F.max_pool2d(depth[:, None], 3, 1, 1)[:, 0]
+    smooth = (near > 0) & (far - near < 0.1 * depth)
+    intrinsics = intrinsics.expand(frames, 3, 3)
+    return _Surfaces(
+        world_to_camera=torch.linalg.inv(pose),
+        intrinsics=intrinsics,
+        points=points.reshape(frames, -1, 3),
+        normals=(normals * smooth[..., None]).reshape(frames, -1, 3),
+        size=(height, width),
+    )
+
+
+def _samples(depth: torch.Tensor, intrinsics: torch.Tensor, count: int) -> torch.Tensor:
+    """``(N, n, 3)`` camera-frame points of at most ``count`` valid pixels per frame (depth ``(N, H, W)``),
+    every k-th in raster order; a frame with fewer repeats its last (a repeat weighs like any point)."""
+    points = depth_to_camera_points(depth[:, None], intrinsics)[:, 0].flatten(1, 2)  # (N, H * W, 3)
+    rows = []
+    for frame_points, valid in zip(points, depth.flatten(1) > 0, strict=True):
+        index = valid.nonzero()[:, 0]
+        if index.numel() == 0:
+            raise ValueError("a frame to refine has no valid depth; give it depth or leave it out of frames")
+        stride = -(-index.numel() // count)
+        index = index[::stride]
+        rows.append(frame_points[F.pad(index, (0, count - index.numel()), value=int(index[-1]))])
+    return torch.stack(rows)
+
+
+def _plane_loss(points: torch.Tensor, surfaces: _Surfaces, scale: float, gate: float) -> torch.Tensor:
+    """Mean Geman-McClure penalty ``r^2 / (r^2 + scale^2)`` of the point-to-plane distances ``r`` (metres)
+    of world points ``(N, n, 3)`` to the reference surfaces, each point matched in every reference image it
+    projects into to the pixel it lands on (no gradient through the match, as in ICP); matches farther than
+    ``gate`` metres, or at a pixel without a normal, are dropped."""
+    rotation, translation = surfaces.world_to_camera[:, :3, :3], surfaces.world_to_camera[:, :3, 3]
+    camera = torch.einsum("rij,tnj->trni", rotation, points) + translation[None, :, None]  # (N, R, n, 3)
+    pixels = torch.einsum("rij,trnj->trni", surfaces.intrinsics, camera)
+    depth = pixels[..., 2]
+    front = depth > 1e-3
+    uv = (pixels[..., :2] / torch.where(front, depth, 1)[..., None]).detach().floor()
+    height, width = surfaces.size
+    inside = front & (uv[..., 0] >= 0) & (uv[..., 0] < width) & (uv[..., 1] >= 0) & (uv[..., 1] < height)
+    flat = torch.where(inside, uv[..., 1] * width + uv[..., 0], 0).long()  # (N, R, n)
+    lookup = flat.permute(1, 0, 2).reshape(flat.shape[1], -1, 1).expand(-1, -1, 3)  # (R, N * n, 3)
+    shape = (flat.shape[1], flat.shape[0], flat.shape[2], 3)
+    match = torch.gather(surfaces.points, 1, lookup).reshape(shape).transpose(0, 1)
+    normal = torch.gather(surfaces.normals, 1, lookup).reshape(shape).transpose(0, 1)
+    offset = camera - match
+    keep = inside & (normal.abs().sum(dim=-1) > 0) & (offset.detach().norm(dim=-1) < gate)
+    squared = ((offset * normal).sum(dim=-1)) ** 2
+    penalty = squared / (squared + scale**2)
+    return (penalty * keep).sum() / keep.sum().clamp_min(1)
+
+
 def refine_poses(
     features: torch.Tensor,
     depth: torch.Tensor,
@@ -186,6 +280,7 @@ def refine_poses(
     scales: Sequence[int] = REFINE_SCALES,
     steps: int = 150,
     lr: float = 0.01,
+    plane_weight: float = 10.0,
 ) -> PoseRefinement:
     """Correct the poses of some frames of a sequence so that their soft projections agree with a map.
 
@@ -206,6 +301,10 @@ def refine_poses(
         scales: average-pooling sizes (cells) of the loss's levels.
         steps: Adam steps, the learning rate annealed to 0 over them (cosine).
         lr: Adam's learning rate (metres and radians per step at most, roughly).
+        plane_weight: weight of the point-to-plane term against the frames not refined (their depth at
+            their given poses; none when every frame is refined), beside the map term's weight of 1. The
+            map term alone stops a few centimetres off on scenes of large flat surfaces; 0 refines on the
+            map term alone.
 
     Returns:
         :class:`PoseRefinement`.
@@ -215,6 +314,8 @@ def refine_poses(
     if isinstance(steps, bool) or not isinstance(steps, int) or steps < 1:
         raise ValueError(f"steps must be a positive int (optimiser steps), got {steps!r}")
     lr = check_positive(lr, "lr")
+    if not plane_weight >= 0:
+        raise ValueError(f"plane_weight must be >= 0 (0 = map term only), got {plane_weight!r}")
     count = features.shape[0]
     if frames is None:
         chosen = list(range(count)) if target is not None else list(range(1, count))
@@ -224,8 +325,8 @@ def refine_poses(
         raise ValueError(
             f"frames must be distinct indices in [0, {count}) of the frames to refine, got {chosen}"
         )
+    others = [t for t in range(count) if t not in chosen]
     if target is None:
-        others = [t for t in range(count) if t not in chosen]
         if not others:
             raise ValueError("without a target map, at least one frame must stay fixed as the reference")
         with torch.no_grad():
@@ -244,14 +345,25 @@ def refine_poses(
     optimiser = torch.optim.Adam([xi], lr=lr)
     schedule = torch.optim.lr_scheduler.CosineAnnealingLR(optimiser, steps)
     chosen_intrinsics = _intrinsics_of(intrinsics, chosen)
+    surfaces = None
+    if plane_weight > 0 and others:
+        with torch.no_grad():
+            surfaces = _surfaces(
+                depth[others].to(dtype), _intrinsics_of(intrinsics, others).to(dtype), pose[others].to(dtype)
+            )
+            samples = _samples(depth[chosen].to(dtype), chosen_intrinsics.to(dtype), PLANE_POINTS)
+            samples = torch.cat([samples, torch.ones_like(samples[..., :1])], dim=-1)  # homogeneous
     losses = []
-    for _ in range(steps):
+    for step in range(steps):
         optimiser.zero_grad()
         corrected = initial @ Se3.exp(xi).matrix() @ back
         maps, mass = _project(
             features[chosen], depth[chosen], chosen_intrinsics, corrected, world_shift[None], options
         )
         loss = _pooled_loss(maps, mass, target_map.to(maps.dtype), target_mask.to(maps.dtype), scales)
+        if surfaces is not None:
+            world = torch.einsum("tij,tnj->tni", corrected[:, :3], samples)
+            loss = loss + plane_weight * _plane_loss(world, surfaces, _plane_scale(step, steps), PLANE_GATE)
         losses.append(float(loss.detach()))
         loss.backward()
         optimiser.step()
@@ -263,6 +375,13 @@ def refine_poses(
         relative = torch.linalg.inv(pose[chosen].detach().to(dtype)) @ refined[chosen]
         correction[chosen] = Se3.from_matrix(relative).log()
     return PoseRefinement(pose=refined, correction=correction, losses=losses)
+
+
+def _plane_scale(step: int, steps: int) -> float:
+    """The point-to-plane penalty's scale at ``step``: PLANE_SCALE_START shrinking geometrically to
+    PLANE_SCALE over the first half of the steps, a wide basin first and a sharp optimum last."""
+    progress = min(1.0, 2 * step / steps)
+    return PLANE_SCALE_START * (PLANE_SCALE / PLANE_SCALE_START) ** progress
 
 
 def _pivots(depth: torch.Tensor, intrinsics: torch.Tensor) -> torch.Tensor:
