@@ -4,9 +4,9 @@
   egocentric features (1, C, h, w).
 - ``step``: one frame's features, depth, pose, intrinsics and the map's world shift, and the forward
   directions' map states -> their new states and the (1, Hm, Wm) cells the frame observes. The max-height
-  projection and the memory update of :class:`~t4m.online.OnlineMapper`, dense over the map: every cell runs
-  the update rule, and the cells the frame does not observe keep their state (the masked recurrence's
-  result, with the sizes fixed for the graph).
+  projection and the memory update of :class:`~t4m.online.OnlineMapper`: the observed cells are gathered
+  (ONNX NonZero, Gather), only they run the update rule, and their new states are scattered back (ScatterND);
+  the other cells keep theirs (the masked recurrence).
 - ``step_backward`` (bidirectional memories only): the same for the backward directions, which the mapper
   runs over its window of kept features, last frame first, from zero states.
 - ``decoder``: every direction's states -> the memory's head and the map decoder -> logits
@@ -70,7 +70,7 @@ class EncoderGraph(nn.Module):
 
 
 class StepGraph(nn.Module):
-    """One frame's max-height projection and memory update, dense over a fixed map.
+    """One frame's max-height projection and the memory update of the cells it observes, on a fixed map.
 
     Args:
         model: the Trans4Map (a max-height projector and a memory of masked recurrences).
@@ -113,9 +113,10 @@ class StepGraph(nn.Module):
             projector.camera,
         ).indices[0, 0]  # (Hm * Wm,)
         seen = winners >= 0
+        index = torch.nonzero(seen).squeeze(1)  # (N,) the observed cells: only they run the update rule
         # grid_sample reads what sample_pixels reads (bilinear, align_corners=True); the graph uses it
         # because ONNX has no weighted embedding_bag
-        grid = pixel_to_grid(winners.clamp_min(0), self.image_size, features.dtype)
+        grid = pixel_to_grid(winners[index], self.image_size, features.dtype)
         x = F.grid_sample(features, grid[None, None], mode="bilinear", align_corners=True)[0, :, 0].T
         new: list[Tensor] = []
         remaining = list(states)
@@ -124,8 +125,8 @@ class StepGraph(nn.Module):
                 continue
             count = direction.rule.num_states
             old, remaining = remaining[:count], remaining[count:]
-            updated = direction.rule.step(x, old)
-            new += [torch.where(seen[:, None], u, h) for u, h in zip(updated, old, strict=True)]
+            updated = direction.rule.step(x, [h[index] for h in old])
+            new += [h.index_put((index,), u) for u, h in zip(updated, old, strict=True)]
         return (*new, seen.view(1, *self.map_size))
 
 
