@@ -6,14 +6,16 @@ For each backbone (MiT-B0, MiT-B2 by default, random weights), memory (``bam``, 
 ``onnx``: the graphs of :func:`t4m.online.export.export_mapper` run by ``examples/run_exported_mapper.py``'s
 ONNX Runtime mapper), ``--frames`` steps of 480 x 640 frames (depth ray-cast in a box room along a walk,
 random RGB) are timed into a 500 x 500 map of 2 cm cells after ``--warmup`` untimed ones. Then ``map()``
-(the backward direction over a full window of 20 frames, the memory's head, the decoder) is timed on a
-250 x 250 map: the first call (the whole map decoded) and the call after one more frame (the torch mapper
-decodes only what changed; the ONNX runtime decodes the whole map again). On a CPU without native bf16
+(the backward direction over a full window of 20 frames, or of each ``--windows``, the memory's head, the
+decoder) is timed on a 250 x 250 map after that many frames: the first call (the whole map decoded) and
+the call after one more frame (the torch mapper decodes only what changed; the ONNX runtime decodes the
+whole map again). On a CPU without native bf16
 products the torch mapper runs ``bf16`` in fp32 (``ran_in``).
 
     python benchmarks/bench_online.py                         # as above
     python benchmarks/bench_online.py --quick                 # MiT-B0, 240 x 320 into 250 x 250, 3 frames
     python benchmarks/bench_online.py --runtimes torch --precisions bf16 --backbones mit_b0
+    python benchmarks/bench_online.py --memories bam --windows 20 8 4 2   # map() against the window
 
 Prints a table and, last, one JSON line: per ``backbone/memory/precision/runtime`` the frames per second
 of step and the seconds of the two map() calls.
@@ -95,17 +97,21 @@ def _step_rate(mapper, frames, warmup) -> float:
     return (len(frames) - warmup) / (time.perf_counter() - start)
 
 
-def time_torch(model, frames, map_side, latency_side, precision, warmup) -> tuple[float, float, float, str]:
-    """Frames per second of step on a map_side map, the two map() latencies of :func:`_latency` on a
-    latency_side map, and the precision the mapper ran in."""
+def time_torch(model, frames, map_side, latency_side, precision, warmup, windows) -> tuple:
+    """Frames per second of step on a map_side map, the precision the mapper ran in, and per window the
+    two map() latencies of :func:`_latency` on a latency_side map after that many frames."""
     mapper = OnlineMapper(model, precision=precision)
     mapper.reset((map_side, map_side), _shift(map_side))
     fps = _step_rate(mapper, frames, warmup)
-    mapper.reset((latency_side, latency_side), _shift(latency_side))
-    return fps, *_latency(mapper, frames, WINDOW), mapper.precision
+    latencies = {}
+    for window in windows:
+        mapper = OnlineMapper(model, window=window, precision=precision)
+        mapper.reset((latency_side, latency_side), _shift(latency_side))
+        latencies[window] = _latency(mapper, frames, window)
+    return fps, mapper.precision, latencies
 
 
-def time_onnx(model, frames, map_side, latency_side, warmup, image) -> tuple[float, float, float, str]:
+def time_onnx(model, frames, map_side, latency_side, warmup, image, windows) -> tuple:
     """As :func:`time_torch`, for the exported graphs in ONNX Runtime."""
     runtime = _exported_mapper_class()
     arrays = [tuple(x.numpy() for x in frame) for frame in frames]
@@ -114,10 +120,13 @@ def time_onnx(model, frames, map_side, latency_side, warmup, image) -> tuple[flo
         mapper = runtime(Path(folder) / "step")
         mapper.reset(_shift(map_side).numpy())
         fps = _step_rate(mapper, arrays, warmup)
-        export_mapper(model, Path(folder) / "map", image, (latency_side, latency_side), "onnx")
-        mapper = runtime(Path(folder) / "map")
-        mapper.reset(_shift(latency_side).numpy())
-        return fps, *_latency(mapper, arrays, WINDOW), "fp32"
+        latencies = {}
+        for window in windows:
+            export_mapper(model, Path(folder) / "map", image, (latency_side, latency_side), "onnx", window)
+            mapper = runtime(Path(folder) / "map")
+            mapper.reset(_shift(latency_side).numpy())
+            latencies[window] = _latency(mapper, arrays, window)
+        return fps, "fp32", latencies
 
 
 def main() -> None:
@@ -140,6 +149,14 @@ def main() -> None:
     parser.add_argument("--map", type=int, default=None, help="cells of the step's square map (500)")
     parser.add_argument("--latency-map", type=int, default=None, help="cells of map()'s square map (250)")
     parser.add_argument("--warmup", type=int, default=2, help="untimed steps before them")
+    parser.add_argument(
+        "--windows",
+        type=int,
+        nargs="+",
+        default=[WINDOW],
+        help=f"frames a bidirectional memory's map() reads back (default {WINDOW}); map() is timed after "
+        "that many frames, for each window given",
+    )
     add_record_options(parser)
     args = parser.parse_args()
     image, map_side, latency_side = ((240, 320), 250, 250) if args.quick else ((480, 640), 500, 250)
@@ -166,25 +183,32 @@ def main() -> None:
                 if runtime == "onnx" and precision != "fp32":
                     continue  # the exported graphs are float32: ONNX Runtime's CPU kernels have no bf16 GEMM
                 key = f"{backbone}/{memory}/{precision}/{runtime}"
+                windows = args.windows if OnlineMapper(model).bidirectional else [WINDOW]
                 if runtime == "torch":
-                    measured = time_torch(model, frames, map_side, latency_side, precision, args.warmup)
+                    fps, ran_in, latencies = time_torch(
+                        model, frames, map_side, latency_side, precision, args.warmup, windows
+                    )
                 else:
-                    measured = time_onnx(model, frames, map_side, latency_side, args.warmup, image)
-                fps, full, after_step, ran_in = measured
-                results[key] = {
-                    "step_fps": round(fps, 3),
-                    "map_seconds": round(full, 3),
-                    "map_after_step_seconds": round(after_step, 3),
-                    "ran_in": ran_in,
-                }
-                print(f"{key:<32}{ran_in:>7}{fps:>14.2f}{full:>9.3f}{after_step:>13.3f}")
+                    fps, ran_in, latencies = time_onnx(
+                        model, frames, map_side, latency_side, args.warmup, image, windows
+                    )
+                for window, (full, after_step) in latencies.items():
+                    row = key if window == windows[0] else f"{key}/window={window}"
+                    results[row] = {
+                        "step_fps": round(fps, 3),
+                        "map_seconds": round(full, 3),
+                        "map_after_step_seconds": round(after_step, 3),
+                        "ran_in": ran_in,
+                        "window": window,
+                    }
+                    print(f"{row:<32}{ran_in:>7}{fps:>14.2f}{full:>9.3f}{after_step:>13.3f}")
     emit(
         "bench_online",
         {
             "image": list(image),
             "map": map_side,
             "map_latency_cells": latency_side,
-            "window": WINDOW,
+            "windows": args.windows,
             "frames": timed,
             "threads": torch.get_num_threads(),
             "results": results,

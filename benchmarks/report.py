@@ -77,8 +77,7 @@ SECTIONS = {
         "(range depth, the encoder wrapping around the seam) against four 32 x 64 pinhole frames of 90 "
         "degrees per waypoint, the same pixels. Acc and mIoU in %; each row is scored on the cells its own "
         "frames observe (the panorama's reach farther), one seed each.",
-        "t4m-train -m experiment=pano_vs_narrow\n"
-        "t4m-tables logs/pano_vs_narrow/multiruns/<date>",
+        "t4m-train -m experiment=pano_vs_narrow\nt4m-tables logs/pano_vs_narrow/multiruns/<date>",
     ),
     "bench_train_step": Section(
         "One training step: `bench_train_step.py`",
@@ -129,13 +128,15 @@ SECTIONS = {
         "Frames per second of `OnlineMapper.step` (one 480 x 640 frame encoded, projected by max height and "
         "accumulated into a 500 x 500 map of 2 cm cells) and the seconds of `map()` on a 250 x 250 map after "
         "20 frames: the first call, which decodes the whole map and, for `bam`, runs the backward "
-        "direction over the 20-frame window, and the call after one more frame, where the torch mapper "
+        "direction over the 20-frame window (`/window=N` rows: over N frames, after N), and the call after "
+        "one more frame, where the torch mapper "
         "decodes only what changed (the ONNX Runtime example decodes all of it again). Random weights; "
         "`ran_in` says whether bf16 ran as bf16 (a CPU without native bf16 products maps in fp32). `onnx` "
         "is `examples/run_exported_mapper.py` on the graphs of `t4m-export` (the export extra).",
         "python benchmarks/bench_online.py                                     # as recorded here\n"
         "python benchmarks/bench_online.py --quick                             # 240 x 320 into 250 x 250\n"
-        "python benchmarks/bench_online.py --memories gru --runtimes torch --precisions bf16",
+        "python benchmarks/bench_online.py --memories gru --runtimes torch --precisions bf16\n"
+        "python benchmarks/bench_online.py --memories bam --precisions fp32 --windows 20 8 4 2 1",
     ),
     "bench_decoder": Section(
         "The map decoder: `bench_decoder.py`",

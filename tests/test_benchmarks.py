@@ -96,6 +96,20 @@ def test_bench_online_times_step_and_map_in_torch_and_onnx_runtime(tmp_path: Pat
     assert result["image"] == [32, 48] and result["map"] == 20 and result["map_latency_cells"] == 20
 
 
+def test_bench_online_times_a_bidirectional_map_per_window(tmp_path: Path) -> None:
+    args = ["--backbones", "mit_b0", "--memories", "bam", "gru", "--image", "32", "48", "--map", "20"]
+    args += ["--latency-map", "20", "--frames", "1", "--warmup", "0", "--precisions", "fp32"]
+    args += ["--runtimes", "torch", "--windows", "3", "1"]
+    result = run_benchmark("bench_online.py", args, tmp_path)
+    assert set(result["results"]) == {
+        "mit_b0/bam/fp32/torch",
+        "mit_b0/bam/fp32/torch/window=1",
+        "mit_b0/gru/fp32/torch",  # a causal memory reads no window
+    }
+    assert [result["results"][k]["window"] for k in sorted(result["results"])] == [3, 1, 20]
+    assert result["windows"] == [3, 1]
+
+
 def test_bench_decoder_against_the_direct_convolution(tmp_path: Path) -> None:
     args = ["--map", "12", "--channels", "16", "--repeats", "1", "--warmup", "1", "--bf16"]
     result = run_benchmark("bench_decoder.py", args, tmp_path)
