@@ -65,17 +65,20 @@ class ExportedMapper:
         *new, seen = self.sessions[graph].run(spec["outputs"], feeds)
         return dict(zip(names, new, strict=True)), seen
 
-    def step(self, rgb: np.ndarray, depth: np.ndarray, pose: np.ndarray, intrinsics: np.ndarray) -> None:
-        """Add one frame: rgb (3, H, W) uint8, depth (H, W) metres, pose (4, 4) OpenCV camera-to-world,
-        intrinsics (3, 3) pixels."""
+    def step(
+        self, rgb: np.ndarray, depth: np.ndarray | None, pose: np.ndarray, intrinsics: np.ndarray
+    ) -> None:
+        """Add one frame: rgb (3, H, W) uint8, depth (H, W) metres (None, or ignored, where the model
+        predicts its depth: ``mapper.json``'s ``depth`` is ``predicted``), pose (4, 4) OpenCV
+        camera-to-world, intrinsics (3, 3) pixels."""
         encoder = self.manifest["graphs"]["encoder"]
-        inputs = {"rgb": rgb[None], "depth": depth[None].astype(np.float32)}
-        (features,) = self.sessions["encoder"].run(None, {n: inputs[n] for n in encoder["inputs"]})
-        geometry = (
-            depth[None].astype(np.float32),
-            pose[None].astype(np.float32),
-            intrinsics.astype(np.float32),
-        )
+        inputs = {"rgb": rgb[None]}
+        if "depth" in encoder["inputs"]:
+            inputs["depth"] = depth[None].astype(np.float32)
+        outputs = self.sessions["encoder"].run(None, inputs)
+        features = outputs[0]
+        depth = outputs[1] if "depth" in encoder["outputs"] else depth[None].astype(np.float32)
+        geometry = (depth, pose[None].astype(np.float32), intrinsics.astype(np.float32))
         new, seen = self._step("step", features, geometry, self.states)
         self.states.update(new)
         self.observed |= seen

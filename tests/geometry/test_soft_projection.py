@@ -16,6 +16,7 @@ from t4m.geometry import (
     habitat_to_camera_to_world,
     intrinsics_from_fov,
     project_to_map,
+    soft_cells,
     soft_project_to_map,
     soft_splat,
     splat_features,
@@ -94,6 +95,21 @@ def test_weights_normalised_and_bounded() -> None:
     torch.testing.assert_close(ones, torch.ones_like(ones))  # a normalised weighted sum
     assert bool((splat.mass[splat.observed] > SOFT_THRESHOLD).all()) and bool((splat.mass <= 1 + 1e-6).all())
     assert bool((splat.mass[~splat.observed] <= SOFT_THRESHOLD).all())
+
+
+@pytest.mark.parametrize("pixels", ["features", "image"])
+def test_dense_cells_are_the_splat_s_cell_features(pixels: str) -> None:
+    """soft_cells (index_add over the whole map, for fixed-size graphs) equals splat_features of soft_splat
+    on its observed cells, and is 0 elsewhere."""
+    depth, intrinsics, pose, shift = _scene(seed=4, dtype=torch.float64)
+    rule = SoftRule(RES, tau=0.05, pixels=pixels)
+    features = torch.randn(2, 6, 12, 16, dtype=torch.float64)
+    cells, observed = soft_cells(features, depth[:, 0], intrinsics, pose[:, 0], shift, MAP, rule)
+    splat = soft_splat(depth[:, 0], intrinsics, pose[:, 0], shift, MAP, rule, rule.grid((12, 16)))
+    assert cells.shape == (2, MAP[0] * MAP[1], 6) and torch.equal(observed, splat.observed.flatten(1))
+    expected = splat_features(features, splat)
+    torch.testing.assert_close(cells.flatten(0, 1)[splat.rows], expected, rtol=0, atol=1e-12)
+    assert not cells[~observed].any()
 
 
 def test_bilinear_masses_of_one_point() -> None:

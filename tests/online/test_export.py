@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import importlib.util
 import json
+import math
 from pathlib import Path
 
 import h5py
@@ -34,21 +35,40 @@ def _example():
     return module
 
 
-@pytest.mark.parametrize(("memory", "camera"), [("gru", "pinhole"), ("bam", "pinhole"), ("gru", "equirect")])
-def test_onnx_runtime_equals_the_online_mapper(memory: str, camera: str, tmp_path: Path) -> None:
+VARIANTS = {
+    "gru": {"memory": "gru"},
+    "bam": {"memory": "bam"},
+    "gru-equirect": {"memory": "gru", "camera": "equirect"},
+    "bam-soft-predicted-depth": {"memory": "bam", "projector": "soft", "depth_head": "conv"},
+}
+"""Exported models: memory, camera (equirect: the frames' depth is range), projection and depth source."""
+
+
+@pytest.mark.parametrize("variant", VARIANTS)
+def test_onnx_runtime_equals_the_online_mapper(variant: str, tmp_path: Path) -> None:
+    options = dict(VARIANTS[variant])
+    camera = options.pop("camera", "pinhole")
     torch.manual_seed(0)
-    model = build_trans4map("mit_b0", memory, map_size=MAP, resolution=RESOLUTION).eval()
-    model.projector = MapProjector(MAP, RESOLUTION, camera=camera)  # equirect: the frames' depth is range
+    model = build_trans4map("mit_b0", map_size=MAP, resolution=RESOLUTION, **options).eval()
+    if camera != "pinhole":
+        model.projector = MapProjector(MAP, RESOLUTION, camera=camera)
+    predicted = model.depth_head is not None
+    if predicted:  # random weights about a depth of 1.5 m, where the map lies (make_frames' 1-2 m)
+        torch.nn.init.constant_(model.depth_head.net[-1].bias, math.log(1.5 / 8.5))
     export_mapper(model, tmp_path, IMAGE, MAP, "onnx", window=STEPS)
+    assert json.loads((tmp_path / "mapper.json").read_text())["depth"] == (
+        "predicted" if predicted else "sensor"
+    )
     frames = make_frames(1, STEPS, seed=6)
     mapper = OnlineMapper(model, window=STEPS)
     mapper.reset(MAP, frames["world_shift"])
     exported = _example().ExportedMapper(tmp_path)
     exported.reset(frames["world_shift"][0].numpy())
     for t in range(STEPS):
-        args = (frames["rgb"][0, t], frames["depth"][0, t], frames["pose"][0, t], frames["intrinsics"])
+        depth = None if predicted else frames["depth"][0, t]
+        args = (frames["rgb"][0, t], depth, frames["pose"][0, t], frames["intrinsics"])
         mapper.step(*args)
-        exported.step(*(a.numpy() for a in args))
+        exported.step(*(None if a is None else a.numpy() for a in args))
     logits, observed = exported.map()
     expected = mapper.map()
     torch.testing.assert_close(torch.from_numpy(logits), expected.logits, rtol=1e-4, atol=1e-4)
@@ -77,12 +97,6 @@ def test_t4m_export_writes_the_graphs_of_a_checkpoint(tmp_path: Path) -> None:
     model = __import__("t4m").load_model(ckpt)
     with torch.no_grad():
         torch.testing.assert_close(encoder(rgb), model.encode(rgb[:, None])[:, 0], rtol=1e-5, atol=1e-5)
-
-
-def test_soft_models_are_refused(tmp_path: Path) -> None:
-    model = build_trans4map("mit_b0", "gru", map_size=MAP, resolution=RESOLUTION, projector="soft")
-    with pytest.raises(ValueError, match="max-height projection of given depth"):
-        export_mapper(model, tmp_path, IMAGE, MAP)
 
 
 def test_the_example_maps_a_recorded_crop_without_t4m(tiny_world: Path, tmp_path: Path) -> None:

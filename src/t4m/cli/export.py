@@ -18,7 +18,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="t4m-export",
         description="Export a t4m-train checkpoint as the graphs of an online mapper: encoder, step "
-        "(max-height projection + memory update of one frame) and decoder, with a mapper.json; "
+        "(projection + memory update of one frame) and decoder, with a mapper.json; "
         "examples/run_exported_mapper.py runs them with ONNX Runtime.",
     )
     parser.add_argument("ckpt", type=Path, help="t4m checkpoint (.ckpt of t4m-train or t4m-convert)")

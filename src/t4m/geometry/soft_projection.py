@@ -64,6 +64,7 @@ __all__ = [
     "SoftRule",
     "SoftSplat",
     "cells_to_dense",
+    "soft_cells",
     "soft_project_to_map",
     "soft_splat",
     "soft_splat_sequences",
@@ -256,31 +257,32 @@ def _soft_weights(
     return bilinear * softmax, total
 
 
-def soft_splat(
+class _Weighted(NamedTuple):
+    """The soft projection's weights of N frames before they are grouped by cell (``S = N * Hm * Wm``
+    slots, the last of ``S + 1`` collecting the dropped pairs): pair keys ``(E,)`` long, unnormalised
+    weights ``(E,)``, per-slot weight sums ``(S + 1,)``, masses ``(N, Hm, Wm)``, observed ``(S,)`` bool, the
+    frames' world points ``(N, h, w, 3)``, pairs per pixel and the grid ``(h, w)``."""
+
+    keys: torch.Tensor
+    unnormalised: torch.Tensor
+    reached: torch.Tensor
+    mass: torch.Tensor
+    observed: torch.Tensor
+    points: torch.Tensor
+    corners: int
+    grid: tuple[int, int]
+
+
+def _weigh(
     depth: torch.Tensor,
     intrinsics: torch.Tensor,
     pose: torch.Tensor,
     world_shift: torch.Tensor,
     map_size: Sequence[int],
-    rule: SoftRule = SOFT_RULE,
-    grid: Sequence[int] | None = None,
-) -> SoftSplat:
-    """The soft projection's geometry for N frames (a flat batch, e.g. one step of B sequences).
-
-    Args:
-        depth: ``(N, H, W)`` metres, finite, >= 0 (0 = no depth): z-depth, or the range along the ray for
-            ``rule.camera == "equirect"``.
-        intrinsics: ``(3, 3)`` or ``(N, 3, 3)`` pinhole matrices in pixels of the ``H x W`` image.
-        pose: ``(N, 4, 4)`` OpenCV camera-to-world matrices (metres).
-        world_shift: ``(N, 3)`` metres, world ``[x, y, z]`` of each frame's map cell (0, 0).
-        map_size: ``(Hm, Wm)`` cells.
-        rule: resolution, ceiling margin, temperature, weights and threshold (:class:`SoftRule`; its
-            ``pixels`` is ``grid``'s business here).
-        grid: ``(h, w)`` pixel grid to sample (the features' size), or None for every image pixel.
-
-    Returns:
-        :class:`SoftSplat`; differentiable w.r.t. depth, intrinsics and pose through ``weights`` and ``mass``.
-    """
+    rule: SoftRule,
+    grid: Sequence[int] | None,
+) -> _Weighted:
+    """Check the arguments of :func:`soft_splat` and find its weights (:class:`_Weighted`)."""
     sizes = check_shape(depth, ("N", "H", "W"), "depth", hint="z-depth in metres, one map per frame")
     check_depth(depth)
     check_shape(pose, ("N", 4, 4), "pose", hint="one camera-to-world 4x4 matrix per frame")
@@ -312,24 +314,95 @@ def soft_splat(
     reached = reached.index_add(0, keys, unnormalised)
     mass = torch.where(total > 0, reached / torch.where(total > 0, total, 1), 0)[:slots]
     observed = mass.detach() > rule.threshold
+    mass = mass.reshape(frames, *map_size)
+    return _Weighted(keys, unnormalised, reached, mass, observed, points[:, 0], corners, grid)
 
+
+def soft_splat(
+    depth: torch.Tensor,
+    intrinsics: torch.Tensor,
+    pose: torch.Tensor,
+    world_shift: torch.Tensor,
+    map_size: Sequence[int],
+    rule: SoftRule = SOFT_RULE,
+    grid: Sequence[int] | None = None,
+) -> SoftSplat:
+    """The soft projection's geometry for N frames (a flat batch, e.g. one step of B sequences).
+
+    Args:
+        depth: ``(N, H, W)`` metres, finite, >= 0 (0 = no depth): z-depth, or the range along the ray for
+            ``rule.camera == "equirect"``.
+        intrinsics: ``(3, 3)`` or ``(N, 3, 3)`` pinhole matrices in pixels of the ``H x W`` image.
+        pose: ``(N, 4, 4)`` OpenCV camera-to-world matrices (metres).
+        world_shift: ``(N, 3)`` metres, world ``[x, y, z]`` of each frame's map cell (0, 0).
+        map_size: ``(Hm, Wm)`` cells.
+        rule: resolution, ceiling margin, temperature, weights and threshold (:class:`SoftRule`; its
+            ``pixels`` is ``grid``'s business here).
+        grid: ``(h, w)`` pixel grid to sample (the features' size), or None for every image pixel.
+
+    Returns:
+        :class:`SoftSplat`; differentiable w.r.t. depth, intrinsics and pose through ``weights`` and ``mass``.
+    """
+    weighted = _weigh(depth, intrinsics, pose, world_shift, map_size, rule, grid)
+    keys, observed, corners = weighted.keys, weighted.observed, weighted.corners
+    slots, shape = observed.numel(), (depth.shape[0], *weighted.mass.shape[1:])
     # the observed cells' entries, grouped by cell (entries of one cell contiguous, cells ascending)
     entry = torch.nonzero(observed[keys.clamp_max(slots - 1)] & (keys < slots)).squeeze(1)
     order = torch.sort(keys[entry], stable=True)
     entry, entry_keys = entry[order.indices], order.values
     rows = torch.nonzero(observed).squeeze(1)
     offsets = torch.searchsorted(entry_keys, rows)
-    normalised = unnormalised[entry] / reached[entry_keys]
+    normalised = weighted.unnormalised[entry] / weighted.reached[entry_keys]
     return SoftSplat(
         rows=rows,
         offsets=offsets,
         pixels=torch.div(entry, corners, rounding_mode="floor"),
         weights=normalised,
-        mass=mass.reshape(frames, *map_size),
-        observed=observed.reshape(frames, *map_size),
-        points=points[:, 0],
-        grid=grid,
+        mass=weighted.mass,
+        observed=observed.reshape(shape),
+        points=weighted.points,
+        grid=weighted.grid,
     )
+
+
+def soft_cells(
+    features: torch.Tensor,
+    depth: torch.Tensor,
+    intrinsics: torch.Tensor,
+    pose: torch.Tensor,
+    world_shift: torch.Tensor,
+    map_size: Sequence[int],
+    rule: SoftRule = SOFT_RULE,
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """The soft projection's cell features on the whole map, for graphs of fixed sizes (the exported
+    mapper): what :func:`splat_features` of :func:`soft_splat` gives the observed cells, summed over the
+    (pixel, cell) pairs by ``index_add`` instead of grouped per cell by a sort.
+
+    Args:
+        features: ``(N, C, h, w)`` egocentric features; splatted on their grid for ``rule.pixels ==
+            "features"``, else bilinearly upsampled (``align_corners=True``) to every image pixel.
+        depth, intrinsics, pose, world_shift, map_size, rule: as :func:`soft_splat`.
+
+    Returns:
+        ``(N, Hm * Wm, C)`` cell features (0 where not observed) and ``(N, Hm * Wm)`` bool observed.
+    """
+    channels = _check_features(features, ("N", "C", "h", "w"), (depth.shape[0],))
+    grid = rule.grid(features.shape[-2:])
+    weighted = _weigh(depth, intrinsics, pose, world_shift, map_size, rule, grid)
+    if tuple(features.shape[-2:]) != weighted.grid:
+        features = F.interpolate(features, size=weighted.grid, mode="bilinear", align_corners=True)
+    table = features.permute(0, 2, 3, 1).reshape(-1, channels)  # (N * h * w, C)
+    pixels = torch.div(
+        torch.arange(weighted.keys.numel(), device=depth.device), weighted.corners, rounding_mode="floor"
+    )
+    values = weighted.unnormalised.to(table.dtype)[:, None] * table[pixels]  # (E, C)
+    slots = weighted.observed.numel()
+    sums = table.new_zeros(slots + 1, channels).index_add(0, weighted.keys, values)[:slots]
+    reached = weighted.reached[:slots, None].to(table.dtype)
+    observed = weighted.observed
+    cells = torch.where(observed[:, None], sums / torch.where(observed[:, None], reached, 1), 0)
+    frames = depth.shape[0]
+    return cells.reshape(frames, -1, channels), observed.reshape(frames, -1)
 
 
 def _check_features(features: torch.Tensor, shape: tuple[str, ...], frames: Sequence[int]) -> int:

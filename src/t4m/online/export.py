@@ -1,10 +1,12 @@
 """Export of a trained Trans4Map as the three graphs an online mapper runs, for a fixed image and map size.
 
 - ``encoder``: one frame's image (1, 3, H, W) uint8 (and depth (1, H, W) metres for RGB-D encoders) ->
-  egocentric features (1, C, h, w).
+  egocentric features (1, C, h, w), and for a model with a depth head (``model.depth=predicted``) the depth
+  (1, H, W) metres it predicts, which the step graphs then take as their depth.
 - ``step``: one frame's features, depth, pose, intrinsics and the map's world shift, and the forward
-  directions' map states -> their new states and the (1, Hm, Wm) cells the frame observes. The max-height
-  projection and the memory update of :class:`~t4m.online.OnlineMapper`: the observed cells are gathered
+  directions' map states -> their new states and the (1, Hm, Wm) cells the frame observes. The projection
+  (max-height, or the soft one summed over the whole map by :func:`~t4m.geometry.soft_cells`) and the
+  memory update of :class:`~t4m.online.OnlineMapper`: the observed cells are gathered
   (ONNX NonZero, Gather), only they run the update rule, and their new states are scattered back (ScatterND);
   the other cells keep theirs (the masked recurrence).
 - ``step_backward`` (bidirectional memories only): the same for the backward directions, which the mapper
@@ -20,7 +22,7 @@ from __future__ import annotations
 
 import copy
 import json
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Literal
 
@@ -28,7 +30,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
-from t4m.geometry import MapProjector, project_to_map
+from t4m.geometry import MapProjector, SoftProjector, project_to_map, soft_cells
 from t4m.models.fft_conv import FFTConv2d
 from t4m.models.memory.base import AllocentricMemory
 from t4m.models.memory.rules import Direction
@@ -59,21 +61,25 @@ def _state_names(directions: Sequence[Direction], reverse: bool | None) -> list[
 
 
 class EncoderGraph(nn.Module):
-    """One frame -> egocentric features: rgb (1, 3, H, W) uint8 [, depth (1, H, W) metres] -> (1, C, h, w)."""
+    """One frame -> egocentric features: rgb (1, 3, H, W) uint8 [, depth (1, H, W) metres] -> (1, C, h, w),
+    and with a depth head (features, its depth (1, H, W) metres)."""
 
     def __init__(self, model: Trans4Map) -> None:
         super().__init__()
         self.model = model
 
-    def forward(self, rgb: Tensor, depth: Tensor | None = None) -> Tensor:
-        return self.model.encode(rgb[:, None], None if depth is None else depth[:, None])[:, 0]
+    def forward(self, rgb: Tensor, depth: Tensor | None = None) -> Tensor | tuple[Tensor, Tensor]:
+        features = self.model.encode(rgb[:, None], None if depth is None else depth[:, None])
+        if self.model.depth_head is None:
+            return features[:, 0]
+        return features[:, 0], self.model.predict_depth(features, tuple(rgb.shape[-2:]))[:, 0]
 
 
 class StepGraph(nn.Module):
-    """One frame's max-height projection and the memory update of the cells it observes, on a fixed map.
+    """One frame's projection and the memory update of the cells it observes, on a fixed map.
 
     Args:
-        model: the Trans4Map (a max-height projector and a memory of masked recurrences).
+        model: the Trans4Map (a max-height or soft projector and a memory of masked recurrences).
         reverse: update the backward directions (True) or the forward ones (False).
         map_size: (Hm, Wm) cells.
         image_size: (H, W) pixels of the frames.
@@ -101,23 +107,9 @@ class StepGraph(nn.Module):
         """features (1, C, h, w), depth (1, H, W) metres, pose (1, 4, 4), intrinsics (3, 3), world_shift
         (1, 3) metres, the directions' states ((Hm * Wm, hidden) each) -> their new states, then the observed
         cells (1, Hm, Wm) bool."""
-        projector = self.projector
-        winners = project_to_map(
-            depth[:, None],
-            intrinsics,
-            pose[:, None],
-            world_shift,
-            self.map_size,
-            projector.resolution,
-            projector.ceiling_margin,
-            projector.camera,
-        ).indices[0, 0]  # (Hm * Wm,)
-        seen = winners >= 0
+        seen, features_of = self._project(features, depth, pose, intrinsics, world_shift)
         index = torch.nonzero(seen).squeeze(1)  # (N,) the observed cells: only they run the update rule
-        # grid_sample reads what sample_pixels reads (bilinear, align_corners=True); the graph uses it
-        # because ONNX has no weighted embedding_bag
-        grid = pixel_to_grid(winners[index], self.image_size, features.dtype)
-        x = F.grid_sample(features, grid[None, None], mode="bilinear", align_corners=True)[0, :, 0].T
+        x = features_of(index)
         new: list[Tensor] = []
         remaining = list(states)
         for direction in self.memory.directions():
@@ -128,6 +120,36 @@ class StepGraph(nn.Module):
             updated = direction.rule.step(x, [h[index] for h in old])
             new += [h.index_put((index,), u) for u, h in zip(updated, old, strict=True)]
         return (*new, seen.view(1, *self.map_size))
+
+    def _project(
+        self, features: Tensor, depth: Tensor, pose: Tensor, intrinsics: Tensor, world_shift: Tensor
+    ) -> tuple[Tensor, Callable[[Tensor], Tensor]]:
+        """(Hm * Wm,) bool the cells the frame observes, and the reader of the (N, C) features of N of them
+        (cell indices (N,))."""
+        projector = self.projector
+        if isinstance(projector, SoftProjector):
+            cells, observed = soft_cells(
+                features, depth, intrinsics, pose, world_shift, self.map_size, projector.rule
+            )
+            return observed[0], lambda index: cells[0][index]
+        winners = project_to_map(
+            depth[:, None],
+            intrinsics,
+            pose[:, None],
+            world_shift,
+            self.map_size,
+            projector.resolution,
+            projector.ceiling_margin,
+            projector.camera,
+        ).indices[0, 0]  # (Hm * Wm,)
+
+        def read(index: Tensor) -> Tensor:
+            # grid_sample reads what sample_pixels reads (bilinear, align_corners=True); the graph uses it
+            # because ONNX has no weighted embedding_bag
+            grid = pixel_to_grid(winners[index], self.image_size, features.dtype)
+            return F.grid_sample(features, grid[None, None], mode="bilinear", align_corners=True)[0, :, 0].T
+
+        return winners >= 0, read
 
 
 class DecoderGraph(nn.Module):
@@ -157,10 +179,9 @@ class DecoderGraph(nn.Module):
 def _check_exportable(model: Trans4Map) -> None:
     if not isinstance(model, Trans4Map):
         raise TypeError(f"export takes a t4m Trans4Map, got {type(model).__name__}")
-    if not isinstance(model.projector, MapProjector) or model.depth_head is not None:
+    if not isinstance(model.projector, MapProjector | SoftProjector):
         raise ValueError(
-            "export writes the max-height projection of given depth (model/projector=maxh, "
-            "model.depth=sensor); this model uses the soft projection or a depth head"
+            f"export writes the max-height or the soft projection, got a {type(model.projector).__name__}"
         )
     if not isinstance(model.memory, AllocentricMemory):
         raise ValueError(f"export needs a memory of masked recurrences, got {type(model.memory).__name__}")
@@ -206,7 +227,7 @@ def export_mapper(
     """Write the encoder, step(s) and decoder graphs of ``model`` and their ``mapper.json`` to ``out_dir``.
 
     Args:
-        model: a Trans4Map with the max-height projector and sensor depth.
+        model: a Trans4Map (max-height or soft projection; sensor depth or a depth head).
         out_dir: folder to write (created).
         image_size: (H, W) pixels of the frames the graphs take.
         map_size: (Hm, Wm) cells of the map they update.
@@ -230,7 +251,9 @@ def export_mapper(
     rgb = torch.zeros(1, 3, *image, dtype=torch.uint8, device=device)
     depth = torch.ones(1, *image, device=device)
     encoder_inputs = (rgb, depth) if model.uses_depth else (rgb,)
-    features = EncoderGraph(model)(*encoder_inputs)
+    encoded = EncoderGraph(model)(*encoder_inputs)
+    predicted = model.depth_head is not None
+    features = encoded[0] if predicted else encoded
     geometry = (
         features,
         depth,
@@ -246,7 +269,14 @@ def export_mapper(
         path = _write(module, args, (inputs, outputs), out / name, fmt)
         graphs[name] = {"file": path.name, "inputs": inputs, "outputs": outputs}
 
-    add("encoder", EncoderGraph(model), encoder_inputs, ["rgb", "depth"][: len(encoder_inputs)], ["features"])
+    encoder_outputs = ["features", "depth"] if predicted else ["features"]
+    add(
+        "encoder",
+        EncoderGraph(model),
+        encoder_inputs,
+        ["rgb", "depth"][: len(encoder_inputs)],
+        encoder_outputs,
+    )
     for reverse, name in ((False, "step"), (True, "step_backward")):
         names = _state_names(directions, reverse)
         if not names:
@@ -263,6 +293,7 @@ def export_mapper(
         "map_size": list(size),
         "resolution": model.projector.resolution,
         "camera": model.projector.camera,
+        "depth": "predicted" if predicted else "sensor",
         "hidden_size": model.memory.hidden_size,
         "window": window,
         "states": all_states,
