@@ -389,9 +389,7 @@ def soft_cells(
     channels = _check_features(features, ("N", "C", "h", "w"), (depth.shape[0],))
     grid = rule.grid(features.shape[-2:])
     weighted = _weigh(depth, intrinsics, pose, world_shift, map_size, rule, grid)
-    if tuple(features.shape[-2:]) != weighted.grid:
-        features = F.interpolate(features, size=weighted.grid, mode="bilinear", align_corners=True)
-    table = features.permute(0, 2, 3, 1).reshape(-1, channels)  # (N * h * w, C)
+    table = _grid_table(features, weighted.grid)  # (N * h * w, C)
     pixels = torch.div(
         torch.arange(weighted.keys.numel(), device=depth.device), weighted.corners, rounding_mode="floor"
     )
@@ -418,6 +416,14 @@ def _check_features(features: torch.Tensor, shape: tuple[str, ...], frames: Sequ
     return sizes["C"]
 
 
+def _grid_table(features: torch.Tensor, grid: tuple[int, int]) -> torch.Tensor:
+    """``(N * h * w, C)`` rows of the ``(N, C, h', w')`` features on the ``(h, w)`` grid, bilinearly
+    upsampled to it (``align_corners=True``) where their size differs."""
+    if tuple(features.shape[-2:]) != grid:
+        features = F.interpolate(features, size=grid, mode="bilinear", align_corners=True)
+    return features.permute(0, 2, 3, 1).reshape(-1, features.shape[1])
+
+
 def _bag(
     features: torch.Tensor,
     pixels: torch.Tensor,
@@ -427,9 +433,7 @@ def _bag(
 ) -> torch.Tensor:
     """``(K, C)`` weighted sums of the rows ``pixels`` of the ``(N, C, h', w')`` features on the ``grid``
     (bilinearly upsampled to it, ``align_corners=True``, where their size differs), one bag per offset."""
-    if tuple(features.shape[-2:]) != grid:
-        features = F.interpolate(features, size=grid, mode="bilinear", align_corners=True)
-    table = features.permute(0, 2, 3, 1).reshape(-1, features.shape[1])
+    table = _grid_table(features, grid)
     # one bag per observed cell: autograd keeps the (E,) indices and weights, not (E, C) gathered rows
     return F.embedding_bag(pixels, table, offsets, mode="sum", per_sample_weights=weights.to(table.dtype))
 
