@@ -8,9 +8,8 @@ ONNX Runtime mapper), ``--frames`` steps of 480 x 640 frames (depth ray-cast in 
 random RGB) are timed into a 500 x 500 map of 2 cm cells after ``--warmup`` untimed ones. Then ``map()``
 (the backward direction over a full window of 20 frames, or of each ``--windows``, the memory's head, the
 decoder) is timed on a 250 x 250 map after that many frames: the first call (the whole map decoded) and
-the call after one more frame (the torch mapper decodes only what changed; the ONNX runtime decodes the
-whole map again). On a CPU without native bf16
-products the torch mapper runs ``bf16`` in fp32 (``ran_in``).
+the call after one more frame (both runtimes decode only the part of the map that changed). On a CPU
+without native bf16 products the torch mapper runs ``bf16`` in fp32 (``ran_in``).
 
     python benchmarks/bench_online.py                         # as above
     python benchmarks/bench_online.py --quick                 # MiT-B0, 240 x 320 into 250 x 250, 3 frames
@@ -75,7 +74,7 @@ def _shift(map_side: int) -> torch.Tensor:
 
 def _latency(mapper, frames, steps) -> tuple[float, float]:
     """Seconds of the first map() after ``steps`` frames (the whole map decoded), and of map() after one
-    more frame (the torch mapper decodes only the part that changed)."""
+    more frame (decoding only the part that changed)."""
     for k in range(steps):
         mapper.step(*frames[k % len(frames)])
     start = time.perf_counter()

@@ -25,7 +25,8 @@ HABITAT_MAX_DEPTH = 10.0
 
 class ExportedMapper:
     """The online mapper of an exported folder: the forward states carried from frame to frame, the backward
-    direction (bidirectional memories) run over the ``window`` most recent frames at :meth:`map`."""
+    direction (bidirectional memories) run over the ``window`` most recent frames at :meth:`map`, which
+    decodes only the box of cells whose states changed since its last call (grown by the decoder's reach)."""
 
     def __init__(self, folder: str | Path, window: int | None = None) -> None:
         import onnxruntime
@@ -54,6 +55,10 @@ class ExportedMapper:
         self.states = dict(self.zeros)
         self.observed = np.zeros((1, *self.manifest["map_size"]), bool)
         self.frames: deque = deque(maxlen=self.window if "step_backward" in self.sessions else 0)
+        self.logits: np.ndarray | None = None  # the last map(), fresh until the next frame
+        self.fresh = False
+        self.changed = np.zeros(self.manifest["map_size"], bool)
+        self.reached = np.zeros(self.manifest["map_size"], bool)  # the last map()'s window
 
     def _step(
         self, graph: str, features: np.ndarray, geometry: tuple, states: dict
@@ -82,18 +87,56 @@ class ExportedMapper:
         new, seen = self._step("step", features, geometry, self.states)
         self.states.update(new)
         self.observed |= seen
-        self.frames.append((features, geometry))
+        self.changed |= seen[0]
+        self.frames.append((features, geometry, seen[0]))
+        self.fresh = False
 
     def map(self) -> tuple[np.ndarray, np.ndarray]:
         """logits (1, num_classes, Hm, Wm) and observed (1, Hm, Wm) of the frames so far."""
+        if self.fresh:
+            return self.logits.copy(), self.observed.copy()
         states = dict(self.states)
+        reached = np.zeros_like(self.reached)
         if "step_backward" in self.sessions:
             backward = {n: self.zeros[n] for n in self.manifest["graphs"]["step_backward"]["inputs"][5:]}
-            for features, geometry in reversed(self.frames):
+            for features, geometry, seen in reversed(self.frames):
                 backward, _ = self._step("step_backward", features, geometry, backward)
+                reached |= seen
             states.update(backward)
-        (logits,) = self.sessions["decoder"].run(None, {n: states[n] for n in self.manifest["states"]})
-        return logits, self.observed.copy()
+        changed = self.changed | self.reached | reached
+        height, width = self.manifest["map_size"]
+        if self.logits is None or self.manifest["reach"] is None:
+            self.logits = self._decode(states, (0, height, 0, width))
+        elif changed.any():
+            rows, cols = np.flatnonzero(changed.any(axis=1)), np.flatnonzero(changed.any(axis=0))
+            wanted = self._grow((rows[0], rows[-1] + 1, cols[0], cols[-1] + 1))
+            read = self._grow(wanted)
+            part = self._decode(states, read)
+            top, bottom, left, right = wanted
+            self.logits[..., top:bottom, left:right] = part[
+                ..., top - read[0] : bottom - read[0], left - read[2] : right - read[2]
+            ]
+        self.changed[:], self.reached, self.fresh = False, reached, True
+        return self.logits.copy(), self.observed.copy()
+
+    def _grow(self, box: tuple[int, int, int, int]) -> tuple[int, int, int, int]:
+        """(top, bottom, left, right) cells, ends exclusive, grown by the decoder's reach, in the map."""
+        (height, width), by = self.manifest["map_size"], self.manifest["reach"]
+        top, bottom, left, right = box
+        return max(top - by, 0), min(bottom + by, height), max(left - by, 0), min(right + by, width)
+
+    def _decode(self, states: dict, box: tuple[int, int, int, int]) -> np.ndarray:
+        """logits (1, num_classes, h, w) of the box (top, bottom, left, right) of cells, from its states (the
+        decoder's zero padding at the box's edges reaches ``reach`` cells in: :meth:`map` keeps those
+        of a box grown by it)."""
+        height, width = self.manifest["map_size"]
+        top, bottom, left, right = box
+        feeds = {
+            n: np.ascontiguousarray(states[n].reshape(height, width, -1)[top:bottom, left:right])
+            for n in self.manifest["states"]
+        }
+        (logits,) = self.sessions["decoder"].run(None, feeds)
+        return logits
 
 
 def camera_to_world(position: np.ndarray, quaternion: np.ndarray) -> np.ndarray:

@@ -69,10 +69,33 @@ def test_onnx_runtime_equals_the_online_mapper(variant: str, tmp_path: Path) -> 
         args = (frames["rgb"][0, t], depth, frames["pose"][0, t], frames["intrinsics"])
         mapper.step(*args)
         exported.step(*(None if a is None else a.numpy() for a in args))
-    logits, observed = exported.map()
-    expected = mapper.map()
-    torch.testing.assert_close(torch.from_numpy(logits), expected.logits, rtol=1e-4, atol=1e-4)
-    assert torch.equal(torch.from_numpy(observed), expected.observed) and expected.observed.any()
+        if t >= STEPS - 2:  # the whole map decoded, then the part the last frame changed
+            logits, observed = exported.map()
+            expected = mapper.map()
+            torch.testing.assert_close(torch.from_numpy(logits), expected.logits, rtol=1e-4, atol=1e-4)
+            assert torch.equal(torch.from_numpy(observed), expected.observed) and expected.observed.any()
+
+
+def test_the_decoder_graph_decodes_any_box_within_its_reach(tmp_path: Path) -> None:
+    """The exported decoder takes states of any box of cells; its logits farther than ``reach`` cells from
+    the box's edges equal the whole map's (what the example's partial decode keeps)."""
+    torch.manual_seed(0)
+    model = build_trans4map("mit_b0", "gru", map_size=MAP, resolution=RESOLUTION).eval()
+    export_mapper(model, tmp_path, IMAGE, MAP, "onnx")
+    exported = _example().ExportedMapper(tmp_path)
+    exported.reset(np.zeros(3, np.float32))
+    states = {
+        n: np.random.default_rng(1).normal(size=s.shape).astype(np.float32) for n, s in exported.zeros.items()
+    }
+    reach = exported.manifest["reach"]
+    assert reach == model.decoder.receptive_radius
+    whole = exported._decode(states, (0, MAP[0], 0, MAP[1]))
+    top, bottom, left, right = 1, 18, 2, 17
+    box = exported._decode(states, (top, bottom, left, right))
+    assert box.shape[-2:] == (bottom - top, right - left)
+    inner = box[..., reach : bottom - top - reach, reach : right - left - reach]
+    expected = whole[..., top + reach : bottom - reach, left + reach : right - reach]
+    np.testing.assert_allclose(inner, expected, rtol=1e-5, atol=1e-5)
 
 
 def test_camera_to_world_of_the_example_is_t4m_s() -> None:

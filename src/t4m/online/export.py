@@ -11,8 +11,10 @@
   the other cells keep theirs (the masked recurrence).
 - ``step_backward`` (bidirectional memories only): the same for the backward directions, which the mapper
   runs over its window of kept features, last frame first, from zero states.
-- ``decoder``: every direction's states -> the memory's head and the map decoder -> logits
-  (1, num_classes, Hm, Wm).
+- ``decoder``: every direction's states on a box of cells (h, w, hidden), any box of the map -> the
+  memory's head and the map decoder -> logits (1, num_classes, h, w). A runtime decodes only the box around
+  the cells that changed, grown twice by ``reach`` cells (the cells a cell's logits read; the outer ring
+  only feeds the inner one), as :class:`~t4m.online.OnlineMapper` does.
 
 ``mapper.json`` beside them lists the graphs' inputs and outputs, the map's resolution and the window, for a
 runtime that does not import t4m (``examples/run_exported_mapper.py``).
@@ -29,6 +31,7 @@ from typing import Literal
 import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
+from torch.export import Dim
 
 from t4m.geometry import MapProjector, SoftProjector, project_to_map, soft_cells
 from t4m.models.fft_conv import FFTConv2d
@@ -36,7 +39,7 @@ from t4m.models.memory.base import AllocentricMemory
 from t4m.models.memory.rules import Direction
 from t4m.models.memory.sampling import pixel_to_grid
 from t4m.models.trans4map import Trans4Map
-from t4m.online.mapper import WINDOW
+from t4m.online.mapper import WINDOW, decode_reach
 
 __all__ = ["DecoderGraph", "EncoderGraph", "ExportFormat", "StepGraph", "export_mapper"]
 
@@ -153,10 +156,10 @@ class StepGraph(nn.Module):
 
 
 class DecoderGraph(nn.Module):
-    """Every direction's states ((Hm * Wm, hidden) each, forward directions first as the memory lists them)
-    -> logits (1, num_classes, Hm, Wm)."""
+    """Every direction's states on a box of h x w cells ((h, w, hidden) each, forward directions first as the
+    memory lists them) -> logits (1, num_classes, h, w); h and w are dynamic in the exported graph."""
 
-    def __init__(self, model: Trans4Map, map_size: tuple[int, int]) -> None:
+    def __init__(self, model: Trans4Map) -> None:
         super().__init__()
         self.memory = model.memory
         # direct convolutions: the exporters trace no complex-valued FFT tiling, and a runtime picks its
@@ -165,15 +168,15 @@ class DecoderGraph(nn.Module):
         for module in self.decoder.modules():
             if isinstance(module, FFTConv2d):
                 module.algorithm = "direct"
-        self.map_size = map_size
 
     def forward(self, *states: Tensor) -> Tensor:
+        size = (states[0].shape[0], states[0].shape[1])
         directions = self.memory.directions()
-        grouped, remaining = [], list(states)
+        grouped, remaining = [], [state.reshape(-1, state.shape[-1]) for state in states]
         for direction in directions:
             grouped.append(tuple(remaining[: direction.rule.num_states]))
             remaining = remaining[direction.rule.num_states :]
-        return self.decoder(self.memory.finish(directions, grouped, 1, self.map_size))
+        return self.decoder(self.memory.finish(directions, grouped, 1, size))
 
 
 def _check_exportable(model: Trans4Map) -> None:
@@ -193,9 +196,12 @@ def _write(
     names: tuple[list[str], list[str]],
     path: Path,
     fmt: ExportFormat,
+    dynamic: tuple[dict[int, Dim], ...] | None = None,
 ) -> Path:
-    """Export ``module`` called on ``args`` to ``path`` (``.onnx`` or ``.pt2``, named inputs/outputs)."""
+    """Export ``module`` called on ``args`` to ``path`` (``.onnx`` or ``.pt2``, named inputs/outputs;
+    ``dynamic``: per argument its dynamic dimensions)."""
     module = module.eval()
+    shapes = None if dynamic is None else (dynamic,)
     if fmt == "onnx":
         target = path.with_suffix(".onnx")
         torch.onnx.export(
@@ -205,13 +211,14 @@ def _write(
             input_names=names[0],
             output_names=names[1],
             opset_version=ONNX_OPSET,
+            dynamic_shapes=shapes,
             dynamo=True,
             external_data=False,
             verbose=False,
         )
         return target
     target = path.with_suffix(".pt2")
-    torch.export.save(torch.export.export(module, args), target)
+    torch.export.save(torch.export.export(module, args, dynamic_shapes=shapes), target)
     return target
 
 
@@ -265,8 +272,15 @@ def export_mapper(
     rows = size[0] * size[1]
     graphs: dict[str, dict[str, object]] = {}
 
-    def add(name: str, module: nn.Module, args: tuple[Tensor, ...], inputs: list[str], outputs: list[str]):
-        path = _write(module, args, (inputs, outputs), out / name, fmt)
+    def add(
+        name: str,
+        module: nn.Module,
+        args: tuple[Tensor, ...],
+        inputs: list[str],
+        outputs: list[str],
+        dynamic: tuple[dict[int, Dim], ...] | None = None,
+    ) -> None:
+        path = _write(module, args, (inputs, outputs), out / name, fmt, dynamic)
         graphs[name] = {"file": path.name, "inputs": inputs, "outputs": outputs}
 
     encoder_outputs = ["features", "depth"] if predicted else ["features"]
@@ -285,8 +299,9 @@ def export_mapper(
         step = StepGraph(model, reverse, size, image)
         add(name, step, (*geometry, *states), geometry_names + names, [f"new_{n}" for n in names] + ["seen"])
     all_states = _state_names(directions, None)
-    zeros = tuple(torch.zeros(rows, model.memory.hidden_size, device=device) for _ in all_states)
-    add("decoder", DecoderGraph(model, size), zeros, all_states, ["logits"])
+    zeros = tuple(torch.zeros(*size, model.memory.hidden_size, device=device) for _ in all_states)
+    box = {0: Dim("h", min=1, max=size[0]), 1: Dim("w", min=1, max=size[1])}
+    add("decoder", DecoderGraph(model), zeros, all_states, ["logits"], tuple(box for _ in all_states))
     manifest = {
         "format": fmt,
         "image_size": list(image),
@@ -296,6 +311,7 @@ def export_mapper(
         "depth": "predicted" if predicted else "sensor",
         "hidden_size": model.memory.hidden_size,
         "window": window,
+        "reach": decode_reach(model),
         "states": all_states,
         "graphs": graphs,
     }

@@ -124,7 +124,7 @@ class OnlineMapper:
             )
             precision = "fp32"
         self.precision = precision
-        self._reach = _reach(model)
+        self._reach = decode_reach(model)
         self._directions: list[Direction] = model.memory.directions()
         self._frames: deque[_Frame] = deque(maxlen=window if self.bidirectional else 0)
         self._states: list[States] | None = None
@@ -462,7 +462,7 @@ def _batched(x: Tensor, batch: int | None, name: str, shape: Sequence[int | str]
     return x
 
 
-def _reach(model: Trans4Map) -> int | None:
+def decode_reach(model: Trans4Map) -> int | None:
     """Cells of memory state on each side of a cell that its class scores read (the memory head's reach plus
     the decoder's), or None where the model does not say (then :meth:`OnlineMapper.map` decodes it all)."""
     head = getattr(model.memory, "head_radius", None)
