@@ -137,6 +137,17 @@ SECTIONS = {
         "python benchmarks/bench_online.py --memories gru --runtimes torch --precisions bf16\n"
         "python benchmarks/bench_online.py --memories bam --precisions fp32 --windows 20 8 4 2 1",
     ),
+    "bench_refine": Section(
+        "Pose refinement: `bench_refine.py`",
+        "`t4m.geometry.refine_poses` on validation crops of the procedural world: one frame at a time is "
+        "moved 10 cm along a random direction and turned 5 degrees about a random axis, then refined (150 "
+        "Adam steps) against the crop's other frames, their one-hot labels as the features. Per plane "
+        "weight (0: the map term alone; 10, the default: with the point-to-plane term), the distance and "
+        "angle left from the true pose, median and worst, the share of cases within 2 cm and 1 degree, "
+        "and the seconds per refinement.",
+        "python benchmarks/bench_refine.py                                     # tiny world, 8 crops\n"
+        "python benchmarks/bench_refine.py --preset paper --crops 2 --frames 1 10 19",
+    ),
     "bench_decoder": Section(
         "The map decoder: `bench_decoder.py`",
         "Forward + backward of the map decoder, its convolutions direct (`nn.Conv2d`, the published "

@@ -110,6 +110,15 @@ def test_bench_online_times_a_bidirectional_map_per_window(tmp_path: Path) -> No
     assert result["windows"] == [3, 1]
 
 
+def test_bench_refine_reports_both_terms(tmp_path: Path) -> None:
+    args = ["--crops", "1", "--frames", "1", "--steps", "2", "--plane-weights", "10", "0"]
+    result = run_benchmark("bench_refine.py", args, tmp_path)
+    assert result["cases"] == 1 and set(result["results"]) == {"plane_weight=10", "plane_weight=0"}
+    for figures in result["results"].values():
+        assert figures["translation_cm_worst"] >= figures["translation_cm_median"] > 0
+        assert 0 <= figures["within_2cm_1deg"] <= 1 and figures["seconds_each"] > 0
+
+
 def test_bench_decoder_against_the_direct_convolution(tmp_path: Path) -> None:
     args = ["--map", "12", "--channels", "16", "--repeats", "1", "--warmup", "1", "--bf16"]
     result = run_benchmark("bench_decoder.py", args, tmp_path)
