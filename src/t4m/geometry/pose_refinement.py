@@ -26,6 +26,7 @@ import torch
 import torch.nn.functional as F
 from kornia.filters import spatial_gradient
 from kornia.geometry.liegroup import Se3
+from kornia.geometry.linalg import transform_points
 
 from t4m.geometry.checks import check_dim_match, check_map_size, check_positive, check_shape
 from t4m.geometry.projection import depth_to_camera_points
@@ -246,19 +247,18 @@ def _plane_loss(points: torch.Tensor, surfaces: _Surfaces, scale: float, gate: f
     of world points ``(N, n, 3)`` to the reference surfaces, each point matched in every reference image it
     projects into to the pixel it lands on (no gradient through the match, as in ICP); matches farther than
     ``gate`` metres, or at a pixel without a normal, are dropped."""
-    rotation, translation = surfaces.world_to_camera[:, :3, :3], surfaces.world_to_camera[:, :3, 3]
-    camera = torch.einsum("rij,tnj->trni", rotation, points) + translation[None, :, None]  # (N, R, n, 3)
-    pixels = torch.einsum("rij,trnj->trni", surfaces.intrinsics, camera)
+    refs = surfaces.world_to_camera.shape[0]
+    flat_points = points.reshape(1, -1, 3).expand(refs, -1, -1)  # (R, N * n, 3)
+    camera = transform_points(surfaces.world_to_camera, flat_points)  # each point in each reference camera
+    pixels = torch.einsum("rij,rkj->rki", surfaces.intrinsics, camera)
     depth = pixels[..., 2]
     front = depth > 1e-3
     uv = (pixels[..., :2] / torch.where(front, depth, 1)[..., None]).detach().floor()
     height, width = surfaces.size
     inside = front & (uv[..., 0] >= 0) & (uv[..., 0] < width) & (uv[..., 1] >= 0) & (uv[..., 1] < height)
-    flat = torch.where(inside, uv[..., 1] * width + uv[..., 0], 0).long()  # (N, R, n)
-    lookup = flat.permute(1, 0, 2).reshape(flat.shape[1], -1, 1).expand(-1, -1, 3)  # (R, N * n, 3)
-    shape = (flat.shape[1], flat.shape[0], flat.shape[2], 3)
-    match = torch.gather(surfaces.points, 1, lookup).reshape(shape).transpose(0, 1)
-    normal = torch.gather(surfaces.normals, 1, lookup).reshape(shape).transpose(0, 1)
+    lookup = torch.where(inside, uv[..., 1] * width + uv[..., 0], 0).long()[..., None].expand(-1, -1, 3)
+    match = torch.gather(surfaces.points, 1, lookup)  # (R, N * n, 3)
+    normal = torch.gather(surfaces.normals, 1, lookup)
     offset = camera - match
     keep = inside & (normal.abs().sum(dim=-1) > 0) & (offset.detach().norm(dim=-1) < gate)
     squared = ((offset * normal).sum(dim=-1)) ** 2
@@ -352,7 +352,6 @@ def refine_poses(
                 depth[others].to(dtype), _intrinsics_of(intrinsics, others).to(dtype), pose[others].to(dtype)
             )
             samples = _samples(depth[chosen].to(dtype), chosen_intrinsics.to(dtype), PLANE_POINTS)
-            samples = torch.cat([samples, torch.ones_like(samples[..., :1])], dim=-1)  # homogeneous
     losses = []
     for step in range(steps):
         optimiser.zero_grad()
@@ -362,7 +361,7 @@ def refine_poses(
         )
         loss = _pooled_loss(maps, mass, target_map.to(maps.dtype), target_mask.to(maps.dtype), scales)
         if surfaces is not None:
-            world = torch.einsum("tij,tnj->tni", corrected[:, :3], samples)
+            world = transform_points(corrected, samples)
             loss = loss + plane_weight * _plane_loss(world, surfaces, _plane_scale(step, steps), PLANE_GATE)
         losses.append(float(loss.detach()))
         loss.backward()
