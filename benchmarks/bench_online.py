@@ -8,8 +8,10 @@ ONNX Runtime mapper), ``--frames`` steps of 480 x 640 frames (depth ray-cast in 
 random RGB) are timed into a 500 x 500 map of 2 cm cells after ``--warmup`` untimed ones. Then ``map()``
 (the backward direction over a full window of 20 frames, or of each ``--windows``, the memory's head, the
 decoder) is timed on a 250 x 250 map after that many frames: the first call (the whole map decoded) and
-the call after one more frame (both runtimes decode only the part of the map that changed). On a CPU
-without native bf16 products the torch mapper runs ``bf16`` in fp32 (``ran_in``).
+the call after one more frame (both runtimes decode only the part of the map that changed). Before that
+second call the torch mapper's ``memory()`` is timed too: the backward direction and the memory's head
+without the decoder, what a bidirectional memory's window costs by itself. On a CPU without native bf16
+products the torch mapper runs ``bf16`` in fp32 (``ran_in``).
 
     python benchmarks/bench_online.py                         # as above
     python benchmarks/bench_online.py --quick                 # MiT-B0, 240 x 320 into 250 x 250, 3 frames
@@ -17,7 +19,7 @@ without native bf16 products the torch mapper runs ``bf16`` in fp32 (``ran_in``)
     python benchmarks/bench_online.py --memories bam --windows 20 8 4 2   # map() against the window
 
 Prints a table and, last, one JSON line: per ``backbone/memory/precision/runtime`` the frames per second
-of step and the seconds of the two map() calls.
+of step, the seconds of the two map() calls and of memory() (torch only).
 """
 
 from __future__ import annotations
@@ -72,18 +74,24 @@ def _shift(map_side: int) -> torch.Tensor:
     )
 
 
-def _latency(mapper, frames, steps) -> tuple[float, float]:
-    """Seconds of the first map() after ``steps`` frames (the whole map decoded), and of map() after one
-    more frame (decoding only the part that changed)."""
+def _latency(mapper, frames, steps) -> tuple[float, float, float | None]:
+    """Seconds of the first map() after ``steps`` frames (the whole map decoded), of map() after one more
+    frame (decoding only the part that changed), and of an :class:`OnlineMapper`'s memory() just before
+    that call (None for the exported runtime, which has no memory() of its own)."""
     for k in range(steps):
         mapper.step(*frames[k % len(frames)])
     start = time.perf_counter()
     mapper.map()
     full = time.perf_counter() - start
     mapper.step(*frames[steps % len(frames)])
+    memory = None
+    if isinstance(mapper, OnlineMapper):
+        start = time.perf_counter()
+        mapper.memory()
+        memory = time.perf_counter() - start
     start = time.perf_counter()
     mapper.map()
-    return full, time.perf_counter() - start
+    return full, time.perf_counter() - start, memory
 
 
 def _step_rate(mapper, frames, warmup) -> float:
@@ -98,7 +106,7 @@ def _step_rate(mapper, frames, warmup) -> float:
 
 def time_torch(model, frames, map_side, latency_side, precision, warmup, windows) -> tuple:
     """Frames per second of step on a map_side map, the precision the mapper ran in, and per window the
-    two map() latencies of :func:`_latency` on a latency_side map after that many frames."""
+    latencies of :func:`_latency` on a latency_side map after that many frames."""
     mapper = OnlineMapper(model, precision=precision)
     mapper.reset((map_side, map_side), _shift(map_side))
     fps = _step_rate(mapper, frames, warmup)
@@ -173,7 +181,7 @@ def main() -> None:
         f"{latency_side} x {latency_side} after {WINDOW} frames; {torch.get_num_threads()} threads"
     )
     header = ("backbone/memory/precision/runtime", "ran in", "step frames/s", "map() s", "next map() s")
-    print(f"{header[0]:<32}{header[1]:>7}{header[2]:>14}{header[3]:>9}{header[4]:>13}")
+    print(f"{header[0]:<32}{header[1]:>7}{header[2]:>14}{header[3]:>9}{header[4]:>13}{'memory() s':>12}")
     for backbone, memory in itertools.product(backbones, args.memories):
         torch.manual_seed(0)
         model = build_trans4map(backbone, memory, map_size=(map_side, map_side), resolution=RESOLUTION).eval()
@@ -191,7 +199,7 @@ def main() -> None:
                     fps, ran_in, latencies = time_onnx(
                         model, frames, map_side, latency_side, args.warmup, image, windows
                     )
-                for window, (full, after_step) in latencies.items():
+                for window, (full, after_step, memory_seconds) in latencies.items():
                     row = key if window == windows[0] else f"{key}/window={window}"
                     results[row] = {
                         "step_fps": round(fps, 3),
@@ -200,7 +208,11 @@ def main() -> None:
                         "ran_in": ran_in,
                         "window": window,
                     }
-                    print(f"{row:<32}{ran_in:>7}{fps:>14.2f}{full:>9.3f}{after_step:>13.3f}")
+                    memory_text = "-"
+                    if memory_seconds is not None:
+                        results[row]["memory_seconds"] = round(memory_seconds, 3)
+                        memory_text = f"{memory_seconds:.3f}"
+                    print(f"{row:<32}{ran_in:>7}{fps:>14.2f}{full:>9.3f}{after_step:>13.3f}{memory_text:>12}")
     emit(
         "bench_online",
         {

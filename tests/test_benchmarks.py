@@ -93,6 +93,8 @@ def test_bench_online_times_step_and_map_in_torch_and_onnx_runtime(tmp_path: Pat
         assert (
             figures["step_fps"] > 0 and figures["map_seconds"] > 0 and figures["map_after_step_seconds"] > 0
         )
+    assert result["results"]["mit_b0/gru/fp32/torch"]["memory_seconds"] >= 0  # rounded to ms: 0 here
+    assert "memory_seconds" not in result["results"]["mit_b0/gru/fp32/onnx"]  # the runtime has no memory()
     assert result["image"] == [32, 48] and result["map"] == 20 and result["map_latency_cells"] == 20
 
 
