@@ -8,10 +8,11 @@ ONNX Runtime mapper), ``--frames`` steps of 480 x 640 frames (depth ray-cast in 
 random RGB) are timed into a 500 x 500 map of 2 cm cells after ``--warmup`` untimed ones. Then ``map()``
 (the backward direction over a full window of 20 frames, or of each ``--windows``, the memory's head, the
 decoder) is timed on a 250 x 250 map after that many frames: the first call (the whole map decoded) and
-the call after one more frame (both runtimes decode only the part of the map that changed). Before that
-second call the torch mapper's ``memory()`` is timed too: the backward direction and the memory's head
-without the decoder, what a bidirectional memory's window costs by itself. On a CPU without native bf16
-products the torch mapper runs ``bf16`` in fp32 (``ran_in``).
+the call after one more frame (both runtimes decode only the part of the map that changed, and the torch
+mapper runs the backward direction again only for the cells of the frames that entered or left the
+window). After a third frame the torch mapper's ``memory()`` is timed too: that backward direction and the
+memory's head without the decoder, what a bidirectional memory's window costs by itself. On a CPU without
+native bf16 products the torch mapper runs ``bf16`` in fp32 (``ran_in``).
 
     python benchmarks/bench_online.py                         # as above
     python benchmarks/bench_online.py --quick                 # MiT-B0, 240 x 320 into 250 x 250, 3 frames
@@ -76,22 +77,23 @@ def _shift(map_side: int) -> torch.Tensor:
 
 def _latency(mapper, frames, steps) -> tuple[float, float, float | None]:
     """Seconds of the first map() after ``steps`` frames (the whole map decoded), of map() after one more
-    frame (decoding only the part that changed), and of an :class:`OnlineMapper`'s memory() just before
-    that call (None for the exported runtime, which has no memory() of its own)."""
+    frame (decoding only the part that changed), and of an :class:`OnlineMapper`'s memory() after one more
+    frame again (None for the exported runtime, which has no memory() of its own)."""
     for k in range(steps):
         mapper.step(*frames[k % len(frames)])
     start = time.perf_counter()
     mapper.map()
     full = time.perf_counter() - start
     mapper.step(*frames[steps % len(frames)])
-    memory = None
-    if isinstance(mapper, OnlineMapper):
-        start = time.perf_counter()
-        mapper.memory()
-        memory = time.perf_counter() - start
     start = time.perf_counter()
     mapper.map()
-    return full, time.perf_counter() - start, memory
+    after_step = time.perf_counter() - start
+    if not isinstance(mapper, OnlineMapper):
+        return full, after_step, None
+    mapper.step(*frames[(steps + 1) % len(frames)])
+    start = time.perf_counter()
+    mapper.memory()
+    return full, after_step, time.perf_counter() - start
 
 
 def _step_rate(mapper, frames, warmup) -> float:

@@ -57,8 +57,7 @@ class ExportedMapper:
         self.frames: deque = deque(maxlen=self.window if "step_backward" in self.sessions else 0)
         self.logits: np.ndarray | None = None  # the last map(), fresh until the next frame
         self.fresh = False
-        self.changed = np.zeros(self.manifest["map_size"], bool)
-        self.reached = np.zeros(self.manifest["map_size"], bool)  # the last map()'s window
+        self.changed = np.zeros(self.manifest["map_size"], bool)  # cells whose states changed since map()
 
     def _step(
         self, graph: str, features: np.ndarray, geometry: tuple, states: dict
@@ -88,6 +87,8 @@ class ExportedMapper:
         self.states.update(new)
         self.observed |= seen
         self.changed |= seen[0]
+        if self.frames.maxlen and len(self.frames) == self.frames.maxlen:
+            self.changed |= self.frames[0][2]  # leaves the window: its cells' backward chains change
         self.frames.append((features, geometry, seen[0]))
         self.fresh = False
 
@@ -96,14 +97,12 @@ class ExportedMapper:
         if self.fresh:
             return self.logits.copy(), self.observed.copy()
         states = dict(self.states)
-        reached = np.zeros_like(self.reached)
         if "step_backward" in self.sessions:
             backward = {n: self.zeros[n] for n in self.manifest["graphs"]["step_backward"]["inputs"][5:]}
-            for features, geometry, seen in reversed(self.frames):
+            for features, geometry, _ in reversed(self.frames):
                 backward, _ = self._step("step_backward", features, geometry, backward)
-                reached |= seen
             states.update(backward)
-        changed = self.changed | self.reached | reached
+        changed = self.changed
         height, width = self.manifest["map_size"]
         if self.logits is None or self.manifest["reach"] is None:
             self.logits = self._decode(states, (0, height, 0, width))
@@ -116,7 +115,7 @@ class ExportedMapper:
             self.logits[..., top:bottom, left:right] = part[
                 ..., top - read[0] : bottom - read[0], left - read[2] : right - read[2]
             ]
-        self.changed[:], self.reached, self.fresh = False, reached, True
+        self.changed[:], self.fresh = False, True
         return self.logits.copy(), self.observed.copy()
 
     def _grow(self, box: tuple[int, int, int, int]) -> tuple[int, int, int, int]:

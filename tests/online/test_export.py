@@ -76,6 +76,29 @@ def test_onnx_runtime_equals_the_online_mapper(variant: str, tmp_path: Path) -> 
             assert torch.equal(torch.from_numpy(observed), expected.observed) and expected.observed.any()
 
 
+def test_a_frame_leaving_the_window_is_decoded_again(tmp_path: Path) -> None:
+    """BAM with a one-frame window, the camera moving 2.5 m sideways a frame: each map() decodes again the
+    cells of the frame that left the window (their backward state is zero now), beyond the new frame's box,
+    like OnlineMapper (random weights: those cells' scores move by about 1e-4)."""
+    size, window = (40, 200), 1
+    torch.manual_seed(0)
+    model = build_trans4map("mit_b0", "bam", map_size=size, resolution=RESOLUTION).eval()
+    export_mapper(model, tmp_path, IMAGE, size, "onnx", window=window)
+    frames = make_frames(1, 3, seed=6)
+    frames["pose"][0, :, 0, 3] += torch.tensor([0.0, 2.5, 5.0])  # world x of the camera
+    shift = torch.tensor([-2.5, 0.0, -2.0])  # the map spans x in [-2.5, 7.5] m
+    mapper = OnlineMapper(model, window=window)
+    mapper.reset(size, shift)
+    exported = _example().ExportedMapper(tmp_path)
+    exported.reset(shift.numpy())
+    for t in range(3):
+        args = (frames["rgb"][0, t], frames["depth"][0, t], frames["pose"][0, t], frames["intrinsics"])
+        mapper.step(*args)
+        exported.step(*(a.numpy() for a in args))
+        logits, _ = exported.map()
+        torch.testing.assert_close(torch.from_numpy(logits), mapper.map().logits, rtol=1e-5, atol=1e-5)
+
+
 def test_the_decoder_graph_decodes_any_box_within_its_reach(tmp_path: Path) -> None:
     """The exported decoder takes states of any box of cells; its logits farther than ``reach`` cells from
     the box's edges equal the whole map's (what the example's partial decode keeps)."""

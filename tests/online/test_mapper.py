@@ -74,6 +74,25 @@ def test_a_short_window_is_the_offline_backward_over_the_last_frames() -> None:
         torch.testing.assert_close(mapper.map().logits, model(**frames).logits, rtol=1e-5, atol=1e-5)
 
 
+def test_kept_backward_states_equal_a_fresh_backward_scan() -> None:
+    """map() after every step keeps BAM's backward states and runs again only the cells that frames entering
+    or leaving a short window observe: after each step the scores equal those of a mapper that runs the whole
+    window once (and decoded them all)."""
+    model = _model("bam")
+    steps = STEPS + 2
+    frames = make_frames(1, steps, seed=11)
+    mapper = OnlineMapper(model, window=2)
+    mapper.reset(MAP, frames["world_shift"])
+    for t in range(steps):
+        _run(mapper, frames, range(t, t + 1))
+        kept = mapper.map()
+        fresh = OnlineMapper(model, window=2)
+        fresh.reset(MAP, frames["world_shift"])
+        _run(fresh, frames, range(t + 1))
+        torch.testing.assert_close(kept.logits, fresh.map().logits, rtol=1e-5, atol=1e-5)
+    assert mapper._backward is not None and not mapper._backward.stale.any()
+
+
 def test_held_memory_does_not_grow_with_the_frames() -> None:
     """100 steps of a tiny BAM model: the held tensors stop growing once the window is full, and so does
     the process's peak memory."""

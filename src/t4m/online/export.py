@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import copy
 import json
+import warnings
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Literal
@@ -204,18 +205,21 @@ def _write(
     shapes = None if dynamic is None else (dynamic,)
     if fmt == "onnx":
         target = path.with_suffix(".onnx")
-        torch.onnx.export(
-            module,
-            args,
-            target,
-            input_names=names[0],
-            output_names=names[1],
-            opset_version=ONNX_OPSET,
-            dynamic_shapes=shapes,
-            dynamo=True,
-            external_data=False,
-            verbose=False,
-        )
+        with warnings.catch_warnings():
+            # the decoder's states share the box's dims h and w: the exporter names them once and says so
+            warnings.filterwarnings("ignore", message=r"# The axis name: \w+ will not be used")
+            torch.onnx.export(
+                module,
+                args,
+                target,
+                input_names=names[0],
+                output_names=names[1],
+                opset_version=ONNX_OPSET,
+                dynamic_shapes=shapes,
+                dynamo=True,
+                external_data=False,
+                verbose=False,
+            )
         return target
     target = path.with_suffix(".pt2")
     torch.export.save(torch.export.export(module, args, dynamic_shapes=shapes), target)
