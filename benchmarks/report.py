@@ -129,9 +129,8 @@ SECTIONS = {
         "accumulated into a 500 x 500 map of 2 cm cells) and the seconds of `map()` on a 250 x 250 map after "
         "20 frames: the first call, which decodes the whole map and, for `bam`, runs the backward "
         "direction over the 20-frame window (`/window=N` rows: over N frames, after N), and the call after "
-        "one more frame, which decodes only what changed (and, in torch, runs `bam`'s backward direction "
-        "again only for the cells of the frames that entered or left the window). `memory_seconds` (torch) "
-        "is `memory()` after a third frame: that backward direction and the memory's head, no decoder. "
+        "one more frame, which decodes only what changed. `memory_seconds` (torch) is `memory()` after a "
+        "third frame: the backward direction over the window and the memory's head, no decoder. "
         "Random weights; "
         "`ran_in` says whether bf16 ran as bf16 (a CPU without native bf16 products maps in fp32). `onnx` "
         "is `examples/run_exported_mapper.py` on the graphs of `t4m-export` (the export extra).",

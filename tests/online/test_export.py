@@ -20,6 +20,7 @@ from t4m.online import OnlineMapper
 from t4m.online.export import export_mapper
 from tests.conftest import REPO, run_python
 from tests.models.test_trans4map import IMAGE, MAP, RESOLUTION, make_frames
+from tests.online.test_mapper import moving_frames
 from tests.test_load_model import save_run
 
 STEPS = 4
@@ -77,17 +78,13 @@ def test_onnx_runtime_equals_the_online_mapper(variant: str, tmp_path: Path) -> 
 
 
 def test_a_frame_leaving_the_window_is_decoded_again(tmp_path: Path) -> None:
-    """BAM with a one-frame window, the camera moving 2.5 m sideways a frame: each map() decodes again the
-    cells of the frame that left the window (their backward state is zero now), beyond the new frame's box,
-    like OnlineMapper (random weights: those cells' scores move by about 1e-4)."""
-    size, window = (40, 200), 1
+    """BAM with a one-frame window, the camera moving on: each map() of the runtime decodes again the cells
+    of the frame that left the window as well as the new frame's, like OnlineMapper."""
+    frames, size, shift = moving_frames(3)
     torch.manual_seed(0)
     model = build_trans4map("mit_b0", "bam", map_size=size, resolution=RESOLUTION).eval()
-    export_mapper(model, tmp_path, IMAGE, size, "onnx", window=window)
-    frames = make_frames(1, 3, seed=6)
-    frames["pose"][0, :, 0, 3] += torch.tensor([0.0, 2.5, 5.0])  # world x of the camera
-    shift = torch.tensor([-2.5, 0.0, -2.0])  # the map spans x in [-2.5, 7.5] m
-    mapper = OnlineMapper(model, window=window)
+    export_mapper(model, tmp_path, IMAGE, size, "onnx", window=1)
+    mapper = OnlineMapper(model, window=1)
     mapper.reset(size, shift)
     exported = _example().ExportedMapper(tmp_path)
     exported.reset(shift.numpy())

@@ -74,23 +74,28 @@ def test_a_short_window_is_the_offline_backward_over_the_last_frames() -> None:
         torch.testing.assert_close(mapper.map().logits, model(**frames).logits, rtol=1e-5, atol=1e-5)
 
 
-def test_kept_backward_states_equal_a_fresh_backward_scan() -> None:
-    """map() after every step keeps BAM's backward states and runs again only the cells that frames entering
-    or leaving a short window observe: after each step the scores equal those of a mapper that runs the whole
-    window once (and decoded them all)."""
-    model = _model("bam")
-    steps = STEPS + 2
-    frames = make_frames(1, steps, seed=11)
-    mapper = OnlineMapper(model, window=2)
-    mapper.reset(MAP, frames["world_shift"])
-    for t in range(steps):
+def moving_frames(steps: int) -> tuple[dict[str, torch.Tensor], tuple[int, int], torch.Tensor]:
+    """make_frames' camera carried 2.5 m sideways a frame, the (40, 200) map (x in [-2.5, 7.5] m) and its
+    world shift: some cells of each frame lie beyond the next frame's box and the decoder's reach."""
+    frames = make_frames(1, steps, seed=6)
+    frames["pose"][0, :, 0, 3] += 2.5 * torch.arange(steps, dtype=torch.float32)  # world x of the camera
+    return frames, (40, 200), torch.tensor([-2.5, 0.0, -2.0])
+
+
+def test_a_frame_leaving_the_window_is_decoded_again() -> None:
+    """BAM with a one-frame window: each map() decodes again the cells of the frame that left the window
+    (their backward state is zero now) as well as the new frame's, to the scores of a whole-map decode
+    (random weights: those cells' scores move by about 1e-4)."""
+    frames, size, shift = moving_frames(3)
+    torch.manual_seed(0)
+    model = build_trans4map("mit_b0", "bam", map_size=size, resolution=RESOLUTION).eval()
+    mapper = OnlineMapper(model, window=1)
+    mapper.reset(size, shift)
+    for t in range(3):
         _run(mapper, frames, range(t, t + 1))
-        kept = mapper.map()
-        fresh = OnlineMapper(model, window=2)
-        fresh.reset(MAP, frames["world_shift"])
-        _run(fresh, frames, range(t + 1))
-        torch.testing.assert_close(kept.logits, fresh.map().logits, rtol=1e-5, atol=1e-5)
-    assert mapper._backward is not None and not mapper._backward.stale.any()
+        with torch.no_grad():
+            whole = model.decoder(mapper.memory())
+        torch.testing.assert_close(mapper.map().logits, whole, rtol=1e-5, atol=1e-5)
 
 
 def test_held_memory_does_not_grow_with_the_frames() -> None:

@@ -6,9 +6,7 @@ states from step to step, so their result after t frames is exactly the offline 
 The backward direction of a bidirectional memory (``bam`` and the other BiGRU rows) reads the frames last to
 first, which no online mapper can do for a tour that has not ended: :meth:`OnlineMapper.map` runs it over the
 ``window`` most recent frames only (their encoded features are kept), from a zero state. That is an
-approximation of the offline memory, exact while the window covers every frame so far. A cell's backward
-state depends only on the window's frames that observe it, so a later call runs the backward chains again
-only for the cells that frames entering or leaving the window observe, and keeps the others.
+approximation of the offline memory, exact while the window covers every frame so far.
 """
 
 from __future__ import annotations
@@ -70,16 +68,6 @@ class _Decoded:
     steps: int
 
 
-@dataclass
-class _Backward:
-    """The backward directions' states over the window (``num_states`` tensors (B * Hm * Wm, H) per backward
-    direction) and the (B, Hm, Wm) cells whose backward chains changed since: those observed by the frames
-    that entered or left the window."""
-
-    states: list[States]
-    stale: Tensor
-
-
 class _Frame(NamedTuple):
     """A frame kept for the backward direction: its features (B, 1, C, h, w), geometry (depth (B, 1, H, W)
     or None, pose (B, 1, 4, 4), intrinsics, the image's (H, W)), its entries on the current map and the
@@ -107,8 +95,7 @@ class OnlineMapper:
 
     :meth:`map` decodes only the part of the map whose memory changed since its last call (with the
     decoder's reach around it), and keeps the rest of its previous answer: the same class scores as
-    decoding the whole map. Likewise a bidirectional memory's backward states are kept between calls and
-    run again only for the cells that frames entering or leaving the window observe.
+    decoding the whole map.
 
     Call :meth:`reset` before the first :meth:`step`. Inputs may carry a leading batch dimension B
     (several agents mapping at once) or not (one agent, B = 1); outputs always have it.
@@ -145,7 +132,6 @@ class OnlineMapper:
         self._map_size: tuple[int, int] = (0, 0)
         self.steps = 0
         self._decoded: _Decoded | None = None
-        self._backward: _Backward | None = None
 
     @property
     def bidirectional(self) -> bool:
@@ -180,7 +166,6 @@ class OnlineMapper:
         self._frames.clear()
         self.steps = 0
         self._decoded = None
-        self._backward = None
 
     def _autocast(self) -> AbstractContextManager:
         device = self._world_shift.device.type
@@ -215,53 +200,31 @@ class OnlineMapper:
         for k, states in zip(forward, new, strict=True):
             self._states[k] = states
         self._observed |= seen
-        changed = seen
-        if self.bidirectional and len(self._frames) == self._frames.maxlen:
-            dropped = self._frames[0].seen  # None only after grow(), which drops the caches too
-            changed = seen if dropped is None else seen | dropped
         if self._decoded is not None:
-            self._decoded.changed |= changed
-        if self._backward is not None:
-            self._backward.stale |= changed
+            # a cell's backward state depends only on the kept frames that observe it: those of the new frame
+            # and of the one leaving the window change (seen is None only after grow(), which decodes all)
+            full = self._frames and len(self._frames) == self._frames.maxlen
+            dropped = self._frames[0].seen if full else None
+            self._decoded.changed |= seen if dropped is None else seen | dropped
         self._frames.append(frame._replace(entries=entries, seen=seen))
         self.steps += 1
 
     def _all_states(self) -> list[States]:
-        """Every direction's states now: the forward ones, and a bidirectional memory's backward ones over
-        the kept frames (last first, from zero states; :meth:`_backward_states`)."""
+        """Every direction's states now (a bidirectional memory's backward ones run over the kept frames,
+        last first, from zero states)."""
         states = list(self._states)
         backward = [k for k, d in enumerate(self._directions) if d.reverse]
         if backward and self._frames:  # none kept yet: the backward states are still the zero ones
-            for k, group in zip(backward, self._backward_states(), strict=True):
-                states[k] = group
-        return states
-
-    def _backward_states(self) -> list[States]:
-        """The backward directions' states over the kept frames: kept from the last call, with the stale
-        cells' chains run again over every kept frame (all of them on the first call and after :meth:`grow`).
-        A cell's chain reads only the frames that observe it, so the other cells' states are unchanged."""
-        cached = self._backward
-        if cached is not None and not cached.stale.any():
-            return cached.states
-        stale = None if cached is None else cached.stale.view(-1)
-        frames = [self._projected_frame(k) for k in range(len(self._frames))]
-        read = [read_observed(frame.features, frame.entries) for frame in frames]
-        if stale is not None:
-            read = [_restricted(r, stale) for r in read]
-        window = ObservedFeatures(  # the kept frames as one sequence: the scan runs them newest first
-            values=torch.cat([r.values for r in read]),
-            cells=torch.cat([r.cells for r in read]),
-            counts=[count for r in read for count in r.counts],
-        )
-        directions = [d for d in self._directions if d.reverse]
-        states = scan(directions, window, self._rows)
-        if cached is not None:  # stale rows from the scan (zero where no kept frame sees them now)
-            keep = stale[:, None]
-            states = [
-                tuple(torch.where(keep, new, old) for new, old in zip(group, previous, strict=True))
-                for group, previous in zip(states, cached.states, strict=True)
-            ]
-        self._backward = _Backward(states, torch.zeros_like(self._observed))
+            frames = [self._projected_frame(k) for k in range(len(self._frames))]
+            read = [read_observed(frame.features, frame.entries) for frame in frames]
+            window = ObservedFeatures(  # the kept frames as one sequence: the scan runs them newest first
+                values=torch.cat([r.values for r in read]),
+                cells=torch.cat([r.cells for r in read]),
+                counts=[count for r in read for count in r.counts],
+            )
+            part = [self._directions[k] for k in backward]
+            for k, new in zip(backward, scan(part, window, self._rows), strict=True):
+                states[k] = new
         return states
 
     @torch.no_grad()
@@ -352,7 +315,6 @@ class OnlineMapper:
             (f._replace(entries=None, seen=None) for f in self._frames), maxlen=self._frames.maxlen
         )
         self._decoded = None
-        self._backward = None
 
     def state_dict(self) -> dict[str, Any]:
         """Everything :meth:`load_state_dict` needs to go on mapping where this mapper is now (tensors on the
@@ -409,7 +371,6 @@ class OnlineMapper:
         )
         self._frames = deque(frames, maxlen=self._frames.maxlen)
         self._decoded = None
-        self._backward = None
 
     def save(self, path: str | Path) -> None:
         """Write :meth:`state_dict` to ``path`` (``torch.save``)."""
@@ -428,13 +389,11 @@ class OnlineMapper:
 
     def held_bytes(self) -> int:
         """Bytes of the tensors the mapper holds between steps (states, observed cells, kept frames, the last
-        map and backward states)."""
+        map)."""
         self._check_started()
         tensors = [s for group in self._states for s in group] + [self._observed, self._world_shift]
         if self._decoded is not None:
             tensors += [self._decoded.logits, self._decoded.changed]
-        if self._backward is not None:
-            tensors += [s for group in self._backward.states for s in group] + [self._backward.stale]
         for frame in self._frames:
             kept = (
                 frame.features,
@@ -482,12 +441,6 @@ class OnlineMapper:
             frame = frame._replace(entries=entries, seen=seen)
             self._frames[k] = frame
         return frame
-
-
-def _restricted(observed: ObservedFeatures, rows: Tensor) -> ObservedFeatures:
-    """The entries of one frame's ``observed`` whose map row is marked in ``rows`` (B * Hm * Wm,) bool."""
-    keep = rows[observed.cells]
-    return ObservedFeatures(observed.values[keep], observed.cells[keep], [int(keep.sum())])
 
 
 def _map_size(map_size: Sequence[int]) -> tuple[int, int]:
