@@ -181,8 +181,15 @@ def main() -> None:
         f"{image[0]} x {image[1]} frames into {map_side} x {map_side} cells of {RESOLUTION} m; map() on "
         f"{latency_side} x {latency_side} after {WINDOW} frames; {torch.get_num_threads()} threads"
     )
-    header = ("backbone/memory/precision/runtime", "ran in", "step frames/s", "map() s", "next map() s")
-    print(f"{header[0]:<32}{header[1]:>7}{header[2]:>14}{header[3]:>9}{header[4]:>13}{'memory() s':>12}")
+    header = (
+        "backbone/memory/precision/runtime",
+        "ran in",
+        "step frames/s",
+        "map() s",
+        "next map() s",
+        "memory() s",
+    )
+    print(f"{header[0]:<32}{header[1]:>7}{header[2]:>14}{header[3]:>9}{header[4]:>13}{header[5]:>12}")
     for backbone, memory in itertools.product(backbones, args.memories):
         torch.manual_seed(0)
         model = build_trans4map(backbone, memory, map_size=(map_side, map_side), resolution=RESOLUTION).eval()
@@ -209,10 +216,9 @@ def main() -> None:
                         "ran_in": ran_in,
                         "window": window,
                     }
-                    memory_text = "-"
                     if memory_seconds is not None:
                         results[row]["memory_seconds"] = round(memory_seconds, 3)
-                        memory_text = f"{memory_seconds:.3f}"
+                    memory_text = "-" if memory_seconds is None else f"{memory_seconds:.3f}"
                     print(f"{row:<32}{ran_in:>7}{fps:>14.2f}{full:>9.3f}{after_step:>13.3f}{memory_text:>12}")
     emit(
         "bench_online",
