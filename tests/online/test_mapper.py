@@ -8,8 +8,10 @@ from pathlib import Path
 import pytest
 import torch
 
+from t4m.models.memory import scan as scan_module
 from t4m.models.trans4map import Trans4Map, build_trans4map
 from t4m.online import OnlineMapper
+from t4m.online import mapper as mapper_module
 from tests.models.test_trans4map import MAP, RESOLUTION, make_frames
 
 STEPS = 5
@@ -207,3 +209,35 @@ def test_a_partial_decode_covers_the_decoder_s_reach() -> None:
     _run(mapper, frames, range(1, 2))
     with torch.no_grad():
         torch.testing.assert_close(mapper.map().logits, model.decoder(mapper.memory()), rtol=1e-5, atol=1e-5)
+
+
+def test_bf16_maps_as_float32_does_within_bf16_precision(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Where bf16 is native the mapper runs under autocast: scores close to float32's, map states float32
+    (native is pretended here: where the CPU emulates bf16, MiT's depthwise convolutions take minutes, so a
+    ResNet encodes)."""
+    for module in (mapper_module, scan_module):
+        monkeypatch.setattr(module, "bf16_supported", lambda device: True)
+    torch.manual_seed(0)
+    model = build_trans4map("resnet10t", "bam", map_size=MAP, resolution=RESOLUTION).eval()
+    frames = make_frames(1, STEPS, seed=7)
+    maps, states = {}, {}
+    for precision in ("fp32", "bf16"):
+        mapper = OnlineMapper(model, window=STEPS, precision=precision)
+        mapper.reset(MAP, frames["world_shift"][0])
+        _run(mapper, frames, range(STEPS))
+        maps[precision], state = mapper.map(), mapper.state_dict()
+        states[precision] = [s for group in state["states"] for s in group]
+    assert all(s.dtype == torch.float32 for s in states["bf16"])
+    pairs = ((maps["bf16"].logits, maps["fp32"].logits), (states["bf16"][0], states["fp32"][0]))
+    for low, reference in pairs:
+        assert low.dtype == torch.float32
+        assert not torch.equal(low, reference)  # bf16 products did run
+        assert float((low - reference).norm() / reference.norm()) < 2e-2
+    assert torch.equal(maps["bf16"].observed, maps["fp32"].observed)
+
+
+def test_bf16_without_native_support_maps_in_float32_and_says_so(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(mapper_module, "bf16_supported", lambda device: False)
+    with pytest.warns(UserWarning, match="no native bf16 matrix products"):
+        mapper = OnlineMapper(_model("gru"), precision="bf16")
+    assert mapper.precision == "fp32"
