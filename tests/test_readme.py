@@ -77,4 +77,5 @@ def test_readme_maps_one_frame_at_a_time(
 ) -> None:
     scope = _run_on_a_checkpoint("OnlineMapper(model", tiny_world, tmp_path, monkeypatch)
     assert scope["now"].logits.shape == (1, 13, 100, 100) and scope["now"].observed.any()
+    assert len(scope["crop"]["rgb"]) <= scope["mapper"].window and scope["same"] >= 0.999  # ties aside
     assert scope["mapper"].map_size == (140, 120) and (tmp_path / "mapper.pt").stat().st_size > 0
