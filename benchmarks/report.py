@@ -76,7 +76,8 @@ SECTIONS = {
         "trained, then tested on the validation crops): one 64 x 128 equirectangular panorama per waypoint "
         "(range depth, the encoder wrapping around the seam) against four 32 x 64 pinhole frames of 90 "
         "degrees per waypoint, the same pixels. Acc and mIoU in %; each row is scored on the cells its own "
-        "frames observe (the panorama's reach farther), one seed each.",
+        "frames observe (the panorama's reach farther), one seed each. Acc counts cells, most of them void "
+        "(no object), which the panorama's far cells add many of; mIoU weighs the 13 classes alike.",
         "t4m-train -m experiment=pano_vs_narrow\nt4m-tables logs/pano_vs_narrow/multiruns/<date>",
     ),
     "bench_train_step": Section(
