@@ -18,6 +18,7 @@ from t4m.layout import read_frames
 from t4m.models.trans4map import build_trans4map
 from t4m.online import OnlineMapper
 from t4m.online.export import export_mapper
+from t4m.training.callbacks import CONFIG_KEY
 from tests.conftest import REPO, run_python
 from tests.models.test_trans4map import IMAGE, MAP, RESOLUTION, make_frames
 from tests.online.test_mapper import moving_frames
@@ -142,13 +143,20 @@ def test_t4m_export_writes_the_graphs_of_a_checkpoint(tmp_path: Path) -> None:
         torch.testing.assert_close(encoder(rgb), model.encode(rgb[:, None])[:, 0], rtol=1e-5, atol=1e-5)
 
 
+def test_t4m_export_takes_the_run_s_frame_size() -> None:
+    from t4m.cli.export import run_image_size
+
+    assert run_image_size({CONFIG_KEY: {"data": {"preset": "tiny_pano"}}}) == (64, 128)
+    assert run_image_size({CONFIG_KEY: {"data": {"root": "data/mp3d"}}}) == (480, 640)  # SMNet's frames
+
+
 def test_the_example_maps_a_recorded_crop_without_t4m(tiny_world: Path, tmp_path: Path) -> None:
     """t4m-export --format onnx of a checkpoint, then examples/run_exported_mapper.py on a tiny-world crop
     (its labels agree with the torch model's on the observed cells)."""
     from t4m.cli.export import main
 
     ckpt, _ = save_run(tmp_path / "run", map_size=(100, 100))
-    main([str(ckpt), str(tmp_path / "out"), "--image-size", "96", "128", "--window", "4"])
+    main([str(ckpt), str(tmp_path / "out"), "--window", "4"])  # the run's frames: the tiny world's 96 x 128
     crop = next((tiny_world / "smnet_training_data").glob("*.h5"))
     done = run_python(
         [
