@@ -37,22 +37,12 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("ckpt", type=Path, help="t4m checkpoint (.ckpt of t4m-train or t4m-convert)")
     parser.add_argument("out", type=Path, help="folder to write the graphs and mapper.json to")
     parser.add_argument("--format", choices=("onnx", "torch-export"), default="onnx", help="graph format")
-    parser.add_argument(
-        "--image-size",
-        type=int,
-        nargs=2,
-        default=None,
-        metavar=("H", "W"),
-        help="frame pixels (default: the run's: its procedural world's, else 480 x 640)",
+    sizes = (
+        ("--image-size", ("H", "W"), "frame pixels (default: the run's frames; 480 x 640 for real data)"),
+        ("--map-size", ("HM", "WM"), "map cells (default: the run's)"),
     )
-    parser.add_argument(
-        "--map-size",
-        type=int,
-        nargs=2,
-        default=None,
-        metavar=("HM", "WM"),
-        help="map cells (default: the run's)",
-    )
+    for flag, metavar, what in sizes:
+        parser.add_argument(flag, type=int, nargs=2, default=None, metavar=metavar, help=what)
     parser.add_argument("--window", type=int, default=WINDOW, help="frames the backward direction reads")
     return parser
 
