@@ -203,9 +203,9 @@ class OnlineMapper:
         if self._decoded is not None:
             # a cell's backward state depends only on the kept frames that observe it: those of the new frame
             # and of the one leaving the window change (the map() that made _decoded projected every frame)
-            full = self._frames and len(self._frames) == self._frames.maxlen
-            dropped = self._frames[0].seen if full else None
-            self._decoded.changed |= seen if dropped is None else seen | dropped
+            self._decoded.changed |= seen
+            if self._frames and len(self._frames) == self._frames.maxlen:
+                self._decoded.changed |= self._frames[0].seen
         self._frames.append(frame._replace(entries=entries, seen=seen))
         self.steps += 1
 
