@@ -205,6 +205,28 @@ def test_report_renders_each_benchmarks_records_newest_first(tmp_path: Path) -> 
     assert text.index("## my_probe") > text.index("## The map decoder")
 
 
+def test_report_renders_a_table_figure_as_its_own_table(tmp_path: Path) -> None:
+    rows = {"mit_b0/bam": {"step_fps": 3.1, "ran_in": "fp32"}, "mit_b0/gru": {"step_fps": 3.8, "cpu": True}}
+    record = {"benchmark": "bench_online", "date": "2026-03-01T00:00:00Z", "machine": "a VM",
+              "command": "python b.py", "code": "abc1234", "image": [480, 640], "results": rows}  # fmt: skip
+    results = tmp_path / "results.jsonl"
+    results.write_text(json.dumps(record) + "\n")
+    proc = run_script("report.py", ["--results", str(results), "--out", "-"], tmp_path)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    lines = proc.stdout.splitlines()
+    summary = (
+        "| 2026-03-01T00:00:00Z | a VM | abc1234 | `python b.py` | image: 480, 640<br>results: 2 rows, below"
+    )
+    assert f"{summary} |  |" in lines  # the list of records names the table
+    start = lines.index("2026-03-01T00:00:00Z (abc1234): `python b.py`")
+    assert lines[start + 2 : start + 6] == [
+        "| results | step_fps | ran_in | cpu |",
+        "|---|---|---|---|",
+        "| mit_b0/bam | 3.1 | fp32 |  |",
+        "| mit_b0/gru | 3.8 |  | true |",
+    ]  # a row per entry, a column per figure any row has; what a row lacks stays empty
+
+
 def test_report_names_the_line_of_a_bad_record(tmp_path: Path) -> None:
     results = tmp_path / "results.jsonl"
     results.write_text('{"benchmark": "bench_bf1", "date": "2026-01-01", "command": "python b.py"}\n')
