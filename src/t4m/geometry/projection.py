@@ -81,16 +81,21 @@ def _pixel_centres(height: int, width: int, like: torch.Tensor) -> torch.Tensor:
     return torch.stack([u, v], dim=-1) + 0.5
 
 
-def _check_depth_bthw(depth: torch.Tensor) -> dict[str, int]:
-    sizes = check_shape(depth, ("B", "T", "H", "W"), "depth", hint="z-depth in metres, one map per frame")
+def _check_frame_depth(depth: torch.Tensor, frames: tuple[str, ...] = ("B", "T")) -> dict[str, int]:
+    """Check depth ``(*frames, H, W)`` metres (shape, then values); -> the named sizes."""
+    sizes = check_shape(depth, (*frames, "H", "W"), "depth", hint="z-depth in metres, one map per frame")
     check_depth(depth)
     return sizes
 
 
-def _check_pose(pose: torch.Tensor, sizes: dict[str, int], ref_name: str) -> None:
-    check_shape(pose, ("B", "T", 4, 4), "pose", hint="one camera-to-world 4x4 matrix per frame")
-    check_dim_match("B", "pose", pose.shape[0], ref_name, sizes["B"])
-    check_dim_match("T", "pose", pose.shape[1], ref_name, sizes["T"])
+def _check_pose(
+    pose: torch.Tensor, sizes: dict[str, int], ref_name: str, frames: tuple[str, ...] = ("B", "T")
+) -> None:
+    """Check camera-to-world poses ``(*frames, 4, 4)``: the frame sizes ``ref_name``'s (``sizes``), finite,
+    rigid."""
+    check_shape(pose, (*frames, 4, 4), "pose", hint="one camera-to-world 4x4 matrix per frame")
+    for dim, symbol in enumerate(frames):
+        check_dim_match(symbol, "pose", pose.shape[dim], ref_name, sizes[symbol])
     if checks_values(pose) and not bool(torch.isfinite(pose).all()):
         raise ValueError("pose must be finite, got NaN or infinite entries")
     check_rigid_pose(pose)
@@ -154,7 +159,7 @@ def depth_to_camera_points(depth: torch.Tensor, intrinsics: torch.Tensor) -> tor
     Returns:
         ``(B, T, H, W, 3)`` points ``(x, y, z)`` in metres, camera frame; ``z == depth``.
     """
-    sizes = _check_depth_bthw(depth)
+    sizes = _check_frame_depth(depth)
     return _unproject(depth, check_intrinsics(intrinsics, sizes["B"]))
 
 
@@ -185,7 +190,7 @@ def depth_to_world_points(depth: torch.Tensor, intrinsics: torch.Tensor, pose: t
     Returns:
         ``(B, T, H, W, 3)`` world points in metres, differentiable w.r.t. depth, intrinsics and pose.
     """
-    sizes = _check_depth_bthw(depth)
+    sizes = _check_frame_depth(depth)
     _check_pose(pose, sizes, "depth")
     return _transform(_unproject(depth, check_intrinsics(intrinsics, sizes["B"])), pose)
 
@@ -293,7 +298,7 @@ def project_to_map(
         :class:`MapProjection`: indices ``(B, T, Hm*Wm)``, observed ``(B, Hm, Wm)``,
         points ``(B, T, H, W, 3)``, inlier ``(B, T, H, W)``.
     """
-    sizes = _check_depth_bthw(depth)
+    sizes = _check_frame_depth(depth)
     _check_pose(pose, sizes, "depth")
     intrinsics = check_intrinsics(intrinsics, sizes["B"])
     height, width = check_map_size(map_size)

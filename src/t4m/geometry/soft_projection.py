@@ -40,19 +40,25 @@ from torch import nn
 
 from t4m.constants import CEILING_MARGIN, MAP_RESOLUTION
 from t4m.geometry.checks import (
-    check_depth,
     check_dim_match,
     check_intrinsics,
     check_map_size,
     check_number,
     check_positive,
-    check_rigid_pose,
     check_shape,
     check_tensor,
     checks_values,
 )
 from t4m.geometry.equirect import CameraModel, check_camera
-from t4m.geometry.projection import _camera_points, _inliers, _pixel_centres, _transform, world_to_cells
+from t4m.geometry.projection import (
+    _camera_points,
+    _check_frame_depth,
+    _check_pose,
+    _inliers,
+    _pixel_centres,
+    _transform,
+    world_to_cells,
+)
 
 __all__ = [
     "SOFT_RULE",
@@ -283,13 +289,8 @@ def _weigh(
     grid: Sequence[int] | None,
 ) -> _Weighted:
     """Check the arguments of :func:`soft_splat` and find its weights (:class:`_Weighted`)."""
-    sizes = check_shape(depth, ("N", "H", "W"), "depth", hint="z-depth in metres, one map per frame")
-    check_depth(depth)
-    check_shape(pose, ("N", 4, 4), "pose", hint="one camera-to-world 4x4 matrix per frame")
-    check_dim_match("N", "pose", pose.shape[0], "depth", sizes["N"])
-    if checks_values(pose) and not bool(torch.isfinite(pose).all()):
-        raise ValueError("pose must be finite, got NaN or infinite entries")
-    check_rigid_pose(pose)
+    sizes = _check_frame_depth(depth, ("N",))
+    _check_pose(pose, sizes, "depth", ("N",))
     check_shape(world_shift, ("N", 3), "world_shift", hint="world position [x, y, z] of cell (0, 0), metres")
     check_dim_match("N", "world_shift", world_shift.shape[0], "depth", sizes["N"])
     intrinsics = check_intrinsics(intrinsics, sizes["N"])
