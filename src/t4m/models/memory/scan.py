@@ -459,37 +459,19 @@ def _run_steps(
     ``[x | 1]`` in the products' dtype; the others autograd on ``values[1]``, the features (K, C).
     ``zero_initial``: the scan started from zero states (rows not observed yet still hold them);
     ``saved_gates_bytes``, ``rows``: :func:`scan`'s."""
-    kernel_ids = [d for d, f in enumerate(fast) if f]
-    plain_ids = [d for d, f in enumerate(fast) if not f]
     new: list[States] = [()] * len(directions)
-    if kernel_ids:
-        part = _kernel_steps(
-            [directions[d] for d in kernel_ids],
-            [states[d] for d in kernel_ids],
-            values[0],
-            cells,
-            counts,
-            span,
-            product_dtype,
-            zero_initial,
-            saved_gates_bytes,
-            None if rows is None else tuple(rows[d] for d in kernel_ids),
-            in_place,
-        )
-        for d, group in zip(kernel_ids, part, strict=True):
-            new[d] = group
-    if plain_ids:
-        part = autograd_steps(
-            [directions[d] for d in plain_ids],
-            [states[d] for d in plain_ids],
-            values[1],
-            cells,
-            counts,
-            span,
-            product_dtype,
-            in_place,
-        )
-        for d, group in zip(plain_ids, part, strict=True):
+    for kernels in (True, False):  # the kernels' directions, then autograd's
+        ids = [d for d, f in enumerate(fast) if f == kernels]
+        if not ids:
+            continue
+        picked = ([directions[d] for d in ids], [states[d] for d in ids], values[0 if kernels else 1])
+        shared = (*picked, cells, counts, span, product_dtype)
+        if kernels:
+            own_rows = None if rows is None else tuple(rows[d] for d in ids)
+            part = _kernel_steps(*shared, zero_initial, saved_gates_bytes, own_rows, in_place)
+        else:
+            part = autograd_steps(*shared, in_place)
+        for d, group in zip(ids, part, strict=True):
             new[d] = group
     return new
 
