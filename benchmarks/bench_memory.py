@@ -49,7 +49,6 @@ checkpoint / published peak, ``checkpoint_time_ratio`` = checkpoint / fast time.
 from __future__ import annotations
 
 import argparse
-import json
 import resource
 import statistics
 import sys
@@ -61,9 +60,14 @@ from _record import add_record_options, emit  # benchmarks/_record.py, beside th
 from workers import (  # benchmarks/workers.py, beside this script
     add_run_options,
     allocator_summary,
+    figure,
     interleaved,
     label,
+    peak_bytes,
+    ratio,
+    reset_peak,
     run_worker,
+    serve_worker,
     set_up_allocator,
     worker_options,
 )
@@ -101,12 +105,6 @@ def make_inputs(steps: int, map_side: int, observed: float, device: torch.device
         proj_indices.to(device),
         inliers.to(device),
     )
-
-
-def peak_bytes(device: torch.device) -> int:
-    if device.type == "cuda":
-        return torch.cuda.max_memory_allocated(device)
-    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
 
 
 def worker(args: argparse.Namespace) -> dict[str, float]:
@@ -148,10 +146,7 @@ def worker(args: argparse.Namespace) -> dict[str, float]:
         if device.type == "cuda":
             torch.cuda.synchronize(device)
 
-    if device.type == "cuda":
-        torch.cuda.synchronize(device)
-        torch.cuda.reset_peak_memory_stats(device)
-    base = torch.cuda.memory_allocated(device) if device.type == "cuda" else peak_bytes(device)
+    base = reset_peak(device)
     counter = FlopCounterMode(display=False)
     with counter:
         step()  # warm-up, untimed
@@ -254,12 +249,6 @@ def main() -> None:
     parser.add_argument("--frames", type=int, default=20)
     parser.add_argument("--map", type=int, default=250)
     parser.add_argument("--observed", type=float, default=0.25, help="fraction of cells observed per frame")
-    parser.add_argument(
-        "--repeats",
-        type=int,
-        default=3,
-        help="rounds: every mode times one step in a fresh process per round",
-    )
     parser.add_argument("--device", default="cuda" if torch.cuda.is_available() else "cpu")
     parser.add_argument(
         "--bf16",
@@ -274,14 +263,10 @@ def main() -> None:
         default=0.0,
         help="MiB in which fast's last forward steps keep their gates for backward (default 0: none)",
     )
-    add_run_options(parser)
+    add_run_options(parser, MODES, "fast")
     add_record_options(parser)
-    parser.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
-    parser.add_argument("--steps", type=int, default=1, help=argparse.SUPPRESS)  # timed steps of a worker
-    parser.add_argument("--mode", default="fast", choices=MODES, help=argparse.SUPPRESS)
     args = parser.parse_args()
-    if args.worker:
-        print(json.dumps(worker(args)))
+    if serve_worker(args, worker):
         return
 
     device = torch.device(args.device)
@@ -339,14 +324,6 @@ def main() -> None:
         cells = [scaling[f"T{t}_map{side}"] for t in frames_points]
         print(f"| {side}x{side} | " + " | ".join("failed" if c is None else f"{c:.2f}" for c in cells) + " |")
 
-    def get(name: str, key: str, scale: float = 1.0, digits: int = 3) -> float | None:
-        r = results.get(name)
-        return None if r is None else round(r[key] / scale, digits)
-
-    def ratio(a: str, b: str, key: str) -> float | None:
-        ra, rb = results.get(a), results.get(b)
-        return None if ra is None or rb is None else round(ra[key] / rb[key], 4)
-
     def peak_fraction(name: str, bf16: bool) -> float | None:
         r = results.get(name)
         if r is None or bf16 not in peaks:
@@ -362,28 +339,28 @@ def main() -> None:
         "map": args.map,
         "gemm_peak_gflops": round(peaks[False], 1),
         "bf16_gemm_peak_gflops": round(peaks[True], 1) if True in peaks else None,
-        "published_seconds": get("published", "seconds"),
-        "fast_seconds": get("fast", "seconds"),
-        "checkpoint_seconds": get("checkpoint", "seconds"),
-        "published_bf16_seconds": get("published_bf16", "seconds"),
-        "bf16_seconds": get("fast_bf16", "seconds"),
-        "published_peak_mib": get("published", "peak_bytes", 2**20, 1),
-        "fast_peak_mib": get("fast", "peak_bytes", 2**20, 1),
-        "checkpoint_peak_mib": get("checkpoint", "peak_bytes", 2**20, 1),
-        "published_bf16_peak_mib": get("published_bf16", "peak_bytes", 2**20, 1),
-        "bf16_peak_mib": get("fast_bf16", "peak_bytes", 2**20, 1),
+        "published_seconds": figure(results, "published", "seconds"),
+        "fast_seconds": figure(results, "fast", "seconds"),
+        "checkpoint_seconds": figure(results, "checkpoint", "seconds"),
+        "published_bf16_seconds": figure(results, "published_bf16", "seconds"),
+        "bf16_seconds": figure(results, "fast_bf16", "seconds"),
+        "published_peak_mib": figure(results, "published", "peak_bytes", 2**20, 1),
+        "fast_peak_mib": figure(results, "fast", "peak_bytes", 2**20, 1),
+        "checkpoint_peak_mib": figure(results, "checkpoint", "peak_bytes", 2**20, 1),
+        "published_bf16_peak_mib": figure(results, "published_bf16", "peak_bytes", 2**20, 1),
+        "bf16_peak_mib": figure(results, "fast_bf16", "peak_bytes", 2**20, 1),
         "fast_gemm_peak_fraction": peak_fraction("fast", False),
         "bf16_gemm_peak_fraction": peak_fraction("fast_bf16", True) if with_bf16 else None,
         "published_gemm_peak_fraction": peak_fraction("published", False),
         "extrapolated_from_frames": extrapolated or None,
         **allocator_summary(args, results),
-        "speedup_vs_published": ratio("published", "fast", "seconds"),
-        "bf16_speedup_vs_published": ratio("published", "fast_bf16", "seconds"),
-        "bf16_speedup_vs_published_bf16": ratio("published_bf16", "fast_bf16", "seconds"),
-        "peak_memory_ratio": ratio("fast", "published", "peak_bytes"),
-        "bf16_peak_memory_ratio": ratio("fast_bf16", "published", "peak_bytes"),
-        "checkpoint_peak_memory_ratio": ratio("checkpoint", "published", "peak_bytes"),
-        "checkpoint_time_ratio": ratio("checkpoint", "fast", "seconds"),
+        "speedup_vs_published": ratio(results, "published", "fast", "seconds"),
+        "bf16_speedup_vs_published": ratio(results, "published", "fast_bf16", "seconds"),
+        "bf16_speedup_vs_published_bf16": ratio(results, "published_bf16", "fast_bf16", "seconds"),
+        "peak_memory_ratio": ratio(results, "fast", "published", "peak_bytes"),
+        "bf16_peak_memory_ratio": ratio(results, "fast_bf16", "published", "peak_bytes"),
+        "checkpoint_peak_memory_ratio": ratio(results, "checkpoint", "published", "peak_bytes"),
+        "checkpoint_time_ratio": ratio(results, "checkpoint", "fast", "seconds"),
         "logits_dtype": {
             k: r["logits_dtype"] for k, r in results.items() if r is not None and "logits_dtype" in r
         },

@@ -46,8 +46,6 @@ from __future__ import annotations
 
 import argparse
 import itertools
-import json
-import resource
 import statistics
 import sys
 import time
@@ -58,9 +56,14 @@ from _record import add_record_options, emit  # benchmarks/_record.py, beside th
 from workers import (  # benchmarks/workers.py, beside this script
     add_run_options,
     allocator_summary,
+    figure,
     interleaved,
     label,
+    peak_bytes,
+    ratio,
+    reset_peak,
     run_worker,
+    serve_worker,
     set_up_allocator,
     worker_options,
 )
@@ -208,15 +211,7 @@ def worker(args: argparse.Namespace) -> dict[str, object]:
         timeline.mark("optimizer")
         return timeline.phases()
 
-    def peak() -> int:
-        if device.type == "cuda":
-            return torch.cuda.max_memory_allocated(device)
-        return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
-
-    if device.type == "cuda":
-        torch.cuda.synchronize(device)
-        torch.cuda.reset_peak_memory_stats(device)
-    base = torch.cuda.memory_allocated(device) if device.type == "cuda" else peak()
+    base = reset_peak(device)
     first_step = sum(step().values())  # untimed, as the other warm-up steps (AdamW creates its state)
     for _ in range(args.warmup - 1):
         step()
@@ -227,8 +222,8 @@ def worker(args: argparse.Namespace) -> dict[str, object]:
         "seconds": totals[median],
         "first_step_seconds": first_step,
         "phases": runs[median],
-        "peak_bytes": max(peak() - base, 0),
-        "process_peak_bytes": peak(),
+        "peak_bytes": max(peak_bytes(device) - base, 0),
+        "process_peak_bytes": peak_bytes(device),
         "params_m": sum(p.numel() for p in model.parameters()) / 1e6,
         "keeps_freed_memory": kept,
         **computed,
@@ -265,12 +260,6 @@ def main() -> None:
     parser.add_argument("--map", type=int, default=250)
     parser.add_argument("--resolution", type=float, default=0.02)
     parser.add_argument(
-        "--repeats",
-        type=int,
-        default=3,
-        help="rounds: every mode times one step in a fresh process per round",
-    )
-    parser.add_argument(
         "--bf16",
         action=argparse.BooleanOptionalAction,
         default=None,
@@ -281,14 +270,10 @@ def main() -> None:
         action="store_true",
         help="also time t4m_compiled: t4m with its encoder compiled by torch.compile (first step: minutes)",
     )
-    add_run_options(parser)
+    add_run_options(parser, MODES, "t4m")
     add_record_options(parser)
-    parser.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
-    parser.add_argument("--steps", type=int, default=1, help=argparse.SUPPRESS)  # timed steps of a worker
-    parser.add_argument("--mode", default="t4m", choices=MODES, help=argparse.SUPPRESS)
     args = parser.parse_args()
-    if args.worker:
-        print(json.dumps(worker(args)))
+    if serve_worker(args, worker):
         return
 
     device = torch.device("cuda" if torch.cuda.is_available() else "cpu")
@@ -320,14 +305,6 @@ def main() -> None:
         "| step memory (MiB) | " + " | ".join(f"{results[k]['peak_bytes'] / 2**20:.0f}" for k in done) + " |"
     )
 
-    def get(key: str, field: str, scale: float = 1.0, digits: int = 3) -> float | None:
-        r = results.get(key)
-        return None if r is None else round(r[field] / scale, digits)
-
-    def ratio(a: str, b: str, field: str) -> float | None:
-        ra, rb = results.get(a), results.get(b)
-        return None if ra is None or rb is None else round(ra[field] / rb[field], 4)
-
     summary = {
         "device": name,
         "threads": torch.get_num_threads(),
@@ -339,23 +316,23 @@ def main() -> None:
         "map": args.map,
         "params_m": next((round(r["params_m"], 2) for r in results.values() if r is not None), None),
         **allocator_summary(args, results),
-        "published_seconds": get("published", "seconds"),
-        "t4m_seconds": get("t4m", "seconds"),
-        "published_bf16_seconds": get("published_bf16", "seconds"),
-        "bf16_seconds": get("t4m_bf16", "seconds"),
-        "compiled_seconds": get("t4m_compiled", "seconds"),
-        "compiled_bf16_seconds": get("t4m_compiled_bf16", "seconds"),
-        "published_peak_mib": get("published", "peak_bytes", 2**20, 1),
-        "t4m_peak_mib": get("t4m", "peak_bytes", 2**20, 1),
-        "bf16_peak_mib": get("t4m_bf16", "peak_bytes", 2**20, 1),
-        "published_process_peak_mib": get("published", "process_peak_bytes", 2**20, 1),
-        "t4m_process_peak_mib": get("t4m", "process_peak_bytes", 2**20, 1),
-        "speedup_vs_published": ratio("published", "t4m", "seconds"),
-        "bf16_speedup_vs_published": ratio("published", "t4m_bf16", "seconds"),
-        "bf16_speedup_vs_published_bf16": ratio("published_bf16", "t4m_bf16", "seconds"),
-        "compile_speedup": ratio("t4m", "t4m_compiled", "seconds"),
-        "compile_bf16_speedup": ratio("t4m_bf16", "t4m_compiled_bf16", "seconds"),
-        "peak_memory_ratio": ratio("t4m", "published", "peak_bytes"),
+        "published_seconds": figure(results, "published", "seconds"),
+        "t4m_seconds": figure(results, "t4m", "seconds"),
+        "published_bf16_seconds": figure(results, "published_bf16", "seconds"),
+        "bf16_seconds": figure(results, "t4m_bf16", "seconds"),
+        "compiled_seconds": figure(results, "t4m_compiled", "seconds"),
+        "compiled_bf16_seconds": figure(results, "t4m_compiled_bf16", "seconds"),
+        "published_peak_mib": figure(results, "published", "peak_bytes", 2**20, 1),
+        "t4m_peak_mib": figure(results, "t4m", "peak_bytes", 2**20, 1),
+        "bf16_peak_mib": figure(results, "t4m_bf16", "peak_bytes", 2**20, 1),
+        "published_process_peak_mib": figure(results, "published", "process_peak_bytes", 2**20, 1),
+        "t4m_process_peak_mib": figure(results, "t4m", "process_peak_bytes", 2**20, 1),
+        "speedup_vs_published": ratio(results, "published", "t4m", "seconds"),
+        "bf16_speedup_vs_published": ratio(results, "published", "t4m_bf16", "seconds"),
+        "bf16_speedup_vs_published_bf16": ratio(results, "published_bf16", "t4m_bf16", "seconds"),
+        "compile_speedup": ratio(results, "t4m", "t4m_compiled", "seconds"),
+        "compile_bf16_speedup": ratio(results, "t4m_bf16", "t4m_compiled_bf16", "seconds"),
+        "peak_memory_ratio": ratio(results, "t4m", "published", "peak_bytes"),
         "first_step_seconds": {k: round(results[k]["first_step_seconds"], 2) for k in done},
         "step_peak_mib": {k: round(results[k]["peak_bytes"] / 2**20, 1) for k in done},
         "phases": {k: {p: round(v, 3) for p, v in results[k]["phases"].items()} for k in done},
