@@ -10,17 +10,9 @@ runs without metrics show "—" and are marked "(unfinished)".
 Experiments that reproduce a paper table (``conf/experiment/table*.yaml``) describe it in a ``table`` node,
 saved with every run in ``.hydra/config.yaml``; ``t4m-tables`` then renders that table instead: with ``rows``,
 the paper's rows in its order, each measured value beside the paper's (:mod:`t4m.reporting.paper_tables`;
-Table 3's ``kind: resources``); without, one row per run (:mod:`t4m.reporting.run_tables`)::
-
-    table:
-      title: "Table 5: ablation of the BAM"
-      columns:
-        - {header: Method, config: model.memory.name, labels: {gru: "GRU (SMNet)", bam: "our BAM"}}
-        - {header: mIoU, metric: miou}
-
-A ``config`` column shows the run's value at that dotted key (through ``labels`` when given), a ``metric``
-column the value in ``metrics.json`` (in percent unless ``percent: false``, then with ``decimals``,
-default 1). ``--format md|csv|latex`` picks the output (CSV puts the paper's values in their own columns).
+Table 3's ``kind: resources``); without, one row per run (:mod:`t4m.reporting.run_tables`). Those two
+modules describe the node's keys. ``--format md|csv|latex`` picks the output (CSV puts the paper's values in
+their own columns).
 
 ``--mean-over KEY`` (e.g. ``seed``) pools the runs that differ only in the override ``KEY``: one row per
 setting, with the finished runs' count, the mean of every metric and its sample standard deviation (``sd``,
