@@ -27,6 +27,7 @@ __all__ = [
     "MapTask",
     "Optimizer",
     "Scheduler",
+    "TopDownTask",
     "build_decoder",
     "check_modality",
     "projection_args",
@@ -216,6 +217,14 @@ class MapTask(L.LightningModule):
             "optimizer": optimizer,
             "lr_scheduler": {"scheduler": scheduler, "interval": self.scheduler_interval},
         }
+
+
+class TopDownTask(MapTask):
+    """A :class:`MapTask` around a top-down pipeline (:mod:`t4m.models.baselines`), whose ``net`` maps a
+    batch's frames given :func:`projection_args`."""
+
+    def forward(self, batch: Batch) -> Trans4MapOutput:
+        return self.net(batch, *projection_args(batch))
 
 
 def check_modality(encoder: nn.Module, modality: str) -> None:

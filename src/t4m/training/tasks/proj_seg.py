@@ -9,22 +9,19 @@ from torch import nn
 
 from t4m.constants import NUM_CLASSES
 from t4m.geometry import MapProjector
-from t4m.layout import Batch
 from t4m.models.baselines import ProjSeg, Segmenter
-from t4m.models.trans4map import Trans4MapOutput
 from t4m.training.tasks.base import (
     FACTORIES,
-    MapTask,
     Optimizer,
     Scheduler,
+    TopDownTask,
     check_modality,
-    projection_args,
 )
 
 __all__ = ["ProjSegTask"]
 
 
-class ProjSegTask(MapTask):
+class ProjSegTask(TopDownTask):
     """Proj. -> Seg.: each crop's frames projected into a top-down RGB (+ height) image by the max-height
     rule, then a 2D segmentation network (any backbone + per-pixel head) trained with the map loss.
 
@@ -56,6 +53,3 @@ class ProjSegTask(MapTask):
             net, optimizer, scheduler, scheduler_interval, num_classes, exclude_labels, class_balance
         )
         self.save_hyperparameters(logger=False, ignore=["encoder", "projector", *FACTORIES])
-
-    def forward(self, batch: Batch) -> Trans4MapOutput:
-        return self.net(batch, *projection_args(batch))

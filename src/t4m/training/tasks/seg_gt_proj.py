@@ -12,12 +12,12 @@ from t4m.geometry import MapProjector
 from t4m.layout import Batch
 from t4m.models.baselines import SegGtProj
 from t4m.models.trans4map import Trans4MapOutput
-from t4m.training.tasks.base import FACTORIES, MapTask, projection_args
+from t4m.training.tasks.base import FACTORIES, TopDownTask
 
 __all__ = ["SegGtProjTask"]
 
 
-class SegGtProjTask(MapTask):
+class SegGtProjTask(TopDownTask):
     """Seg. GT -> Proj. (Table 1's upper bound): the frames' ground-truth labels (``semantic``) projected by
     the max-height rule; nothing is learned, so ``t4m-train`` only validates and tests it.
 
@@ -56,9 +56,6 @@ class SegGtProjTask(MapTask):
         net = SegGtProj(projector, num_classes, fusion)
         super().__init__(net, None, None, scheduler_interval, num_classes, exclude_labels)
         self.save_hyperparameters(logger=False, ignore=["projector", "encoder", *FACTORIES])
-
-    def forward(self, batch: Batch) -> Trans4MapOutput:
-        return self.net(batch, *projection_args(batch))
 
     def _loss(self, batch: Batch) -> tuple[torch.Tensor | None, Trans4MapOutput]:
         return None, self(batch)

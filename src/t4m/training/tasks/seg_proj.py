@@ -16,9 +16,9 @@ from t4m.models.baselines import SegGtProj, Segmenter, SegProj
 from t4m.models.trans4map import Trans4MapOutput
 from t4m.training.tasks.base import (
     FACTORIES,
-    MapTask,
     Optimizer,
     Scheduler,
+    TopDownTask,
     check_modality,
     projection_args,
 )
@@ -26,7 +26,7 @@ from t4m.training.tasks.base import (
 __all__ = ["SegProjTask"]
 
 
-class SegProjTask(MapTask):
+class SegProjTask(TopDownTask):
     """Seg. -> Proj.: an egocentric segmenter (any backbone + per-pixel head) trained with cross-entropy on
     the frames' labels (``semantic``, every pixel); the map is its labels projected (``fusion``).
 
@@ -65,9 +65,6 @@ class SegProjTask(MapTask):
             net, optimizer, scheduler, scheduler_interval, num_classes, exclude_labels, class_balance
         )
         self.save_hyperparameters(logger=False, ignore=["encoder", "projector", *FACTORIES])
-
-    def forward(self, batch: Batch) -> Trans4MapOutput:
-        return self.net(batch, *projection_args(batch))
 
     def pixel_loss(self, batch: Batch, logits: torch.Tensor) -> torch.Tensor:
         """Cross-entropy of (B, T, C, H, W) logits against the frames' (B, T, H, W) labels."""
