@@ -5,10 +5,13 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
+from collections.abc import Sequence
 from pathlib import Path
 
 import pytest
 import torch
+from hydra import compose, initialize_config_dir
+from omegaconf import DictConfig
 
 torch.set_num_threads(2)
 
@@ -16,6 +19,13 @@ REPO = Path(__file__).resolve().parents[1]
 CONFIG_DIR = REPO / "conf"
 
 TINY_SIZES = {"train": 6, "val": 4, "test": 2}
+
+
+def compose_config(name: str, overrides: Sequence[str] = ()) -> DictConfig:
+    """The project's Hydra config ``name`` (``train``, ``eval``, ...) composed with ``overrides``, as the
+    entry points compose it."""
+    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
+        return compose(config_name=name, overrides=list(overrides))
 
 
 def python_env() -> dict[str, str]:

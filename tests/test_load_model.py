@@ -8,13 +8,12 @@ import hydra
 import numpy as np
 import pytest
 import torch
-from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 
 import t4m
 from t4m.models.trans4map import Trans4Map
 from t4m.training.callbacks import CONFIG_KEY
-from tests.conftest import CONFIG_DIR
+from tests.conftest import compose_config
 
 MAP = (20, 20)
 
@@ -23,16 +22,15 @@ def save_run(
     folder: Path, overrides: list[str] = (), map_size: tuple[int, int] = MAP
 ) -> tuple[Path, torch.nn.Module]:
     """A checkpoint as t4m-train writes one (weights + resolved config) of an untrained MiT-B0 + BAM."""
-    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
-        cfg = compose(
-            "train",
-            [
-                f"paths.output_dir={folder}",
-                f"paths.data_dir={folder}",
-                f"data.map_size=[{map_size[0]},{map_size[1]}]",
-                *overrides,
-            ],
-        )
+    cfg = compose_config(
+        "train",
+        [
+            f"paths.output_dir={folder}",
+            f"paths.data_dir={folder}",
+            f"data.map_size=[{map_size[0]},{map_size[1]}]",
+            *overrides,
+        ],
+    )
     torch.manual_seed(0)
     task = hydra.utils.instantiate(cfg.model)
     config = OmegaConf.to_container(cfg, resolve=True)

@@ -9,28 +9,22 @@ from types import SimpleNamespace
 import hydra
 import pytest
 import torch
-from hydra import compose, initialize_config_dir
 from torch.utils.data import default_collate
 
 from t4m.cli.train import train
 from t4m.data.augment import PhotometricAugment
 from t4m.data.datamodule import SyntheticWorldDataModule
-from tests.conftest import CONFIG_DIR, TINY_SIZES, tiny_overrides
+from tests.conftest import TINY_SIZES, compose_config, tiny_overrides
 
 TRAINING_DATA = ["synthetic_tiny", "synthetic_paper", "mp3d", "mp3d_fixture"]
 """The data configs t4m-train fits on (replica is test-only: nothing of it is trained on)."""
 
 
-def _compose(overrides: list[str]):
-    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
-        return compose("train", overrides=overrides)
-
-
 @pytest.mark.parametrize("data", TRAINING_DATA)
 def test_augment_composes_for_every_training_data_config(data: str, tmp_path: Path) -> None:
     base = [f"data={data}", f"paths.data_dir={tmp_path}", f"paths.output_dir={tmp_path}"]
-    assert _compose(base).data.augment.enabled is False  # off by default: the published recipe
-    cfg = _compose([*base, "data.augment.enabled=true"])
+    assert compose_config("train", base).data.augment.enabled is False  # off by default: the published recipe
+    cfg = compose_config("train", [*base, "data.augment.enabled=true"])
     module = hydra.utils.instantiate(cfg.data)
     assert isinstance(module.augment, PhotometricAugment)
 
@@ -56,5 +50,6 @@ def test_the_synthetic_world_augments_training_batches_only(tiny_world: Path) ->
 
 
 def test_fast_dev_run_with_augmentation(tiny_world: Path, tmp_path: Path) -> None:
-    results = train(_compose([*tiny_overrides(tiny_world, tmp_path), "data.augment.enabled=true"]))
+    overrides = [*tiny_overrides(tiny_world, tmp_path), "data.augment.enabled=true"]
+    results = train(compose_config("train", overrides))
     assert 0.0 <= float(results["acc"]) <= 1.0

@@ -14,7 +14,7 @@ from omegaconf import DictConfig
 from t4m.cli import config
 from t4m.cli.config import build_trainer, instantiate_group, model_option
 from t4m.models.decoder import MapDecoder
-from tests.conftest import CONFIG_DIR
+from tests.conftest import CONFIG_DIR, compose_config
 
 
 def _options(group: str) -> list[str]:
@@ -22,10 +22,7 @@ def _options(group: str) -> list[str]:
 
 
 def _compose(overrides: list[str], tmp_path: Path, name: str = "train") -> DictConfig:
-    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
-        return compose(
-            name, overrides=[*overrides, f"paths.output_dir={tmp_path}", f"paths.data_dir={tmp_path}"]
-        )
+    return compose_config(name, [*overrides, f"paths.output_dir={tmp_path}", f"paths.data_dir={tmp_path}"])
 
 
 def test_model_option_reads_a_group_in_its_own_package_and_in_model_itself() -> None:

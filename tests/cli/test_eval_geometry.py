@@ -6,13 +6,12 @@ from pathlib import Path
 
 import pytest
 import torch
-from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 
 from t4m.cli.errors import UsageError
 from t4m.cli.evaluate import check_geometry, evaluate, fitting_data
 from t4m.training.callbacks import CONFIG_KEY
-from tests.conftest import CONFIG_DIR
+from tests.conftest import compose_config
 
 PAPER = OmegaConf.create({"map_size": [250, 250], "resolution": 0.02})
 TINY = OmegaConf.create({"map_size": [100, 100], "resolution": 0.05})
@@ -38,17 +37,16 @@ def test_check_geometry_names_the_fitting_data_configs() -> None:
 
 
 def test_eval_refuses_before_building_anything(tmp_path: Path) -> None:
-    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
-        trained = compose("train", [f"paths.output_dir={tmp_path}", f"paths.data_dir={tmp_path}"])
-        cfg = compose(
-            "eval",
-            [
-                f"ckpt_path={tmp_path / 'tiny.ckpt'}",
-                "data=synthetic_paper",
-                f"paths.output_dir={tmp_path / 'eval'}",
-                f"paths.data_dir={tmp_path}",
-            ],
-        )
+    trained = compose_config("train", [f"paths.output_dir={tmp_path}", f"paths.data_dir={tmp_path}"])
+    cfg = compose_config(
+        "eval",
+        [
+            f"ckpt_path={tmp_path / 'tiny.ckpt'}",
+            "data=synthetic_paper",
+            f"paths.output_dir={tmp_path / 'eval'}",
+            f"paths.data_dir={tmp_path}",
+        ],
+    )
     config = OmegaConf.to_container(trained, resolve=True)
     torch.save({"state_dict": {}, CONFIG_KEY: config}, tmp_path / "tiny.ckpt")
     with pytest.raises(UsageError, match=r"data=mp3d_fixture or data=synthetic_tiny"):

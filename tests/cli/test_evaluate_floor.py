@@ -11,7 +11,6 @@ import h5py
 import numpy as np
 import pytest
 import torch
-from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf, open_dict
 
 from t4m.cli.evaluate import evaluate, use_whole_floor
@@ -21,7 +20,7 @@ from t4m.evaluation import evaluate_tours, predict_tour, resolve_device
 from t4m.metrics import BoundaryF1, MapMetrics
 from t4m.models.trans4map import build_trans4map
 from t4m.training.callbacks import CONFIG_KEY
-from tests.conftest import CONFIG_DIR
+from tests.conftest import compose_config
 from tests.data.test_tours import FLOOR, RESOLUTION, write_floor_fixture
 
 ENVS = ("scene0_0", "scene1_0")
@@ -46,11 +45,6 @@ class FloorStandIn:
         return self.envs if split == "test" else []
 
 
-def _compose(name: str, overrides: list[str]):
-    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
-        return compose(config_name=name, overrides=overrides)
-
-
 @pytest.fixture(scope="module")
 def floor_root(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return write_floor_fixture(tmp_path_factory.mktemp("floor"), envs=ENVS, frames=FRAMES)
@@ -60,7 +54,7 @@ def floor_root(tmp_path_factory: pytest.TempPathFactory) -> Path:
 def tiny_ckpt(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """A t4m checkpoint of an untrained MiT-B0 + BAM at 5 cm per cell (the train config's defaults)."""
     folder = tmp_path_factory.mktemp("ckpt")
-    cfg = _compose("train", [f"paths.output_dir={folder}", f"paths.data_dir={folder}"])
+    cfg = compose_config("train", [f"paths.output_dir={folder}", f"paths.data_dir={folder}"])
     import hydra
 
     torch.manual_seed(0)
@@ -73,7 +67,7 @@ def tiny_ckpt(tmp_path_factory: pytest.TempPathFactory) -> Path:
 def _eval_cfg(
     ckpt: Path, root: Path, out: Path, extra: list[str] = (), exclude: list[int] | None = None, envs: int = 2
 ):
-    cfg = _compose(
+    cfg = compose_config(
         "eval",
         [
             f"ckpt_path={ckpt}",
@@ -186,7 +180,7 @@ def test_api_resolution_device_and_output_checks(floor_root: Path, tmp_path: Pat
 def test_whole_floor_eval_on_the_mp3d_fixture(tiny_ckpt: Path, tmp_path: Path) -> None:
     """``t4m-eval data=mp3d_fixture split=test``: the fixture is written on first use, then evaluated."""
     root, out = tmp_path / "mp3d", tmp_path / "eval"
-    cfg = _compose(
+    cfg = compose_config(
         "eval",
         [
             "data=mp3d_fixture",

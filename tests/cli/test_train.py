@@ -8,22 +8,16 @@ from pathlib import Path
 
 import pytest
 import torch
-from hydra import compose, initialize_config_dir
 from omegaconf import open_dict
 
 from t4m.cli.evaluate import evaluate
 from t4m.cli.train import train
 from t4m.constants import CLASS_NAMES
-from tests.conftest import CONFIG_DIR, tiny_overrides
-
-
-def _compose(name: str, overrides: list[str]):
-    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
-        return compose(config_name=name, overrides=overrides, return_hydra_config=False)
+from tests.conftest import compose_config, tiny_overrides
 
 
 def test_fast_dev_run_writes_metrics_and_map(tiny_world: Path, tmp_path: Path) -> None:
-    cfg = _compose("train", tiny_overrides(tiny_world, tmp_path))
+    cfg = compose_config("train", tiny_overrides(tiny_world, tmp_path))
     results = train(cfg)
     assert set(results) >= {"acc", "miou", "mrecall", "mprecision", "iou"}
     assert 0.0 <= float(results["acc"]) <= 1.0
@@ -34,7 +28,7 @@ def test_fast_dev_run_writes_metrics_and_map(tiny_world: Path, tmp_path: Path) -
 
 
 def test_gru_memory_by_override(tiny_world: Path, tmp_path: Path) -> None:
-    cfg = _compose("train", [*tiny_overrides(tiny_world, tmp_path), "model/memory=gru"])
+    cfg = compose_config("train", [*tiny_overrides(tiny_world, tmp_path), "model/memory=gru"])
     assert cfg.model.memory.name == "gru"
     train(cfg)
 
@@ -42,11 +36,11 @@ def test_gru_memory_by_override(tiny_world: Path, tmp_path: Path) -> None:
 def test_train_then_eval_from_checkpoint(tiny_world: Path, tmp_path: Path) -> None:
     overrides = [o for o in tiny_overrides(tiny_world, tmp_path) if "fast_dev_run" not in o]
     overrides += ["trainer.max_epochs=1", "+trainer.limit_train_batches=1", "+trainer.limit_val_batches=1"]
-    train(_compose("train", overrides))
+    train(compose_config("train", overrides))
     ckpt = tmp_path / "checkpoints" / "last.ckpt"
     assert ckpt.exists()
     eval_dir = tmp_path / "eval"
-    cfg = _compose(
+    cfg = compose_config(
         "eval",
         [f"ckpt_path={ckpt}", "split=val", f"data.root={tiny_world}", f"paths.output_dir={eval_dir}"],
     )
@@ -63,7 +57,7 @@ def test_train_then_eval_from_checkpoint(tiny_world: Path, tmp_path: Path) -> No
 
 
 def test_eval_missing_checkpoint_names_path(tmp_path: Path) -> None:
-    cfg = _compose("eval", [f"ckpt_path={tmp_path / 'nope.ckpt'}", f"paths.output_dir={tmp_path}"])
+    cfg = compose_config("eval", [f"ckpt_path={tmp_path / 'nope.ckpt'}", f"paths.output_dir={tmp_path}"])
     with pytest.raises(FileNotFoundError, match=r"nope\.ckpt"):
         evaluate(cfg)
 
@@ -71,7 +65,7 @@ def test_eval_missing_checkpoint_names_path(tmp_path: Path) -> None:
 def test_eval_rejects_foreign_checkpoint(tmp_path: Path) -> None:
     path = tmp_path / "foreign.pth"
     torch.save({"model_state": {}}, path)
-    cfg = _compose("eval", [f"ckpt_path={path}", f"paths.output_dir={tmp_path}"])
+    cfg = compose_config("eval", [f"ckpt_path={path}", f"paths.output_dir={tmp_path}"])
     with (
         open_dict(cfg),
         pytest.raises(ValueError, match=r"published Trans4Map/SMNet checkpoint.*t4m-convert"),
@@ -112,7 +106,7 @@ def test_documented_option_fast_dev_runs_with_the_other_defaults(
     if option == "trainer=gpu" and not torch.cuda.is_available():
         # without CUDA the rest of gpu.yaml still runs: bf16-mixed (or its fp32 fallback), benchmark, devices
         device = ["trainer.accelerator=cpu"]
-    results = train(_compose("train", [*overrides, option, *device]))
+    results = train(compose_config("train", [*overrides, option, *device]))
     assert 0.0 <= float(results["acc"]) <= 1.0
     assert (tmp_path / "metrics.json").is_file()
 

@@ -12,7 +12,6 @@ import hydra
 import numpy as np
 import pytest
 import torch
-from hydra import compose, initialize_config_dir
 from torch import Tensor
 
 from t4m.compat import (
@@ -28,7 +27,7 @@ from t4m.compat.formats import T4M_CONFIG_KEY
 from t4m.models.encoder import EgocentricEncoder, build_encoder, load_backbone_state_dict
 from t4m.training.callbacks import CONFIG_KEY
 from tests.compat.conftest import randomize, tiny_model
-from tests.conftest import CONFIG_DIR
+from tests.conftest import compose_config
 
 X = torch.randn(2, 3, 32, 48, generator=torch.Generator().manual_seed(0))
 
@@ -110,8 +109,7 @@ def test_format_round_trips(fmt: str, source: EgocentricEncoder, tmp_path: Path)
 def test_pretrained_from_the_hydra_config(source: EgocentricEncoder, tmp_path: Path) -> None:
     path = tmp_path / "mit_b0.pth"
     torch.save({**mit_keys(source), **classifier()}, path)
-    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
-        cfg = compose("train", overrides=[f"model.encoder.pretrained={path}", f"paths.output_dir={tmp_path}"])
+    cfg = compose_config("train", [f"model.encoder.pretrained={path}", f"paths.output_dir={tmp_path}"])
     encoder = hydra.utils.instantiate(cfg.model.encoder)
     assert torch.equal(
         encoder.backbone.model.block4[1].mlp.fc2.weight, source.backbone.model.block4[1].mlp.fc2.weight

@@ -7,7 +7,6 @@ from pathlib import Path
 import hydra
 import pytest
 import torch
-from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 
 from t4m.cli.convert import SOURCE_KEY, main
@@ -18,7 +17,7 @@ from t4m.training.callbacks import CONFIG_KEY
 from t4m.training.tasks import Trans4MapTask
 from tests.compat.conftest import MAP, RESOLUTION, run, tiny_inputs, tiny_model
 from tests.compat.test_published import save_published
-from tests.conftest import CONFIG_DIR, TINY_SIZES
+from tests.conftest import TINY_SIZES, compose_config
 
 
 @pytest.mark.parametrize("memory", ["bam", "gru"])
@@ -93,17 +92,16 @@ def test_t4m_eval_runs_a_converted_checkpoint(tiny_world: Path, tmp_path: Path) 
     save_published(build_trans4map("mit_b0", "bam", map_size=(100, 100), resolution=0.05), published)
     out = tmp_path / "t4m.ckpt"
     main([str(published), str(out), "--map-size", "100", "100", "--resolution", "0.05"])
-    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
-        cfg = compose(
-            "eval",
-            [
-                f"ckpt_path={out}",
-                f"data.root={tiny_world}",
-                f"data.num_train={TINY_SIZES['train']}",
-                f"data.num_val={TINY_SIZES['val']}",
-                f"paths.output_dir={tmp_path / 'eval'}",
-            ],
-        )
+    cfg = compose_config(
+        "eval",
+        [
+            f"ckpt_path={out}",
+            f"data.root={tiny_world}",
+            f"data.num_train={TINY_SIZES['train']}",
+            f"data.num_val={TINY_SIZES['val']}",
+            f"paths.output_dir={tmp_path / 'eval'}",
+        ],
+    )
     results = evaluate(cfg)
     assert 0.0 <= float(results["acc"]) <= 1.0
     assert (tmp_path / "eval" / "metrics.json").exists()

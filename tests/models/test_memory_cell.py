@@ -9,7 +9,6 @@ from pathlib import Path
 import hydra
 import pytest
 import torch
-from hydra import compose, initialize_config_dir
 from torch import Tensor, nn
 
 from t4m.models.memory import build_memory
@@ -18,7 +17,7 @@ from t4m.models.memory.published import published_memory
 from t4m.models.memory.sampling import gather_observed
 from t4m.models.memory.scan import scan
 from t4m.models.memory.stream import MemoryChunk, stream_memory
-from tests.conftest import CONFIG_DIR, REPO
+from tests.conftest import REPO, compose_config
 from tests.models.test_memory_reference import TOLERANCE, grads, make_inputs, published_layout, randomised
 
 
@@ -144,8 +143,7 @@ def test_a_cell_from_outside_trains_through_the_config(tmp_path: Path):
         f"paths.output_dir={tmp_path}",
         f"paths.data_dir={tmp_path}",
     ]
-    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
-        cfg = compose("train", overrides=overrides)
+    cfg = compose_config("train", overrides)
     memory = hydra.utils.instantiate(cfg.model.memory)
     assert isinstance(memory, CellMemory) and isinstance(memory.rnn_r, LeakyCell)
     features, indices, image_size, map_size = make_inputs(seed=9)

@@ -12,33 +12,31 @@ import lightning as L
 import numpy as np
 import pytest
 import torch
-from hydra import compose, initialize_config_dir
 from omegaconf import DictConfig, OmegaConf
 from torch.utils.data import default_collate
 
 from t4m.training.callbacks import CONFIG_KEY, StoreConfig
 from t4m.training.resources import ResourceMonitor
 from t4m.training.tasks import SMNetTask
-from tests.conftest import CONFIG_DIR
+from tests.conftest import compose_config
 
 FRAMES = 2
 
 
 def _compose(root: Path, tmp_path: Path, overrides: list[str]) -> DictConfig:
-    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
-        return compose(
-            "train",
-            overrides=[
-                "data=mp3d_fixture",
-                f"data.root={root}",
-                f"data.frames={FRAMES}",
-                "data.batch_size=1",
-                f"paths.output_dir={tmp_path}",
-                f"paths.data_dir={tmp_path}",
-                f"paths.cache_dir={tmp_path / 'cache'}",
-                *overrides,
-            ],
-        )
+    return compose_config(
+        "train",
+        [
+            "data=mp3d_fixture",
+            f"data.root={root}",
+            f"data.frames={FRAMES}",
+            "data.batch_size=1",
+            f"paths.output_dir={tmp_path}",
+            f"paths.data_dir={tmp_path}",
+            f"paths.cache_dir={tmp_path / 'cache'}",
+            *overrides,
+        ],
+    )
 
 
 def _batch(cfg: DictConfig, split: str = "train", index: int = 0) -> dict:
