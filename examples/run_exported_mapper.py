@@ -44,30 +44,33 @@ class ExportedMapper:
             for name, graph in self.manifest["graphs"].items()
         }
         self.window = int(window or self.manifest["window"])
-        rows = self.manifest["map_size"][0] * self.manifest["map_size"][1]
-        self.zeros = {
-            n: np.zeros((rows, self.manifest["hidden_size"]), np.float32) for n in self.manifest["states"]
-        }
 
     def reset(self, world_shift: np.ndarray) -> None:
         """A new map whose cell (0, 0) is at world ``world_shift`` (3,) metres."""
         self.world_shift = np.asarray(world_shift, np.float32).reshape(1, 3)
-        self.states = dict(self.zeros)
+        self.states = self._zeros(self.manifest["graphs"]["step"]["inputs"][5:])
         self.observed = np.zeros((1, *self.manifest["map_size"]), bool)
         self.frames: deque = deque(maxlen=self.window if "step_backward" in self.sessions else 0)
         self.logits: np.ndarray | None = None  # the last map(), fresh until the next frame
         self.fresh = False
         self.changed = np.zeros(self.manifest["map_size"], bool)  # cells whose states changed since map()
 
-    def _step(
-        self, graph: str, features: np.ndarray, geometry: tuple, states: dict
-    ) -> tuple[dict, np.ndarray]:
+    def _zeros(self, names: list[str]) -> dict[str, np.ndarray]:
+        """Zero states (Hm * Wm, hidden) float32 of ``names``: cells no frame has updated."""
+        rows = self.manifest["map_size"][0] * self.manifest["map_size"][1]
+        return {n: np.zeros((rows, self.manifest["hidden_size"]), np.float32) for n in names}
+
+    def _step(self, graph: str, features: np.ndarray, geometry: tuple, states: dict) -> np.ndarray:
+        """Run a step graph and write the new states of the cells it observes into ``states`` (in place);
+        returns those cells, (1, Hm, Wm) bool."""
         spec = self.manifest["graphs"][graph]
         names = spec["inputs"][5:]
         feeds = dict(zip(spec["inputs"][:5], (features, *geometry, self.world_shift), strict=True))
         feeds.update({n: states[n] for n in names})
-        *new, seen = self.sessions[graph].run(spec["outputs"], feeds)
-        return dict(zip(names, new, strict=True)), seen
+        cells, *new, seen = self.sessions[graph].run(spec["outputs"], feeds)
+        for name, rows in zip(names, new, strict=True):
+            states[name][cells] = rows
+        return seen
 
     def step(
         self, rgb: np.ndarray, depth: np.ndarray | None, pose: np.ndarray, intrinsics: np.ndarray
@@ -83,8 +86,7 @@ class ExportedMapper:
         features = outputs[0]
         depth = outputs[1] if "depth" in encoder["outputs"] else depth[None].astype(np.float32)
         geometry = (depth, pose[None].astype(np.float32), intrinsics.astype(np.float32))
-        new, seen = self._step("step", features, geometry, self.states)
-        self.states.update(new)
+        seen = self._step("step", features, geometry, self.states)
         self.observed |= seen
         self.changed |= seen[0]
         if self.frames.maxlen and len(self.frames) == self.frames.maxlen:
@@ -98,9 +100,9 @@ class ExportedMapper:
             return self.logits.copy(), self.observed.copy()
         states = dict(self.states)
         if "step_backward" in self.sessions:
-            backward = {n: self.zeros[n] for n in self.manifest["graphs"]["step_backward"]["inputs"][5:]}
+            backward = self._zeros(self.manifest["graphs"]["step_backward"]["inputs"][5:])
             for features, geometry, _ in reversed(self.frames):
-                backward, _ = self._step("step_backward", features, geometry, backward)
+                self._step("step_backward", features, geometry, backward)
             states.update(backward)
         changed = self.changed
         height, width = self.manifest["map_size"]

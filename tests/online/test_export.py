@@ -106,7 +106,8 @@ def test_the_decoder_graph_decodes_any_box_within_its_reach(tmp_path: Path) -> N
     exported = _example().ExportedMapper(tmp_path)
     exported.reset(np.zeros(3, np.float32))
     states = {
-        n: np.random.default_rng(1).normal(size=s.shape).astype(np.float32) for n, s in exported.zeros.items()
+        n: np.random.default_rng(1).normal(size=s.shape).astype(np.float32)
+        for n, s in exported._zeros(exported.manifest["states"]).items()
     }
     reach = exported.manifest["reach"]
     assert reach == model.decoder.receptive_radius

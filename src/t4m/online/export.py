@@ -4,11 +4,12 @@
   egocentric features (1, C, h, w), and for a model with a depth head (``model.depth=predicted``) the depth
   (1, H, W) metres it predicts, which the step graphs then take as their depth.
 - ``step``: one frame's features, depth, pose, intrinsics and the map's world shift, and the forward
-  directions' map states -> their new states and the (1, Hm, Wm) cells the frame observes. The projection
-  (max-height, or the soft one summed over the whole map by :func:`~t4m.geometry.soft_cells`) and the
-  memory update of :class:`~t4m.online.OnlineMapper`: the observed cells are gathered
-  (ONNX NonZero, Gather), only they run the update rule, and their new states are scattered back (ScatterND);
-  the other cells keep theirs (the masked recurrence).
+  directions' map states -> the indices of the cells the frame observes, their new states, and those cells
+  as a (1, Hm, Wm) mask. The projection (max-height, or the soft one summed over the whole map by
+  :func:`~t4m.geometry.soft_cells`) and the memory update of :class:`~t4m.online.OnlineMapper`: the
+  observed cells are gathered (ONNX NonZero, Gather) and only they run the update rule. The runtime writes
+  their new states into its own (in place); the other cells keep theirs (the masked recurrence). A graph
+  that scattered them back itself would copy every state, the whole map, at each frame.
 - ``step_backward`` (bidirectional memories only): the same for the backward directions, which the mapper
   runs over its window of kept features, last frame first, from zero states.
 - ``decoder``: every direction's states on a box of cells (h, w, hidden), any box of the map -> the
@@ -109,8 +110,9 @@ class StepGraph(nn.Module):
         *states: Tensor,
     ) -> tuple[Tensor, ...]:
         """features (1, C, h, w), depth (1, H, W) metres, pose (1, 4, 4), intrinsics (3, 3), world_shift
-        (1, 3) metres, the directions' states ((Hm * Wm, hidden) each) -> their new states, then the observed
-        cells (1, Hm, Wm) bool."""
+        (1, 3) metres, the directions' states ((Hm * Wm, hidden) each) -> the (N,) int64 indices of the N
+        cells the frame observes (into the states' rows), their new states ((N, hidden) each, in the order
+        of the states), then the observed cells (1, Hm, Wm) bool."""
         seen, features_of = self._project(features, depth, pose, intrinsics, world_shift)
         index = torch.nonzero(seen).squeeze(1)  # (N,) the observed cells: only they run the update rule
         x = features_of(index)
@@ -121,9 +123,8 @@ class StepGraph(nn.Module):
                 continue
             count = direction.rule.num_states
             old, remaining = remaining[:count], remaining[count:]
-            updated = direction.rule.step(x, [h[index] for h in old])
-            new += [h.index_put((index,), u) for u, h in zip(updated, old, strict=True)]
-        return (*new, seen.view(1, *self.map_size))
+            new += direction.rule.step(x, [h[index] for h in old])
+        return (index, *new, seen.view(1, *self.map_size))
 
     def _project(
         self, features: Tensor, depth: Tensor, pose: Tensor, intrinsics: Tensor, world_shift: Tensor
@@ -301,7 +302,8 @@ def export_mapper(
             continue
         states = tuple(torch.zeros(rows, model.memory.hidden_size, device=device) for _ in names)
         step = StepGraph(model, reverse, size, image)
-        add(name, step, (*geometry, *states), geometry_names + names, [f"new_{n}" for n in names] + ["seen"])
+        outputs = ["cells", *(f"new_{n}" for n in names), "seen"]
+        add(name, step, (*geometry, *states), geometry_names + names, outputs)
     all_states = _state_names(directions, None)
     zeros = tuple(torch.zeros(*size, model.memory.hidden_size, device=device) for _ in all_states)
     box = {0: Dim("h", min=1, max=size[0]), 1: Dim("w", min=1, max=size[1])}
