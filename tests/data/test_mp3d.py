@@ -10,7 +10,6 @@ from types import SimpleNamespace
 import h5py
 import pytest
 import torch
-from hydra import compose, initialize_config_dir
 from torch.utils.data import default_collate
 
 from t4m.cli.data import main
@@ -18,7 +17,7 @@ from t4m.data.mp3d import Matterport3DDataModule, ReplicaDataModule, floor_crop_
 from t4m.data.smnet import DatasetFormatError
 from t4m.data.validate import check_dataset
 from t4m.geometry import project_to_map
-from tests.conftest import CONFIG_DIR, MP3D_LIKE
+from tests.conftest import MP3D_LIKE, compose_config
 
 MAP = (100, 100)
 RES = 0.05
@@ -212,17 +211,16 @@ def test_check_reports_mp3d_layout_problems(copy: Path) -> None:
 def _train_config(root: Path, output: Path, *overrides: str):
     from t4m.world.mp3d_like import mp3d_like_is_complete
 
-    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
-        cfg = compose(
-            config_name="train",
-            overrides=[
-                "data=mp3d_fixture",
-                f"data.root={root}",
-                f"paths.log_dir={output}",
-                f"paths.output_dir={output}",
-                *overrides,
-            ],
-        )
+    cfg = compose_config(
+        "train",
+        [
+            "data=mp3d_fixture",
+            f"data.root={root}",
+            f"paths.log_dir={output}",
+            f"paths.output_dir={output}",
+            *overrides,
+        ],
+    )
     fixture = {key: cfg.data[key] for key in MP3D_LIKE}
     assert mp3d_like_is_complete(root, **fixture)  # prepare_data keeps the session fixture as it is
     return cfg

@@ -11,7 +11,6 @@ import h5py
 import numpy as np
 import pytest
 import torch
-from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 
 from t4m.cli.data import main
@@ -22,7 +21,7 @@ from t4m.render import MeshRenderer
 from t4m.render.build import BuildOptions, _clear_scene, build_mesh_dataset, render_intrinsics
 from t4m.training.callbacks import CONFIG_KEY
 from t4m.world.export import export_matterport
-from tests.conftest import CONFIG_DIR
+from tests.conftest import compose_config
 
 OPTIONS = BuildOptions(samples=2, frames=4, height=96, width=128)
 ENVS = ["synth0000_0", "synth8000_0", "synth9000_0"]  # train, val, test
@@ -100,34 +99,32 @@ def test_train_and_evaluate_on_the_build(built: Path, tmp_path: Path) -> None:
     from t4m.cli.train import train
 
     common = ["data=mp3d", f"data.root={built}", "data.num_workers=0", "data.batch_size=1"]
-    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
-        train_cfg = compose(
-            config_name="train",
-            overrides=[
-                *common,
-                f"paths.log_dir={tmp_path}",
-                f"paths.output_dir={tmp_path / 'train'}",
-                "+trainer.fast_dev_run=true",
-                "callbacks.progress_bar=null",
-            ],
-        )
+    train_cfg = compose_config(
+        "train",
+        [
+            *common,
+            f"paths.log_dir={tmp_path}",
+            f"paths.output_dir={tmp_path / 'train'}",
+            "+trainer.fast_dev_run=true",
+            "callbacks.progress_bar=null",
+        ],
+    )
     results = train(train_cfg)
     assert 0.0 <= float(results["acc"]) <= 1.0
     task = hydra.utils.instantiate(train_cfg.model)
     checkpoint = tmp_path / "model.ckpt"
     config = OmegaConf.to_container(train_cfg, resolve=True)
     torch.save({"state_dict": task.state_dict(), CONFIG_KEY: config}, checkpoint)
-    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
-        eval_cfg = compose(
-            config_name="eval",
-            overrides=[
-                *common,
-                f"ckpt_path={checkpoint}",
-                "split=test",
-                "device=cpu",
-                f"paths.output_dir={tmp_path / 'eval'}",
-            ],
-        )
+    eval_cfg = compose_config(
+        "eval",
+        [
+            *common,
+            f"ckpt_path={checkpoint}",
+            "split=test",
+            "device=cpu",
+            f"paths.output_dir={tmp_path / 'eval'}",
+        ],
+    )
     scores = evaluate(eval_cfg)
     assert list(scores["scenes"]) == ENVS[2:] and 0.0 <= float(scores["acc"]) <= 1.0
     assert (tmp_path / "eval" / "semmap" / f"{ENVS[2]}.h5").is_file()
