@@ -11,7 +11,6 @@ import h5py
 import numpy as np
 import pytest
 import torch
-from hydra import compose, initialize_config_dir
 from torch.utils.data import TensorDataset
 
 from t4m.cli.train import train
@@ -19,7 +18,7 @@ from t4m.data.datamodule import CropsDataModule
 from t4m.data.loading import CropLoader, EpochSampler, SkipUnreadable, collate_crops
 from t4m.data.smnet import DatasetFormatError, SMNetCrops
 from t4m.layout import CROPS_DIR
-from tests.conftest import CONFIG_DIR, TINY_SIZES
+from tests.conftest import TINY_SIZES, compose_config
 
 
 @pytest.fixture
@@ -51,8 +50,7 @@ def _one_epoch(world: Path, output_dir: Path, bad_crop: Path, *extra: str) -> li
 
 
 def _run(overrides: list[str]) -> dict:
-    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
-        return train(compose(config_name="train", overrides=overrides))
+    return train(compose_config("train", overrides))
 
 
 def _train_crop(world: Path, k: int) -> Path:

@@ -9,13 +9,12 @@ from pathlib import Path
 
 import pytest
 import torch
-from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 
 from t4m.cli.train import train
 from t4m.compat.formats import read_lightning_checkpoint
 from t4m.training.callbacks import NonFiniteLossError
-from tests.conftest import CONFIG_DIR, TINY_SIZES
+from tests.conftest import TINY_SIZES, compose_config
 
 
 def metrics(run_dir: Path) -> str:
@@ -49,8 +48,7 @@ def short_run(world: Path, output_dir: Path, *extra: str) -> list[str]:
 
 
 def run(overrides: list[str]) -> dict:
-    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
-        return train(compose(config_name="train", overrides=overrides))
+    return train(compose_config("train", overrides))
 
 
 def weights(path: Path) -> dict[str, torch.Tensor]:
