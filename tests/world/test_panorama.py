@@ -8,7 +8,6 @@ import math
 import hydra
 import pytest
 import torch
-from hydra import compose, initialize_config_dir
 
 from t4m.geometry import MapProjector, equirect_angles
 from t4m.models.baselines import SegGtProj
@@ -26,7 +25,7 @@ from t4m.world import (
     scene_from_boxes,
 )
 from t4m.world.mp3d_like import write_mp3d_like
-from tests.conftest import CONFIG_DIR
+from tests.conftest import compose_config
 
 
 @pytest.fixture(scope="module")
@@ -105,17 +104,16 @@ def test_pinhole_presets_describe_themselves_without_camera_keys() -> None:
 
 
 def test_data_synthetic_pano_sets_the_projectors_camera(tmp_path) -> None:
-    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
-        for data, camera in (("synthetic_pano", "equirect"), ("synthetic_narrow", "pinhole")):
-            for projector in ("maxh", "soft"):
-                cfg = compose(
-                    "train", [f"data={data}", f"model/projector={projector}", f"paths.data_dir={tmp_path}"]
-                )
-                assert hydra.utils.instantiate(cfg.model.projector).camera == camera
-            assert hydra.utils.instantiate(cfg.data).preset == f"tiny_{data.removeprefix('synthetic_')}"
-        mismatch = compose(
-            "train", ["data=synthetic_pano", "data.camera=pinhole", f"paths.data_dir={tmp_path}"]
-        )
+    for data, camera in (("synthetic_pano", "equirect"), ("synthetic_narrow", "pinhole")):
+        for projector in ("maxh", "soft"):
+            cfg = compose_config(
+                "train", [f"data={data}", f"model/projector={projector}", f"paths.data_dir={tmp_path}"]
+            )
+            assert hydra.utils.instantiate(cfg.model.projector).camera == camera
+        assert hydra.utils.instantiate(cfg.data).preset == f"tiny_{data.removeprefix('synthetic_')}"
+    mismatch = compose_config(
+        "train", ["data=synthetic_pano", "data.camera=pinhole", f"paths.data_dir={tmp_path}"]
+    )
     with pytest.raises(Exception, match=r"renders equirect frames but data\.camera is 'pinhole'"):
         hydra.utils.instantiate(mismatch.data)
 
