@@ -50,7 +50,8 @@ class ExportedMapper:
         self.world_shift = np.asarray(world_shift, np.float32).reshape(1, 3)
         self.states = self._zeros(self.manifest["graphs"]["step"]["inputs"][5:])
         self.observed = np.zeros((1, *self.manifest["map_size"]), bool)
-        self.frames: deque = deque(maxlen=self.window if "step_backward" in self.sessions else 0)
+        # per kept frame: its observed cells (N,), their features (N, C) and its (Hm, Wm) mask
+        self.frames: deque = deque(maxlen=self.window if "update_backward" in self.sessions else 0)
         self.logits: np.ndarray | None = None  # the last map(), fresh until the next frame
         self.fresh = False
         self.changed = np.zeros(self.manifest["map_size"], bool)  # cells whose states changed since map()
@@ -59,18 +60,6 @@ class ExportedMapper:
         """Zero states (Hm * Wm, hidden) float32 of ``names``: cells no frame has updated."""
         rows = self.manifest["map_size"][0] * self.manifest["map_size"][1]
         return {n: np.zeros((rows, self.manifest["hidden_size"]), np.float32) for n in names}
-
-    def _step(self, graph: str, features: np.ndarray, geometry: tuple, states: dict) -> np.ndarray:
-        """Run a step graph and write the new states of the cells it observes into ``states`` (in place);
-        returns those cells, (1, Hm, Wm) bool."""
-        spec = self.manifest["graphs"][graph]
-        names = spec["inputs"][5:]
-        feeds = dict(zip(spec["inputs"][:5], (features, *geometry, self.world_shift), strict=True))
-        feeds.update({n: states[n] for n in names})
-        cells, *new, seen = self.sessions[graph].run(spec["outputs"], feeds)
-        for name, rows in zip(names, new, strict=True):
-            states[name][cells] = rows
-        return seen
 
     def step(
         self, rgb: np.ndarray, depth: np.ndarray | None, pose: np.ndarray, intrinsics: np.ndarray
@@ -86,12 +75,18 @@ class ExportedMapper:
         features = outputs[0]
         depth = outputs[1] if "depth" in encoder["outputs"] else depth[None].astype(np.float32)
         geometry = (depth, pose[None].astype(np.float32), intrinsics.astype(np.float32))
-        seen = self._step("step", features, geometry, self.states)
+        spec = self.manifest["graphs"]["step"]
+        names = spec["inputs"][5:]
+        feeds = dict(zip(spec["inputs"][:5], (features, *geometry, self.world_shift), strict=True))
+        feeds.update({n: self.states[n] for n in names})
+        cells, cell_features, *new, seen = self.sessions["step"].run(spec["outputs"], feeds)
+        for name, rows in zip(names, new, strict=True):
+            self.states[name][cells] = rows  # the observed cells' new states, in place
         self.observed |= seen
         self.changed |= seen[0]
         if self.frames.maxlen and len(self.frames) == self.frames.maxlen:
             self.changed |= self.frames[0][2]  # leaves the window: its cells' backward chains change
-        self.frames.append((features, geometry, seen[0]))
+        self.frames.append((cells, cell_features, seen[0]))
         self.fresh = False
 
     def map(self) -> tuple[np.ndarray, np.ndarray]:
@@ -99,10 +94,17 @@ class ExportedMapper:
         if self.fresh:
             return self.logits.copy(), self.observed.copy()
         states = dict(self.states)
-        if "step_backward" in self.sessions:
-            backward = self._zeros(self.manifest["graphs"]["step_backward"]["inputs"][5:])
-            for features, geometry, _ in reversed(self.frames):
-                self._step("step_backward", features, geometry, backward)
+        if "update_backward" in self.sessions:
+            spec = self.manifest["graphs"]["update_backward"]
+            names = spec["inputs"][1:]
+            backward = self._zeros(names)
+            for cells, cell_features, _ in reversed(self.frames):
+                if not len(cells):
+                    continue
+                feeds = {"cell_features": cell_features, **{n: backward[n][cells] for n in names}}
+                new = self.sessions["update_backward"].run(spec["outputs"], feeds)
+                for name, rows in zip(names, new, strict=True):
+                    backward[name][cells] = rows
             states.update(backward)
         changed = self.changed
         height, width = self.manifest["map_size"]

@@ -144,6 +144,23 @@ def test_t4m_export_writes_the_graphs_of_a_checkpoint(tmp_path: Path) -> None:
         torch.testing.assert_close(encoder(rgb), model.encode(rgb[:, None])[:, 0], rtol=1e-5, atol=1e-5)
 
 
+def test_the_backward_update_graph_takes_any_number_of_cells(tmp_path: Path) -> None:
+    """``update_backward`` (a torch.export program here) runs the backward GRU on the N cells a kept frame
+    observes, whatever N: what the memory's backward rule computes."""
+    torch.manual_seed(0)
+    model = build_trans4map("mit_b0", "bam", map_size=MAP, resolution=RESOLUTION).eval()
+    manifest = json.loads(export_mapper(model, tmp_path, IMAGE, MAP, "torch-export").read_text())
+    graph = manifest["graphs"]["update_backward"]
+    assert graph["inputs"] == ["cell_features", "state_1_0"] and graph["outputs"] == ["new_state_1_0"]
+    update = torch.export.load(tmp_path / graph["file"]).module()
+    rule = model.memory.directions()[1].rule
+    for cells in (1, 3, MAP[0] * MAP[1]):
+        x, h = torch.randn(cells, model.memory.in_channels), torch.randn(cells, model.memory.hidden_size)
+        with torch.no_grad():
+            (got,) = update(x, h)
+            torch.testing.assert_close(got, rule.step(x, [h])[0], rtol=1e-5, atol=1e-5)
+
+
 def test_t4m_export_takes_the_run_s_frame_size() -> None:
     from t4m.cli.export import run_image_size
 

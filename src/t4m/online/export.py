@@ -1,17 +1,18 @@
-"""Export of a trained Trans4Map as the three graphs an online mapper runs, for a fixed image and map size.
+"""Export of a trained Trans4Map as the graphs an online mapper runs, for a fixed image and map size.
 
 - ``encoder``: one frame's image (1, 3, H, W) uint8 (and depth (1, H, W) metres for RGB-D encoders) ->
   egocentric features (1, C, h, w), and for a model with a depth head (``model.depth=predicted``) the depth
-  (1, H, W) metres it predicts, which the step graphs then take as their depth.
+  (1, H, W) metres it predicts, which the step graph then takes as its depth.
 - ``step``: one frame's features, depth, pose, intrinsics and the map's world shift, and the forward
-  directions' map states -> the indices of the cells the frame observes, their new states, and those cells
-  as a (1, Hm, Wm) mask. The projection (max-height, or the soft one summed over the whole map by
-  :func:`~t4m.geometry.soft_cells`) and the memory update of :class:`~t4m.online.OnlineMapper`: the
+  directions' map states -> the indices of the cells the frame observes, their features, their new states,
+  and those cells as a (1, Hm, Wm) mask. The projection (max-height, or the soft one summed over the whole
+  map by :func:`~t4m.geometry.soft_cells`) and the memory update of :class:`~t4m.online.OnlineMapper`: the
   observed cells are gathered (ONNX NonZero, Gather) and only they run the update rule. The runtime writes
   their new states into its own (in place); the other cells keep theirs (the masked recurrence). A graph
   that scattered them back itself would copy every state, the whole map, at each frame.
-- ``step_backward`` (bidirectional memories only): the same for the backward directions, which the mapper
-  runs over its window of kept features, last frame first, from zero states.
+- ``update_backward`` (bidirectional memories only): the backward directions' update of the cells a kept
+  frame observes, from their features and states, which the runtime runs over its window of kept frames,
+  last frame first, from zero states; the frames' projections are not computed again.
 - ``decoder``: every direction's states on a box of cells (h, w, hidden), any box of the map -> the
   memory's head and the map decoder -> logits (1, num_classes, h, w). A runtime decodes only the box around
   the cells that changed, grown twice by ``reach`` cells (the cells a cell's logits read; the outer ring
@@ -43,7 +44,7 @@ from t4m.models.memory.sampling import pixel_to_grid
 from t4m.models.trans4map import Trans4Map
 from t4m.online.mapper import WINDOW, decode_reach
 
-__all__ = ["DecoderGraph", "EncoderGraph", "ExportFormat", "StepGraph", "export_mapper"]
+__all__ = ["DecoderGraph", "EncoderGraph", "ExportFormat", "StepGraph", "UpdateGraph", "export_mapper"]
 
 ExportFormat = Literal["onnx", "torch-export"]
 
@@ -80,23 +81,40 @@ class EncoderGraph(nn.Module):
         return features[:, 0], self.model.predict_depth(features, tuple(rgb.shape[-2:]))[:, 0]
 
 
+class UpdateGraph(nn.Module):
+    """The memory update of N observed cells in the directions of one time direction (``reverse``): their
+    features (N, C) and states ((N, hidden) each, in the order of the directions' states) -> new states."""
+
+    def __init__(self, model: Trans4Map, reverse: bool) -> None:
+        super().__init__()
+        self.memory = model.memory
+        self.reverse = reverse
+
+    def forward(self, x: Tensor, *states: Tensor) -> tuple[Tensor, ...]:
+        new: list[Tensor] = []
+        remaining = list(states)
+        for direction in self.memory.directions():
+            if direction.reverse != self.reverse:
+                continue
+            count = direction.rule.num_states
+            old, remaining = remaining[:count], remaining[count:]
+            new += direction.rule.step(x, old)
+        return tuple(new)
+
+
 class StepGraph(nn.Module):
-    """One frame's projection and the memory update of the cells it observes, on a fixed map.
+    """One frame's projection and the forward directions' update of the cells it observes, on a fixed map.
 
     Args:
         model: the Trans4Map (a max-height or soft projector and a memory of masked recurrences).
-        reverse: update the backward directions (True) or the forward ones (False).
         map_size: (Hm, Wm) cells.
         image_size: (H, W) pixels of the frames.
     """
 
-    def __init__(
-        self, model: Trans4Map, reverse: bool, map_size: tuple[int, int], image_size: tuple[int, int]
-    ) -> None:
+    def __init__(self, model: Trans4Map, map_size: tuple[int, int], image_size: tuple[int, int]) -> None:
         super().__init__()
-        self.memory = model.memory
+        self.update = UpdateGraph(model, reverse=False)
         self.projector = model.projector
-        self.reverse = reverse
         self.map_size = map_size
         self.image_size = image_size
 
@@ -110,21 +128,14 @@ class StepGraph(nn.Module):
         *states: Tensor,
     ) -> tuple[Tensor, ...]:
         """features (1, C, h, w), depth (1, H, W) metres, pose (1, 4, 4), intrinsics (3, 3), world_shift
-        (1, 3) metres, the directions' states ((Hm * Wm, hidden) each) -> the (N,) int64 indices of the N
-        cells the frame observes (into the states' rows), their new states ((N, hidden) each, in the order
-        of the states), then the observed cells (1, Hm, Wm) bool."""
+        (1, 3) metres, the forward directions' states ((Hm * Wm, hidden) each) -> the (N,) int64 indices of
+        the N cells the frame observes (into the states' rows), their features (N, C), their new states
+        ((N, hidden) each, in the order of the states), then the observed cells (1, Hm, Wm) bool."""
         seen, features_of = self._project(features, depth, pose, intrinsics, world_shift)
-        index = torch.nonzero(seen).squeeze(1)  # (N,) the observed cells: only they run the update rule
-        x = features_of(index)
-        new: list[Tensor] = []
-        remaining = list(states)
-        for direction in self.memory.directions():
-            if direction.reverse != self.reverse:
-                continue
-            count = direction.rule.num_states
-            old, remaining = remaining[:count], remaining[count:]
-            new += direction.rule.step(x, [h[index] for h in old])
-        return (index, *new, seen.view(1, *self.map_size))
+        cells = torch.nonzero(seen).squeeze(1)  # (N,) the observed cells: only they run the update rule
+        x = features_of(cells)
+        new = self.update(x, *(state[cells] for state in states))
+        return (cells, x, *new, seen.view(1, *self.map_size))
 
     def _project(
         self, features: Tensor, depth: Tensor, pose: Tensor, intrinsics: Tensor, world_shift: Tensor
@@ -198,12 +209,12 @@ def _write(
     names: tuple[list[str], list[str]],
     path: Path,
     fmt: ExportFormat,
-    dynamic: tuple[dict[int, Dim], ...] | None = None,
+    dynamic: tuple | None = None,
 ) -> Path:
     """Export ``module`` called on ``args`` to ``path`` (``.onnx`` or ``.pt2``, named inputs/outputs;
-    ``dynamic``: per argument its dynamic dimensions)."""
+    ``dynamic``: the dynamic dimensions of ``forward``'s parameters, as ``torch.export`` takes them: per
+    parameter a dict {dim: Dim}, a ``*states`` parameter's as one tuple of them)."""
     module = module.eval()
-    shapes = None if dynamic is None else (dynamic,)
     if fmt == "onnx":
         target = path.with_suffix(".onnx")
         with warnings.catch_warnings():
@@ -216,14 +227,14 @@ def _write(
                 input_names=names[0],
                 output_names=names[1],
                 opset_version=ONNX_OPSET,
-                dynamic_shapes=shapes,
+                dynamic_shapes=dynamic,
                 dynamo=True,
                 external_data=False,
                 verbose=False,
             )
         return target
     target = path.with_suffix(".pt2")
-    torch.export.save(torch.export.export(module, args, dynamic_shapes=shapes), target)
+    torch.export.save(torch.export.export(module, args, dynamic_shapes=dynamic), target)
     return target
 
 
@@ -283,7 +294,7 @@ def export_mapper(
         args: tuple[Tensor, ...],
         inputs: list[str],
         outputs: list[str],
-        dynamic: tuple[dict[int, Dim], ...] | None = None,
+        dynamic: tuple | None = None,
     ) -> None:
         path = _write(module, args, (inputs, outputs), out / name, fmt, dynamic)
         graphs[name] = {"file": path.name, "inputs": inputs, "outputs": outputs}
@@ -296,18 +307,29 @@ def export_mapper(
         ["rgb", "depth"][: len(encoder_inputs)],
         encoder_outputs,
     )
-    for reverse, name in ((False, "step"), (True, "step_backward")):
-        names = _state_names(directions, reverse)
-        if not names:
-            continue
-        states = tuple(torch.zeros(rows, model.memory.hidden_size, device=device) for _ in names)
-        step = StepGraph(model, reverse, size, image)
-        outputs = ["cells", *(f"new_{n}" for n in names), "seen"]
-        add(name, step, (*geometry, *states), geometry_names + names, outputs)
+    hidden = model.memory.hidden_size
+    names = _state_names(directions, reverse=False)
+    states = tuple(torch.zeros(rows, hidden, device=device) for _ in names)
+    outputs = ["cells", "cell_features", *(f"new_{n}" for n in names), "seen"]
+    add("step", StepGraph(model, size, image), (*geometry, *states), geometry_names + names, outputs)
+    names = _state_names(directions, reverse=True)
+    if names:
+        observed = min(rows, 8)  # an example number of observed cells, dynamic in the graph
+        x = torch.zeros(observed, features.shape[1], device=device)
+        states = tuple(torch.zeros(observed, hidden, device=device) for _ in names)
+        cells = {0: Dim("cells", min=1, max=rows)}
+        add(
+            "update_backward",
+            UpdateGraph(model, reverse=True),
+            (x, *states),
+            ["cell_features", *names],
+            [f"new_{n}" for n in names],
+            (cells, tuple(cells for _ in names)),
+        )
     all_states = _state_names(directions, None)
-    zeros = tuple(torch.zeros(*size, model.memory.hidden_size, device=device) for _ in all_states)
+    zeros = tuple(torch.zeros(*size, hidden, device=device) for _ in all_states)
     box = {0: Dim("h", min=1, max=size[0]), 1: Dim("w", min=1, max=size[1])}
-    add("decoder", DecoderGraph(model), zeros, all_states, ["logits"], tuple(box for _ in all_states))
+    add("decoder", DecoderGraph(model), zeros, all_states, ["logits"], (tuple(box for _ in all_states),))
     manifest = {
         "format": fmt,
         "image_size": list(image),
