@@ -7,7 +7,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from t4m.models.fft_conv import FFTConv2d, choose_tile, fft_conv2d
+from t4m.models.fft_conv import DFT_TILE, FFTConv2d, choose_tile, dft_conv2d, fft_conv2d
 
 
 def relative_error(value: torch.Tensor, reference: torch.Tensor) -> float:
@@ -39,6 +39,36 @@ def test_forward_and_gradients_equal_conv2d(shape, c_out, k, tile):
     want = torch.autograd.grad(expected, (x, weight, bias), grad)
     for g, w in zip(got, want, strict=True):
         torch.testing.assert_close(g, w, rtol=1e-12, atol=1e-12)
+
+
+@pytest.mark.parametrize(
+    ("shape", "c_out", "k", "tile"),
+    [
+        ((2, 5, 37, 29), 3, 7, DFT_TILE),  # neither side a multiple of the tiles' 18 outputs
+        ((1, 4, 18, 36), 2, 7, DFT_TILE),  # exactly one and two tiles
+        ((1, 3, 1, 1), 2, 7, DFT_TILE),  # one cell
+        ((1, 3, 10, 60), 2, 5, 16),  # a map narrower than a tile
+        ((2, 3, 9, 9), 2, 7, 12),  # the smallest tile for the kernel: 6 outputs a tile
+    ],
+)
+def test_dft_convolution_equals_conv2d(shape, c_out, k, tile):
+    """The exportable form (real DFT matrix products over the same tiles) is the convolution too."""
+    gen = torch.Generator().manual_seed(0)
+    x = torch.randn(*shape, generator=gen, dtype=torch.float64)
+    weight = torch.randn(c_out, shape[1], k, k, generator=gen, dtype=torch.float64)
+    bias = torch.randn(c_out, generator=gen, dtype=torch.float64)
+    expected = F.conv2d(x, weight, bias, padding=k // 2)
+    torch.testing.assert_close(dft_conv2d(x, weight, bias, tile=tile), expected, rtol=1e-12, atol=1e-12)
+    conv = FFTConv2d(shape[1], c_out, k, padding=k // 2, algorithm="dft").double()
+    with torch.no_grad():
+        conv.weight.copy_(weight)
+        conv.bias.copy_(bias)
+        torch.testing.assert_close(conv(x), expected, rtol=1e-12, atol=1e-12)  # the module's "dft"
+
+
+def test_dft_convolution_says_when_the_tile_is_too_small():
+    with pytest.raises(ValueError, match=r"tile \(11\) must be at least 2 k - 2 = 12 for a 7 x 7 kernel"):
+        dft_conv2d(torch.zeros(1, 2, 5, 5), torch.zeros(3, 2, 7, 7), tile=11)
 
 
 def test_float32_error_at_decoder_width():

@@ -26,15 +26,18 @@ from __future__ import annotations
 
 import functools
 from dataclasses import dataclass
-from typing import Literal
+from typing import Literal, NamedTuple
 
 import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 from torch.autograd.function import FunctionCtx, once_differentiable
 
-Algorithm = Literal["auto", "fft", "direct"]
-ALGORITHMS: tuple[str, ...] = ("auto", "fft", "direct")
+Algorithm = Literal["auto", "fft", "dft", "direct"]
+ALGORITHMS: tuple[str, ...] = ("auto", "fft", "dft", "direct")
+
+DFT_TILE = 24
+"""Tile side of :func:`dft_conv2d` (18 x 18 outputs a tile for a 7 x 7 kernel)."""
 
 TILES = (16, 24, 32)
 """Tile sides (cells) :func:`choose_tile` picks from: 16 x 9 to 32 x 17 frequency bins; a 7 x 7 kernel leaves
@@ -299,6 +302,111 @@ def fft_conv2d(x: Tensor, weight: Tensor, bias: Tensor | None = None, tile: int 
     return out if bias is None else out + bias.view(1, -1, 1, 1)
 
 
+class _DFTBases(NamedTuple):
+    """The real matrices of :func:`dft_conv2d`'s transforms for ``tile`` x ``tile`` tiles (``half`` = tile //
+    2 + 1 columns of a half spectrum, ``valid`` outputs a side): angles 2 pi a b / tile."""
+
+    columns_cos: Tensor
+    """(half, tile): the forward DFT of a tile's columns (real input), cosines."""
+    columns_sin: Tensor
+    """(half, tile): its sines."""
+    rows_cos: Tensor
+    """(tile, tile): the forward DFT of the rows, cosines."""
+    rows_sin: Tensor
+    """(tile, tile): its sines."""
+    back_cos: Tensor
+    """(valid, tile): the inverse DFT of the rows at the valid outputs, cosines."""
+    back_sin: Tensor
+    """(valid, tile): its sines."""
+    out_cos: Tensor
+    """(valid, half): the inverse DFT of the half spectrum's columns at the valid outputs (real output),
+    cosines, weighted as the bins stand for their mirrors and scaled by 1 / tile^2."""
+    out_sin: Tensor
+    """(valid, half): its sines, weighted alike."""
+
+    @classmethod
+    def of(cls, tile: int, valid: int, like: Tensor) -> _DFTBases:
+        """The bases in ``like``'s dtype and device (computed in float64)."""
+        step = 2 * torch.pi / tile
+        n = torch.arange(tile, dtype=torch.float64)
+        q = torch.arange(tile // 2 + 1, dtype=torch.float64)
+        i = torch.arange(valid, dtype=torch.float64)
+        weights = torch.full_like(q, 2.0)
+        weights[0] = 1.0
+        if tile % 2 == 0:
+            weights[-1] = 1.0
+        columns, rows, back = step * torch.outer(q, n), step * torch.outer(n, n), step * torch.outer(i, n)
+        out = step * torch.outer(i, q)
+        scale = weights / tile**2
+        bases = (columns.cos(), columns.sin(), rows.cos(), rows.sin(), back.cos(), back.sin())
+        bases += (scale * out.cos(), scale * out.sin())
+        return cls(*(basis.to(like.device, like.dtype) for basis in bases))
+
+
+def _tiles(x: Tensor, tile: int, valid: int, dim: int) -> Tensor:
+    """Cut dimension ``dim`` of ``x`` (size (n + 1) * valid) into n overlapping tiles of ``tile`` cells
+    starting every ``valid``: (..., (n + 1) * valid, ...) -> (..., n, tile, ...), by reshapes and one
+    concatenation (no ``unfold``, which the exporters do not all take with dynamic sizes)."""
+    n = x.shape[dim] // valid - 1
+    blocks = x.narrow(dim, 0, n * valid).unflatten(dim, (n, valid))
+    halo = x.narrow(dim, valid, n * valid).unflatten(dim, (n, valid)).narrow(dim + 1, 0, tile - valid)
+    return torch.cat([blocks, halo], dim=dim + 1)
+
+
+def dft_conv2d(x: Tensor, weight: Tensor, bias: Tensor | None = None, tile: int = DFT_TILE) -> Tensor:
+    """:func:`fft_conv2d`'s convolution (overlap-save tiles, one product per frequency bin) with the
+    transforms as real matrix products and no complex tensors: what ``torch.export`` and ONNX take, with
+    dynamic map sizes. For inference graphs (the exported decoder); training uses :func:`fft_conv2d`.
+
+    Args:
+        x: (B, C_in, H, W) float.
+        weight: (C_out, C_in, k, k), k odd, ``tile`` >= 2 k - 2.
+        bias: optional (C_out,).
+        tile: side of the transformed tiles (cells).
+
+    Returns:
+        (B, C_out, H, W), ``F.conv2d(x, weight, bias, padding=k // 2)`` up to float rounding.
+    """
+    c_out, c_in, k = weight.shape[0], weight.shape[1], weight.shape[-1]
+    valid, half, pad = tile - k + 1, tile // 2 + 1, k // 2
+    if valid < k - 1:
+        raise ValueError(f"tile ({tile}) must be at least 2 k - 2 = {2 * k - 2} for a {k} x {k} kernel")
+    batch, height, width = x.shape[0], x.shape[2], x.shape[3]
+    ty, tx = (height + valid - 1) // valid, (width + valid - 1) // valid
+    basis = _DFTBases.of(tile, valid, x)
+    # the zero-padded map's tiles, bins-first and channels-last: (tile, tile, R, C), R = ty * tx * B rows
+    # (the map goes channels-last first: the tiles' permutation then moves whole channel vectors)
+    padded = F.pad(
+        x.permute(0, 2, 3, 1),
+        (0, 0, pad, (tx + 1) * valid - width - pad, pad, (ty + 1) * valid - height - pad),
+    )
+    tiles = _tiles(_tiles(padded, tile, valid, 1), tile, valid, 3)  # B, ty, tile, tx, tile, C
+    tiles = tiles.permute(2, 4, 1, 3, 0, 5).reshape(tile, tile, -1)  # m, n, R * C
+    # forward DFT of the columns n (real input), then of the rows m: half spectra (tile * half, R, C)
+    a_cos, a_sin = basis.columns_cos @ tiles, basis.columns_sin @ tiles  # m, half, R * C
+    a_cos, a_sin = a_cos.reshape(tile, -1), a_sin.reshape(tile, -1)
+    real = (basis.rows_cos @ a_cos - basis.rows_sin @ a_sin).view(tile * half, -1, c_in)
+    imag = -(basis.rows_cos @ a_sin + basis.rows_sin @ a_cos).view(tile * half, -1, c_in)
+    # per bin X * conj(W), the cross-correlation's product; W's real part and minus its imaginary part
+    lags = torch.arange(k, dtype=x.dtype, device=x.device)
+    bins = torch.arange(tile, dtype=x.dtype, device=x.device)
+    phase = (2 * torch.pi / tile) * (
+        torch.outer(bins, lags)[:, None, :, None] + torch.outer(bins[:half], lags)[None, :, None, :]
+    ).reshape(tile * half, k * k)
+    taps = weight.permute(2, 3, 1, 0).reshape(k * k, c_in * c_out)
+    w_cos = (phase.cos() @ taps).view(-1, c_in, c_out)
+    w_sin = (phase.sin() @ taps).view(-1, c_in, c_out)
+    out_real = (torch.bmm(real, w_cos) - torch.bmm(imag, w_sin)).view(tile, -1)  # p, half * R * C_out
+    out_imag = (torch.bmm(real, w_sin) + torch.bmm(imag, w_cos)).view(tile, -1)
+    # inverse DFT at the valid outputs: rows p (complex), then the half spectrum's columns q (real output)
+    back_real = (basis.back_cos @ out_real - basis.back_sin @ out_imag).view(valid, half, -1)
+    back_imag = (basis.back_cos @ out_imag + basis.back_sin @ out_real).view(valid, half, -1)
+    signal = basis.out_cos @ back_real - basis.out_sin @ back_imag  # i, j, R * C_out
+    out = signal.view(valid, valid, ty, tx, batch, c_out).permute(4, 2, 0, 3, 1, 5)  # channels last
+    out = out.reshape(batch, ty * valid, tx * valid, c_out)[:, :height, :width].permute(0, 3, 1, 2)
+    return out if bias is None else out + bias.view(1, -1, 1, 1)
+
+
 class FFTConv2d(nn.Conv2d):
     """``nn.Conv2d`` (same parameters and state-dict keys) that runs 'same'-padded stride-1 convolutions
     with large kernels by tiled FFT (:func:`fft_conv2d`) where that is faster.
@@ -308,9 +416,11 @@ class FFTConv2d(nn.Conv2d):
             :data:`MIN_FFT_KERNEL` wide; the direct convolution under autocast (its bf16 products are about
             as fast as the float32 FFT, and faster with native bf16 GEMMs) and on GPUs, whose
             libraries pick their own algorithm (cuDNN's include FFT tiling). ``fft``: always the FFT (in
-            float32 under autocast). ``direct``: always ``nn.Conv2d``'s convolution (the published code's).
-        The other arguments are ``nn.Conv2d``'s; the FFT needs stride 1, dilation 1, groups 1, an odd square
-        kernel, padding k // 2 and zero padding.
+            float32 under autocast). ``dft``: the same tiles with the transforms as real matrix products
+            (:func:`dft_conv2d`, what ``torch.export`` and ONNX take: the exported decoder's). ``direct``:
+            always ``nn.Conv2d``'s convolution (the published code's).
+        The other arguments are ``nn.Conv2d``'s; ``fft`` and ``dft`` need stride 1, dilation 1, groups 1, an
+        odd square kernel, padding k // 2 and zero padding.
     """
 
     def __init__(self, *args: object, algorithm: Algorithm = "auto", **kwargs: object) -> None:
@@ -327,11 +437,12 @@ class FFTConv2d(nn.Conv2d):
             and self.padding == (k // 2, k // 2)
             and self.padding_mode == "zeros"
         )
-        if algorithm == "fft" and not fits:
+        if algorithm in ("fft", "dft") and not fits:
             raise ValueError(
-                "algorithm='fft' needs stride 1, dilation 1, groups 1, an odd square kernel, padding k // 2 "
-                f"and zero padding; got kernel {self.kernel_size}, stride {self.stride}, dilation "
-                f"{self.dilation}, groups {self.groups}, padding {self.padding}, mode {self.padding_mode!r}"
+                f"algorithm={algorithm!r} needs stride 1, dilation 1, groups 1, an odd square kernel, "
+                f"padding k // 2 and zero padding; got kernel {self.kernel_size}, stride {self.stride}, "
+                f"dilation {self.dilation}, groups {self.groups}, padding {self.padding}, "
+                f"mode {self.padding_mode!r}"
             )
         self.algorithm = algorithm
         self.fft_capable = fits
@@ -350,6 +461,8 @@ class FFTConv2d(nn.Conv2d):
 
     def forward(self, x: Tensor) -> Tensor:
         """(B, C_in, H, W) -> (B, C_out, H, W)."""
+        if self.algorithm == "dft":
+            return dft_conv2d(x, self.weight, self.bias)
         if not self.uses_fft(x):
             return super().forward(x)
         weight, bias = self.weight, self.bias

@@ -37,7 +37,7 @@ from torch import Tensor, nn
 from torch.export import Dim
 
 from t4m.geometry import MapProjector, SoftProjector, project_to_map, soft_cells
-from t4m.models.fft_conv import FFTConv2d
+from t4m.models.fft_conv import MIN_FFT_KERNEL, FFTConv2d
 from t4m.models.memory.base import AllocentricMemory
 from t4m.models.memory.rules import Direction
 from t4m.models.memory.sampling import pixel_to_grid
@@ -170,17 +170,23 @@ class StepGraph(nn.Module):
 
 class DecoderGraph(nn.Module):
     """Every direction's states on a box of h x w cells ((h, w, hidden) each, forward directions first as the
-    memory lists them) -> logits (1, num_classes, h, w); h and w are dynamic in the exported graph."""
+    memory lists them) -> logits (1, num_classes, h, w); h and w are dynamic in the exported graph.
 
-    def __init__(self, model: Trans4Map) -> None:
+    Args:
+        model: the Trans4Map.
+        tiles: convolve the large kernels that training convolves by FFT by the same tiles with real DFT
+            matrix products (:func:`~t4m.models.fft_conv.dft_conv2d`: ONNX Runtime has no FFT convolution,
+            and the exporters trace no complex tensors); False: every convolution direct.
+    """
+
+    def __init__(self, model: Trans4Map, tiles: bool = True) -> None:
         super().__init__()
         self.memory = model.memory
-        # direct convolutions: the exporters trace no complex-valued FFT tiling, and a runtime picks its
-        # own convolution algorithm
         self.decoder = copy.deepcopy(model.decoder)
         for module in self.decoder.modules():
             if isinstance(module, FFTConv2d):
-                module.algorithm = "direct"
+                large = tiles and module.fft_capable and module.kernel_size[0] >= MIN_FFT_KERNEL
+                module.algorithm = "dft" if large else "direct"
 
     def forward(self, *states: Tensor) -> Tensor:
         size = (states[0].shape[0], states[0].shape[1])
@@ -329,7 +335,10 @@ def export_mapper(
     all_states = _state_names(directions, None)
     zeros = tuple(torch.zeros(*size, hidden, device=device) for _ in all_states)
     box = {0: Dim("h", min=1, max=size[0]), 1: Dim("w", min=1, max=size[1])}
-    add("decoder", DecoderGraph(model), zeros, all_states, ["logits"], (tuple(box for _ in all_states),))
+    # torch.export's guard check cannot prove the DFT tiling's bounds for every box (h <= 18 * ceil(h / 18)):
+    # its programs convolve directly, as PyTorch would
+    decoder = DecoderGraph(model, tiles=fmt == "onnx")
+    add("decoder", decoder, zeros, all_states, ["logits"], (tuple(box for _ in all_states),))
     manifest = {
         "format": fmt,
         "image_size": list(image),
