@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from typing import Literal
+from typing import Literal, get_args
 
 import torch
 
@@ -45,10 +45,10 @@ __all__ = [
 
 CameraModel = Literal["pinhole", "equirect"]
 DepthKind = Literal["range", "z"]
-CAMERA_MODELS: tuple[str, ...] = ("pinhole", "equirect")
+CAMERA_MODELS: tuple[str, ...] = get_args(CameraModel)
 """Camera models the projectors unproject: ``pinhole`` (intrinsics, z-depth) and ``equirect`` (panoramas,
 range depth; intrinsics ignored)."""
-DEPTH_KINDS: tuple[str, ...] = ("range", "z")
+DEPTH_KINDS: tuple[str, ...] = get_args(DepthKind)
 Z_RAY_MIN: float = 1e-6
 """Smallest forward component ``ray_z`` of a unit ray whose z-depth is turned into a point."""
 
