@@ -346,7 +346,7 @@ def export_mapper(
         "resolution": model.projector.resolution,
         "camera": model.projector.camera,
         "depth": "predicted" if predicted else "sensor",
-        "hidden_size": model.memory.hidden_size,
+        "hidden_size": hidden,
         "window": window,
         "reach": decode_reach(model),
         "states": all_states,
