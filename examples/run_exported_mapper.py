@@ -37,9 +37,13 @@ class ExportedMapper:
             raise ValueError(
                 f"{self.folder} holds {self.manifest['format']} graphs; export with --format onnx"
             )
+        # the graphs run one after another on the same cores: a session whose threads kept spinning after
+        # its run (onnxruntime's default) would take them from the next one
+        options = onnxruntime.SessionOptions()
+        options.add_session_config_entry("session.intra_op.allow_spinning", "0")
         self.sessions = {
             name: onnxruntime.InferenceSession(
-                str(self.folder / graph["file"]), providers=["CPUExecutionProvider"]
+                str(self.folder / graph["file"]), options, providers=["CPUExecutionProvider"]
             )
             for name, graph in self.manifest["graphs"].items()
         }
