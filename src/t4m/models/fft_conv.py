@@ -387,15 +387,9 @@ def dft_conv2d(x: Tensor, weight: Tensor, bias: Tensor | None = None, tile: int 
     a_cos, a_sin = a_cos.reshape(tile, -1), a_sin.reshape(tile, -1)
     real = (basis.rows_cos @ a_cos - basis.rows_sin @ a_sin).view(tile * half, -1, c_in)
     imag = -(basis.rows_cos @ a_sin + basis.rows_sin @ a_cos).view(tile * half, -1, c_in)
-    # per bin X * conj(W), the cross-correlation's product; W's real part and minus its imaginary part
-    lags = torch.arange(k, dtype=x.dtype, device=x.device)
-    bins = torch.arange(tile, dtype=x.dtype, device=x.device)
-    phase = (2 * torch.pi / tile) * (
-        torch.outer(bins, lags)[:, None, :, None] + torch.outer(bins[:half], lags)[None, :, None, :]
-    ).reshape(tile * half, k * k)
-    taps = weight.permute(2, 3, 1, 0).reshape(k * k, c_in * c_out)
-    w_cos = (phase.cos() @ taps).view(-1, c_in, c_out)
-    w_sin = (phase.sin() @ taps).view(-1, c_in, c_out)
+    # per bin X * conj(W), the cross-correlation's product: conj(W)'s real and imaginary parts (bins, C_in,
+    # C_out), as the FFT convolution computes them
+    w_cos, w_sin = _Tiling.of(x, k, tile).weight_spectrum(weight)
     out_real = (torch.bmm(real, w_cos) - torch.bmm(imag, w_sin)).view(tile, -1)  # p, half * R * C_out
     out_imag = (torch.bmm(real, w_sin) + torch.bmm(imag, w_cos)).view(tile, -1)
     # inverse DFT at the valid outputs: rows p (complex), then the half spectrum's columns q (real output)
