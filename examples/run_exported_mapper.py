@@ -25,8 +25,10 @@ HABITAT_MAX_DEPTH = 10.0
 
 class ExportedMapper:
     """The online mapper of an exported folder: the forward states carried from frame to frame, the backward
-    direction (bidirectional memories) run over the ``window`` most recent frames at :meth:`map`, which
-    decodes only the box of cells whose states changed since its last call (grown by the decoder's reach)."""
+    direction (bidirectional memories) run over the ``window`` most recent frames at :meth:`map`, for the
+    cells that the frames entering and leaving the window since its last call see (the others' backward
+    states are unchanged), which then decodes only the box of cells whose states changed (grown by the
+    decoder's reach)."""
 
     def __init__(self, folder: str | Path, window: int | None = None) -> None:
         import onnxruntime
@@ -59,6 +61,7 @@ class ExportedMapper:
         self.logits: np.ndarray | None = None  # the last map(), fresh until the next frame
         self.fresh = False
         self.changed = np.zeros(self.manifest["map_size"], bool)  # cells whose states changed since map()
+        self.backward: dict[str, np.ndarray] | None = None  # the backward states of the last map()
 
     def _zeros(self, names: list[str]) -> dict[str, np.ndarray]:
         """Zero states (Hm * Wm, hidden) float32 of ``names``: cells no frame has updated."""
@@ -101,8 +104,17 @@ class ExportedMapper:
         if "update_backward" in self.sessions:
             spec = self.manifest["graphs"]["update_backward"]
             names = spec["inputs"][1:]
-            backward = self._zeros(names)
+            if self.backward is None:
+                self.backward, stale = self._zeros(names), None
+            else:  # only the changed cells' chains run again, from zero states; the others' stay as they are
+                stale = self.changed.reshape(-1)
+                for name in names:
+                    self.backward[name][stale] = 0.0
+            backward = self.backward
             for cells, cell_features, _ in reversed(self.frames):
+                if stale is not None:
+                    keep = stale[cells]
+                    cells, cell_features = cells[keep], cell_features[keep]
                 if not len(cells):
                     continue
                 feeds = {"cell_features": cell_features, **{n: backward[n][cells] for n in names}}

@@ -79,17 +79,18 @@ def test_onnx_runtime_equals_the_online_mapper(variant: str, tmp_path: Path) -> 
 
 
 def test_a_frame_leaving_the_window_is_decoded_again(tmp_path: Path) -> None:
-    """BAM with a one-frame window, the camera moving on: each map() of the runtime decodes again the cells
-    of the frame that left the window as well as the new frame's, like OnlineMapper."""
-    frames, size, shift = moving_frames(3)
+    """BAM with a two-frame window, the camera moving on: each map() of the runtime runs the backward
+    direction again on the cells of the frames entering and leaving the window, and decodes them again,
+    like OnlineMapper."""
+    frames, size, shift = moving_frames(4)
     torch.manual_seed(0)
     model = build_trans4map("mit_b0", "bam", map_size=size, resolution=RESOLUTION).eval()
-    export_mapper(model, tmp_path, IMAGE, size, "onnx", window=1)
-    mapper = OnlineMapper(model, window=1)
+    export_mapper(model, tmp_path, IMAGE, size, "onnx", window=2)
+    mapper = OnlineMapper(model, window=2)
     mapper.reset(size, shift)
     exported = _example().ExportedMapper(tmp_path)
     exported.reset(shift.numpy())
-    for t in range(3):
+    for t in range(4):
         args = (frames["rgb"][0, t], frames["depth"][0, t], frames["pose"][0, t], frames["intrinsics"])
         mapper.step(*args)
         exported.step(*(a.numpy() for a in args))

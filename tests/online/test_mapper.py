@@ -84,20 +84,31 @@ def moving_frames(steps: int) -> tuple[dict[str, torch.Tensor], tuple[int, int],
     return frames, (40, 200), torch.tensor([-2.5, 0.0, -2.0])
 
 
-def test_a_frame_leaving_the_window_is_decoded_again() -> None:
-    """BAM with a one-frame window: each map() decodes again the cells of the frame that left the window
-    (their backward state is zero now) as well as the new frame's, to the scores of a whole-map decode
-    (random weights: those cells' scores move by about 1e-4)."""
-    frames, size, shift = moving_frames(3)
+def test_a_frame_leaving_the_window_is_decoded_again(monkeypatch: pytest.MonkeyPatch) -> None:
+    """BAM with a two-frame window on a camera moving sideways: each map() runs the backward direction
+    again only on the cells of the frames entering and leaving the window, and decodes them again, to the
+    scores of a fresh mapper's whole map (random weights: those cells' scores move by about 1e-4)."""
+    frames, size, shift = moving_frames(4)
     torch.manual_seed(0)
     model = build_trans4map("mit_b0", "bam", map_size=size, resolution=RESOLUTION).eval()
-    mapper = OnlineMapper(model, window=1)
+    scanned_rows = []
+
+    def recording_scan(directions, observed, num_rows, *args, **kwargs):
+        if any(d.reverse for d in directions):
+            scanned_rows.append(num_rows)
+        return scan_module.scan(directions, observed, num_rows, *args, **kwargs)
+
+    monkeypatch.setattr(mapper_module, "scan", recording_scan)
+    mapper = OnlineMapper(model, window=2)
     mapper.reset(size, shift)
-    for t in range(3):
+    for t in range(4):
         _run(mapper, frames, range(t, t + 1))
-        with torch.no_grad():
-            whole = model.decoder(mapper.memory())
-        torch.testing.assert_close(mapper.map().logits, whole, rtol=1e-5, atol=1e-5)
+        fresh = OnlineMapper(model, window=2)  # its backward states over every cell, its whole map decoded
+        fresh.load_state_dict(mapper.state_dict())
+        torch.testing.assert_close(mapper.map().logits, fresh.map().logits, rtol=1e-5, atol=1e-5)
+    incremental = scanned_rows[0::2]  # the mapper's scans, between the fresh ones' whole-map scans
+    assert incremental[0] == size[0] * size[1] and scanned_rows[1::2] == [size[0] * size[1]] * 4
+    assert 0 < max(incremental[1:]) < size[0] * size[1] / 2, incremental
 
 
 def test_held_memory_does_not_grow_with_the_frames() -> None:

@@ -68,6 +68,15 @@ class _Decoded:
     steps: int
 
 
+@dataclass
+class _Backward:
+    """The backward directions' states over the kept frames as last computed (per backward direction, its
+    states (B * Hm * Wm, H)), and the (B, Hm, Wm) cells whose kept frames changed since (stale states)."""
+
+    states: list[States]
+    stale: Tensor
+
+
 class _Frame(NamedTuple):
     """A frame kept for the backward direction: its features (B, 1, C, h, w), geometry (depth (B, 1, H, W)
     or None, pose (B, 1, 4, 4), intrinsics, the image's (H, W)), its entries on the current map and the
@@ -95,7 +104,8 @@ class OnlineMapper:
 
     :meth:`map` decodes only the part of the map whose memory changed since its last call (with the
     decoder's reach around it), and keeps the rest of its previous answer: the same class scores as
-    decoding the whole map.
+    decoding the whole map. Likewise it runs the backward direction again only for the cells that the
+    frames entering and leaving the window since see, the others' backward states being unchanged.
 
     Call :meth:`reset` before the first :meth:`step`. Inputs may carry a leading batch dimension B
     (several agents mapping at once) or not (one agent, B = 1); outputs always have it.
@@ -132,6 +142,7 @@ class OnlineMapper:
         self._map_size: tuple[int, int] = (0, 0)
         self.steps = 0
         self._decoded: _Decoded | None = None
+        self._backward: _Backward | None = None
 
     @property
     def bidirectional(self) -> bool:
@@ -166,6 +177,7 @@ class OnlineMapper:
         self._frames.clear()
         self.steps = 0
         self._decoded = None
+        self._backward = None
 
     def _autocast(self) -> AbstractContextManager:
         device = self._world_shift.device.type
@@ -200,32 +212,61 @@ class OnlineMapper:
         for k, states in zip(forward, new, strict=True):
             self._states[k] = states
         self._observed |= seen
-        if self._decoded is not None:
-            # a cell's backward state depends only on the kept frames that observe it: those of the new frame
-            # and of the one leaving the window change (the map() that made _decoded projected every frame)
-            self._decoded.changed |= seen
-            if self._frames and len(self._frames) == self._frames.maxlen:
-                self._decoded.changed |= self._frames[0].seen
+        self._mark_changed(seen)
         self._frames.append(frame._replace(entries=entries, seen=seen))
         self.steps += 1
 
+    def _mark_changed(self, seen: Tensor) -> None:
+        """Mark in the last map and backward states the cells whose memory a new frame seeing ``seen``
+        (B, Hm, Wm) changes: a cell's backward state depends only on the kept frames that observe it, so
+        those of the new frame and of the one it pushes out of the window (whose cells the map() or memory()
+        that made the marks projected)."""
+        marks = [self._decoded.changed] if self._decoded is not None else []
+        marks += [self._backward.stale] if self._backward is not None else []
+        full = self._frames and len(self._frames) == self._frames.maxlen
+        for mark in marks:
+            mark |= seen
+            if full:
+                mark |= self._frames[0].seen
+
     def _all_states(self) -> list[States]:
-        """Every direction's states now (a bidirectional memory's backward ones run over the kept frames,
-        last first, from zero states)."""
+        """Every direction's states now (a bidirectional memory's backward ones: :meth:`_backward_states`)."""
         states = list(self._states)
         backward = [k for k, d in enumerate(self._directions) if d.reverse]
         if backward and self._frames:  # none kept yet: the backward states are still the zero ones
-            frames = [self._projected_frame(k) for k in range(len(self._frames))]
-            read = [read_observed(frame.features, frame.entries) for frame in frames]
-            window = ObservedFeatures(  # the kept frames as one sequence: the scan runs them newest first
-                values=torch.cat([r.values for r in read]),
-                cells=torch.cat([r.cells for r in read]),
-                counts=[count for r in read for count in r.counts],
-            )
-            part = [self._directions[k] for k in backward]
-            for k, new in zip(backward, scan(part, window, self._rows), strict=True):
+            for k, new in zip(backward, self._backward_states(), strict=True):
                 states[k] = new
         return states
+
+    def _backward_states(self) -> list[States]:
+        """The backward directions' states: their recurrences over the kept frames, newest first, from zero
+        states; run again only for the cells marked stale since the last call (all of them on the first)."""
+        part = [d for d in self._directions if d.reverse]
+        cache = self._backward
+        if cache is not None and not cache.stale.any():
+            return cache.states
+        frames = [self._projected_frame(k) for k in range(len(self._frames))]
+        read = [read_observed(frame.features, frame.entries) for frame in frames]
+        if cache is None:
+            new = scan(part, _one_sequence(read), self._rows)
+            self._backward = _Backward(new, torch.zeros_like(self._observed))
+            return new
+        # the stale cells' entries on a map of only those cells (slot s = the s-th stale row), which keeps
+        # their order within each frame
+        rows = torch.nonzero(cache.stale.view(-1)).squeeze(1)
+        slot = torch.full((self._rows,), -1, dtype=torch.long, device=rows.device)
+        slot[rows] = torch.arange(rows.numel(), device=rows.device)
+        stale_read = []
+        for r in read:
+            slots = slot[r.cells]
+            keep = slots >= 0
+            stale_read.append(ObservedFeatures(r.values[keep], slots[keep], [int(keep.sum())]))
+        new = scan(part, _one_sequence(stale_read), rows.numel())
+        for group, fresh in zip(cache.states, new, strict=True):
+            for state, rows_state in zip(group, fresh, strict=True):
+                state.index_copy_(0, rows, rows_state)
+        cache.stale.zero_()
+        return cache.states
 
     @torch.no_grad()
     def memory(self) -> Tensor:
@@ -315,6 +356,7 @@ class OnlineMapper:
             (f._replace(entries=None, seen=None) for f in self._frames), maxlen=self._frames.maxlen
         )
         self._decoded = None
+        self._backward = None
 
     def state_dict(self) -> dict[str, Any]:
         """Everything :meth:`load_state_dict` needs to go on mapping where this mapper is now (tensors on the
@@ -371,6 +413,7 @@ class OnlineMapper:
         )
         self._frames = deque(frames, maxlen=self._frames.maxlen)
         self._decoded = None
+        self._backward = None
 
     def save(self, path: str | Path) -> None:
         """Write :meth:`state_dict` to ``path`` (``torch.save``)."""
@@ -394,6 +437,8 @@ class OnlineMapper:
         tensors = [s for group in self._states for s in group] + [self._observed, self._world_shift]
         if self._decoded is not None:
             tensors += [self._decoded.logits, self._decoded.changed]
+        if self._backward is not None:
+            tensors += [s for group in self._backward.states for s in group] + [self._backward.stale]
         for frame in self._frames:
             kept = (
                 frame.features,
@@ -441,6 +486,16 @@ class OnlineMapper:
             frame = frame._replace(entries=entries, seen=seen)
             self._frames[k] = frame
         return frame
+
+
+def _one_sequence(read: Sequence[ObservedFeatures]) -> ObservedFeatures:
+    """Frames' observed features (one frame each, oldest first) as one sequence, which a scan of backward
+    directions runs newest first."""
+    return ObservedFeatures(
+        values=torch.cat([r.values for r in read]),
+        cells=torch.cat([r.cells for r in read]),
+        counts=[count for r in read for count in r.counts],
+    )
 
 
 def _map_size(map_size: Sequence[int]) -> tuple[int, int]:
