@@ -8,10 +8,12 @@ ONNX Runtime mapper), ``--frames`` steps of 480 x 640 frames (depth ray-cast in 
 random RGB) are timed into a 500 x 500 map of 2 cm cells after ``--warmup`` untimed ones. Then ``map()``
 (the backward direction over a full window of 20 frames, or of each ``--windows``, the memory's head, the
 decoder) is timed on a 250 x 250 map after that many frames: the first call (the whole map decoded) and
-the call after one more frame (both runtimes decode only the part of the map that changed). After a third
+the call after one more frame (both runtimes decode only the part of the map that changed, and run the
+backward direction again only on the cells of the frames entering and leaving the window). After a third
 frame the torch mapper's ``memory()`` is timed too: the backward direction and the memory's head without
-the decoder, what a bidirectional memory's window costs by itself. On a CPU without native bf16 products
-the torch mapper runs ``bf16`` in fp32 (``ran_in``).
+the decoder, what a bidirectional memory's window costs by itself; then its map grows to twice its side
+and map() is timed once more (the seen cells' box decoded, the rest a blank map's scores). On a CPU
+without native bf16 products the torch mapper runs ``bf16`` in fp32 (``ran_in``).
 
     python benchmarks/bench_online.py                         # as above
     python benchmarks/bench_online.py --quick                 # MiT-B0, 240 x 320 into 250 x 250, 3 frames
@@ -19,7 +21,7 @@ the torch mapper runs ``bf16`` in fp32 (``ran_in``).
     python benchmarks/bench_online.py --memories bam --windows 20 8 4 2   # map() against the window
 
 Prints a table and, last, one JSON line: per ``backbone/memory/precision/runtime`` the frames per second
-of step, the seconds of the two map() calls and of memory() (torch only).
+of step, the seconds of the two map() calls, and of memory() and map() after growing (torch only).
 """
 
 from __future__ import annotations
@@ -41,6 +43,10 @@ from t4m.online.export import export_mapper
 
 RESOLUTION = 0.02
 """Metres per cell of the maps (the paper's)."""
+
+
+LATENCIES = ("map", "map_after_step", "memory", "map_after_grow")
+"""The timed calls of :func:`_latency`, in the table's order."""
 
 
 def _exported_mapper_class() -> type:
@@ -74,25 +80,31 @@ def _shift(map_side: int) -> torch.Tensor:
     )
 
 
-def _latency(mapper, frames, steps) -> tuple[float, float, float | None]:
-    """Seconds of the first map() after ``steps`` frames (the whole map decoded), of map() after one more
-    frame (decoding only the part that changed), and of an :class:`OnlineMapper`'s memory() after one more
-    frame again (None for the exported runtime, which has no memory() of its own)."""
+def _timed(call) -> float:
+    """Seconds of one ``call()``."""
+    start = time.perf_counter()
+    call()
+    return time.perf_counter() - start
+
+
+def _latency(mapper, frames, steps) -> dict[str, float]:
+    """Seconds of map() after ``steps`` frames (``map_seconds``: the first call, every seen cell decoded) and
+    after one more frame (``map_after_step_seconds``: only the part that changed); for an
+    :class:`OnlineMapper` also of memory() after a third frame (``memory_seconds``) and of map() after the
+    map grows to twice its side around it (``map_after_grow_seconds``: the seen cells' box decoded, the new
+    cells' scores those of a blank map). The exported runtime has neither memory() nor grow()."""
     for k in range(steps):
         mapper.step(*frames[k % len(frames)])
-    start = time.perf_counter()
-    mapper.map()
-    full = time.perf_counter() - start
+    seconds = {"map_seconds": _timed(mapper.map)}
     mapper.step(*frames[steps % len(frames)])
-    start = time.perf_counter()
-    mapper.map()
-    after_step = time.perf_counter() - start
-    if not isinstance(mapper, OnlineMapper):
-        return full, after_step, None
-    mapper.step(*frames[(steps + 1) % len(frames)])
-    start = time.perf_counter()
-    mapper.memory()
-    return full, after_step, time.perf_counter() - start
+    seconds["map_after_step_seconds"] = _timed(mapper.map)
+    if isinstance(mapper, OnlineMapper):
+        mapper.step(*frames[(steps + 1) % len(frames)])
+        seconds["memory_seconds"] = _timed(mapper.memory)
+        height, width = mapper.map_size
+        mapper.grow((2 * height, 2 * width), (height // 2, width // 2))
+        seconds["map_after_grow_seconds"] = _timed(mapper.map)
+    return seconds
 
 
 def _step_rate(mapper, frames, warmup) -> float:
@@ -181,15 +193,8 @@ def main() -> None:
         f"{image[0]} x {image[1]} frames into {map_side} x {map_side} cells of {RESOLUTION} m; map() on "
         f"{latency_side} x {latency_side} after {WINDOW} frames; {torch.get_num_threads()} threads"
     )
-    header = (
-        "backbone/memory/precision/runtime",
-        "ran in",
-        "step frames/s",
-        "map() s",
-        "next map() s",
-        "memory() s",
-    )
-    print(f"{header[0]:<32}{header[1]:>7}{header[2]:>14}{header[3]:>9}{header[4]:>13}{header[5]:>12}")
+    header = ("ran in", "step frames/s", "map() s", "next map() s", "memory() s", "grown map() s")
+    print(f"{'backbone/memory/precision/runtime':<32}" + "".join(f"{h:>15}" for h in header))
     for backbone, memory in itertools.product(backbones, args.memories):
         torch.manual_seed(0)
         model = build_trans4map(backbone, memory, map_size=(map_side, map_side), resolution=RESOLUTION).eval()
@@ -207,19 +212,17 @@ def main() -> None:
                     fps, ran_in, latencies = time_onnx(
                         model, frames, map_side, latency_side, args.warmup, image, windows
                     )
-                for window, (full, after_step, memory_seconds) in latencies.items():
+                for window, seconds in latencies.items():
                     row = key if window == windows[0] else f"{key}/window={window}"
                     results[row] = {
                         "step_fps": round(fps, 3),
-                        "map_seconds": round(full, 3),
-                        "map_after_step_seconds": round(after_step, 3),
+                        **{name: round(value, 3) for name, value in seconds.items()},
                         "ran_in": ran_in,
                         "window": window,
                     }
-                    if memory_seconds is not None:
-                        results[row]["memory_seconds"] = round(memory_seconds, 3)
-                    memory_text = "-" if memory_seconds is None else f"{memory_seconds:.3f}"
-                    print(f"{row:<32}{ran_in:>7}{fps:>14.2f}{full:>9.3f}{after_step:>13.3f}{memory_text:>12}")
+                    timings = [seconds.get(f"{name}_seconds") for name in LATENCIES]
+                    cells = [f"{fps:.2f}", *("-" if t is None else f"{t:.3f}" for t in timings)]
+                    print(f"{row:<32}{ran_in:>15}" + "".join(f"{cell:>15}" for cell in cells))
     emit(
         "bench_online",
         {

@@ -130,10 +130,13 @@ SECTIONS = {
         "The online mapper: `bench_online.py`",
         "Frames per second of `OnlineMapper.step` (one 480 x 640 frame encoded, projected by max height and "
         "accumulated into a 500 x 500 map of 2 cm cells) and the seconds of `map()` on a 250 x 250 map after "
-        "20 frames: the first call, which decodes the whole map and, for `bam`, runs the backward "
-        "direction over the 20-frame window (`/window=N` rows: over N frames, after N), and the call after "
-        "one more frame, which decodes only what changed. `memory_seconds` (torch) is `memory()` after a "
-        "third frame: the backward direction over the window and the memory's head, no decoder. "
+        "20 frames: the first call, which decodes the box of the seen cells (here nearly the whole map) "
+        "and, for `bam`, runs the backward direction over the 20-frame window (`/window=N` rows: over N "
+        "frames, after N), and the call after one more frame, which decodes only what changed and runs the "
+        "backward direction again only on the cells of the frames entering and leaving the window. "
+        "`memory_seconds` (torch) is `memory()` after a third frame: that backward direction and the "
+        "memory's head, no decoder; `map_after_grow_seconds` (torch) is `map()` once the map has grown to "
+        "500 x 500 around it (the seen cells' box decoded, the rest a blank map's scores). "
         "Random weights; "
         "`ran_in` says whether bf16 ran as bf16 (a CPU without native bf16 products maps in fp32). `onnx` "
         "is `examples/run_exported_mapper.py` on the graphs of `t4m-export` (the export extra).",

@@ -122,21 +122,37 @@ class ExportedMapper:
                 for name, rows in zip(names, new, strict=True):
                     backward[name][cells] = rows
             states.update(backward)
-        changed = self.changed
         height, width = self.manifest["map_size"]
-        if self.logits is None or self.manifest["reach"] is None:
+        if self.manifest["reach"] is None:
             self.logits = self._decode(states, (0, height, 0, width))
-        elif changed.any():
-            rows, cols = np.flatnonzero(changed.any(axis=1)), np.flatnonzero(changed.any(axis=0))
-            wanted = self._grow((rows[0], rows[-1] + 1, cols[0], cols[-1] + 1))
-            read = self._grow(wanted)
-            part = self._decode(states, read)
-            top, bottom, left, right = wanted
-            self.logits[..., top:bottom, left:right] = part[
-                ..., top - read[0] : bottom - read[0], left - read[2] : right - read[2]
-            ]
+        else:
+            if self.logits is None:  # the unseen map's scores; the seen cells' box is decoded below
+                self.logits = self._blank_logits()
+                self.changed |= self.observed[0]
+            if self.changed.any():
+                changed = self.changed
+                rows, cols = np.flatnonzero(changed.any(axis=1)), np.flatnonzero(changed.any(axis=0))
+                wanted = self._grow((rows[0], rows[-1] + 1, cols[0], cols[-1] + 1))
+                read = self._grow(wanted)
+                part = self._decode(states, read)
+                top, bottom, left, right = wanted
+                self.logits[..., top:bottom, left:right] = part[
+                    ..., top - read[0] : bottom - read[0], left - read[2] : right - read[2]
+                ]
         self.changed[:], self.fresh = False, True
         return self.logits.copy(), self.observed.copy()
+
+    def _blank_logits(self) -> np.ndarray:
+        """logits (1, num_classes, Hm, Wm) of the map before any frame, from a decode of a blank box of
+        2 reach + 1 cells a side: on zero states a cell's scores depend only on its distances to the map's
+        edges, clipped at reach."""
+        (height, width), reach = self.manifest["map_size"], self.manifest["reach"]
+        small = (min(height, 2 * reach + 1), min(width, 2 * reach + 1))
+        feeds = {
+            n: np.zeros((*small, self.manifest["hidden_size"]), np.float32) for n in self.manifest["states"]
+        }
+        (logits,) = self.sessions["decoder"].run(None, feeds)
+        return logits[:, :, edge_index(height, reach)][:, :, :, edge_index(width, reach)]
 
     def _grow(self, box: tuple[int, int, int, int]) -> tuple[int, int, int, int]:
         """(top, bottom, left, right) cells, ends exclusive, grown by the decoder's reach, in the map."""
@@ -156,6 +172,16 @@ class ExportedMapper:
         }
         (logits,) = self.sessions["decoder"].run(None, feeds)
         return logits
+
+
+def edge_index(size: int, reach: int) -> np.ndarray:
+    """For each cell along a side of ``size`` cells, the cell of a side of min(size, 2 reach + 1) cells at the
+    same distances to the edges clipped at ``reach`` (the middle one for the interior)."""
+    if size <= 2 * reach + 1:
+        return np.arange(size)
+    return np.concatenate(
+        (np.arange(reach), np.full(size - 2 * reach, reach), np.arange(reach + 1, 2 * reach + 1))
+    )
 
 
 def camera_to_world(position: np.ndarray, quaternion: np.ndarray) -> np.ndarray:

@@ -93,8 +93,12 @@ def test_bench_online_times_step_and_map_in_torch_and_onnx_runtime(tmp_path: Pat
         assert (
             figures["step_fps"] > 0 and figures["map_seconds"] > 0 and figures["map_after_step_seconds"] > 0
         )
-    assert result["results"]["mit_b0/gru/fp32/torch"]["memory_seconds"] >= 0  # rounded to ms: 0 here
-    assert "memory_seconds" not in result["results"]["mit_b0/gru/fp32/onnx"]  # the runtime has no memory()
+    torch_figures, onnx_figures = (
+        result["results"]["mit_b0/gru/fp32/torch"],
+        result["results"]["mit_b0/gru/fp32/onnx"],
+    )
+    assert torch_figures["memory_seconds"] >= 0 and torch_figures["map_after_grow_seconds"] > 0  # ms: 0 here
+    assert not {"memory_seconds", "map_after_grow_seconds"} & set(onnx_figures)  # no memory() nor grow()
     assert result["image"] == [32, 48] and result["map"] == 20 and result["map_latency_cells"] == 20
 
 

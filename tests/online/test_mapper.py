@@ -161,6 +161,31 @@ def test_a_grown_map_keeps_its_cells() -> None:
         grown.grow(MAP)
 
 
+def test_the_first_map_decodes_only_around_the_seen_cells() -> None:
+    """On a large map a frame sees little of, the first map() decodes the box of the seen cells (with the
+    decoder's reach) and takes the rest from a small blank map: the scores of a whole-map decode, edges
+    included. After the map grows (the kept frame then sees cells beyond the old map), likewise."""
+    frames, size, shift = moving_frames(1)
+    torch.manual_seed(0)
+    model = build_trans4map("mit_b0", "bam", map_size=size, resolution=RESOLUTION).eval()
+    decoded: list[tuple[int, int]] = []
+    model.decoder.register_forward_hook(
+        lambda module, inputs, output: decoded.append(tuple(output.shape[-2:]))
+    )
+    mapper = OnlineMapper(model, window=2)
+    mapper.reset(size, shift)
+    _run(mapper, frames, range(1))
+    for grown in (None, (60, 230)):
+        if grown is not None:
+            mapper.grow(grown, (10, 20))
+        decoded.clear()
+        logits = mapper.map().logits
+        (blank, seen), height, width = decoded, *mapper.map_size
+        assert max(blank) < 20 and seen[0] < height and seen[1] < 0.6 * width, decoded
+        with torch.no_grad():
+            torch.testing.assert_close(logits, model.decoder(mapper.memory()), rtol=1e-5, atol=1e-5)
+
+
 def test_save_and_load_go_on_where_the_mapper_was(tmp_path: Path) -> None:
     model = _model("bam")
     frames = make_frames(1, STEPS, seed=4)

@@ -286,15 +286,41 @@ class OnlineMapper:
         if decoded is None or decoded.steps != self.steps:
             with self._autocast():
                 states = self._all_states()
-                if decoded is None or self._reach is None:
+                if self._reach is None:
                     memory = self.model.memory.finish(self._directions, states, self._batch, self._map_size)
                     logits = self.model.decoder(memory).float()
+                elif decoded is None:  # the unseen map's scores, then the seen cells' box decoded
+                    logits = self._blank_logits()
+                    self._decode_part(states, self._stateful_cells(), logits)
                 else:
                     logits = decoded.logits
                     self._decode_part(states, decoded.changed, logits)
             self._decoded = _Decoded(logits, torch.zeros_like(self._observed), self.steps)
         logits = self._decoded.logits.clone()
         return OnlineMap(logits, logits.argmax(dim=1), self._observed.clone(), self._world_shift.clone())
+
+    def _stateful_cells(self) -> Tensor:
+        """(B, Hm, Wm) the cells whose states may not be zero: the observed ones, and those the kept frames
+        see on the current map (after :meth:`grow` a kept frame may reach cells the map lacked at its step,
+        which the backward direction reads)."""
+        cells = self._observed.clone()
+        for k in range(len(self._frames)):
+            cells |= self._projected_frame(k).seen
+        return cells
+
+    def _blank_logits(self) -> Tensor:
+        """(B, C, Hm, Wm) class scores of the map before any frame (zero states everywhere), from a decode of
+        a small blank map: a cell's scores read the cells within the decoder's reach R, so on a blank map
+        they depend only on its distances to the map's edges clipped at R, which the rows and columns of a
+        (2R + 1)-cell map take on once each."""
+        reach, (height, width) = self._reach, self._map_size
+        small = (min(height, 2 * reach + 1), min(width, 2 * reach + 1))
+        blank = zero_states(
+            self._directions, self._batch * small[0] * small[1], self._world_shift.new_empty(())
+        )
+        scores = self.model.decoder(self.model.memory.finish(self._directions, blank, self._batch, small))
+        rows, cols = _blank_index(height, reach, scores.device), _blank_index(width, reach, scores.device)
+        return scores.float()[:, :, rows][:, :, :, cols]
 
     def _decode_part(self, states: list[States], changed: Tensor, logits: Tensor) -> None:
         """Decode into ``logits`` (B, C, Hm, Wm) the box around the ``changed`` cells (B, Hm, Wm) grown by
@@ -523,6 +549,17 @@ def decode_reach(model: Trans4Map) -> int | None:
     head = getattr(model.memory, "head_radius", None)
     decoder = getattr(model.decoder, "receptive_radius", None)
     return None if head is None or decoder is None else int(head) + int(decoder)
+
+
+def _blank_index(size: int, reach: int, device: torch.device) -> Tensor:
+    """(size,) long: for each cell along a side of ``size`` cells, the cell of a side of min(size, 2 reach +
+    1) cells at the same distances to the edges, clipped at ``reach`` (the middle one for the interior)."""
+    if size <= 2 * reach + 1:
+        return torch.arange(size, device=device)
+    middle = torch.full((size - 2 * reach,), reach, device=device)
+    return torch.cat(
+        (torch.arange(reach, device=device), middle, torch.arange(reach + 1, 2 * reach + 1, device=device))
+    )
 
 
 def _grow_box(box: tuple[int, int, int, int], by: int, height: int, width: int) -> tuple[int, int, int, int]:
