@@ -7,13 +7,14 @@ For each backbone (MiT-B0, MiT-B2 by default, random weights), memory (``bam``, 
 ONNX Runtime mapper), ``--frames`` steps of 480 x 640 frames (depth ray-cast in a box room along a walk,
 random RGB) are timed into a 500 x 500 map of 2 cm cells after ``--warmup`` untimed ones. Then ``map()``
 (the backward direction over a full window of 20 frames, or of each ``--windows``, the memory's head, the
-decoder) is timed on a 250 x 250 map after that many frames: the first call (the whole map decoded) and
-the call after one more frame (both runtimes decode only the part of the map that changed, and run the
-backward direction again only on the cells of the frames entering and leaving the window). After a third
-frame the torch mapper's ``memory()`` is timed too: the backward direction and the memory's head without
-the decoder, what a bidirectional memory's window costs by itself; then its map grows to twice its side
-and map() is timed once more (the seen cells' box decoded, the rest a blank map's scores). On a CPU
-without native bf16 products the torch mapper runs ``bf16`` in fp32 (``ran_in``).
+decoder) is timed on a 250 x 250 map after that many frames: the first call (the box of the seen cells
+decoded, here nearly the whole map) and the call after one more frame (both runtimes decode only the part
+of the map that changed, and run the backward direction again only on the cells of the frames entering and
+leaving the window). After a third frame the torch mapper's ``memory()`` is timed too: the backward
+direction and the memory's head without the decoder, what a bidirectional memory's window costs by itself;
+then its map grows to twice its side and map() is timed once more (the seen cells' box decoded, the rest a
+blank map's scores). On a CPU without native bf16 products the torch mapper runs ``bf16`` in fp32
+(``ran_in``).
 
     python benchmarks/bench_online.py                         # as above
     python benchmarks/bench_online.py --quick                 # MiT-B0, 240 x 320 into 250 x 250, 3 frames
