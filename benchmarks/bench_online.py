@@ -32,6 +32,7 @@ import importlib.util
 import itertools
 import tempfile
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import torch
@@ -81,7 +82,7 @@ def _shift(map_side: int) -> torch.Tensor:
     )
 
 
-def _timed(call) -> float:
+def _timed(call: Callable[[], object]) -> float:
     """Seconds of one ``call()``."""
     start = time.perf_counter()
     call()
@@ -112,10 +113,7 @@ def _step_rate(mapper, frames, warmup) -> float:
     """Frames per second of ``mapper.step`` over ``frames`` after ``warmup`` untimed ones."""
     for frame in frames[:warmup]:
         mapper.step(*frame)
-    start = time.perf_counter()
-    for frame in frames[warmup:]:
-        mapper.step(*frame)
-    return (len(frames) - warmup) / (time.perf_counter() - start)
+    return (len(frames) - warmup) / _timed(lambda: [mapper.step(*frame) for frame in frames[warmup:]])
 
 
 def time_torch(model, frames, map_side, latency_side, precision, warmup, windows) -> tuple:

@@ -122,25 +122,28 @@ class ExportedMapper:
                 for name, rows in zip(names, new, strict=True):
                     backward[name][cells] = rows
             states.update(backward)
-        height, width = self.manifest["map_size"]
         if self.manifest["reach"] is None:
+            height, width = self.manifest["map_size"]
             self.logits = self._decode(states, (0, height, 0, width))
-        else:
-            if self.logits is None:  # the unseen map's scores; the seen cells' box is decoded below
-                self.logits = self._blank_logits()
-                self.changed |= self.observed[0]
-            if self.changed.any():
-                changed = self.changed
-                rows, cols = np.flatnonzero(changed.any(axis=1)), np.flatnonzero(changed.any(axis=0))
-                wanted = self._grow((rows[0], rows[-1] + 1, cols[0], cols[-1] + 1))
-                read = self._grow(wanted)
-                part = self._decode(states, read)
-                top, bottom, left, right = wanted
-                self.logits[..., top:bottom, left:right] = part[
-                    ..., top - read[0] : bottom - read[0], left - read[2] : right - read[2]
-                ]
+        elif self.logits is None:  # the unseen map's scores, then the seen cells' box decoded
+            self.logits = self._blank_logits()
+            self._decode_part(states, self.observed[0])
+        elif self.changed.any():
+            self._decode_part(states, self.changed)
         self.changed[:], self.fresh = False, True
         return self.logits.copy(), self.observed.copy()
+
+    def _decode_part(self, states: dict, changed: np.ndarray) -> None:
+        """Decode into :attr:`logits` the box around the ``changed`` (Hm, Wm) cells grown by ``reach``, from
+        the states of that box grown by ``reach`` once more."""
+        rows, cols = np.flatnonzero(changed.any(axis=1)), np.flatnonzero(changed.any(axis=0))
+        wanted = self._grow((rows[0], rows[-1] + 1, cols[0], cols[-1] + 1))
+        read = self._grow(wanted)
+        part = self._decode(states, read)
+        top, bottom, left, right = wanted
+        self.logits[..., top:bottom, left:right] = part[
+            ..., top - read[0] : bottom - read[0], left - read[2] : right - read[2]
+        ]
 
     def _blank_logits(self) -> np.ndarray:
         """logits (1, num_classes, Hm, Wm) of the map before any frame, from a decode of a blank box of
