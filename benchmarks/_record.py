@@ -28,6 +28,12 @@ CPU_FEATURES = ("avx2", "avx512f", "avx512_bf16", "amx_bf16")
 """The CPU flags that decide the float32 and bf16 matrix-product paths."""
 
 
+def significant(value: float, digits: int = 4) -> float:
+    """``value`` rounded to ``digits`` significant digits: a duration keeps its precision however short
+    (at test size a phase can take well under a millisecond, which a fixed 3 decimals writes as 0)."""
+    return float(f"{value:.{digits}g}")
+
+
 def add_record_options(parser: argparse.ArgumentParser) -> None:
     """``--record [FILE]`` and ``--note TEXT``, the options every benchmark shares."""
     parser.add_argument(

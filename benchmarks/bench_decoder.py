@@ -27,7 +27,7 @@ import statistics
 import time
 
 import torch
-from _record import add_record_options, emit  # benchmarks/_record.py, beside this script
+from _record import add_record_options, emit, significant  # benchmarks/_record.py, beside this script
 from workers import label  # benchmarks/workers.py, beside this script
 
 from t4m.devices import bf16_supported
@@ -84,7 +84,7 @@ def main() -> None:
         for mode in modes:
             times[label(*mode)].append(step(*mode))
             print(f"  {label(*mode):<12} {times[label(*mode)][-1]:7.3f} s", flush=True)
-    seconds = {key: round(statistics.median(values), 4) for key, values in times.items()}
+    seconds = {key: significant(statistics.median(values)) for key, values in times.items()}
     print("\n| mode | median time (s) |\n|---|---|")
     for key, value in seconds.items():
         print(f"| {key} | {value:.3f} |")

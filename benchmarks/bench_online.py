@@ -36,7 +36,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 import torch
-from _record import HERE, add_record_options, emit  # benchmarks/_record.py, beside this script
+from _record import HERE, add_record_options, emit, significant  # benchmarks/_record.py, beside this script
 from bench_projection import make_inputs
 
 from t4m.models.trans4map import build_trans4map
@@ -215,7 +215,7 @@ def main() -> None:
                     row = key if window == windows[0] else f"{key}/window={window}"
                     results[row] = {
                         "step_fps": round(fps, 3),
-                        **{name: round(value, 3) for name, value in seconds.items()},
+                        **{name: significant(value) for name, value in seconds.items()},
                         "ran_in": ran_in,
                         "window": window,
                     }

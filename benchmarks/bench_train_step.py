@@ -52,7 +52,7 @@ import time
 
 import hydra
 import torch
-from _record import add_record_options, emit  # benchmarks/_record.py, beside this script
+from _record import add_record_options, emit, significant  # benchmarks/_record.py, beside this script
 from workers import (  # benchmarks/workers.py, beside this script
     add_run_options,
     allocator_summary,
@@ -335,7 +335,7 @@ def main() -> None:
         "peak_memory_ratio": ratio(results, "t4m", "published", "peak_bytes"),
         "first_step_seconds": {k: round(results[k]["first_step_seconds"], 2) for k in done},
         "step_peak_mib": {k: round(results[k]["peak_bytes"] / 2**20, 1) for k in done},
-        "phases": {k: {p: round(v, 3) for p, v in results[k]["phases"].items()} for k in done},
+        "phases": {k: {p: significant(v) for p, v in results[k]["phases"].items()} for k in done},
         "logits_dtype": {k: results[k]["logits_dtype"] for k in done},
     }
     emit("bench_train_step", summary, args)
