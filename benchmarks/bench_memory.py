@@ -309,7 +309,7 @@ def main() -> None:
             f"{r['flops'] / 1e9:.1f} | {rate:.1f} | {fraction} |"
         )
 
-    frames_points = (4, args.frames) if args.quick else (4, 10, 20, 40)
+    frames_points = tuple(dict.fromkeys((4, args.frames))) if args.quick else (4, 10, 20, 40)  # T=4 once
     map_points = (args.map,) if args.quick else (args.map, 2 * args.map)
     print("\nfast path (float32) time against T and map size (seconds):")
     scaling = {}
