@@ -126,7 +126,7 @@ def test_bench_refine_reports_both_terms(tmp_path: Path) -> None:
 
 
 def test_bench_decoder_against_the_direct_convolution(tmp_path: Path) -> None:
-    args = ["--map", "12", "--channels", "16", "--repeats", "1", "--warmup", "1", "--bf16"]
+    args = ["--map", "100", "--channels", "16", "--repeats", "1", "--warmup", "1", "--bf16"]  # MIN_FFT_CELLS
     result = run_benchmark("bench_decoder.py", args, tmp_path)
     assert set(result["seconds"]) == {"direct", "auto", "direct_bf16", "auto_bf16"}
     assert result["uses_fft"]["auto"] and not result["uses_fft"]["direct"]

@@ -51,9 +51,10 @@ def test_rejects_wrong_channels():
 
 def test_fft_and_direct_convolutions_decode_alike():
     torch.manual_seed(0)
-    fft, direct = MapDecoder(32, 5), MapDecoder(32, 5, conv_algorithm="direct")
+    fft, direct = MapDecoder(32, 5, conv_algorithm="fft"), MapDecoder(32, 5, conv_algorithm="direct")
     direct.load_state_dict(fft.state_dict())
-    assert fft.layer[0].uses_fft(torch.zeros(1, 32, 8, 8)) and not direct.layer[0].uses_fft(torch.zeros(1))
+    assert MapDecoder(32, 5).layer[0].uses_fft(torch.zeros(1, 32, 100, 100))  # auto, on the CPU
+    assert fft.layer[0].uses_fft(torch.zeros(1)) and not direct.layer[0].uses_fft(torch.zeros(1))
     memory = torch.randn(2, 32, 30, 27, requires_grad=True)
     out, expected = fft(memory), direct(memory)
     torch.testing.assert_close(out, expected, rtol=1e-4, atol=1e-5)

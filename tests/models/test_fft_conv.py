@@ -110,8 +110,9 @@ def test_bad_inputs_say_what_is_wrong():
 def test_module_keeps_conv2d_parameters_and_picks_the_fft_where_it_pays():
     conv = FFTConv2d(4, 3, 7, padding=3, bias=False)
     assert isinstance(conv, nn.Conv2d) and list(conv.state_dict()) == ["weight"]
-    x = torch.randn(1, 4, 12, 12)
+    x = torch.randn(1, 4, 100, 100)  # MIN_FFT_CELLS
     assert conv.uses_fft(x)
+    assert not conv.uses_fft(x[..., :99])  # fewer cells: the direct convolution costs less
     assert not conv.uses_fft(x.double())
     with torch.autocast("cpu", dtype=torch.bfloat16):
         assert not conv.uses_fft(x)  # bf16 products: the direct convolution

@@ -30,7 +30,8 @@ class MapDecoder(nn.Module):
 
     The 7 x 7 convolution, the largest product of a CPU training step (49 x in_channels x 128
     multiply-adds per cell), runs by tiled FFT in float32 on the CPU (``conv_algorithm="auto"``: the same
-    convolution to float rounding, about 12 times fewer operations; under autocast the bf16 direct one);
+    convolution to float rounding, about 12 times fewer operations; the direct one under autocast, in bf16,
+    and on maps of fewer than ``MIN_FFT_CELLS`` cells, where the transforms cost more than they save);
     ``"direct"`` keeps ``nn.Conv2d``'s, as the published code.
 
     Args:

@@ -56,6 +56,11 @@ MIN_FFT_KERNEL = 5
 """``auto`` uses the FFT for kernels at least this wide (for 3 x 3 kernels the transforms cost more than
 they save)."""
 
+MIN_FFT_CELLS = 10_000
+"""``auto`` uses the FFT for inputs of at least this many cells (batch x height x width, e.g. one 100 x 100
+map): on fewer, the weight's transform (redone at each call) and the tiles' padding cost more than the
+direct convolution's products (``benchmarks/bench_decoder.py --map N`` measures both)."""
+
 
 def _check(x: Tensor, weight: Tensor) -> None:
     if x.ndim != 4 or weight.ndim != 4 or x.shape[1] != weight.shape[1]:
@@ -407,9 +412,10 @@ class FFTConv2d(nn.Conv2d):
 
     Args:
         algorithm: ``auto`` (default): the FFT for float32 inputs on the CPU when the kernel is at least
-            :data:`MIN_FFT_KERNEL` wide; the direct convolution under autocast (its bf16 products are about
-            as fast as the float32 FFT, and faster with native bf16 GEMMs) and on GPUs, whose
-            libraries pick their own algorithm (cuDNN's include FFT tiling). ``fft``: always the FFT (in
+            :data:`MIN_FFT_KERNEL` wide and the input has at least :data:`MIN_FFT_CELLS` cells; the direct
+            convolution on smaller inputs, under autocast (its bf16 products are about as fast as the
+            float32 FFT, and faster with native bf16 GEMMs) and on GPUs, whose libraries pick their own
+            algorithm (cuDNN's include FFT tiling). ``fft``: always the FFT (in
             float32 under autocast). ``dft``: the same tiles with the transforms as real matrix products
             (:func:`dft_conv2d`, what ``torch.export`` and ONNX take: the exported decoder's). ``direct``:
             always ``nn.Conv2d``'s convolution (the published code's).
@@ -451,6 +457,8 @@ class FFTConv2d(nn.Conv2d):
             and x.device.type == "cpu"
             and x.dtype == torch.float32
             and not torch.is_autocast_enabled("cpu")
+            and x.ndim == 4
+            and x.shape[0] * x.shape[2] * x.shape[3] >= MIN_FFT_CELLS
         )
 
     def forward(self, x: Tensor) -> Tensor:

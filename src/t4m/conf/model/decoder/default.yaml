@@ -3,4 +3,4 @@
 _target_: t4m.models.decoder.MapDecoder
 _partial_: true
 num_classes: ${model.num_classes}
-conv_algorithm: auto   # auto: the 7x7 convolution by tiled FFT in float32 on the CPU, else direct | fft
+conv_algorithm: auto   # auto: the 7x7 convolution by FFT in float32 on CPU maps of 10 000+ cells, else direct | fft
