@@ -38,7 +38,8 @@ class MapDecoder(nn.Module):
         in_channels: channels of the memory.
         num_classes: number of map labels.
         conv_algorithm: the convolutions' :class:`~t4m.models.fft_conv.FFTConv2d` algorithm
-            (``auto`` | ``fft`` | ``direct``); ``auto`` uses the FFT only for kernels of 5 x 5 and more.
+            (``auto`` | ``fft`` | ``direct``); ``auto`` uses the FFT only for kernels of 5 x 5 and more, on
+            float32 CPU maps of at least ``MIN_FFT_CELLS`` cells.
     """
 
     def __init__(

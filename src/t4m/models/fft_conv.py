@@ -415,10 +415,10 @@ class FFTConv2d(nn.Conv2d):
             :data:`MIN_FFT_KERNEL` wide and the input has at least :data:`MIN_FFT_CELLS` cells; the direct
             convolution on smaller inputs, under autocast (its bf16 products are about as fast as the
             float32 FFT, and faster with native bf16 GEMMs) and on GPUs, whose libraries pick their own
-            algorithm (cuDNN's include FFT tiling). ``fft``: always the FFT (in
-            float32 under autocast). ``dft``: the same tiles with the transforms as real matrix products
-            (:func:`dft_conv2d`, what ``torch.export`` and ONNX take: the exported decoder's). ``direct``:
-            always ``nn.Conv2d``'s convolution (the published code's).
+            algorithm (cuDNN's include FFT tiling). ``fft``: always the FFT (in float32 under autocast).
+            ``dft``: the same tiles with the transforms as real matrix products (:func:`dft_conv2d`, what
+            ``torch.export`` and ONNX take: the exported decoder's). ``direct``: always ``nn.Conv2d``'s
+            convolution (the published code's).
         The other arguments are ``nn.Conv2d``'s; ``fft`` and ``dft`` need stride 1, dilation 1, groups 1, an
         odd square kernel, padding k // 2 and zero padding.
     """
